@@ -1,0 +1,63 @@
+"""Input checks shared by the TensorDict modules: clear errors instead of deep torch traces."""
+
+from __future__ import annotations
+
+import torch
+from tensordict import TensorDictBase
+from tensordict.utils import NestedKey
+
+
+def get_entry(tensordict: TensorDictBase, key: NestedKey, owner: str) -> torch.Tensor:
+    """Read ``key`` or raise a ``ValueError`` naming the key and what the tensordict holds."""
+    if not isinstance(tensordict, TensorDictBase):
+        raise TypeError(f"{owner} expects a TensorDict, got {type(tensordict).__name__}")
+    value = tensordict.get(key, None)
+    if value is None:
+        present = sorted(str(k) for k in tensordict.keys(include_nested=True, leaves_only=True))
+        raise ValueError(f"{owner}: missing input key {key!r}; the tensordict holds {present}")
+    return value
+
+
+def check_agent_features(x: torch.Tensor, name: str, n_agents: int, features: int) -> None:
+    """Require ``x`` to be a float tensor shaped ``[*batch, n_agents, features]``."""
+    if not isinstance(x, torch.Tensor):
+        raise TypeError(f"{name} must be a tensor, got {type(x).__name__}")
+    if not x.is_floating_point():
+        raise TypeError(f"{name} must be a floating-point tensor, got dtype {x.dtype}")
+    if x.dim() < 2 or x.shape[-2] != n_agents or x.shape[-1] != features:
+        raise ValueError(
+            f"{name} must have shape [*batch, n_agents={n_agents}, {features}], got {tuple(x.shape)}"
+        )
+
+
+def check_agent_actions(a: torch.Tensor, name: str, n_agents: int, n_actions: int) -> torch.Tensor:
+    """Require integer action indices ``[*batch, n_agents]`` (or ``[..., n_agents, 1]``) in range.
+
+    Returns the actions shaped ``[*batch, n_agents]``.
+    """
+    if not isinstance(a, torch.Tensor):
+        raise TypeError(f"{name} must be a tensor, got {type(a).__name__}")
+    if a.is_floating_point() or a.dtype == torch.bool:
+        raise TypeError(
+            f"{name} must hold integer action indices in [0, {n_actions}), got dtype {a.dtype} "
+            "(one-hot or float actions are not accepted)"
+        )
+    if a.dim() >= 2 and a.shape[-1] == 1 and a.shape[-2] == n_agents:
+        a = a.squeeze(-1)
+    if a.dim() < 1 or a.shape[-1] != n_agents:
+        raise ValueError(f"{name} must have shape [*batch, n_agents={n_agents}], got {tuple(a.shape)}")
+    if not torch._C._functorch.is_batchedtensor(a) and a.numel() and (
+        bool((a < 0).any()) or bool((a >= n_actions).any())
+    ):
+        raise ValueError(f"{name} holds indices outside [0, {n_actions}): min {int(a.min())}, max {int(a.max())}")
+    return a
+
+
+def check_n_agents(n_agents: int) -> None:
+    if not isinstance(n_agents, int) or isinstance(n_agents, bool) or n_agents < 2:
+        raise ValueError(f"n_agents must be an int >= 2 (attention needs other agents), got {n_agents!r}")
+
+
+def check_positive_int(value: int, name: str) -> None:
+    if not isinstance(value, int) or isinstance(value, bool) or value < 1:
+        raise ValueError(f"{name} must be a positive int, got {value!r}")

@@ -1,0 +1,237 @@
+"""The actor-attention policy: per-agent attention over the other agents, whose weights explain the action."""
+
+from __future__ import annotations
+
+import math
+
+import torch
+from tensordict import TensorDictBase
+from tensordict.nn import TensorDictModule
+from tensordict.utils import NestedKey
+from torch import nn
+from torchrl.modules import ProbabilisticActor
+
+from ._nn import AgentLinear, AgentMLP, masked_softmax_over_others
+from ._validation import check_agent_features, check_n_agents, check_positive_int, get_entry
+from .variants import Variant, get_variant
+
+
+class ActorAttentionNet(nn.Module):
+    """Per-agent actor with an attention head over the other agents (Itaya et al., Fig. 1-2).
+
+    For every agent ``i`` (own parameters unless shared):
+
+    * encoder ``E_i`` turns every agent's observation into a feature, ``e_ij = E_i(s_j)``;
+    * attention head: query ``q_i = W^q_i e_ii``, keys ``k_ij = W^k_i e_ij`` and values
+      ``v_ij = LeakyReLU(W^v_i e_ij)`` for ``j != i``;
+      ``att_ij = softmax_j(q_i . k_ij / sqrt(d))`` (the actor-attention), ``x_i = sum_j att_ij v_ij``;
+    * MLP actor ``h_i = LeakyReLU(M_i(s_i))``;
+    * policy net ``logits_i = P_i([h_i, x_i])``.
+
+    Agent ``i``'s parameters touch only agent ``i``'s outputs. With ``head=False`` it is MAAC's
+    actor (an MLP of the agent's own observation) and no attention is returned. All agents run in
+    one batched call.
+
+    Args:
+        n_agents: number of agents (>= 2).
+        obs_dim: width of one agent's observation.
+        n_actions: number of discrete actions.
+        hidden: hidden width (MAAC: 128).
+        head: whether the actor has an attention head.
+        share_encoder: one encoder ``E`` for all agents ("mlp-share").
+        share_head: one attention head (``W^q, W^k, W^v``) for all agents ("head-share").
+
+    Forward:
+        ``observation [*B, n_agents, obs_dim]`` -> ``(logits [*B, n_agents, n_actions],
+        attention [*B, n_agents, n_agents])``; ``attention`` is ``None`` when ``head=False``.
+
+    Example:
+        >>> net = ActorAttentionNet(3, 18, 5, hidden=16)
+        >>> logits, att = net(torch.randn(4, 3, 18))
+        >>> logits.shape, att.shape
+        (torch.Size([4, 3, 5]), torch.Size([4, 3, 3]))
+        >>> bool(torch.allclose(att.sum(-1), torch.ones(4, 3))), att.diagonal(dim1=-2, dim2=-1).abs().max().item()
+        (True, 0.0)
+    """
+
+    def __init__(
+        self,
+        n_agents: int,
+        obs_dim: int,
+        n_actions: int,
+        *,
+        hidden: int = 128,
+        head: bool = True,
+        share_encoder: bool = False,
+        share_head: bool = False,
+    ) -> None:
+        super().__init__()
+        check_n_agents(n_agents)
+        for value, name in ((obs_dim, "obs_dim"), (n_actions, "n_actions"), (hidden, "hidden")):
+            check_positive_int(value, name)
+        if not head and (share_encoder or share_head):
+            raise ValueError("share_encoder/share_head need the attention head (head=True)")
+        self.n_agents, self.obs_dim, self.n_actions, self.hidden = n_agents, obs_dim, n_actions, hidden
+        self.head, self.share_encoder, self.share_head = head, share_encoder, share_head
+        if not head:
+            self.policy = AgentMLP(n_agents, [obs_dim, hidden, hidden, n_actions])
+            return
+        self.encoder = AgentLinear(n_agents, obs_dim, hidden, shared=share_encoder)
+        self.query = AgentLinear(n_agents, hidden, hidden, shared=share_head, bias=False)
+        self.key = AgentLinear(n_agents, hidden, hidden, shared=share_head, bias=False)
+        self.value = AgentLinear(n_agents, hidden, hidden, shared=share_head)
+        self.mlp_actor = AgentLinear(n_agents, obs_dim, hidden)
+        self.policy = AgentMLP(n_agents, [2 * hidden, hidden, n_actions])
+
+    def forward(self, observation: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor | None]:
+        check_agent_features(observation, "observation", self.n_agents, self.obs_dim)
+        if not self.head:
+            return self.policy(observation), None
+        act = nn.functional.leaky_relu
+        n = self.n_agents
+        if self.share_encoder:
+            # One encoder: e_ij = E(s_j) is the same for every i, so encode N rows, not N^2.
+            e = act(self.encoder(observation)).unsqueeze(-3).expand(*observation.shape[:-2], n, n, self.hidden)
+        else:
+            # e[..., i, j, :] = E_i(s_j): agent i's encoder applied to every agent's observation.
+            obs_all = observation.unsqueeze(-3).expand(*observation.shape[:-2], n, n, self.obs_dim)
+            e = act(self.encoder(obs_all, agent_dim=-3))
+        own = torch.diagonal(e, dim1=-3, dim2=-2).movedim(-1, -2)  # e_ii: [*B, N, H]
+        q = self.query(own)  # [*B, N, H]
+        k = self.key(e, agent_dim=-3)  # [*B, N(i), N(j), H]
+        v = act(self.value(e, agent_dim=-3))
+        scores = (k @ q.unsqueeze(-1)).squeeze(-1) / math.sqrt(self.hidden)  # [*B, N, N]
+        attention = masked_softmax_over_others(scores)
+        x = (attention.unsqueeze(-2) @ v).squeeze(-2)  # [*B, N, H]
+        h = act(self.mlp_actor(observation))
+        return self.policy(torch.cat([h, x], dim=-1)), attention
+
+
+class ActorAttention(TensorDictModule):
+    """TensorDict wrapper of :class:`ActorAttentionNet`: observation in, logits and actor-attention out.
+
+    Args:
+        n_agents: number of agents.
+        obs_dim: width of one agent's observation.
+        n_actions: number of discrete actions.
+        group: the agent group of the env (``"agent"`` for PettingZoo's simple_spread).
+        observation_key: input key; defaults to ``(group, "observation")``.
+        logits_key: output key of the action logits; defaults to ``(group, "logits")``.
+        attention_key: output key of the actor-attention; defaults to ``(group, "actor_attention")``.
+            Not written when ``head=False``.
+        **net_kwargs: ``hidden``, ``head``, ``share_encoder``, ``share_head`` of the network.
+
+    Example:
+        >>> from tensordict import TensorDict
+        >>> actor = ActorAttention(3, 18, 5, hidden=16)
+        >>> td = actor(TensorDict({("agent", "observation"): torch.randn(2, 3, 18)}, [2]))
+        >>> td["agent", "logits"].shape, td["agent", "actor_attention"].shape
+        (torch.Size([2, 3, 5]), torch.Size([2, 3, 3]))
+    """
+
+    def __init__(
+        self,
+        n_agents: int,
+        obs_dim: int,
+        n_actions: int,
+        *,
+        group: str = "agent",
+        observation_key: NestedKey | None = None,
+        logits_key: NestedKey | None = None,
+        attention_key: NestedKey | None = None,
+        **net_kwargs,
+    ) -> None:
+        net = ActorAttentionNet(n_agents, obs_dim, n_actions, **net_kwargs)
+        out_keys = [logits_key or (group, "logits")]
+        if net.head:
+            out_keys.append(attention_key or (group, "actor_attention"))
+        super().__init__(
+            _DropNone(net), in_keys=[observation_key or (group, "observation")], out_keys=out_keys
+        )
+        self.net = net
+
+    def forward(self, tensordict: TensorDictBase, *args, **kwargs) -> TensorDictBase:
+        get_entry(tensordict, self.in_keys[0], type(self).__name__)
+        return super().forward(tensordict, *args, **kwargs)
+
+
+class _DropNone(nn.Module):
+    """Returns only the non-``None`` outputs so that a head-less actor has one out_key."""
+
+    def __init__(self, net: ActorAttentionNet) -> None:
+        super().__init__()
+        self.net = net
+
+    def forward(self, observation):
+        logits, attention = self.net(observation)
+        return logits if attention is None else (logits, attention)
+
+
+def make_policy(env, variant: str | Variant = "ac-head", *, hidden: int = 128, group: str | None = None) -> ProbabilisticActor:
+    """Build the actor of a paper variant for a TorchRL multi-agent env with discrete actions.
+
+    Sizes and keys come from the env's specs: the group from ``env.group_map`` (the only group,
+    or ``group``), the observation width from ``(group, "observation")``, the number of actions
+    from ``(group, "action")``. The result is a :class:`~torchrl.modules.ProbabilisticActor`
+    (categorical over the logits; ``action`` sampled in ``RANDOM`` exploration, arg-max in
+    ``DETERMINISTIC``) that writes ``(group, "action")``, ``(group, "action_log_prob")``,
+    ``(group, "logits")`` and, with an actor head, ``(group, "actor_attention")``.
+
+    Args:
+        env: a TorchRL env, e.g. :func:`torchrl_actor_attn.make_simple_spread_env`.
+        variant: a name from :data:`torchrl_actor_attn.VARIANTS` or a :class:`Variant`.
+        hidden: hidden width of every layer.
+        group: agent group to control (required when the env has several).
+
+    Example:
+        >>> from torchrl_actor_attn import make_simple_spread_env
+        >>> env = make_simple_spread_env(seed=0)
+        >>> policy = make_policy(env, "ac-head", hidden=16)
+        >>> td = policy(env.reset())
+        >>> td["agent", "action"].shape, td["agent", "actor_attention"].shape
+        (torch.Size([3]), torch.Size([3, 3]))
+    """
+    v = get_variant(variant)
+    group, n_agents, obs_dim, n_actions = env_dims(env, group)
+    module = ActorAttention(
+        n_agents,
+        obs_dim,
+        n_actions,
+        group=group,
+        hidden=hidden,
+        head=v.actor_head,
+        share_encoder=v.share_encoder,
+        share_head=v.share_head,
+    )
+    return ProbabilisticActor(
+        module,
+        in_keys={"logits": (group, "logits")},
+        out_keys=[(group, "action")],
+        distribution_class=torch.distributions.Categorical,
+        return_log_prob=True,
+        log_prob_key=(group, "action_log_prob"),
+        spec=env.full_action_spec[group, "action"],
+    )
+
+
+def env_dims(env, group: str | None = None) -> tuple[str, int, int, int]:
+    """``(group, n_agents, obs_dim, n_actions)`` read from a multi-agent env's specs."""
+    group_map = getattr(env, "group_map", None)
+    if not group_map:
+        raise TypeError(f"expected a multi-agent TorchRL env with a group_map, got {type(env).__name__}")
+    if group is None:
+        if len(group_map) != 1:
+            raise ValueError(f"the env has several agent groups {list(group_map)}; pass group=")
+        group = next(iter(group_map))
+    if group not in group_map:
+        raise ValueError(f"unknown group {group!r}; the env has {list(group_map)}")
+    n_agents = len(group_map[group])
+    check_n_agents(n_agents)
+    obs_spec = env.observation_spec.get((group, "observation"), None)
+    if obs_spec is None or len(obs_spec.shape) != 2:
+        raise ValueError(f"the env needs a flat per-agent observation at {(group, 'observation')!r}")
+    action_spec = env.full_action_spec[group, "action"]
+    n_actions = getattr(action_spec.space, "n", None)
+    if n_actions is None:
+        raise ValueError(f"actions at {(group, 'action')!r} must be discrete, got {type(action_spec).__name__}")
+    return group, n_agents, int(obs_spec.shape[-1]), int(n_actions)

@@ -1,0 +1,254 @@
+"""Centralised critics: MAAC's attention critic and the head-less (centralised MLP) ablation."""
+
+from __future__ import annotations
+
+import math
+
+import torch
+from tensordict import TensorDictBase
+from tensordict.nn import TensorDictModule
+from tensordict.utils import NestedKey
+from torch import nn
+
+from ._nn import AgentLinear, AgentMLP, masked_softmax_over_others, scale_grad, zero_diagonal
+from ._validation import (
+    check_agent_actions,
+    check_agent_features,
+    check_n_agents,
+    check_positive_int,
+    get_entry,
+)
+from .actor import env_dims
+from .variants import Variant, get_variant
+
+
+def one_hot(actions: torch.Tensor, n_actions: int, dtype: torch.dtype) -> torch.Tensor:
+    """One-hot by comparison (vmap-safe, unlike scatter-based ``F.one_hot``)."""
+    return (actions.unsqueeze(-1) == torch.arange(n_actions, device=actions.device)).to(dtype)
+
+
+class AttentionCriticNet(nn.Module):
+    """MAAC's attention critic (Iqbal & Sha, 2019) on ``[*B, n_agents, ...]`` tensors.
+
+    Per agent ``i``: a state-action encoder ``g_i(o_i, a_i)`` and a state encoder ``f_i(o_i)``
+    (one LeakyReLU layer each). Shared by all agents: ``n_heads`` heads, each with query and key
+    projections (no bias) and a LeakyReLU value projection, ``attend_dim`` wide. Agent ``i``'s query
+    comes from ``f_i(o_i)``, keys and values from the other agents' ``g_j(o_j, a_j)``; logits are
+    scaled by ``1/sqrt(attend_dim)``. A per-agent Q head maps ``[f_i(o_i), heads_i]`` to a Q-value
+    for every action of agent ``i``: ``Q_i`` depends on the other agents' actions, not on ``a_i``.
+
+    As in MAAC, the gradients of the parts that receive every agent's loss (the shared heads and
+    the state-action encoders, which feed the other agents' keys and values) are scaled by
+    ``1/n_agents`` (``scale_shared_grads``).
+
+    Forward:
+        ``(observation [*B, N, obs_dim], action [*B, N] int)`` -> ``(action_value [*B, N, n_actions],
+        attention [*B, N, n_heads, N], attention_logits [*B, N, n_heads, N])``; attention has a
+        zero diagonal and rows summing to one; the logits' diagonal is zero (not used).
+
+    Example:
+        >>> net = AttentionCriticNet(3, 18, 5, hidden=16, n_heads=2)
+        >>> q, att, logits = net(torch.randn(4, 3, 18), torch.randint(5, (4, 3)))
+        >>> q.shape, att.shape
+        (torch.Size([4, 3, 5]), torch.Size([4, 3, 2, 3]))
+    """
+
+    def __init__(
+        self,
+        n_agents: int,
+        obs_dim: int,
+        n_actions: int,
+        *,
+        hidden: int = 128,
+        n_heads: int = 4,
+        attend_dim: int | None = None,
+        scale_shared_grads: bool = True,
+    ) -> None:
+        super().__init__()
+        check_n_agents(n_agents)
+        for value, name in ((obs_dim, "obs_dim"), (n_actions, "n_actions"), (hidden, "hidden"), (n_heads, "n_heads")):
+            check_positive_int(value, name)
+        if attend_dim is None:
+            if hidden % n_heads:
+                raise ValueError(f"hidden={hidden} is not divisible by n_heads={n_heads}; pass attend_dim")
+            attend_dim = hidden // n_heads
+        check_positive_int(attend_dim, "attend_dim")
+        self.n_agents, self.obs_dim, self.n_actions = n_agents, obs_dim, n_actions
+        self.hidden, self.n_heads, self.attend_dim = hidden, n_heads, attend_dim
+        self.grad_scale = 1.0 / n_agents if scale_shared_grads else 1.0
+        self.state_action_encoder = AgentLinear(n_agents, obs_dim + n_actions, hidden, grad_scale=self.grad_scale)
+        self.state_encoder = AgentLinear(n_agents, obs_dim, hidden)
+        # Shared heads, stacked [n_heads, hidden, attend_dim] and applied with one einsum each.
+        bound = 1.0 / math.sqrt(hidden)
+        self.head_query = nn.Parameter(torch.empty(n_heads, hidden, attend_dim).uniform_(-bound, bound))
+        self.head_key = nn.Parameter(torch.empty(n_heads, hidden, attend_dim).uniform_(-bound, bound))
+        self.head_value = nn.Parameter(torch.empty(n_heads, hidden, attend_dim).uniform_(-bound, bound))
+        self.head_value_bias = nn.Parameter(torch.empty(n_heads, attend_dim).uniform_(-bound, bound))
+        self.q_head = AgentMLP(n_agents, [hidden + n_heads * attend_dim, hidden, n_actions])
+
+    def forward(self, observation: torch.Tensor, action: torch.Tensor):
+        check_agent_features(observation, "observation", self.n_agents, self.obs_dim)
+        action = check_agent_actions(action, "action", self.n_agents, self.n_actions)
+        if action.shape[:-1] != observation.shape[:-2]:
+            raise ValueError(
+                f"observation batch {tuple(observation.shape[:-2])} and action batch "
+                f"{tuple(action.shape[:-1])} differ"
+            )
+        act, s = nn.functional.leaky_relu, self.grad_scale
+        sa = torch.cat([observation, one_hot(action, self.n_actions, observation.dtype)], dim=-1)
+        sa_enc = act(self.state_action_encoder(sa))  # [*B, N, hidden]
+        s_enc = act(self.state_encoder(observation))
+        wq, wk = scale_grad(self.head_query, s), scale_grad(self.head_key, s)
+        wv, bv = scale_grad(self.head_value, s), scale_grad(self.head_value_bias, s)
+        q = torch.einsum("...nc,hcd->...hnd", s_enc, wq)  # [*B, H, N, d]
+        k = torch.einsum("...nc,hcd->...hnd", sa_enc, wk)
+        v = act(torch.einsum("...nc,hcd->...hnd", sa_enc, wv) + bv.unsqueeze(-2))
+        logits = (q @ k.transpose(-1, -2)) / math.sqrt(self.attend_dim)  # [*B, H, N(i), N(j)]
+        attention = masked_softmax_over_others(logits)
+        heads = attention @ v  # [*B, H, N, d]
+        heads = heads.movedim(-3, -2).flatten(-2)  # [*B, N, H*d]
+        q_values = self.q_head(torch.cat([s_enc, heads], dim=-1))
+        return q_values, attention.movedim(-3, -2), zero_diagonal(logits).movedim(-3, -2)
+
+
+class CentralisedMLPCriticNet(nn.Module):
+    """The "no critic head" ablation: a per-agent centralised MLP with the attention critic's I/O.
+
+    Agent ``i``'s Q head reads every agent's observation and the *other* agents' actions (one-hot)
+    and returns a Q-value for each of its own actions: two LeakyReLU hidden layers, per-agent
+    parameters (a shared MLP would give all agents the same Q-vector, DESIGN §2).
+
+    Example:
+        >>> net = CentralisedMLPCriticNet(3, 18, 5, hidden=16)
+        >>> net(torch.randn(4, 3, 18), torch.randint(5, (4, 3))).shape
+        torch.Size([4, 3, 5])
+    """
+
+    def __init__(self, n_agents: int, obs_dim: int, n_actions: int, *, hidden: int = 128) -> None:
+        super().__init__()
+        check_n_agents(n_agents)
+        for value, name in ((obs_dim, "obs_dim"), (n_actions, "n_actions"), (hidden, "hidden")):
+            check_positive_int(value, name)
+        self.n_agents, self.obs_dim, self.n_actions = n_agents, obs_dim, n_actions
+        others = torch.tensor([[j for j in range(n_agents) if j != i] for i in range(n_agents)])
+        self.register_buffer("others", others, persistent=False)  # [N, N-1]
+        width = n_agents * obs_dim + (n_agents - 1) * n_actions
+        self.mlp = AgentMLP(n_agents, [width, hidden, hidden, n_actions])
+
+    def forward(self, observation: torch.Tensor, action: torch.Tensor) -> torch.Tensor:
+        check_agent_features(observation, "observation", self.n_agents, self.obs_dim)
+        action = check_agent_actions(action, "action", self.n_agents, self.n_actions)
+        n = self.n_agents
+        batch = observation.shape[:-2]
+        obs_all = observation.flatten(-2).unsqueeze(-2).expand(*batch, n, n * self.obs_dim)
+        other_actions = one_hot(action[..., self.others], self.n_actions, observation.dtype)  # [*B, N, N-1, A]
+        x = torch.cat([obs_all, other_actions.flatten(-2)], dim=-1)
+        return self.mlp(x)
+
+
+class _CriticModule(TensorDictModule):
+    """Shared wrapper logic: named input checks before the network runs."""
+
+    def forward(self, tensordict: TensorDictBase, *args, **kwargs) -> TensorDictBase:
+        for key in self.in_keys:
+            get_entry(tensordict, key, type(self).__name__)
+        return super().forward(tensordict, *args, **kwargs)
+
+
+class AttentionCritic(_CriticModule):
+    """TensorDict wrapper of :class:`AttentionCriticNet` (MAAC's critic).
+
+    Reads ``(group, "observation")`` and ``(group, "action")`` of all agents; writes
+    ``(group, "action_value")`` ``[*B, N, n_actions]``, ``(group, "critic_attention")``
+    ``[*B, N, n_heads, N]`` and ``(group, "critic_attention_logits")`` (used by the loss's
+    attention regulariser). Every key can be overridden.
+
+    Example:
+        >>> from tensordict import TensorDict
+        >>> critic = AttentionCritic(3, 18, 5, hidden=16, n_heads=2)
+        >>> td = TensorDict({("agent", "observation"): torch.randn(2, 3, 18),
+        ...                  ("agent", "action"): torch.randint(5, (2, 3))}, [2])
+        >>> critic(td)["agent", "action_value"].shape
+        torch.Size([2, 3, 5])
+    """
+
+    def __init__(
+        self,
+        n_agents: int,
+        obs_dim: int,
+        n_actions: int,
+        *,
+        group: str = "agent",
+        observation_key: NestedKey | None = None,
+        action_key: NestedKey | None = None,
+        action_value_key: NestedKey | None = None,
+        attention_key: NestedKey | None = None,
+        attention_logits_key: NestedKey | None = None,
+        **net_kwargs,
+    ) -> None:
+        net = AttentionCriticNet(n_agents, obs_dim, n_actions, **net_kwargs)
+        super().__init__(
+            net,
+            in_keys=[observation_key or (group, "observation"), action_key or (group, "action")],
+            out_keys=[
+                action_value_key or (group, "action_value"),
+                attention_key or (group, "critic_attention"),
+                attention_logits_key or (group, "critic_attention_logits"),
+            ],
+        )
+        self.net = net
+
+
+class MLPCritic(_CriticModule):
+    """TensorDict wrapper of :class:`CentralisedMLPCriticNet` (the "no critic head" ablation).
+
+    Same inputs and ``(group, "action_value")`` output as :class:`AttentionCritic`.
+
+    Example:
+        >>> from tensordict import TensorDict
+        >>> critic = MLPCritic(3, 18, 5, hidden=16)
+        >>> td = TensorDict({("agent", "observation"): torch.randn(2, 3, 18),
+        ...                  ("agent", "action"): torch.randint(5, (2, 3))}, [2])
+        >>> critic(td)["agent", "action_value"].shape
+        torch.Size([2, 3, 5])
+    """
+
+    def __init__(
+        self,
+        n_agents: int,
+        obs_dim: int,
+        n_actions: int,
+        *,
+        group: str = "agent",
+        observation_key: NestedKey | None = None,
+        action_key: NestedKey | None = None,
+        action_value_key: NestedKey | None = None,
+        hidden: int = 128,
+    ) -> None:
+        net = CentralisedMLPCriticNet(n_agents, obs_dim, n_actions, hidden=hidden)
+        super().__init__(
+            net,
+            in_keys=[observation_key or (group, "observation"), action_key or (group, "action")],
+            out_keys=[action_value_key or (group, "action_value")],
+        )
+        self.net = net
+
+
+def make_critic(
+    env, variant: str | Variant = "ac-head", *, hidden: int = 128, n_heads: int = 4, group: str | None = None
+) -> AttentionCritic | MLPCritic:
+    """Build the critic of a paper variant for a multi-agent env, sized from its specs.
+
+    Variants with a critic head get :class:`AttentionCritic`; the others :class:`MLPCritic`.
+
+    Example:
+        >>> from torchrl_actor_attn import make_simple_spread_env
+        >>> env = make_simple_spread_env(seed=0)
+        >>> type(make_critic(env, "c-head", hidden=16)).__name__, type(make_critic(env, "a-head", hidden=16)).__name__
+        ('AttentionCritic', 'MLPCritic')
+    """
+    v = get_variant(variant)
+    group, n_agents, obs_dim, n_actions = env_dims(env, group)
+    if v.critic_head:
+        return AttentionCritic(n_agents, obs_dim, n_actions, group=group, hidden=hidden, n_heads=n_heads)
+    return MLPCritic(n_agents, obs_dim, n_actions, group=group, hidden=hidden)

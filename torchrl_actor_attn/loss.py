@@ -1,0 +1,282 @@
+"""MAAC's discrete soft actor-critic loss as a TorchRL loss module (a ``DiscreteSACLoss`` subclass)."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import torch
+from tensordict import TensorDict, TensorDictBase
+from tensordict.nn import dispatch
+from tensordict.utils import NestedKey
+from torchrl.objectives import DiscreteSACLoss
+from torchrl.objectives.utils import distance_loss
+
+_ACTOR_LOSS_FORMS = ("sample", "expectation")
+
+
+class MAACLoss(DiscreteSACLoss):
+    """Multi-actor-attention-critic loss (Iqbal & Sha, 2019) with TorchRL's SAC machinery.
+
+    Differences from :class:`~torchrl.objectives.DiscreteSACLoss`, all needed by a critic that
+    reads the other agents' actions:
+
+    * **critic target** ``y_i = r_i + gamma (1 - terminated) [Qbar_i(o', a') - alpha log pi_i(a'_i|o')]``
+      with the next actions ``a'`` *sampled* for all agents (from the target policy when
+      ``delay_actor=True``, as in MAAC's code) and evaluated by the target critic (the minimum
+      over ``num_qvalue_nets``). Only ``terminated`` stops bootstrapping, so truncated episodes
+      (all of simple_spread's) bootstrap. The TD(0) target comes from TorchRL's value estimator.
+    * **actor**: fresh actions sampled for all agents; counterfactual baseline
+      ``b_i = sum_a pi_i(a) Q_i(o, a, a_-i)``; ``actor_loss_form="sample"`` (MAAC) minimises
+      ``log pi(a_i) * (alpha log pi(a_i) - (Q_i - b_i)).detach()``, ``"expectation"`` the exact
+      ``sum_a pi(a) (alpha log pi(a) - Q_i(a))``.
+    * **regularisers**: ``attention_reg * mean(critic attention logits**2)`` per head and agent
+      is added to ``loss_qvalue``; ``logits_reg * mean(policy logits**2)`` per agent to ``loss_actor``.
+
+    Losses are summed over agents and averaged over the batch. The output holds ``loss_qvalue``,
+    ``loss_actor``, ``loss_alpha`` and detached diagnostics: ``alpha``, ``entropy`` (policy, mean
+    over agents), ``actor_attention_entropy`` and ``critic_attention_entropy`` (when the modules
+    write attention), ``critic_attention_reg``, ``actor_logits_reg``, ``td_error`` (mean) and
+    ``q_value`` (mean of the chosen Q). Target networks are updated with TorchRL's
+    :class:`~torchrl.objectives.SoftUpdate`.
+
+    Args:
+        actor_network: a probabilistic actor over categorical actions, e.g. :func:`make_policy`.
+        qvalue_network: a critic writing ``action_value`` ``[*B, N, n_actions]`` from observations and
+            *all* agents' actions, e.g. :func:`make_critic`.
+        num_actions: number of actions (read from the critic when it has ``net.n_actions``).
+        num_qvalue_nets: 1 (MAAC) or 2 (clipped double Q).
+        alpha_init: initial entropy coefficient (MAAC: ``1/reward_scale = 0.01``).
+        fixed_alpha: keep alpha fixed (MAAC) or learn it towards ``target_entropy``.
+        target_entropy: target policy entropy when alpha is learned (``"auto"``: ``0.98 log n_actions``).
+        loss_function: critic regression loss (``"l2"``: MSE, as MAAC).
+        delay_actor: sample next actions from a target copy of the policy (MAAC) or the current one.
+        actor_loss_form: ``"sample"`` or ``"expectation"``.
+        attention_reg: weight of the critic attention-logit regulariser (MAAC: 1e-3).
+        logits_reg: weight of the policy-logit regulariser (MAAC: 1e-3).
+        group: the agent group; ``None`` reads it from the critic's ``action_value`` out-key.
+        deactivate_vmap: replace the vmap over Q-nets by a loop.
+
+    Example:
+        >>> import torch
+        >>> from torchrl_actor_attn import make_simple_spread_env, make_policy, make_critic
+        >>> env = make_simple_spread_env(seed=0)
+        >>> loss = MAACLoss(make_policy(env, hidden=16), make_critic(env, hidden=16))
+        >>> data = env.rollout(4)
+        >>> out = loss(data)
+        >>> sorted(k for k in out.keys() if k.startswith("loss_"))
+        ['loss_actor', 'loss_alpha', 'loss_qvalue']
+        >>> (out["loss_qvalue"] + out["loss_actor"]).backward()
+    """
+
+    @dataclass
+    class _AcceptedKeys(DiscreteSACLoss._AcceptedKeys):
+        """Keys of :class:`DiscreteSACLoss` plus the attention and logit outputs of the modules.
+
+        Attributes:
+            logits: raw policy logits written by the actor (for the logit regulariser).
+            actor_attention: actor-attention ``[*B, N, N]`` (diagnostics only).
+            critic_attention: critic attention ``[*B, N, heads, N]`` (diagnostics only).
+            critic_attention_logits: critic attention logits (for the attention regulariser).
+        """
+
+        logits: NestedKey = "logits"
+        actor_attention: NestedKey = "actor_attention"
+        critic_attention: NestedKey = "critic_attention"
+        critic_attention_logits: NestedKey = "critic_attention_logits"
+
+    default_keys = _AcceptedKeys
+    out_keys = ["loss_actor", "loss_qvalue", "loss_alpha", "alpha", "entropy"]
+
+    def __init__(
+        self,
+        actor_network,
+        qvalue_network,
+        *,
+        num_actions: int | None = None,
+        num_qvalue_nets: int = 1,
+        alpha_init: float = 0.01,
+        fixed_alpha: bool = True,
+        target_entropy: str | float = "auto",
+        loss_function: str = "l2",
+        delay_actor: bool = True,
+        actor_loss_form: str = "sample",
+        attention_reg: float = 1e-3,
+        logits_reg: float = 1e-3,
+        group: str | None = None,
+        deactivate_vmap: bool = False,
+        **kwargs,
+    ) -> None:
+        if actor_loss_form not in _ACTOR_LOSS_FORMS:
+            raise ValueError(f"actor_loss_form must be one of {_ACTOR_LOSS_FORMS}, got {actor_loss_form!r}")
+        if num_qvalue_nets not in (1, 2):
+            raise ValueError(f"num_qvalue_nets must be 1 or 2, got {num_qvalue_nets!r}")
+        if not alpha_init > 0:
+            raise ValueError(f"alpha_init must be > 0, got {alpha_init!r}")
+        for value, name in ((attention_reg, "attention_reg"), (logits_reg, "logits_reg")):
+            if value < 0:
+                raise ValueError(f"{name} must be >= 0, got {value!r}")
+        if num_actions is None:
+            num_actions = getattr(getattr(qvalue_network, "net", None), "n_actions", None)
+        if num_actions is None:
+            raise ValueError("num_actions is required when the critic does not expose net.n_actions")
+        # Read by DiscreteSACLoss.__init__ (create_target_params for the actor).
+        self.delay_actor = delay_actor
+        super().__init__(
+            actor_network,
+            qvalue_network,
+            action_space="categorical",
+            num_actions=num_actions,
+            num_qvalue_nets=num_qvalue_nets,
+            loss_function=loss_function,
+            alpha_init=alpha_init,
+            fixed_alpha=fixed_alpha,
+            target_entropy=target_entropy,
+            deactivate_vmap=deactivate_vmap,
+            **kwargs,
+        )
+        self.actor_loss_form = actor_loss_form
+        self.attention_reg = attention_reg
+        self.logits_reg = logits_reg
+        if group is None:
+            out_key = qvalue_network.out_keys[0]
+            group = out_key[0] if isinstance(out_key, tuple) and len(out_key) > 1 else None
+        if group is not None:
+            self.set_keys(**{name: (group, name) for name in (
+                "action", "value", "action_value", "reward", "done", "terminated", "log_prob",
+                "logits", "actor_attention", "critic_attention", "critic_attention_logits",
+            )})
+
+    # -- helpers -------------------------------------------------------------------------------
+
+    def _policy(self, tensordict: TensorDictBase, params) -> tuple[torch.Tensor, torch.Tensor, TensorDictBase]:
+        """Run the actor on a copy: ``(action sample, log-probs [*B, N, A], actor outputs)``."""
+        td = tensordict.select(*self.actor_network.in_keys, strict=False).clone(False)
+        missing = [k for k in self.actor_network.in_keys if k not in td.keys(True)]
+        if missing:
+            raise ValueError(f"MAACLoss: the batch lacks the actor's input keys {missing}")
+        with params.to_module(self.actor_network, preserve_module_state=False):
+            dist = self.actor_network.get_dist(td)
+        log_probs = torch.log_softmax(dist.logits, dim=-1)
+        with torch.no_grad():
+            action = dist.sample()
+        return action, log_probs, td
+
+    def _critic(self, tensordict: TensorDictBase, action: torch.Tensor | None, params) -> TensorDictBase:
+        """All Q-nets on (observations, actions): outputs with a leading ``num_qvalue_nets`` dim."""
+        td = tensordict.select(*self.qvalue_network.in_keys, strict=False)
+        if action is not None:
+            td = td.clone(False)
+            td.set(self.tensor_keys.action, action)
+        missing = [k for k in self.qvalue_network.in_keys if k not in td.keys(True)]
+        if missing:
+            raise ValueError(f"MAACLoss: the batch lacks the critic's input keys {missing}")
+        return self._vmap_qnetworkN0(td, params)
+
+    @staticmethod
+    def _gather(values: torch.Tensor, action: torch.Tensor) -> torch.Tensor:
+        """``values[..., a]`` for ``values [*K, *B, N, A]`` and ``action [*B, N]`` -> ``[*K, *B, N]``."""
+        index = action.unsqueeze(-1).expand(*values.shape[:-1], 1)
+        return values.gather(-1, index).squeeze(-1)
+
+    @staticmethod
+    def _row_entropy(attention: torch.Tensor) -> torch.Tensor:
+        """Mean entropy of attention rows (``0 log 0 = 0``; the zero diagonal adds nothing)."""
+        return -(attention * attention.clamp_min(1e-12).log()).sum(-1).mean()
+
+    def _reduce_agents(self, per_agent: torch.Tensor, tensordict: TensorDictBase) -> torch.Tensor:
+        """Sum over agents (last dim), then TorchRL's reduction over the batch."""
+        weights = self._maybe_get_priority_weight(tensordict)
+        return self._reduce_loss(per_agent.sum(-1), weights=weights)
+
+    # -- losses --------------------------------------------------------------------------------
+
+    def _compute_target(self, tensordict: TensorDictBase) -> torch.Tensor:
+        """TD(0) target ``[*B, N, 1]`` with sampled next actions for all agents."""
+        with torch.no_grad():
+            next_td = tensordict.get("next")
+            actor_params = self.target_actor_network_params if self.delay_actor else self.actor_network_params
+            next_action, next_log_probs, _ = self._policy(next_td, actor_params)
+            next_q = self._critic(next_td, next_action, self.target_qvalue_network_params)
+            next_q = self._gather(next_q.get(self.tensor_keys.action_value), next_action).min(0).values
+            next_value = next_q - self._alpha * self._gather(next_log_probs, next_action)
+            td = tensordict.clone(False)
+            td.set(("next", self.tensor_keys.value), next_value.unsqueeze(-1))
+            return self.value_estimator.value_estimate(td)
+
+    def qvalue_loss(self, tensordict: TensorDictBase) -> tuple[torch.Tensor, dict[str, torch.Tensor]]:
+        target = self._compute_target(tensordict).squeeze(-1)  # [*B, N]
+        out = self._critic(tensordict, None, self.qvalue_network_params)
+        action = tensordict.get(self.tensor_keys.action)
+        if action.shape != target.shape:
+            raise ValueError(
+                f"MAACLoss: action {self.tensor_keys.action!r} has shape {tuple(action.shape)}, expected "
+                f"{tuple(target.shape)} (one index per agent)"
+            )
+        chosen = self._gather(out.get(self.tensor_keys.action_value), action)  # [K, *B, N]
+        loss = distance_loss(chosen, target.expand_as(chosen), loss_function=self.loss_function).sum(0)
+        loss = self._reduce_agents(loss, tensordict)
+        metadata = {"td_error": (chosen - target).abs().detach().max(0).values, "q_value": chosen.detach().mean()}
+        logits = out.get(self.tensor_keys.critic_attention_logits, None)
+        reg = torch.zeros((), device=loss.device)
+        if logits is not None and self.attention_reg:
+            n_others = logits.shape[-1] - 1
+            # MAAC: 1e-3 * mean over batch and the other agents of logit**2, per head and agent.
+            per_head = (logits**2).sum(-1) / n_others  # [K, *B, N, heads]
+            reg = self.attention_reg * per_head.flatten(1, -3).mean(1).sum()
+            loss = loss + reg
+        metadata["critic_attention_reg"] = reg.detach()
+        attention = out.get(self.tensor_keys.critic_attention, None)
+        if attention is not None:
+            metadata["critic_attention_entropy"] = self._row_entropy(attention.detach())
+        return loss, metadata
+
+    def actor_loss(self, tensordict: TensorDictBase) -> tuple[torch.Tensor, dict[str, torch.Tensor]]:
+        action, log_probs, actor_out = self._policy(tensordict, self.actor_network_params)
+        probs = log_probs.exp()
+        with torch.no_grad():
+            q_all = self._critic(tensordict, action, self._cached_detached_qvalue_params)
+            q_all = q_all.get(self.tensor_keys.action_value).min(0).values  # [*B, N, A]
+        alpha = self._alpha
+        if self.actor_loss_form == "sample":
+            log_pi = self._gather(log_probs, action)
+            baseline = (probs.detach() * q_all).sum(-1)
+            advantage = self._gather(q_all, action) - baseline
+            per_agent = log_pi * (alpha * log_pi - advantage).detach()
+        else:
+            per_agent = (probs * (alpha * log_probs - q_all)).sum(-1)
+        loss = self._reduce_agents(per_agent, tensordict)
+        metadata = {"log_prob": (probs * log_probs).sum(-1).detach()}
+        raw_logits = actor_out.get(self.tensor_keys.logits, None)
+        reg = torch.zeros((), device=loss.device)
+        if raw_logits is not None and self.logits_reg:
+            reg = self.logits_reg * (raw_logits**2).flatten(0, -3).mean(0).mean(-1).sum()
+            loss = loss + reg
+        metadata["actor_logits_reg"] = reg.detach()
+        attention = actor_out.get(self.tensor_keys.actor_attention, None)
+        if attention is not None:
+            metadata["actor_attention_entropy"] = self._row_entropy(attention.detach())
+        return loss, metadata
+
+    @dispatch
+    def forward(self, tensordict: TensorDictBase) -> TensorDictBase:
+        loss_qvalue, meta_q = self.qvalue_loss(tensordict)
+        loss_actor, meta_a = self.actor_loss(tensordict)
+        log_prob = meta_a.pop("log_prob")  # sum_a pi log pi, [*B, N]
+        loss_alpha = self._alpha_loss(log_prob).mean()
+        tensordict.set(self.tensor_keys.priority, meta_q.pop("td_error").unsqueeze(-1))
+        out = {
+            "loss_qvalue": loss_qvalue,
+            "loss_actor": loss_actor,
+            "loss_alpha": loss_alpha,
+            "alpha": self._alpha,
+            "entropy": -log_prob.mean(),
+            "td_error": tensordict.get(self.tensor_keys.priority).mean(),
+            **meta_q,
+            **meta_a,
+        }
+        td_out = TensorDict(out, batch_size=[])
+        self._clear_weakrefs(
+            tensordict, td_out, "actor_network_params", "qvalue_network_params",
+            "target_actor_network_params", "target_qvalue_network_params",
+        )
+        return td_out
