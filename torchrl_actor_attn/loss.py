@@ -11,6 +11,8 @@ from tensordict.utils import NestedKey
 from torchrl.objectives import DiscreteSACLoss
 from torchrl.objectives.utils import distance_loss
 
+from ._validation import get_entry
+
 _ACTOR_LOSS_FORMS = ("sample", "expectation")
 
 
@@ -192,6 +194,15 @@ class MAACLoss(DiscreteSACLoss):
 
     def _compute_target(self, tensordict: TensorDictBase) -> torch.Tensor:
         """TD(0) target ``[*B, N, 1]`` with sampled next actions for all agents."""
+        entries = {}
+        for name in ("reward", "done", "terminated"):
+            # TorchRL's value estimator would fail deep inside (reward) or silently fall back
+            # from a missing terminated to done, which would stop bootstrapping at truncation.
+            key = getattr(self.tensor_keys, name)
+            key = ("next", *key) if isinstance(key, tuple) else ("next", key)
+            entries[key] = get_entry(tensordict, key, "MAACLoss")
+        for key in self.actor_network.in_keys:  # the next observations (named with "next")
+            get_entry(tensordict, ("next", *key) if isinstance(key, tuple) else ("next", key), "MAACLoss")
         with torch.no_grad():
             next_td = tensordict.get("next")
             actor_params = self.target_actor_network_params if self.delay_actor else self.actor_network_params
@@ -199,6 +210,13 @@ class MAACLoss(DiscreteSACLoss):
             next_q = self._critic(next_td, next_action, self.target_qvalue_network_params)
             next_q = self._gather(next_q.get(self.tensor_keys.action_value), next_action).min(0).values
             next_value = next_q - self._alpha * self._gather(next_log_probs, next_action)
+            expected = (*next_value.shape, 1)
+            for key, entry in entries.items():
+                if tuple(entry.shape) != expected:
+                    raise ValueError(
+                        f"MAACLoss: {key!r} must have shape [*batch, n_agents, 1] = {expected}, "
+                        f"got {tuple(entry.shape)}"
+                    )
             td = tensordict.clone(False)
             td.set(("next", self.tensor_keys.value), next_value.unsqueeze(-1))
             return self.value_estimator.value_estimate(td)
