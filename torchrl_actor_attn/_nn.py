@@ -55,6 +55,10 @@ class AgentLinear(nn.Module):
         self.bias = (
             nn.Parameter(torch.empty(*stack, out_features).uniform_(-bound, bound)) if bias else None
         )
+        # Tag stacked parameters so that per-agent tools (e.g. per-agent grad clipping) find them.
+        for p in (self.weight, self.bias):
+            if p is not None:
+                p.per_agent = not shared
 
     def forward(self, x: torch.Tensor, agent_dim: int = -2) -> torch.Tensor:
         weight = scale_grad(self.weight, self.grad_scale)

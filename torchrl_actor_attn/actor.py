@@ -148,7 +148,11 @@ class ActorAttention(TensorDictModule):
         super().__init__(
             _DropNone(net), in_keys=[observation_key or (group, "observation")], out_keys=out_keys
         )
-        self.net = net
+
+    @property
+    def net(self) -> ActorAttentionNet:
+        """The wrapped plain network (registered once, under ``module``)."""
+        return self.module.net
 
     def forward(self, tensordict: TensorDictBase, *args, **kwargs) -> TensorDictBase:
         get_entry(tensordict, self.in_keys[0], type(self).__name__)

@@ -149,6 +149,11 @@ class CentralisedMLPCriticNet(nn.Module):
 class _CriticModule(TensorDictModule):
     """Shared wrapper logic: named input checks before the network runs."""
 
+    @property
+    def net(self) -> nn.Module:
+        """The wrapped plain network."""
+        return self.module
+
     def forward(self, tensordict: TensorDictBase, *args, **kwargs) -> TensorDictBase:
         for key in self.in_keys:
             get_entry(tensordict, key, type(self).__name__)
@@ -196,7 +201,6 @@ class AttentionCritic(_CriticModule):
                 attention_logits_key or (group, "critic_attention_logits"),
             ],
         )
-        self.net = net
 
 
 class MLPCritic(_CriticModule):
@@ -231,7 +235,6 @@ class MLPCritic(_CriticModule):
             in_keys=[observation_key or (group, "observation"), action_key or (group, "action")],
             out_keys=[action_value_key or (group, "action_value")],
         )
-        self.net = net
 
 
 def make_critic(

@@ -1,0 +1,112 @@
+"""TensorBoard monitoring of training: the documented tags and the code that writes them."""
+
+from __future__ import annotations
+
+import numpy as np
+import torch
+from tensordict import TensorDictBase
+
+# Every scalar tag the trainer writes, with its meaning; the README table is generated from it
+# and a test reads the tags back from a real run's event file.
+SCALAR_TAGS: dict[str, str] = {
+    "train/episode_return": "mpe2 episode return (sum over steps), mean over agents, of the episodes finished since the last log",
+    "train/team_return": "mpe2 episode return summed over agents",
+    "train/paper_mean_reward": "the paper's mean reward, 2 * mean(r) - 1 (logged at local_ratio 0.5 only)",
+    "train/alpha": "entropy coefficient",
+    "train/entropy": "policy entropy (nats), mean over agents and batch",
+    "train/q_value": "mean chosen Q-value of the batch",
+    "train/td_error": "mean absolute TD error",
+    "train/critic_grad_norm": "critic gradient norm before clipping",
+    "train/actor_grad_norm": "actor gradient norm before clipping, mean over agents",
+    "loss/critic": "critic loss (MSE summed over agents + attention regulariser)",
+    "loss/actor": "actor loss (summed over agents + logit regulariser)",
+    "loss/alpha": "alpha loss (zero gradient when alpha is fixed)",
+    "attention/actor_entropy": "entropy of the actor-attention rows (log(N-1) = uniform); actor-head variants only",
+    "attention/critic_entropy": "entropy of the critic attention rows; critic-head variants only",
+    "eval/paper_mean_reward": "the paper's mean reward over the evaluation episodes (deterministic policy)",
+    "eval/paper_mean_reward_std": "its standard deviation over episodes",
+    "eval/team_return": "mpe2 team return per evaluation episode",
+    "eval/collision_episodes": "evaluation episodes with a collision after the first step",
+    "eval/spawn_overlap_episodes": "evaluation episodes whose agents spawned overlapping",
+    "eval/final_coverage": "fraction of landmarks covered by an agent at the last step",
+    "perf/frames_per_s": "joint env steps per second since the run (or resume) started",
+    "perf/updates_per_s": "gradient steps per second since the run (or resume) started",
+}
+IMAGE_TAGS: dict[str, str] = {
+    "explain/actor_attention": "actor-attention matrices of one evaluation episode (first step and episode mean), every `image_every` evaluations",
+}
+
+_LOSS_TAGS = {
+    "loss_qvalue": "loss/critic", "loss_actor": "loss/actor", "loss_alpha": "loss/alpha",
+    "alpha": "train/alpha", "entropy": "train/entropy", "q_value": "train/q_value", "td_error": "train/td_error",
+    "critic_grad_norm": "train/critic_grad_norm", "actor_grad_norm": "train/actor_grad_norm",
+    "actor_attention_entropy": "attention/actor_entropy", "critic_attention_entropy": "attention/critic_entropy",
+}
+
+
+class TrainingMonitor:
+    """Writes the documented tags through a TorchRL :class:`~torchrl.record.loggers.TensorboardLogger`.
+
+    Steps are training episodes, so a resumed run continues its curves.
+    """
+
+    def __init__(self, logger, group: str) -> None:
+        self.logger = logger
+        self.group = group
+
+    def log_losses(self, losses: TensorDictBase, step: int) -> None:
+        for key, tag in _LOSS_TAGS.items():
+            value = losses.get(key, None)
+            if value is not None:
+                self.logger.log_scalar(tag, float(value), step=step)
+
+    def log_train(self, returns: torch.Tensor, max_cycles: int, local_ratio: float, step: int,
+                  frames_per_s: float, updates_per_s: float) -> None:
+        """``returns``: ``[episodes, n_agents]`` mpe2 returns of the episodes finished since the last log."""
+        self.logger.log_scalar("train/episode_return", float(returns.mean()), step=step)
+        self.logger.log_scalar("train/team_return", float(returns.sum(-1).mean()), step=step)
+        if local_ratio == 0.5:
+            self.logger.log_scalar("train/paper_mean_reward", float(2 * returns.mean() / max_cycles - 1), step=step)
+        self.logger.log_scalar("perf/frames_per_s", frames_per_s, step=step)
+        self.logger.log_scalar("perf/updates_per_s", updates_per_s, step=step)
+
+    def log_eval(self, result, step: int) -> None:
+        for name in ("paper_mean_reward", "paper_mean_reward_std", "collision_episodes",
+                     "spawn_overlap_episodes", "final_coverage"):
+            self.logger.log_scalar(f"eval/{name}", float(getattr(result, name)), step=step)
+        self.logger.log_scalar("eval/team_return", float(result.team_return), step=step)
+
+    def log_attention_image(self, policy, env, seed: int, step: int) -> None:
+        image = attention_matrix_image(policy, env, seed, self.group)
+        self.logger.experiment.add_image("explain/actor_attention", image, global_step=step, dataformats="HWC")
+
+
+def attention_matrix_image(policy, env, seed: int, group: str = "agent") -> np.ndarray:
+    """Run one deterministic episode and draw its actor-attention as ``HxWx3`` uint8 heatmaps."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    from torchrl.envs.utils import ExplorationType, set_exploration_type
+
+    env.set_seed(seed)
+    with torch.no_grad(), set_exploration_type(ExplorationType.DETERMINISTIC):
+        rollout = env.rollout(env.max_cycles if hasattr(env, "max_cycles") else 25, policy)
+    att = rollout.get((group, "actor_attention")).numpy()  # [T, N, N]
+    n = att.shape[-1]
+    fig, axes = plt.subplots(1, 2, figsize=(6.4, 3.2), dpi=100)
+    for ax, mat, title in ((axes[0], att[0], "step 1"), (axes[1], att.mean(0), "episode mean")):
+        ax.imshow(mat, vmin=0, vmax=1, cmap="viridis")
+        for i in range(n):
+            for j in range(n):
+                ax.text(j, i, f"{mat[i, j]:.2f}", ha="center", va="center", color="w", fontsize=8)
+        ax.set_title(title, fontsize=9)
+        ax.set_xlabel("attended agent j")
+        ax.set_ylabel("agent i")
+        ax.set_xticks(range(n))
+        ax.set_yticks(range(n))
+    fig.tight_layout()
+    fig.canvas.draw()
+    image = np.asarray(fig.canvas.buffer_rgba())[..., :3].copy()
+    plt.close(fig)
+    return image
