@@ -63,14 +63,14 @@ class AgentLinear(nn.Module):
     def forward(self, x: torch.Tensor, agent_dim: int = -2) -> torch.Tensor:
         weight = scale_grad(self.weight, self.grad_scale)
         bias = None if self.bias is None else scale_grad(self.bias, self.grad_scale)
+        # einsum folds the batch into one bmm per agent; a broadcast `x @ weight` would instead
+        # materialise a copy of the weights for every batch element.
         if self.shared:
             out = x @ weight
         elif agent_dim == -2:
-            # [*B, N, 1, in] @ [N, in, out] -> [*B, N, 1, out]
-            out = (x.unsqueeze(-2) @ weight).squeeze(-2)
+            out = torch.einsum("...ni,nio->...no", x, weight)
         elif agent_dim == -3:
-            # [*B, N, M, in] @ [N, in, out] -> [*B, N, M, out]
-            out = x @ weight
+            out = torch.einsum("...nmi,nio->...nmo", x, weight)
             bias = None if bias is None else bias.unsqueeze(-2)
         else:
             raise ValueError(f"agent_dim must be -2 or -3, got {agent_dim}")
