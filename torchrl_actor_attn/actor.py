@@ -37,6 +37,8 @@ class ActorAttentionNet(nn.Module):
         obs_dim: width of one agent's observation.
         n_actions: number of discrete actions.
         hidden: hidden width (MAAC: 128).
+        attend_dim: width of the attention head's query, key and value (as one MAAC critic head:
+            32). The projections run on all ``N^2`` agent pairs, so this sets most of the actor's cost.
         head: whether the actor has an attention head.
         share_encoder: one encoder ``E`` for all agents ("mlp-share").
         share_head: one attention head (``W^q, W^k, W^v``) for all agents ("head-share").
@@ -45,6 +47,13 @@ class ActorAttentionNet(nn.Module):
         ``observation [*B, n_agents, obs_dim]`` -> ``(logits [*B, n_agents, n_actions],
         attention [*B, n_agents, n_agents])``; ``attention`` is ``None`` when ``head=False``.
 
+        Optional ``others [*B, n_agents(i), n_agents(j), obs_dim]`` overrides what each agent's
+        attention head sees of the other agents: agent ``i`` encodes ``others[..., i, j, :]``
+        instead of ``s_j`` (keys and values of ``j`` in ``i``'s head). The diagonal is ignored:
+        agent ``i``'s query and MLP actor always read its own observation. Used to mask one
+        agent's input to another agent's head (:mod:`torchrl_actor_attn.explain`); ``None``
+        (the default) is the ordinary forward pass.
+
     Example:
         >>> net = ActorAttentionNet(3, 18, 5, hidden=16)
         >>> logits, att = net(torch.randn(4, 3, 18))
@@ -52,6 +61,10 @@ class ActorAttentionNet(nn.Module):
         (torch.Size([4, 3, 5]), torch.Size([4, 3, 3]))
         >>> bool(torch.allclose(att.sum(-1), torch.ones(4, 3))), att.diagonal(dim1=-2, dim2=-1).abs().max().item()
         (True, 0.0)
+        >>> obs = torch.randn(4, 3, 18)
+        >>> others = obs.unsqueeze(-3).expand(4, 3, 3, 18)  # every agent sees the true s_j
+        >>> bool(torch.allclose(net(obs, others)[0], net(obs)[0]))
+        True
     """
 
     def __init__(
@@ -61,35 +74,46 @@ class ActorAttentionNet(nn.Module):
         n_actions: int,
         *,
         hidden: int = 128,
+        attend_dim: int = 32,
         head: bool = True,
         share_encoder: bool = False,
         share_head: bool = False,
     ) -> None:
         super().__init__()
         check_n_agents(n_agents)
-        for value, name in ((obs_dim, "obs_dim"), (n_actions, "n_actions"), (hidden, "hidden")):
+        for value, name in (
+            (obs_dim, "obs_dim"), (n_actions, "n_actions"), (hidden, "hidden"), (attend_dim, "attend_dim")
+        ):
             check_positive_int(value, name)
         if not head and (share_encoder or share_head):
             raise ValueError("share_encoder/share_head need the attention head (head=True)")
         self.n_agents, self.obs_dim, self.n_actions, self.hidden = n_agents, obs_dim, n_actions, hidden
+        self.attend_dim = attend_dim
         self.head, self.share_encoder, self.share_head = head, share_encoder, share_head
         if not head:
             self.policy = AgentMLP(n_agents, [obs_dim, hidden, hidden, n_actions])
             return
         self.encoder = AgentLinear(n_agents, obs_dim, hidden, shared=share_encoder)
-        self.query = AgentLinear(n_agents, hidden, hidden, shared=share_head, bias=False)
-        self.key = AgentLinear(n_agents, hidden, hidden, shared=share_head, bias=False)
-        self.value = AgentLinear(n_agents, hidden, hidden, shared=share_head)
+        self.query = AgentLinear(n_agents, hidden, attend_dim, shared=share_head, bias=False)
+        self.key = AgentLinear(n_agents, hidden, attend_dim, shared=share_head, bias=False)
+        self.value = AgentLinear(n_agents, hidden, attend_dim, shared=share_head)
         self.mlp_actor = AgentLinear(n_agents, obs_dim, hidden)
-        self.policy = AgentMLP(n_agents, [2 * hidden, hidden, n_actions])
+        self.policy = AgentMLP(n_agents, [hidden + attend_dim, hidden, n_actions])
 
-    def forward(self, observation: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor | None]:
+    def forward(
+        self, observation: torch.Tensor, others: torch.Tensor | None = None
+    ) -> tuple[torch.Tensor, torch.Tensor | None]:
         check_agent_features(observation, "observation", self.n_agents, self.obs_dim)
         if not self.head:
+            if others is not None:
+                raise ValueError("others= needs the attention head (head=True)")
             return self.policy(observation), None
         act = nn.functional.leaky_relu
         n = self.n_agents
-        if self.share_encoder:
+        if others is not None:
+            obs_all = self._check_others(others, observation)
+            e = act(self.encoder(obs_all, agent_dim=-3))  # shared or not: one row per (i, j)
+        elif self.share_encoder:
             # One encoder: e_ij = E(s_j) is the same for every i, so encode N rows, not N^2.
             e = act(self.encoder(observation)).unsqueeze(-3).expand(*observation.shape[:-2], n, n, self.hidden)
         else:
@@ -97,14 +121,30 @@ class ActorAttentionNet(nn.Module):
             obs_all = observation.unsqueeze(-3).expand(*observation.shape[:-2], n, n, self.obs_dim)
             e = act(self.encoder(obs_all, agent_dim=-3))
         own = torch.diagonal(e, dim1=-3, dim2=-2).movedim(-1, -2)  # e_ii: [*B, N, H]
-        q = self.query(own)  # [*B, N, H]
-        k = self.key(e, agent_dim=-3)  # [*B, N(i), N(j), H]
+        q = self.query(own)  # [*B, N, d]
+        k = self.key(e, agent_dim=-3)  # [*B, N(i), N(j), d]
         v = act(self.value(e, agent_dim=-3))
-        scores = (k @ q.unsqueeze(-1)).squeeze(-1) / math.sqrt(self.hidden)  # [*B, N, N]
+        scores = (k * q.unsqueeze(-2)).sum(-1) / math.sqrt(self.attend_dim)  # [*B, N, N]
         attention = masked_softmax_over_others(scores)
-        x = (attention.unsqueeze(-2) @ v).squeeze(-2)  # [*B, N, H]
+        x = (attention.unsqueeze(-1) * v).sum(-2)  # [*B, N, d]
         h = act(self.mlp_actor(observation))
         return self.policy(torch.cat([h, x], dim=-1)), attention
+
+    def _check_others(self, others: torch.Tensor, observation: torch.Tensor) -> torch.Tensor:
+        """Validate ``others`` and put each agent's own observation on its diagonal."""
+        if not isinstance(others, torch.Tensor):
+            raise TypeError(f"others must be a tensor or None, got {type(others).__name__}")
+        if not others.is_floating_point():
+            raise TypeError(f"others must be a floating-point tensor, got dtype {others.dtype}")
+        n, lead = self.n_agents, tuple(observation.shape[:-2])
+        if tuple(others.shape) != (*lead, n, n, self.obs_dim):
+            raise ValueError(
+                f"others must have shape [*batch, n_agents, n_agents, obs_dim] = "
+                f"{[*lead, n, n, self.obs_dim]} (batch of the observation), got {list(others.shape)}"
+            )
+        eye = torch.eye(n, dtype=torch.bool, device=observation.device).unsqueeze(-1)
+        own = observation.unsqueeze(-3).expand(*lead, n, n, self.obs_dim)
+        return torch.where(eye, own, others.to(observation.dtype))
 
 
 class ActorAttention(TensorDictModule):
@@ -119,7 +159,7 @@ class ActorAttention(TensorDictModule):
         logits_key: output key of the action logits; defaults to ``(group, "logits")``.
         attention_key: output key of the actor-attention; defaults to ``(group, "actor_attention")``.
             Not written when ``head=False``.
-        **net_kwargs: ``hidden``, ``head``, ``share_encoder``, ``share_head`` of the network.
+        **net_kwargs: ``hidden``, ``attend_dim``, ``head``, ``share_encoder``, ``share_head`` of the network.
 
     Example:
         >>> from tensordict import TensorDict

@@ -10,7 +10,15 @@ from tensordict.nn import TensorDictModule
 from tensordict.utils import NestedKey
 from torch import nn
 
-from ._nn import AgentLinear, AgentMLP, masked_softmax_over_others, scale_grad, zero_diagonal
+from ._nn import (
+    AgentLinear,
+    AgentMLP,
+    attend,
+    attention_scores,
+    masked_softmax_over_others,
+    scale_grad,
+    zero_diagonal,
+)
 from ._validation import (
     check_agent_actions,
     check_agent_features,
@@ -103,9 +111,9 @@ class AttentionCriticNet(nn.Module):
         q = torch.einsum("...nc,hcd->...hnd", s_enc, wq)  # [*B, H, N, d]
         k = torch.einsum("...nc,hcd->...hnd", sa_enc, wk)
         v = act(torch.einsum("...nc,hcd->...hnd", sa_enc, wv) + bv.unsqueeze(-2))
-        logits = (q @ k.transpose(-1, -2)) / math.sqrt(self.attend_dim)  # [*B, H, N(i), N(j)]
+        logits = attention_scores(q, k) / math.sqrt(self.attend_dim)  # [*B, H, N(i), N(j)]
         attention = masked_softmax_over_others(logits)
-        heads = attention @ v  # [*B, H, N, d]
+        heads = attend(attention, v)  # [*B, H, N, d]
         heads = heads.movedim(-3, -2).flatten(-2)  # [*B, N, H*d]
         q_values = self.q_head(torch.cat([s_enc, heads], dim=-1))
         return q_values, attention.movedim(-3, -2), zero_diagonal(logits).movedim(-3, -2)

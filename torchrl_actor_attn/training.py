@@ -30,45 +30,50 @@ from .variants import VARIANTS, get_variant
 TASK = "simple_spread"
 
 
+def _f(default, help: str):
+    """A config field with its one-line documentation (shown by ``actor-attn train --help``)."""
+    return field(default=default, metadata={"help": help})
+
+
 @dataclass
 class TrainConfig:
     """Every setting of a training run (MAAC's defaults; DESIGN §3). One line of doc per field."""
 
-    variant: str = "ac-head"  # model variant: ac-head, c-head, a-head, no-head, mlp-share, head-share, mlp-head-share
-    seed: int = 0  # seed of torch, numpy, python and the envs
-    episodes: int = 100_000  # training budget in episodes (the paper: 100,000)
-    n_agents: int = 3  # agents (and landmarks) in simple_spread
-    max_cycles: int = 25  # steps per episode
-    local_ratio: float = 0.5  # weight of the local (collision) reward in mpe2's reward
-    hidden: int = 128  # hidden width of actor and critic
-    n_heads: int = 4  # critic attention heads
-    buffer_size: int = 1_000_000  # replay buffer capacity in joint steps
-    batch_size: int = 1024  # transitions per gradient step
-    steps_per_update: int = 100  # joint env steps collected between update rounds
-    updates_per_round: int = 4  # gradient steps per update round
-    lr_actor: float = 1e-3  # Adam learning rate of the actor
-    lr_critic: float = 1e-3  # Adam learning rate of the critic
-    critic_weight_decay: float = 1e-3  # Adam weight decay of the critic
-    tau: float = 1e-3  # soft target update rate, after every gradient step
-    gamma: float = 0.99  # discount
-    alpha: float = 0.01  # entropy coefficient (MAAC: 1 / reward_scale = 0.01); initial value if learned
-    learn_alpha: bool = False  # learn alpha towards target_entropy instead of keeping it fixed
-    target_entropy: float = 0.5  # target policy entropy (nats) when alpha is learned
-    lr_alpha: float = 3e-4  # Adam learning rate of log(alpha) when learned
-    num_qvalue_nets: int = 1  # 1 (MAAC) or 2 (clipped double Q)
-    actor_loss_form: str = "sample"  # "sample" (MAAC) or "expectation" (exact discrete-SAC expectation)
-    critic_grad_clip: float | None = None  # critic grad-norm clip (None: MAAC's 10 * n_agents)
-    actor_grad_clip: float = 0.5  # actor grad-norm clip, per agent (MAAC)
-    normalize_rewards: bool = True  # standardise rewards by the running mean/std of all stored rewards (MAAC)
-    eval_every: int = 1000  # evaluate every this many training episodes (0: never)
-    eval_episodes: int = 20  # episodes per evaluation
-    eval_seed: int = 1_000_000  # first seed of the evaluation episodes
-    image_every: int = 5  # log an actor-attention image every this many evaluations (0: never)
-    checkpoint_every: int = 1000  # write last.pt every this many episodes
-    log_every: int = 100  # log training scalars every this many episodes
-    threads: int = 1  # torch intra-op threads
-    run_dir: str | None = None  # run folder (default runs/<task>__<variant>__<seed>__<time>)
-    progress: bool = True  # show a tqdm progress bar
+    variant: str = _f("ac-head", "model variant: ac-head, c-head, a-head, no-head, mlp-share, head-share, mlp-head-share")
+    seed: int = _f(0, "seed of torch, numpy, python and the envs")
+    episodes: int = _f(100_000, "training budget in episodes (the paper: 100,000)")
+    n_agents: int = _f(3, "agents (and landmarks) in simple_spread")
+    max_cycles: int = _f(25, "steps per episode")
+    local_ratio: float = _f(0.5, "weight of the local (collision) reward in mpe2's reward")
+    hidden: int = _f(128, "hidden width of actor and critic")
+    n_heads: int = _f(4, "critic attention heads")
+    buffer_size: int = _f(1_000_000, "replay buffer capacity in joint steps")
+    batch_size: int = _f(1024, "transitions per gradient step")
+    steps_per_update: int = _f(100, "joint env steps collected between update rounds")
+    updates_per_round: int = _f(4, "gradient steps per update round")
+    lr_actor: float = _f(1e-3, "Adam learning rate of the actor")
+    lr_critic: float = _f(1e-3, "Adam learning rate of the critic")
+    critic_weight_decay: float = _f(1e-3, "Adam weight decay of the critic")
+    tau: float = _f(1e-3, "soft target update rate, after every gradient step")
+    gamma: float = _f(0.99, "discount")
+    alpha: float = _f(0.01, "entropy coefficient (MAAC: 1 / reward_scale = 0.01); initial value if learned")
+    learn_alpha: bool = _f(False, "learn alpha towards target_entropy instead of keeping it fixed")
+    target_entropy: float = _f(0.5, "target policy entropy (nats) when alpha is learned")
+    lr_alpha: float = _f(3e-4, "Adam learning rate of log(alpha) when learned")
+    num_qvalue_nets: int = _f(1, "1 (MAAC) or 2 (clipped double Q)")
+    actor_loss_form: str = _f("sample", "'sample' (MAAC) or 'expectation' (exact discrete-SAC expectation)")
+    critic_grad_clip: float | None = _f(None, "critic grad-norm clip (None: MAAC's 10 * n_agents)")
+    actor_grad_clip: float = _f(0.5, "actor grad-norm clip, per agent (MAAC)")
+    normalize_rewards: bool = _f(True, "standardise rewards by the running mean/std of all stored rewards (MAAC)")
+    eval_every: int = _f(1000, "evaluate every this many training episodes (0: never)")
+    eval_episodes: int = _f(20, "episodes per evaluation")
+    eval_seed: int = _f(1_000_000, "first seed of the evaluation episodes")
+    image_every: int = _f(5, "log an actor-attention image every this many evaluations (0: never)")
+    checkpoint_every: int = _f(1000, "write last.pt every this many episodes")
+    log_every: int = _f(100, "log training scalars every this many episodes")
+    threads: int = _f(1, "torch intra-op threads")
+    run_dir: str | None = _f(None, "run folder (default runs/<task>__<variant>__<seed>__<time>)")
+    progress: bool = _f(True, "show a tqdm progress bar")
 
     def validate(self) -> TrainConfig:
         """Raise ``ValueError`` on impossible settings; called before anything is written."""
