@@ -1,0 +1,663 @@
+"""The mpe2 ``simple_spread`` task as a lean TorchRL environment.
+
+TorchRL's ``PettingZooEnv(task="simple_spread_v3")`` cannot find the task since PettingZoo moved
+MPE into the ``mpe2`` package, so this module builds ``mpe2.simple_spread_v3.parallel_env`` and
+wraps it with :class:`SimpleSpreadEnv`, a subclass of :class:`torchrl.envs.PettingZooWrapper`.
+
+The subclass keeps the stock wrapper's specs and outputs (bit for bit, checked by the tests) but
+replaces its per-step path, which spends most of its time in generic machinery that
+``simple_spread`` does not need: deep copies for action masks the task does not have, spec
+re-indexing, per-agent ``torch.tensor`` calls, attribute look-ups that fall through to
+``nn.Module.__dir__``, and PettingZoo's own wrapper chain (an ``aec_to_parallel_wrapper`` that
+computes and discards one observation per agent and sub-step, and attribute forwarding through
+two AEC wrappers). See :class:`SimpleSpreadEnv` for what exactly the lean path does.
+
+It also exposes what the experiments need: the observation layout (:class:`ObservationLayout`),
+the mpe2 ``World``, placing entities (:meth:`SimpleSpreadEnv.set_state`) and rendering
+(:meth:`SimpleSpreadEnv.render_rgb`).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import numbers
+from collections.abc import Sequence
+
+import numpy as np
+import torch
+from tensordict import TensorDict, TensorDictBase
+from torchrl.envs import PettingZooWrapper
+
+__all__ = ["ObservationLayout", "SimpleSpreadEnv", "make_simple_spread_env"]
+
+_DIM_P = 2  # mpe2 world.dim_p (positions and velocities are 2-D)
+_DIM_C = 2  # simple_spread sets world.dim_c = 2; agents are silent, so the channel is all zeros
+MIN_AGENTS = 2
+MAX_AGENTS = 10
+
+
+def _check_int(value, name: str, low: int, high: int | None = None) -> int:
+    if isinstance(value, bool) or not isinstance(value, numbers.Integral):
+        raise ValueError(f"{name} must be an int, got {value!r} ({type(value).__name__})")
+    value = int(value)
+    if value < low or (high is not None and value > high):
+        bounds = f"in [{low}, {high}]" if high is not None else f">= {low}"
+        raise ValueError(f"{name} must be {bounds}, got {value}")
+    return value
+
+
+@dataclasses.dataclass(frozen=True)
+class ObservationLayout:
+    """Where each part of an agent's observation lives in mpe2 ``simple_spread``.
+
+    Agent ``i`` observes ``[own velocity (2), own position (2), landmark_k - own position for every
+    landmark k (2 each), agent_j - own position for every other agent j in index order, skipping
+    i (2 each), communication of every other agent (dim_c each, always zero: agents are silent)]``.
+    The slices index the last dimension of an observation, so they work on ``[*batch, obs_dim]``
+    and ``[*batch, n_agents, obs_dim]`` tensors or arrays alike.
+
+    Args:
+        n_agents: number of agents ``N``.
+        n_landmarks: number of landmarks (``simple_spread`` uses ``N``). Defaults to ``n_agents``.
+        dim_c: size of the communication channel of one agent. Defaults to 2 (mpe2's value).
+
+    Attributes:
+        obs_dim: length of one agent's observation (``6 N`` for ``simple_spread``).
+        velocity, position, landmarks, other_agents, communication: slices into it.
+
+    Examples:
+        >>> layout = ObservationLayout(3)
+        >>> layout.obs_dim, layout.landmarks, layout.other_agents
+        (18, slice(4, 10, None), slice(10, 14, None))
+        >>> layout.other_agent_index(1)
+        [0, 2]
+        >>> obs = torch.arange(18.0)
+        >>> layout.split(obs)["other_agents"]  # one row per other agent: its position minus own
+        tensor([[10., 11.],
+                [12., 13.]])
+    """
+
+    n_agents: int
+    n_landmarks: int | None = None
+    dim_c: int = _DIM_C
+    obs_dim: int = dataclasses.field(init=False)
+    velocity: slice = dataclasses.field(init=False)
+    position: slice = dataclasses.field(init=False)
+    landmarks: slice = dataclasses.field(init=False)
+    other_agents: slice = dataclasses.field(init=False)
+    communication: slice = dataclasses.field(init=False)
+
+    def __post_init__(self):
+        n = _check_int(self.n_agents, "n_agents", 1)
+        n_lm = n if self.n_landmarks is None else _check_int(self.n_landmarks, "n_landmarks", 0)
+        dim_c = _check_int(self.dim_c, "dim_c", 0)
+        bounds = np.cumsum([0, _DIM_P, _DIM_P, _DIM_P * n_lm, _DIM_P * (n - 1), dim_c * (n - 1)])
+        sets = {
+            "n_agents": n,
+            "n_landmarks": n_lm,
+            "dim_c": dim_c,
+            "obs_dim": int(bounds[-1]),
+        }
+        names = ("velocity", "position", "landmarks", "other_agents", "communication")
+        for name, start, stop in zip(names, bounds[:-1], bounds[1:]):
+            sets[name] = slice(int(start), int(stop))
+        for name, value in sets.items():  # frozen dataclass: bypass __setattr__ once, here
+            object.__setattr__(self, name, value)
+
+    def other_agent_index(self, agent: int) -> list[int]:
+        """Indices of the agents in the order they appear in ``agent``'s ``other_agents`` block.
+
+        Examples:
+            >>> ObservationLayout(4).other_agent_index(2)
+            [0, 1, 3]
+        """
+        agent = _check_int(agent, "agent", 0, self.n_agents - 1)
+        return [j for j in range(self.n_agents) if j != agent]
+
+    def other_agent_slice(self, agent: int, other: int) -> slice:
+        """Slice of ``agent``'s observation holding ``other``'s position relative to ``agent``.
+
+        Examples:
+            >>> ObservationLayout(3).other_agent_slice(0, 2)
+            slice(12, 14, None)
+        """
+        other = _check_int(other, "other", 0, self.n_agents - 1)
+        slot = self.other_agent_index(agent).index(other) if other != agent else None
+        if slot is None:
+            raise ValueError(f"an agent does not observe itself among others (agent={agent})")
+        start = self.other_agents.start + _DIM_P * slot
+        return slice(start, start + _DIM_P)
+
+    def landmark_slice(self, landmark: int) -> slice:
+        """Slice of an observation holding ``landmark``'s position relative to the observer.
+
+        Examples:
+            >>> ObservationLayout(3).landmark_slice(1)
+            slice(6, 8, None)
+        """
+        landmark = _check_int(landmark, "landmark", 0, self.n_landmarks - 1)
+        start = self.landmarks.start + _DIM_P * landmark
+        return slice(start, start + _DIM_P)
+
+    def split(self, obs):
+        """Split observations ``[..., obs_dim]`` (tensor or array) into named, reshaped parts.
+
+        Returns:
+            dict with ``velocity`` and ``position`` ``[..., 2]``, ``landmarks`` ``[..., n_landmarks,
+            2]``, ``other_agents`` ``[..., n_agents - 1, 2]`` (in :meth:`other_agent_index` order)
+            and ``communication`` ``[..., n_agents - 1, dim_c]``. These are views, not copies.
+        """
+        if obs.shape[-1] != self.obs_dim:
+            raise ValueError(
+                f"observation's last dimension must be obs_dim={self.obs_dim}, got {tuple(obs.shape)}"
+            )
+        lead = tuple(obs.shape[:-1])
+        n_other = self.n_agents - 1
+        return {
+            "velocity": obs[..., self.velocity],
+            "position": obs[..., self.position],
+            "landmarks": obs[..., self.landmarks].reshape(*lead, self.n_landmarks, _DIM_P),
+            "other_agents": obs[..., self.other_agents].reshape(*lead, n_other, _DIM_P),
+            "communication": obs[..., self.communication].reshape(*lead, n_other, self.dim_c),
+        }
+
+
+def _aec_chain_is_plain(parallel_env) -> bool:
+    """Whether ``parallel_env`` is PettingZoo's stock AEC-to-parallel conversion of mpe2's env.
+
+    The lean step drives the raw mpe2 env directly, which is only equivalent when nothing but
+    PettingZoo's checking wrappers sits in between (``simple_spread_v3.parallel_env()`` builds
+    exactly ``aec_to_parallel_wrapper(OrderEnforcing(AssertOutOfBounds(raw_env)))``).
+    """
+    from mpe2._mpe_utils.simple_env import SimpleEnv
+    from pettingzoo.utils.conversions import aec_to_parallel_wrapper
+    from pettingzoo.utils.wrappers import AssertOutOfBoundsWrapper, OrderEnforcingWrapper
+
+    if type(parallel_env) is not aec_to_parallel_wrapper:
+        return False
+    env = parallel_env.aec_env
+    while type(env) in (OrderEnforcingWrapper, AssertOutOfBoundsWrapper):
+        env = env.env
+    return isinstance(env, SimpleEnv)
+
+
+class SimpleSpreadEnv(PettingZooWrapper):
+    """:class:`~torchrl.envs.PettingZooWrapper` for mpe2 ``simple_spread`` with a lean step.
+
+    Use :func:`make_simple_spread_env` to build one. All agents form one group (``"agent"``);
+    actions are categorical (``int64`` in ``[0, 5)``: no-op, -x, +x, -y, +y).
+
+    With ``lean=True`` (the default) ``_step``, ``_reset``, ``rand_action`` and the step
+    post-processing are replaced by code that returns exactly what the stock wrapper returns
+    (same keys, shapes, dtypes and values, bit for bit), but:
+
+    * drives the raw mpe2 env's per-agent ``step`` directly instead of going through
+      PettingZoo's ``aec_to_parallel_wrapper`` (which calls ``last()``, i.e. computes an
+      observation, before every sub-step and forwards every attribute through two wrappers);
+      the wrapper's end-of-episode bookkeeping (stepping dead agents with ``None``, updating
+      ``agents``) is replayed, so the PettingZoo env stays usable directly;
+    * computes all agents' observations at once with numpy from the world state (the same
+      float64 differences, cast to float32 once), and builds the output TensorDict from whole
+      arrays instead of agent-by-agent spec-encoding;
+    * skips ``_update_action_mask`` (simple_spread has no action masks), the spec look-ups and
+      done aggregation over spec keys, and ``_complete_done`` (the output is already complete;
+      ``run_type_checks=True`` still runs the stock checks).
+
+    The lean path is used only where it is exactly equivalent: a parallel env from
+    ``mpe2.simple_spread_v3.parallel_env`` (full observability, which this class requires),
+    categorical actions, no ``use_mask``, no ``return_state``, ``done_on_any`` (the parallel default) and no
+    info entries (``benchmark_data``).
+    Otherwise, or with ``lean=False``, every call runs the stock wrapper's code; :attr:`lean`
+    tells which path is active.
+
+    Args:
+        env: an mpe2 ``simple_spread_v3.parallel_env(...)`` (``continuous_actions=False``).
+        lean: use the fast path where possible (see above). Defaults to ``True``.
+        **kwargs: passed on to :class:`~torchrl.envs.PettingZooWrapper` (``seed``, ``device``,
+            ``categorical_actions``, ...).
+
+    Examples:
+        >>> from mpe2 import simple_spread_v3
+        >>> env = SimpleSpreadEnv(simple_spread_v3.parallel_env(N=3), seed=0)
+        >>> env.group, env.n_agents, env.n_actions, env.lean
+        ('agent', 3, 5, True)
+        >>> td = env.rollout(3)
+        >>> td["next", env.group, "observation"].shape
+        torch.Size([3, 3, 18])
+    """
+
+    def __init__(self, env=None, *, lean: bool = True, **kwargs):
+        if not isinstance(lean, bool):
+            raise TypeError(f"lean must be a bool, got {type(lean).__name__}")
+        # Set before the base __init__, which builds specs and resets the env through our methods.
+        self._lean_requested = lean
+        self._lean = False
+        super().__init__(env=env, **kwargs)
+
+    # ------------------------------------------------------------------ construction
+    def _check_kwargs(self, kwargs: dict):
+        super()._check_kwargs(kwargs)
+        import pettingzoo
+        from mpe2.simple_spread.simple_spread import Scenario
+
+        env = kwargs["env"]
+        if not isinstance(env, pettingzoo.utils.env.ParallelEnv):
+            raise TypeError(
+                "SimpleSpreadEnv wraps a parallel env: use mpe2.simple_spread_v3.parallel_env(...), "
+                f"got {type(env).__name__}"
+            )
+        scenario = getattr(env.unwrapped, "scenario", None)
+        if not isinstance(scenario, Scenario):
+            raise TypeError(
+                "SimpleSpreadEnv needs an mpe2 simple_spread env, got one whose scenario is "
+                f"{type(scenario).__name__}"
+            )
+        if getattr(env.unwrapped, "continuous_actions", False):
+            raise ValueError("SimpleSpreadEnv needs discrete actions (continuous_actions=False)")
+        if scenario.num_agent_neighbors is not None or scenario.num_landmark_neighbors is not None:
+            # Partial observability reorders the blocks by distance: ObservationLayout (and the
+            # experiments built on it) assume the full, index-ordered observation.
+            raise ValueError(
+                "SimpleSpreadEnv supports full observability only; got num_agent_neighbors="
+                f"{scenario.num_agent_neighbors}, num_landmark_neighbors="
+                f"{scenario.num_landmark_neighbors}"
+            )
+
+    def _make_specs(self, env) -> None:
+        super()._make_specs(env)
+        if len(self.group_map) != 1:
+            raise ValueError(
+                "SimpleSpreadEnv keeps all agents in one group; got group_map with groups "
+                f"{list(self.group_map)}"
+            )
+
+    def _init_env(self):
+        super()._init_env()  # stock: resets once, adds info/state specs, caches zero outputs
+        group = next(iter(self.group_map))
+        self._group = group
+        self._agent_names = list(self.group_map[group])
+        self._n_agents = len(self._agent_names)
+        self._n_actions = int(self.full_action_spec[group, "action"].space.n)
+        self._action_key = (group, "action")
+        raw = self._env.unwrapped
+        self._raw = raw
+        # Agent i's "other agents" in observation order: j = 0..N-1 skipping i.
+        n = self._n_agents
+        self._others = np.array([[j for j in range(n) if j != i] for i in range(n)], dtype=np.intp)
+        self._layout = ObservationLayout(n, len(raw.world.landmarks), raw.world.dim_c)
+        self._lean = (
+            self._lean_requested
+            and self.parallel
+            and self.categorical_actions
+            and not self.use_mask
+            and not self.return_state
+            and self.done_on_any
+            and not any(self.has_action_mask.values())
+            and "info" not in self.observation_spec[group].keys()
+            and [a.name for a in raw.world.agents] == self._agent_names
+            and self._layout.obs_dim == self.observation_spec[group, "observation"].shape[-1]
+            and _aec_chain_is_plain(self._env)
+        )
+
+    # ------------------------------------------------------------------ public properties
+    @property
+    def lean(self) -> bool:
+        """Whether the lean step/reset path is active (see the class docstring)."""
+        return self._lean
+
+    @property
+    def group(self) -> str:
+        """Name of the agents' group in the tensordicts (``"agent"``)."""
+        return self._group
+
+    @property
+    def agent_names(self) -> list[str]:
+        """PettingZoo agent names in group (index) order."""
+        return list(self._agent_names)
+
+    @property
+    def n_agents(self) -> int:
+        """Number of agents ``N``."""
+        return self._n_agents
+
+    @property
+    def n_actions(self) -> int:
+        """Number of discrete actions per agent (5)."""
+        return self._n_actions
+
+    @property
+    def observation_layout(self) -> ObservationLayout:
+        """The :class:`ObservationLayout` of this env's per-agent observations."""
+        return self._layout
+
+    @property
+    def pettingzoo_env(self):
+        """The wrapped PettingZoo parallel env."""
+        return self._env
+
+    @property
+    def world(self):
+        """The mpe2 ``World`` (``pettingzoo_env.unwrapped.world``): live entity states."""
+        return self._raw.world
+
+    # ------------------------------------------------------------------ lean internals
+    def _observations(self) -> np.ndarray:
+        """All agents' observations ``[N, obs_dim]`` (float32), as mpe2's ``observe`` computes them.
+
+        mpe2 concatenates float64 arrays (differences ``entity - self``) and casts to float32; the
+        same float64 differences cast once give identical values.
+        """
+        world = self._raw.world
+        layout = self._layout
+        pos = np.array([a.state.p_pos for a in world.agents], dtype=np.float64)
+        vel = np.array([a.state.p_vel for a in world.agents], dtype=np.float64)
+        out = np.empty((self._n_agents, layout.obs_dim), dtype=np.float32)
+        out[:, layout.velocity] = vel
+        out[:, layout.position] = pos
+        if layout.n_landmarks:
+            lm = np.array([lm.state.p_pos for lm in world.landmarks], dtype=np.float64)
+            out[:, layout.landmarks] = (lm[None, :, :] - pos[:, None, :]).reshape(
+                self._n_agents, -1
+            )
+        others = self._others
+        out[:, layout.other_agents] = (pos[others] - pos[:, None, :]).reshape(self._n_agents, -1)
+        if layout.dim_c:
+            comm = np.array([a.state.c for a in world.agents], dtype=np.float64)
+            out[:, layout.communication] = comm[others].reshape(self._n_agents, -1)
+        return out
+
+    def _output(self, group_entries: dict, root_entries: dict) -> TensorDictBase:
+        """Nest CPU tensors as the stock wrapper's outputs are: ``{group: {...}, **root}``.
+
+        Built with ``_new_unsafe`` (no per-entry validation: shapes are right by construction)
+        and with the env's device, as the stock wrapper's spec-made tensordicts carry it.
+        """
+        device = self.device
+        if device is not None and device.type != "cpu":
+            group_entries = {k: v.to(device) for k, v in group_entries.items()}
+            root_entries = {k: v.to(device) for k, v in root_entries.items()}
+        root_entries[self._group] = TensorDict._new_unsafe(
+            group_entries, batch_size=torch.Size([self._n_agents]), device=device
+        )
+        return TensorDict._new_unsafe(root_entries, batch_size=torch.Size([]), device=device)
+
+    def _reset_output(self, obs: np.ndarray) -> TensorDictBase:
+        """The tensordict the stock ``_reset`` returns: observations and all-False done flags."""
+        n = self._n_agents
+        group = {"observation": torch.from_numpy(obs)}
+        root = {}
+        for key in ("done", "terminated", "truncated"):
+            group[key] = torch.zeros((n, 1), dtype=torch.bool)
+            root[key] = torch.zeros(1, dtype=torch.bool)
+        return self._output(group, root)
+
+    def _reset(self, tensordict: TensorDictBase | None = None, **kwargs) -> TensorDictBase:
+        if not self._lean:
+            return super()._reset(tensordict, **kwargs)
+        if tensordict is not None:
+            _reset = tensordict.get("_reset", None)
+            if _reset is not None and not _reset.all():
+                raise RuntimeError(
+                    f"An attempt to call {type(self)}._reset was made when no reset signal could "
+                    f"be found. Expected '_reset' entry to be `tensor(True)` or `None` but got "
+                    f"`{_reset}`."
+                )
+        # The parallel wrapper's reset (once an episode) keeps PettingZoo's own bookkeeping.
+        self._env.reset(**kwargs)
+        return self._reset_output(self._observations())
+
+    def _step(self, tensordict: TensorDictBase) -> TensorDictBase:
+        if not self._lean:
+            return super()._step(tensordict)
+        action = tensordict.get(self._action_key, None)
+        if not isinstance(action, torch.Tensor):
+            raise ValueError(
+                f"the input tensordict needs an action tensor at {self._action_key!r}, "
+                f"got {type(action).__name__}"
+            )
+        n = self._n_agents
+        if action.shape != (n,):
+            raise ValueError(
+                f"expected categorical actions of shape ({n},) at {self._action_key}, "
+                f"got {tuple(action.shape)}"
+            )
+        if action.is_floating_point() or action.dtype == torch.bool:
+            raise TypeError(f"actions must be integer indices, got dtype {action.dtype}")
+        actions = action.tolist()
+        if min(actions) < 0 or max(actions) >= self._n_actions:
+            raise ValueError(f"actions must be in [0, {self._n_actions}), got {actions}")
+        raw = self._raw
+        if len(raw.agents) != n:
+            # The stock wrapper fails here too (it would need use_mask=True for dead agents).
+            raise ValueError(
+                "Dead agents found in the environment, you need to set use_mask=True to allow "
+                "this (step called after the episode ended without a reset?)."
+            )
+
+        # What aec_to_parallel_wrapper.step does, minus last() and the wrappers' attribute
+        # forwarding: one AEC step per agent; the world moves on the last one.
+        for a in actions:
+            raw.step(a)
+        names = self._agent_names
+        # The parallel wrapper sums each agent's reward over the N sub-steps; mpe2 clears rewards
+        # to 0 after every sub-step but the last, so the sum is `0 + reward`.
+        rewards = [0 + raw.rewards[a] for a in names]
+        terms = raw.terminations
+        truncs = raw.truncations
+        terminated = [terms[a] for a in names]
+        truncated = [truncs[a] for a in names]
+        obs = self._observations()
+        any_term, any_trunc = any(terminated), any(truncated)
+        if any_term or any_trunc:
+            # End of episode: replay the parallel wrapper's removal of dead agents.
+            while raw.agents and (
+                raw.terminations[raw.agent_selection] or raw.truncations[raw.agent_selection]
+            ):
+                raw.step(None)
+            term_t = torch.tensor(terminated, dtype=torch.bool).view(n, 1)
+            trunc_t = torch.tensor(truncated, dtype=torch.bool).view(n, 1)
+            done_t = term_t | trunc_t
+        else:
+            term_t = torch.zeros((n, 1), dtype=torch.bool)
+            trunc_t = torch.zeros((n, 1), dtype=torch.bool)
+            done_t = torch.zeros((n, 1), dtype=torch.bool)
+        self._env.agents = raw.agents
+
+        # done_on_any (the parallel default): the env is done when any agent is.
+        return self._output(
+            {
+                "observation": torch.from_numpy(obs),
+                "reward": torch.from_numpy(np.array(rewards, dtype=np.float32).reshape(n, 1)),
+                "done": done_t,
+                "terminated": term_t,
+                "truncated": trunc_t,
+            },
+            {
+                "done": torch.tensor([any_term or any_trunc]),
+                "terminated": torch.tensor([any_term]),
+                "truncated": torch.tensor([any_trunc]),
+            },
+        )
+
+    def _step_proc_data(self, next_tensordict_out):
+        # The lean _step already returns complete, correctly shaped entries.
+        if self._lean and not self.run_type_checks:
+            return next_tensordict_out
+        return super()._step_proc_data(next_tensordict_out)
+
+    def rand_action(self, tensordict: TensorDictBase | None = None):
+        """Random categorical actions (same draws from torch's RNG as the stock wrapper).
+
+        Examples:
+            >>> env = make_simple_spread_env(seed=0)
+            >>> env.rand_action(env.reset())[env.group, "action"].shape
+            torch.Size([3])
+        """
+        if not self._lean or (tensordict is not None and self._group not in tensordict.keys()):
+            return super().rand_action(tensordict)
+        action = torch.randint(
+            0, self._n_actions, (self._n_agents,), device=self.device, dtype=torch.int64
+        )
+        if tensordict is None:
+            return self._output({"action": action}, {})
+        tensordict.set(self._action_key, action)
+        return tensordict
+
+    # ------------------------------------------------------------------ scene control
+    def _check_positions(self, value, name: str, rows: int) -> np.ndarray:
+        if isinstance(value, torch.Tensor):
+            value = value.detach().cpu().numpy()
+        try:
+            arr = np.array(value, dtype=np.float64)
+        except (TypeError, ValueError) as err:
+            raise TypeError(
+                f"{name} must be an array-like of floats, got {type(value).__name__}"
+            ) from err
+        if arr.shape != (rows, _DIM_P):
+            raise ValueError(f"{name} must have shape ({rows}, {_DIM_P}), got {arr.shape}")
+        if not np.isfinite(arr).all():
+            raise ValueError(f"{name} must be finite, got {arr.tolist()}")
+        return arr
+
+    def set_state(
+        self,
+        agent_pos: Sequence | np.ndarray | torch.Tensor,
+        landmark_pos: Sequence | np.ndarray | torch.Tensor,
+        agent_vel: Sequence | np.ndarray | torch.Tensor | None = None,
+        *,
+        reset: bool = True,
+    ) -> TensorDictBase:
+        """Place agents and landmarks and return the tensordict :meth:`reset` would return.
+
+        Args:
+            agent_pos: ``[n_agents, 2]`` agent positions (mpe2 spawns them in ``[-1, 1]^2``).
+            landmark_pos: ``[n_landmarks, 2]`` landmark positions.
+            agent_vel: ``[n_agents, 2]`` agent velocities. Defaults to zeros (as after a reset).
+            reset: start a new episode first (``reset()``: step counter back to 0, all agents
+                alive; it advances the env's RNG like any reset). With ``False`` the entities are
+                moved within the running episode, whose step counter is kept.
+
+        Returns:
+            a reset-style tensordict (observations recomputed from the new state, done flags
+            False), to be fed to a policy and :meth:`step` like :meth:`reset`'s output.
+
+        Examples:
+            >>> env = make_simple_spread_env(n_agents=2, seed=0)
+            >>> td = env.set_state([[0.0, 0.0], [0.5, 0.0]], [[0.0, 0.5], [-0.5, 0.0]])
+            >>> td["agent", "observation"][0, 4:8]  # agent 0 sees the landmarks relative to itself
+            tensor([ 0.0000,  0.5000, -0.5000,  0.0000])
+        """
+        n, n_lm = self._n_agents, self._layout.n_landmarks
+        agent_pos = self._check_positions(agent_pos, "agent_pos", n)
+        landmark_pos = self._check_positions(landmark_pos, "landmark_pos", n_lm)
+        if agent_vel is None:
+            agent_vel = np.zeros((n, _DIM_P))
+        else:
+            agent_vel = self._check_positions(agent_vel, "agent_vel", n)
+        if not isinstance(reset, bool):
+            raise TypeError(f"reset must be a bool, got {type(reset).__name__}")
+        if reset:
+            self.reset()
+        elif len(self._raw.agents) != n:
+            raise ValueError("set_state(reset=False) needs a running episode: call reset() first")
+        world = self._raw.world
+        for i, agent in enumerate(world.agents):
+            agent.state.p_pos = agent_pos[i].copy()
+            agent.state.p_vel = agent_vel[i].copy()
+        for k, landmark in enumerate(world.landmarks):
+            landmark.state.p_pos = landmark_pos[k].copy()
+            landmark.state.p_vel = np.zeros(_DIM_P)
+        # mpe2 fixes the rendering zoom at reset from the spawn positions; do the same here.
+        all_pos = np.concatenate([agent_pos, landmark_pos])
+        self._raw.original_cam_range = np.max(np.abs(all_pos))
+        if self._lean:
+            tensordict = self._reset_output(self._observations())
+        else:
+            tensordict = self.cached_reset_output_zero.clone()
+            obs_spec = self.observation_spec[self._group, "observation"]
+            obs = np.stack([self._raw.observe(a) for a in self._agent_names])
+            tensordict.set((self._group, "observation"), obs_spec.encode(obs))
+        return self._reset_proc_data(None, tensordict)
+
+    def render_rgb(self) -> np.ndarray:
+        """The current frame as a ``[700, 700, 3]`` uint8 array (needs ``render=True``).
+
+        Examples:
+            >>> env = make_simple_spread_env(render=True, seed=0)
+            >>> env.render_rgb().shape
+            (700, 700, 3)
+        """
+        if self._raw.render_mode != "rgb_array":
+            raise RuntimeError(
+                "render_rgb() needs an env created with render=True (render_mode='rgb_array'), "
+                f"this one has render_mode={self._raw.render_mode!r}"
+            )
+        return self._env.render()
+
+
+def make_simple_spread_env(
+    n_agents: int = 3,
+    max_cycles: int = 25,
+    local_ratio: float = 0.5,
+    seed: int | None = None,
+    render: bool = False,
+    device: torch.device | str | None = "cpu",
+    lean: bool = True,
+    **kwargs,
+) -> SimpleSpreadEnv:
+    """Build mpe2 ``simple_spread`` (N agents, N landmarks, discrete actions) for TorchRL.
+
+    Picklable as a factory (``functools.partial(make_simple_spread_env, n_agents=3)``), e.g. for
+    multi-process collectors.
+
+    Args:
+        n_agents: number of agents and landmarks, an int in [2, 10].
+        max_cycles: episode length in steps (episodes end by truncation), >= 1.
+        local_ratio: weight of the local (collision) reward, in [0, 1]; the global
+            (landmark-coverage) reward gets ``1 - local_ratio``.
+        seed: seeds the env (``env.set_seed(seed)``); ``None`` leaves it unseeded.
+        render: create with ``render_mode="rgb_array"`` so that :meth:`SimpleSpreadEnv.render_rgb`
+            works.
+        device: device of the output tensors (``None``: no device, like the stock wrapper's
+            default; tensors then live on the CPU).
+        lean: use :class:`SimpleSpreadEnv`'s fast path (same outputs as the stock wrapper).
+            ``False`` runs the stock :class:`~torchrl.envs.PettingZooWrapper` code.
+        **kwargs: extra keyword arguments of ``mpe2.simple_spread_v3.parallel_env``
+            (e.g. ``dynamic_rescaling``, ``terminate_on_success``). Partial observability
+            (``num_agent_neighbors``/``num_landmark_neighbors``) is not supported.
+
+    Examples:
+        >>> env = make_simple_spread_env(n_agents=3, seed=0)
+        >>> td = env.rollout(25, break_when_any_done=False)
+        >>> td["next", "agent", "reward"].shape, bool(td["next", "truncated"][-1])
+        (torch.Size([25, 3, 1]), True)
+    """
+    n_agents = _check_int(n_agents, "n_agents", MIN_AGENTS, MAX_AGENTS)
+    max_cycles = _check_int(max_cycles, "max_cycles", 1)
+    if isinstance(local_ratio, bool) or not isinstance(local_ratio, numbers.Real):
+        raise ValueError(f"local_ratio must be a number in [0, 1], got {local_ratio!r}")
+    if not 0.0 <= float(local_ratio) <= 1.0:
+        raise ValueError(f"local_ratio must be in [0, 1], got {local_ratio}")
+    if seed is not None:
+        seed = _check_int(seed, "seed", 0)
+    if not isinstance(render, bool):
+        raise TypeError(f"render must be a bool, got {type(render).__name__}")
+    for reserved in ("N", "continuous_actions", "render_mode"):
+        if reserved in kwargs:
+            raise ValueError(f"{reserved!r} is set by make_simple_spread_env; pass it differently")
+    from mpe2 import simple_spread_v3
+
+    pz_env = simple_spread_v3.parallel_env(
+        N=n_agents,
+        local_ratio=float(local_ratio),
+        max_cycles=max_cycles,
+        continuous_actions=False,
+        render_mode="rgb_array" if render else None,
+        **kwargs,
+    )
+    env = SimpleSpreadEnv(
+        pz_env, lean=lean, use_mask=False, categorical_actions=True, device=device
+    )
+    if seed is not None:
+        env.set_seed(seed)
+    return env
