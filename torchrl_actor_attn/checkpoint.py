@@ -16,6 +16,16 @@ class CheckpointError(ValueError):
     """A checkpoint that cannot be used: truncated, tampered with, or from another configuration."""
 
 
+def _file_mode() -> int:
+    """The mode ``open()`` would give a new file (``0o666`` less the umask); mkstemp's is ``0o600``."""
+    mask = os.umask(0o022)
+    os.umask(mask)
+    return 0o666 & ~mask
+
+
+_FILE_MODE = _file_mode()
+
+
 def atomic_write_bytes(path: str | os.PathLike, write) -> Path:
     """Call ``write(file_object)`` on a temp file beside ``path``, fsync it, then rename it over ``path``.
 
@@ -29,6 +39,7 @@ def atomic_write_bytes(path: str | os.PathLike, write) -> Path:
             write(f)
             f.flush()
             os.fsync(f.fileno())
+        os.chmod(tmp, _FILE_MODE)
         os.replace(tmp, path)
     except BaseException:
         if os.path.exists(tmp):

@@ -5,6 +5,7 @@ from __future__ import annotations
 import argparse
 import dataclasses
 import json
+import shlex
 import sys
 import types
 import typing
@@ -76,7 +77,7 @@ def _eval(args: argparse.Namespace) -> int:
     policy, env, config = load_policy(args.checkpoint)
     result = evaluate(policy, env=env, episodes=args.episodes, seed=args.seed, deterministic=not args.sample)
     report = {"checkpoint": str(args.checkpoint), "variant": config.variant,
-              "command": " ".join(["actor-attn", *sys.argv[1:]]), **result.to_dict()}
+              "command": shlex.join(["actor-attn", *args.argv]), **result.to_dict()}
     out = Path(args.out) if args.out else Path(args.checkpoint).with_suffix(".eval.json")
     atomic_write_text(out, json.dumps(report, indent=2))
     print(f"{config.variant}: paper_mean_reward {result.paper_mean_reward:.3f} "
@@ -105,7 +106,9 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def main(argv: list[str] | None = None) -> int:
+    argv = sys.argv[1:] if argv is None else list(argv)
     args = build_parser().parse_args(argv)
+    args.argv = argv  # the command as given, for the reports (not sys.argv: main may be called from code)
     try:
         return args.func(args)
     except (ValueError, TypeError) as err:  # includes CheckpointError: a clear message, no trace

@@ -89,9 +89,14 @@ def attention_matrix_image(policy, env, seed: int, group: str = "agent") -> np.n
     import matplotlib.pyplot as plt
     from torchrl.envs.utils import ExplorationType, set_exploration_type
 
+    from .evaluation import _max_cycles_of
+
+    # the env keeps max_cycles on the wrapped mpe2 env (``env.max_cycles`` does not exist): without
+    # this lookup every episode was cut at 25 steps
+    horizon = _max_cycles_of(env) or 25
     env.set_seed(seed)
     with torch.no_grad(), set_exploration_type(ExplorationType.DETERMINISTIC):
-        rollout = env.rollout(env.max_cycles if hasattr(env, "max_cycles") else 25, policy)
+        rollout = env.rollout(horizon, policy)
     att = rollout.get((group, "actor_attention")).numpy()  # [T, N, N]
     n = att.shape[-1]
     fig, axes = plt.subplots(1, 2, figsize=(6.4, 3.2), dpi=100)

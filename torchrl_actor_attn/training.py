@@ -91,7 +91,7 @@ class TrainConfig:
                 raise ValueError(f"{name} must be a positive int, got {value!r}")
         for name in ("eval_every", "image_every", "seed", "eval_seed"):
             value = getattr(self, name)
-            if not isinstance(value, int) or value < 0:
+            if not isinstance(value, int) or isinstance(value, bool) or value < 0:
                 raise ValueError(f"{name} must be an int >= 0, got {value!r}")
         if not 2 <= self.n_agents <= 10:
             raise ValueError(f"n_agents must be in [2, 10], got {self.n_agents}")
@@ -102,9 +102,14 @@ class TrainConfig:
                 f"batch_size={self.batch_size} exceeds the whole budget of {self.episodes * self.max_cycles} "
                 "joint steps: no update would ever run"
             )
+        for name in ("lr_actor", "lr_critic", "tau", "alpha", "lr_alpha", "actor_grad_clip", "gamma",
+                     "local_ratio", "critic_weight_decay", "target_entropy"):
+            value = getattr(self, name)
+            if not (isinstance(value, (int, float)) and not isinstance(value, bool) and math.isfinite(value)):
+                raise ValueError(f"{name} must be a finite number, got {value!r}")
         for name in ("lr_actor", "lr_critic", "tau", "alpha", "lr_alpha", "actor_grad_clip"):
             value = getattr(self, name)
-            if not (isinstance(value, (int, float)) and math.isfinite(value) and value > 0):
+            if not value > 0:
                 raise ValueError(f"{name} must be a positive number, got {value!r}")
         if self.tau > 1:
             raise ValueError(f"tau must be in (0, 1], got {self.tau}")
@@ -114,12 +119,18 @@ class TrainConfig:
             raise ValueError(f"local_ratio must be in [0, 1], got {self.local_ratio}")
         if self.critic_weight_decay < 0:
             raise ValueError(f"critic_weight_decay must be >= 0, got {self.critic_weight_decay}")
-        if self.critic_grad_clip is not None and not self.critic_grad_clip > 0:
+        if self.critic_grad_clip is not None and not (
+            isinstance(self.critic_grad_clip, (int, float)) and not isinstance(self.critic_grad_clip, bool)
+            and math.isfinite(self.critic_grad_clip) and self.critic_grad_clip > 0
+        ):
             raise ValueError(f"critic_grad_clip must be > 0 or None, got {self.critic_grad_clip}")
         if self.num_qvalue_nets not in (1, 2):
             raise ValueError(f"num_qvalue_nets must be 1 or 2, got {self.num_qvalue_nets}")
         if self.actor_loss_form not in ("sample", "expectation"):
             raise ValueError(f"actor_loss_form must be 'sample' or 'expectation', got {self.actor_loss_form!r}")
+        for name in ("learn_alpha", "normalize_rewards", "progress"):
+            if not isinstance(getattr(self, name), bool):
+                raise ValueError(f"{name} must be a bool, got {getattr(self, name)!r}")
         if self.hidden % self.n_heads:
             raise ValueError(f"hidden={self.hidden} must be divisible by n_heads={self.n_heads}")
         return self
@@ -327,22 +338,27 @@ class Trainer:
     # -- main loop -------------------------------------------------------------------------------
 
     def run(self) -> dict[str, Any]:
-        from torchrl.record.loggers.tensorboard import TensorboardLogger
-
         from .evaluation import evaluate
         from .monitoring import TrainingMonitor
 
         cfg = self.config
         self.run_dir.mkdir(parents=True, exist_ok=True)
         atomic_write_text(self.run_dir / "config.json", json.dumps(cfg.to_dict(), indent=2))
-        logger = TensorboardLogger(exp_name="tb", log_dir=str(self.run_dir))
+        # On resume, purge the points a killed run logged after its last checkpoint (TensorBoard
+        # hides events with step >= purge_step written before the restart); steps are episodes.
+        logger = _TensorboardLogger(
+            exp_name="tb", log_dir=str(self.run_dir), purge_step=self.episodes + 1 if self.resume else None
+        )
         monitor = TrainingMonitor(logger, self.group)
         if not self.resume:
             logger.log_hparams({k: (str(v) if v is None else v) for k, v in cfg.to_dict().items()})
         eval_env = make_simple_spread_env(n_agents=cfg.n_agents, max_cycles=cfg.max_cycles, local_ratio=cfg.local_ratio)
-        total_frames = cfg.episodes * cfg.max_cycles
-        remaining = total_frames - self.frames
+        # The budget is in episodes. A resumed run restarts its envs, so an episode a checkpoint cut
+        # in the middle (steps_per_update not a multiple of max_cycles) is dropped and replayed.
+        remaining = (cfg.episodes - self.episodes) * cfg.max_cycles
+        total_frames = self.frames + remaining
         if remaining <= 0:
+            logger.experiment.close()
             return self._summary(time.perf_counter())
         env_seed = cfg.seed + self.episodes  # a resumed run continues with fresh episodes
         collector = Collector(
@@ -449,6 +465,18 @@ class Trainer:
             "best_eval_paper_mean_reward": self.best_eval if self.history else None,
             "last_eval": self.history[-1] if self.history else None,
         }
+
+
+def _TensorboardLogger(exp_name: str, log_dir: str, purge_step: int | None = None):
+    """TorchRL's :class:`TensorboardLogger` whose ``SummaryWriter`` gets ``purge_step``."""
+    from torch.utils.tensorboard import SummaryWriter
+    from torchrl.record.loggers.tensorboard import TensorboardLogger
+
+    class _Logger(TensorboardLogger):
+        def _create_experiment(self) -> SummaryWriter:
+            return SummaryWriter(log_dir=os.path.join(self.log_dir, self.exp_name), purge_step=purge_step)
+
+    return _Logger(exp_name=exp_name, log_dir=log_dir)
 
 
 def _scalars(d: dict[str, Any]) -> dict[str, float]:
