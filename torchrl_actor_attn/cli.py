@@ -88,6 +88,99 @@ def _eval(args: argparse.Namespace) -> int:
     return 0
 
 
+def _command(args: argparse.Namespace) -> str:
+    import shlex
+
+    return shlex.join(["actor-attn", *getattr(args, "argv", sys.argv[1:])])
+
+
+def _explain(args: argparse.Namespace) -> int:
+    from .explain import explain_episode, load_critic, parse_steps, write_explanation
+    from .training import load_policy
+
+    steps = parse_steps(args.steps)
+    policy, env, config = load_policy(args.checkpoint)
+    critic = None if args.no_critic else load_critic(args.checkpoint, env)
+    episode = explain_episode(policy, env, args.seed, steps, critic=critic)
+    meta = {"checkpoint": str(args.checkpoint), "variant": config.variant, "command": _command(args)}
+    files = write_explanation(episode, args.out, f"seed{args.seed}", gif=not args.no_gif, meta=meta,
+                              title=f"{config.variant}, seed {args.seed}: actor-attention")
+    for kind, path in files.items():
+        print(f"{kind}: {path}")
+    return 0
+
+
+def _scenes(args: argparse.Namespace) -> int:
+    from .explain import (
+        explain_episode,
+        find_cooperative_scenes,
+        load_critic,
+        parse_steps,
+        write_explanation,
+    )
+    from .training import load_policy
+
+    steps = parse_steps(args.steps)
+    if args.top < 1:
+        raise ValueError(f"--top must be >= 1, got {args.top}")
+    policy, env, config = load_policy(args.checkpoint)
+    critic = load_critic(args.checkpoint, env)
+    every = find_cooperative_scenes(policy, env, args.episodes, args.seed, at_radius=args.at_radius,
+                                    one_per_episode=False)
+    best: dict[int, object] = {}
+    for scene in every:  # sorted by score: the first scene of an episode is its best
+        best.setdefault(scene.seed, scene)
+    ranked = sorted(best.values(), key=lambda s: s.score)[: args.top]
+    report = {
+        "checkpoint": str(args.checkpoint), "variant": config.variant, "command": _command(args),
+        "episodes": args.episodes, "seed": args.seed, "at_radius": args.at_radius,
+        "criterion": "target ends within at_radius of a landmark other than its nearest at the start; "
+                     "another agent ends within at_radius of that nearest one (deterministic policy, all agents learned)",
+        "episodes_with_scene": len(best),
+        "cooperative_actions_per_agent": [sum(s.target == i for s in every) for i in range(env.n_agents)],
+        "scenes": [],
+    }
+    out = Path(args.out)
+    for rank, scene in enumerate(ranked, 1):
+        episode = explain_episode(policy, env, scene.seed, steps, critic=critic)
+        files = write_explanation(episode, out, f"scene{rank}_seed{scene.seed}_agent{scene.target}",
+                                  title=f"scene {rank}, {scene.describe()}",
+                                  meta={"scene": scene.to_dict(), "command": report["command"]})
+        report["scenes"].append({"rank": rank, **scene.to_dict(), "files": files})
+        print(f"scene {rank} (score {scene.score:.3f}): {scene.describe()} -> {files['grid']}")
+    atomic_write_text(out / "scenes.json", json.dumps(report, indent=2))
+    print(f"{len(best)} of {args.episodes} episodes have a cooperative scene; written: {out / 'scenes.json'}")
+    return 0
+
+
+def _faithfulness(args: argparse.Namespace) -> int:
+    from .explain import faithfulness, reinitialized_actor, sample_states
+    from .training import load_policy
+
+    policy, env, config = load_policy(args.checkpoint)
+    states = sample_states(policy, env, args.states, args.seed)
+    trained = faithfulness(policy, states=states, baseline=args.baseline)
+    random = faithfulness(reinitialized_actor(policy, args.random_seed), states=states, baseline=args.baseline)
+    report = {
+        "checkpoint": str(args.checkpoint), "variant": config.variant, "command": _command(args),
+        "states": args.states, "seed": args.seed, "baseline": args.baseline, "random_seed": args.random_seed,
+        "method": "per (state, agent i): KL(pi_i(.|s) || pi_i(.|s with s_j replaced by the baseline in agent i's "
+                  "attention input only)) for j = most- and least-attended other agent; states from "
+                  "deterministic episodes of the trained policy (seeds seed, seed+1, ...)",
+        "trained": trained,
+        "random_actor": random,
+    }
+    out = Path(args.out) if args.out else Path(args.checkpoint).with_suffix(".faithfulness.json")
+    atomic_write_text(out, json.dumps(report, indent=2))
+    for name, r in (("trained", trained), ("random actor", random)):
+        print(f"{name}: masking the most-attended agent changes the policy more in "
+              f"{r['fraction_most_greater']:.3f} of {r['pairs']} (state, agent) pairs; mean KL most "
+              f"{r['mean_kl_most']:.4g}, least {r['mean_kl_least']:.4g} (ratio {r['ratio_of_means']:.3g}, "
+              f"median per-pair ratio {r['median_ratio']:.3g})")
+    print(f"written: {out}")
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="actor-attn", description=__doc__)
     sub = parser.add_subparsers(dest="command", required=True)
@@ -102,6 +195,31 @@ def build_parser() -> argparse.ArgumentParser:
     ev.add_argument("--sample", action="store_true", help="sample actions instead of the arg-max")
     ev.add_argument("--out", default=None, help="JSON output path")
     ev.set_defaults(func=_eval)
+    ex = sub.add_parser("explain", help="Fig. 4 of one seeded episode: PNG grid, GIF, attention-over-time plot")
+    ex.add_argument("checkpoint")
+    ex.add_argument("--seed", type=int, default=0, help="reset seed of the episode")
+    ex.add_argument("--steps", default="1-4", help="steps (columns) of the grid, e.g. 1-4 or 1,5,9")
+    ex.add_argument("--out", default="explain", help="output folder")
+    ex.add_argument("--no-critic", action="store_true", help="do not record the critic's attention")
+    ex.add_argument("--no-gif", action="store_true", help="skip the GIF")
+    ex.set_defaults(func=_explain)
+    sc = sub.add_parser("scenes", help="find and draw cooperative scenes (Table III criterion) in seeded episodes")
+    sc.add_argument("checkpoint")
+    sc.add_argument("--episodes", type=int, default=200, help="episodes to scan (seeds seed .. seed+episodes-1)")
+    sc.add_argument("--seed", type=int, default=0, help="first reset seed")
+    sc.add_argument("--top", type=int, default=3, help="scenes to draw")
+    sc.add_argument("--steps", default="1-4", help="steps (columns) of each grid")
+    sc.add_argument("--at-radius", type=float, default=0.15, help="distance within which an agent is at a landmark")
+    sc.add_argument("--out", default="scenes", help="output folder")
+    sc.set_defaults(func=_scenes)
+    fa = sub.add_parser("faithfulness", help="does masking the most-attended agent change the policy more? (JSON)")
+    fa.add_argument("checkpoint")
+    fa.add_argument("--states", type=int, default=500, help="states sampled from the policy's seeded episodes")
+    fa.add_argument("--seed", type=int, default=0, help="first episode seed")
+    fa.add_argument("--baseline", choices=["mean", "zeros"], default="mean", help="neutral observation of a masked agent")
+    fa.add_argument("--random-seed", type=int, default=0, help="seed of the re-initialised actor (sanity check)")
+    fa.add_argument("--out", default=None, help="JSON output path (default: beside the checkpoint)")
+    fa.set_defaults(func=_faithfulness)
     return parser
 
 

@@ -34,6 +34,7 @@ SCALAR_TAGS: dict[str, str] = {
 }
 IMAGE_TAGS: dict[str, str] = {
     "explain/actor_attention": "actor-attention matrices of one evaluation episode (first step and episode mean), every `image_every` evaluations",
+    "explain/scene": "Fig. 4 grid of one deterministic evaluation episode, reset seed `eval_seed` (rows: target agents, columns: steps 1-4; arrows from the target to each other agent, width proportional to its actor-attention, value written on it), every `image_every` evaluations",
 }
 
 _LOSS_TAGS = {
@@ -79,6 +80,10 @@ class TrainingMonitor:
     def log_attention_image(self, policy, env, seed: int, step: int) -> None:
         image = attention_matrix_image(policy, env, seed, self.group)
         self.logger.experiment.add_image("explain/actor_attention", image, global_step=step, dataformats="HWC")
+        from .explain import scene_image
+
+        scene = scene_image(policy, env, seed)
+        self.logger.experiment.add_image("explain/scene", scene, global_step=step, dataformats="HWC")
 
 
 def attention_matrix_image(policy, env, seed: int, group: str = "agent") -> np.ndarray:
