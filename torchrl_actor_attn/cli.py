@@ -65,7 +65,7 @@ def _train(args: argparse.Namespace) -> int:
     else:
         trainer = Trainer(TrainConfig(**overrides))
     print(f"run folder: {trainer.run_dir}")
-    summary = trainer.run()
+    summary = trainer.run(command=shlex.join(["actor-attn", *args.argv]))
     print(json.dumps(summary, indent=2))
     return 0
 

@@ -337,13 +337,17 @@ class Trainer:
 
     # -- main loop -------------------------------------------------------------------------------
 
-    def run(self) -> dict[str, Any]:
+    def run(self, command: str | None = None) -> dict[str, Any]:
+        """Train to the budget; ``command`` (the CLI line) is appended to ``run_dir/command.txt``."""
         from .evaluation import evaluate
         from .monitoring import TrainingMonitor
 
         cfg = self.config
         self.run_dir.mkdir(parents=True, exist_ok=True)
         atomic_write_text(self.run_dir / "config.json", json.dumps(cfg.to_dict(), indent=2))
+        if command:
+            with open(self.run_dir / "command.txt", "a") as f:
+                f.write(command + "\n")
         # On resume, purge the points a killed run logged after its last checkpoint (TensorBoard
         # hides events with step >= purge_step written before the restart); steps are episodes.
         logger = _TensorboardLogger(

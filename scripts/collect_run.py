@@ -1,0 +1,104 @@
+"""Turn a finished training run into committed evidence under results/learning/<name>/.
+
+Usage::
+
+    python scripts/collect_run.py RUN_DIR --name ac-head__s0 [--episodes 100] [--seed 0]
+
+Writes ``config.json`` (the run's resolved config), ``summary.json`` (the trainer's),
+``eval_best.json`` (``actor-attn eval RUN_DIR/best.pt`` over ``--episodes`` seeded episodes),
+``curve.csv`` and ``curve.png`` (paper_mean_reward against episodes, training and evaluation, read
+from the run's TensorBoard events, with the reference controllers from
+results/reference_policies.json), and ``command.txt`` (how the run was started and collected).
+"""
+
+from __future__ import annotations
+
+import argparse
+import glob
+import json
+import shlex
+import shutil
+import sys
+from pathlib import Path
+
+from torchrl_actor_attn.checkpoint import atomic_write_text
+
+
+def read_scalars(run_dir: Path, tags: list[str]) -> dict[str, list[tuple[int, float]]]:
+    from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
+
+    out: dict[str, dict[int, float]] = {t: {} for t in tags}
+    for path in sorted(glob.glob(str(run_dir / "tb" / "**" / "events.*"), recursive=True)):
+        acc = EventAccumulator(path, size_guidance={"scalars": 0})
+        acc.Reload()
+        for tag in tags:
+            if tag in acc.Tags()["scalars"]:
+                out[tag].update({e.step: e.value for e in acc.Scalars(tag)})  # later files win (resume)
+    return {t: sorted(v.items()) for t, v in out.items()}
+
+
+def plot(curves: dict[str, list[tuple[int, float]]], references: dict[str, float], title: str, path: Path) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, ax = plt.subplots(figsize=(7, 4), dpi=110)
+    for tag, style in (("train/paper_mean_reward", dict(alpha=0.5, lw=1)), ("eval/paper_mean_reward", dict(marker="o", ms=3))):
+        if curves.get(tag):
+            x, y = zip(*curves[tag])
+            ax.plot(x, y, label=tag, **style)
+    for (name, value), color in zip(references.items(), ("k", "tab:red", "tab:green", "tab:purple")):
+        ax.axhline(value, ls="--", lw=0.8, color=color, label=f"{name} ({value:.2f})")
+    ax.set_xlabel("training episodes")
+    ax.set_ylabel("paper_mean_reward")
+    ax.set_title(title, fontsize=10)
+    ax.legend(fontsize=7, loc="lower right")
+    ax.grid(alpha=0.3)
+    fig.tight_layout()
+    fig.savefig(path)
+    plt.close(fig)
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("run_dir", type=Path)
+    parser.add_argument("--name", required=True)
+    parser.add_argument("--episodes", type=int, default=100)
+    parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--out", type=Path, default=Path("results/learning"))
+    args = parser.parse_args(argv)
+    from torchrl_actor_attn.cli import main as cli
+
+    out = args.out / args.name
+    out.mkdir(parents=True, exist_ok=True)
+    for name in ("config.json", "summary.json"):
+        shutil.copyfile(args.run_dir / name, out / name)
+    eval_argv = ["eval", str(args.run_dir / "best.pt"), "--episodes", str(args.episodes),
+                 "--seed", str(args.seed), "--out", str(out / "eval_best.json")]
+    if cli(eval_argv) != 0:
+        return 1
+    tags = ["train/paper_mean_reward", "eval/paper_mean_reward"]
+    curves = read_scalars(args.run_dir, tags)
+    rows = ["tag,episode,value"] + [f"{t},{s},{v}" for t in tags for s, v in curves[t]]
+    atomic_write_text(out / "curve.csv", "\n".join(rows) + "\n")
+    refs = {}
+    ref_file = Path("results/reference_policies.json")
+    if ref_file.is_file():
+        ref = json.loads(ref_file.read_text())["results"]
+        refs = {k.replace("_", " "): ref[k]["paper_mean_reward"] for k in ("random", "nearest_landmark", "assignment") if k in ref}
+    config = json.loads((args.run_dir / "config.json").read_text())
+    plot(curves, refs, f"{config['variant']} seed {config['seed']} on simple_spread (N={config['n_agents']})", out / "curve.png")
+    commands = [
+        "# training (see config.json for every setting)",
+        (args.run_dir / "command.txt").read_text().strip() if (args.run_dir / "command.txt").is_file() else "(see config.json)",
+        "# collection",
+        " ".join(shlex.quote(a) for a in ["python", "scripts/collect_run.py", *sys.argv[1:]] if argv is None else ["python", "scripts/collect_run.py", *argv]),
+    ]
+    atomic_write_text(out / "command.txt", "\n".join(commands) + "\n")
+    print(f"written {out}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,119 @@
+"""Regenerate the README's generated blocks from the files under results/ (and the tags table).
+
+Usage::
+
+    python scripts/readme_tables.py --write README.md   # rewrite every block in place
+    python scripts/readme_tables.py --check README.md   # exit 1 if a block is out of date
+
+Blocks are delimited by ``<!-- NAME:start -->`` / ``<!-- NAME:end -->`` lines; NAME is one of
+``tags``, ``results:reference``, ``results:learning``, ``bench``. Nothing in them is typed by hand.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from pathlib import Path
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from tags_table import tags_table  # noqa: E402
+
+RESULTS = Path("results")
+
+
+def _fmt(x, digits=3):
+    return "–" if x is None else f"{x:.{digits}f}"
+
+
+def reference_table() -> str:
+    path = RESULTS / "reference_policies.json"
+    if not path.is_file():
+        return "_(no results/reference_policies.json yet)_\n"
+    data = json.loads(path.read_text())
+    rows = ["| policy | paper_mean_reward | 95% CI | team return | collision episodes | spawn overlaps | final coverage |",
+            "| --- | --- | --- | --- | --- | --- | --- |"]
+    for name, r in data["results"].items():
+        lo, hi = r["paper_mean_reward_ci95"]
+        rows.append(f"| {name.replace('_', ' ')} | {_fmt(r['paper_mean_reward'])} | [{_fmt(lo)}, {_fmt(hi)}] | "
+                    f"{_fmt(r['team_return'], 2)} | {r['collision_episodes']} | {r['spawn_overlap_episodes']} | "
+                    f"{_fmt(r['final_coverage'], 2)} |")
+    rows.append("")
+    rows.append(f"Command: `{data['command']}` (seed {data['seed']}, {data['episodes']} episodes, N={data['n_agents']}).")
+    paper = RESULTS / "paper_reference.json"
+    if paper.is_file():
+        ref = json.loads(paper.read_text())
+        values = ", ".join(f"{k} {v:.2f}" for k, v in ref["paper_mean_reward"].items())
+        rows.append("")
+        rows.append(f"The paper's Table I (original MPE physics, not mpe2): {values} — `results/paper_reference.json`.")
+    return "\n".join(rows) + "\n"
+
+
+def learning_table() -> str:
+    runs = sorted(p for p in (RESULTS / "learning").glob("*/eval_best.json")) if (RESULTS / "learning").is_dir() else []
+    if not runs:
+        return "_(no runs under results/learning/ yet)_\n"
+    rows = ["| run | episodes | wall-clock (min) | best eval during training (20 ep.) | best.pt over 100 episodes: paper_mean_reward | 95% CI | collision episodes | final coverage | curve |",
+            "| --- | --- | --- | --- | --- | --- | --- | --- | --- |"]
+    for ev_path in runs:
+        d = ev_path.parent
+        ev = json.loads(ev_path.read_text())
+        summary = json.loads((d / "summary.json").read_text())
+        lo, hi = ev["paper_mean_reward_ci95"]
+        wall = summary.get("wall_clock_s")
+        rows.append(f"| `{d.name}` | {summary['episodes']} | {_fmt(wall / 60 if wall else None, 0)} | "
+                    f"{_fmt(summary.get('best_eval_paper_mean_reward'))} | **{_fmt(ev['paper_mean_reward'])}** | "
+                    f"[{_fmt(lo)}, {_fmt(hi)}] | {ev['collision_episodes']} | {_fmt(ev['final_coverage'], 2)} | "
+                    f"[png]({d.as_posix()}/curve.png) |")
+    rows.append("")
+    rows.append("Exact commands in each run's `command.txt`, every setting in its `config.json`. "
+                "Wall-clock is the last (resumed) segment only when a run was resumed.")
+    return "\n".join(rows) + "\n"
+
+
+def bench_block() -> str:
+    parts = []
+    for path in sorted(RESULTS.glob("bench_*.json")):
+        data = json.loads(path.read_text())
+        table = data.get("markdown")
+        if table:
+            parts.append(f"**{path.stem}** — `{data.get('command', '?')}`\n\n{table.strip()}\n")
+        else:
+            parts.append(f"**{path.stem}** — `{data.get('command', '?')}` (see `{path.as_posix()}`)\n")
+    return "\n".join(parts) if parts else "_(no results/bench_*.json yet)_\n"
+
+
+BLOCKS = {"tags": tags_table, "results:reference": reference_table, "results:learning": learning_table,
+          "bench": bench_block}
+
+
+def render(text: str) -> str:
+    for name, make in BLOCKS.items():
+        start, end = f"<!-- {name}:start -->", f"<!-- {name}:end -->"
+        i, j = text.find(start), text.find(end)
+        if i < 0 or j < i:
+            continue
+        text = text[: i + len(start)] + "\n" + make() + text[j:]
+    return text
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    group = parser.add_mutually_exclusive_group(required=True)
+    group.add_argument("--write", type=Path)
+    group.add_argument("--check", type=Path)
+    args = parser.parse_args(argv)
+    path = args.write or args.check
+    text = path.read_text()
+    new = render(text)
+    if args.write:
+        path.write_text(new)
+        return 0
+    if new != text:
+        print(f"{path}: generated blocks are out of date; run scripts/readme_tables.py --write {path}", file=sys.stderr)
+        return 1
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
