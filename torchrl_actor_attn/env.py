@@ -149,7 +149,8 @@ class ObservationLayout:
         """
         if obs.shape[-1] != self.obs_dim:
             raise ValueError(
-                f"observation's last dimension must be obs_dim={self.obs_dim}, got {tuple(obs.shape)}"
+                f"observation's last dimension must be obs_dim={self.obs_dim}, "
+                f"got shape {tuple(obs.shape)}"
             )
         lead = tuple(obs.shape[:-1])
         n_other = self.n_agents - 1
@@ -205,10 +206,13 @@ class SimpleSpreadEnv(PettingZooWrapper):
 
     The lean path is used only where it is exactly equivalent: a parallel env from
     ``mpe2.simple_spread_v3.parallel_env`` (full observability, which this class requires),
-    categorical actions, no ``use_mask``, no ``return_state``, ``done_on_any`` (the parallel default) and no
-    info entries (``benchmark_data``).
-    Otherwise, or with ``lean=False``, every call runs the stock wrapper's code; :attr:`lean`
-    tells which path is active.
+    categorical actions, no ``use_mask``, no ``return_state``, ``done_on_any`` (the parallel
+    default) and no info entries. Otherwise, or with ``lean=False``, every call runs the stock
+    wrapper's code; :attr:`lean` tells which path is active.
+
+    What is left per step is mostly mpe2's own physics and rewards (Python loops over agent
+    pairs) and TorchRL's generic step bookkeeping (``step_mdp``, ``maybe_reset``), which this
+    class leaves alone.
 
     Args:
         env: an mpe2 ``simple_spread_v3.parallel_env(...)`` (``continuous_actions=False``).
@@ -243,7 +247,7 @@ class SimpleSpreadEnv(PettingZooWrapper):
         env = kwargs["env"]
         if not isinstance(env, pettingzoo.utils.env.ParallelEnv):
             raise TypeError(
-                "SimpleSpreadEnv wraps a parallel env: use mpe2.simple_spread_v3.parallel_env(...), "
+                "SimpleSpreadEnv wraps a parallel env (mpe2.simple_spread_v3.parallel_env(...)), "
                 f"got {type(env).__name__}"
             )
         scenario = getattr(env.unwrapped, "scenario", None)

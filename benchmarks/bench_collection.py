@@ -1,0 +1,373 @@
+"""Collection throughput on simple_spread: raw mpe2, TorchRL's wrapper, the lean SimpleSpreadEnv.
+
+Measured in one run, for each number of agents N (joint steps of all agents per second):
+
+(a) ``raw``: the mpe2 parallel env driven directly, random actions drawn with numpy;
+(b) ``stock_rollout``: ``torchrl.envs.PettingZooWrapper`` ``rollout`` with random actions;
+(c) ``lean_rollout``: :class:`~torchrl_actor_attn.SimpleSpreadEnv` ``rollout``, random actions;
+(d) ``collector_<policy>_lean``: ``torchrl.collectors.Collector`` with the lean env and a policy;
+(e) ``collector_<policy>_stock``: the same collector with the stock wrapper.
+
+Policies: ``mlp`` (a small MLP, 2 x 64, in a TorchRL ``ProbabilisticActor`` sampling a
+categorical action, the usual TorchRL pipeline) and ``attention`` (the ActorAttention policy,
+``make_policy(env, "ac-head")``). Every measurement is repeated ``--repeats`` times, the
+configurations interleaved so that load changes on a shared machine hit all of them alike; the
+best repeat (the least disturbed one) is reported, all samples are kept in the JSON.
+
+Usage::
+
+    .venv/bin/python benchmarks/bench_collection.py                     # N = 3, 6, 10
+    .venv/bin/python benchmarks/bench_collection.py --n-agents 3 --frames 1000 --repeats 1
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import platform
+import shlex
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+import torch
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+# ---------------------------------------------------------------------------------- measurements
+class Timed:
+    """Wall-clock and CPU (process) time of a block; ``rates(n)`` gives ``n`` per second of each.
+
+    On a shared machine the wall clock also counts time spent waiting for a core; the process
+    CPU time does not, so its rates are the steadier ones there (everything here is
+    single-process and, with ``--threads 1``, single-threaded).
+    """
+
+    def __enter__(self):
+        self.wall, self.cpu = time.perf_counter(), time.process_time()
+        return self
+
+    def __exit__(self, *exc):
+        self.wall = time.perf_counter() - self.wall
+        self.cpu = time.process_time() - self.cpu
+
+    def rates(self, n: float) -> dict[str, float]:
+        return {"wall": n / self.wall, "cpu": n / self.cpu}
+
+
+def bench_raw(n_agents: int, frames: int, seed: int) -> dict[str, float]:
+    """(a) mpe2's parallel API with numpy random actions; resets when the episode ends."""
+    from mpe2 import simple_spread_v3
+
+    env = simple_spread_v3.parallel_env(N=n_agents, max_cycles=25, continuous_actions=False)
+    env.reset(seed=seed)
+    rng = np.random.default_rng(seed)
+    agents = env.possible_agents
+
+    def run(steps):
+        for _ in range(steps):
+            actions = rng.integers(0, 5, size=n_agents)
+            env.step({agent: actions[i] for i, agent in enumerate(agents)})
+            if not env.agents:
+                env.reset()
+
+    run(min(frames, 100))  # warm-up
+    with Timed() as t:
+        run(frames)
+    return t.rates(frames)
+
+
+def _make_env(n_agents: int, lean: bool, seed: int):
+    from mpe2 import simple_spread_v3
+    from torchrl.envs import PettingZooWrapper
+
+    from torchrl_actor_attn.env import make_simple_spread_env
+
+    if lean:
+        return make_simple_spread_env(n_agents=n_agents, seed=seed)
+    env = PettingZooWrapper(
+        simple_spread_v3.parallel_env(N=n_agents, max_cycles=25, continuous_actions=False),
+        use_mask=False,
+        categorical_actions=True,
+        device="cpu",
+    )
+    env.set_seed(seed)
+    return env
+
+
+def bench_rollout(n_agents: int, frames: int, seed: int, lean: bool) -> dict[str, float]:
+    """(b)/(c) ``env.rollout`` with the env's random actions, through episode ends."""
+    env = _make_env(n_agents, lean, seed)
+    env.rollout(min(frames, 100), break_when_any_done=False)  # warm-up
+    with Timed() as t:
+        env.rollout(frames, break_when_any_done=False)
+    env.close()
+    return t.rates(frames)
+
+
+def mlp_policy(env):
+    """A small MLP (2 x 64, tanh) shared by all agents, categorical sampling, log-prob."""
+    from tensordict.nn import TensorDictModule
+    from torchrl.modules import MLP, ProbabilisticActor
+
+    group = next(iter(env.group_map))
+    net = MLP(
+        in_features=env.observation_spec[group, "observation"].shape[-1],
+        out_features=env.full_action_spec[group, "action"].space.n,
+        num_cells=[64, 64],
+        activation_class=torch.nn.Tanh,
+    )
+    module = TensorDictModule(net, in_keys=[(group, "observation")], out_keys=[(group, "logits")])
+    return ProbabilisticActor(
+        module,
+        in_keys={"logits": (group, "logits")},
+        out_keys=[(group, "action")],
+        distribution_class=torch.distributions.Categorical,
+        return_log_prob=True,
+        log_prob_key=(group, "action_log_prob"),
+        spec=env.full_action_spec[group, "action"],
+    )
+
+
+def attention_policy(env):
+    from torchrl_actor_attn.actor import make_policy
+
+    return make_policy(env, variant="ac-head")
+
+
+POLICIES = {"mlp": mlp_policy, "attention": attention_policy}
+
+
+def bench_collector(
+    n_agents: int, frames: int, seed: int, lean: bool, policy: str
+) -> dict[str, float]:
+    """(d)/(e) ``Collector`` batches of up to 1000 frames (after one warm-up batch)."""
+    from torchrl.collectors import Collector
+
+    torch.manual_seed(seed)
+    env = _make_env(n_agents, lean, seed)
+    batch = min(frames, 1000)
+    n_batches = max(1, frames // batch)
+    # device= pins policy, env and storage devices: without it the collector casts its carrier
+    # tensordict to the env's device at every step (a full tensordict copy).
+    collector = Collector(
+        env, POLICIES[policy](env), frames_per_batch=batch, total_frames=-1, device=env.device
+    )
+    it = iter(collector)
+    next(it)  # warm-up
+    with Timed() as t:
+        for _ in range(n_batches):
+            next(it)
+    collector.shutdown()
+    return t.rates(n_batches * batch)
+
+
+def policy_forward(n_agents: int, seed: int, policy: str, calls: int = 300) -> dict[str, float]:
+    """Diagnostic: policy calls per second on one step's tensordict (no env, no collector)."""
+    torch.manual_seed(seed)
+    env = _make_env(n_agents, True, seed)
+    module = POLICIES[policy](env)
+    td = env.reset()
+    with torch.no_grad():
+        for _ in range(20):
+            module(td)
+        with Timed() as t:
+            for _ in range(calls):
+                module(td)
+    return t.rates(calls)
+
+
+# ---------------------------------------------------------------------------------- reporting
+def machine_info(threads: int) -> dict:
+    import mpe2
+    import pettingzoo
+    import tensordict
+    import torchrl
+
+    cpu = platform.processor()
+    try:
+        with open("/proc/cpuinfo") as f:
+            cpu = next(line.split(":", 1)[1].strip() for line in f if line.startswith("model name"))
+    except (OSError, StopIteration):
+        pass
+    return {
+        "platform": platform.platform(),
+        "cpu": cpu,
+        "cpu_count": os.cpu_count(),
+        "torch_threads": threads,
+        "python": platform.python_version(),
+        "versions": {
+            "torch": torch.__version__,
+            "torchrl": torchrl.__version__,
+            "tensordict": tensordict.__version__,
+            "pettingzoo": pettingzoo.__version__,
+            "mpe2": getattr(mpe2, "__version__", "unknown"),
+            "numpy": np.__version__,
+        },
+    }
+
+
+def load_average() -> list[float] | None:
+    try:
+        return [round(x, 2) for x in os.getloadavg()]
+    except OSError:
+        return None
+
+
+def write_json_atomic(path: Path, data: dict) -> None:
+    """Write ``data`` to ``path`` through a temporary file in the same folder and ``os.replace``."""
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=path.name + ".", suffix=".tmp")
+    try:
+        with os.fdopen(fd, "w") as f:
+            json.dump(data, f, indent=2)
+            f.write("\n")
+        os.replace(tmp, path)
+    except BaseException:
+        os.unlink(tmp)
+        raise
+
+
+def main(argv: list[str] | None = None) -> dict:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--n-agents", type=int, nargs="+", default=[3, 6, 10], help="values of N")
+    parser.add_argument(
+        "--frames", type=int, default=3000, help="timed joint steps per measurement"
+    )
+    parser.add_argument("--repeats", type=int, default=3, help="repeats (the best one is reported)")
+    parser.add_argument("--threads", type=int, default=1, help="torch.set_num_threads")
+    parser.add_argument(
+        "--policies",
+        nargs="+",
+        default=list(POLICIES),
+        choices=list(POLICIES),
+        help="collector policies",
+    )
+    parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument(
+        "--out", type=Path, default=ROOT / "results" / "bench_collection.json", help="JSON output"
+    )
+    args = parser.parse_args(argv)
+    for name in ("frames", "repeats", "threads"):
+        if getattr(args, name) < 1:
+            parser.error(f"--{name} must be >= 1, got {getattr(args, name)}")
+    if any(n < 2 or n > 10 for n in args.n_agents):
+        parser.error(f"--n-agents values must be in [2, 10], got {args.n_agents}")
+    torch.set_num_threads(args.threads)
+
+    configs = {
+        "raw": lambda n: bench_raw(n, args.frames, args.seed),
+        "stock_rollout": lambda n: bench_rollout(n, args.frames, args.seed, lean=False),
+        "lean_rollout": lambda n: bench_rollout(n, args.frames, args.seed, lean=True),
+    }
+    for policy in args.policies:
+        for lean in (True, False):
+            name = f"collector_{policy}_{'lean' if lean else 'stock'}"
+            configs[name] = lambda n, p=policy, lean=lean: bench_collector(
+                n, args.frames, args.seed, lean, p
+            )
+
+    for policy in args.policies:  # diagnostics: the policy's forward alone
+        configs[f"policy_{policy}_forward"] = lambda n, p=policy: policy_forward(n, args.seed, p)
+
+    load_start = load_average()
+    started = time.time()
+    samples = {n: {c: {"wall": [], "cpu": []} for c in configs} for n in args.n_agents}
+    for n in args.n_agents:
+        for rep in range(args.repeats):
+            for name, fn in configs.items():
+                for clock, rate in fn(n).items():
+                    samples[n][name][clock].append(rate)
+            print(f"N={n} repeat {rep + 1}/{args.repeats} done", file=sys.stderr, flush=True)
+
+    results = {}
+    header = (
+        f"{'N':>3}  {'configuration':<26} {'steps/s':>8} {'x raw':>6}   "
+        f"{'steps/cpu-s':>11} {'x raw':>6}"
+    )
+    lines = [header, "-" * len(header)]
+    for n in args.n_agents:
+        # The best repeat: the one least slowed down by other load.
+        best = {
+            clock: {name: max(samples[n][name][clock]) for name in configs}
+            for clock in ("wall", "cpu")
+        }
+        entry = {}
+        for name in configs:
+            entry[name] = {}
+            for clock, key in (("wall", "steps_per_s"), ("cpu", "steps_per_cpu_s")):
+                entry[name][key] = round(best[clock][name], 1)
+                entry[name][f"ratio_to_raw_{clock}"] = round(
+                    best[clock][name] / best[clock]["raw"], 3
+                )
+                entry[name][f"samples_{clock}"] = [round(v, 1) for v in samples[n][name][clock]]
+            b = {clock: best[clock][name] for clock in best}
+            r = {clock: b[clock] / best[clock]["raw"] for clock in best}
+            if name.startswith("policy_"):
+                us = {clock: 1e6 / b[clock] for clock in b}
+                lines.append(
+                    f"{n:>3}  {name:<26} {us['wall']:>6.0f}us {'':>6}   {us['cpu']:>9.0f}us"
+                )
+            else:
+                lines.append(
+                    f"{n:>3}  {name:<26} {b['wall']:>8.0f} {r['wall']:>6.2f}   "
+                    f"{b['cpu']:>11.0f} {r['cpu']:>6.2f}"
+                )
+        entry["lean_over_stock"] = {
+            clock: {
+                "rollout": round(best[clock]["lean_rollout"] / best[clock]["stock_rollout"], 3),
+                **{
+                    f"collector_{p}": round(
+                        best[clock][f"collector_{p}_lean"] / best[clock][f"collector_{p}_stock"],
+                        3,
+                    )
+                    for p in args.policies
+                },
+            }
+            for clock in ("wall", "cpu")
+        }
+        # Where a collector step goes (CPU clock): raw mpe2 step, lean env step (with random
+        # action and rollout bookkeeping), the policy's forward alone, and the collector step.
+        entry["per_step_cpu_us"] = {
+            name: round(1e6 / best["cpu"][name], 1)
+            for name in configs
+            if name in ("raw", "lean_rollout") or name.startswith(("policy_", "collector_"))
+        }
+        results[str(n)] = entry
+    print("\n".join(lines))
+
+    report = {
+        "command": shlex.join([Path(sys.executable).name, *sys.argv])
+        if argv is None
+        else shlex.join(argv),
+        "started": time.strftime("%Y-%m-%dT%H:%M:%S", time.localtime(started)),
+        "wall_s": round(time.time() - started, 1),
+        "unit": (
+            "joint steps (all agents act once) per second of wall clock (steps_per_s) and of "
+            "process CPU time (steps_per_cpu_s); best of the repeats; policy_*_forward entries "
+            "are policy calls per second"
+        ),
+        "frames": args.frames,
+        "repeats": args.repeats,
+        "seed": args.seed,
+        "collector": "Collector(env, policy, frames_per_batch=min(frames, 1000), "
+        "device=env.device)",
+        "policies": {
+            "mlp": "ProbabilisticActor(TensorDictModule(MLP 2x64 tanh)), Categorical, log-prob",
+            "attention": "make_policy(env, 'ac-head') (ActorAttention, hidden 128)",
+        },
+        "machine": machine_info(args.threads),
+        "load_average": {"start": load_start, "end": load_average()},
+        "results": results,
+    }
+    write_json_atomic(args.out, report)
+    print(f"wrote {args.out}", file=sys.stderr)
+    return report
+
+
+if __name__ == "__main__":
+    main()
