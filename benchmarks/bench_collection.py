@@ -167,12 +167,17 @@ def bench_collector(
 
 
 def policy_forward(n_agents: int, seed: int, policy: str, calls: int = 300) -> dict[str, float]:
-    """Diagnostic: policy calls per second on one step's tensordict (no env, no collector)."""
+    """Diagnostic: policy calls per second on one step's tensordict (no env, no collector).
+
+    Sampling (``ExplorationType.RANDOM``), as in the collector.
+    """
+    from torchrl.envs.utils import ExplorationType, set_exploration_type
+
     torch.manual_seed(seed)
     env = _make_env(n_agents, True, seed)
     module = POLICIES[policy](env)
     td = env.reset()
-    with torch.no_grad():
+    with torch.no_grad(), set_exploration_type(ExplorationType.RANDOM):
         for _ in range(20):
             module(td)
         with Timed() as t:

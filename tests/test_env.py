@@ -242,6 +242,15 @@ def test_termination_path_identical():
     assert outs[0]["next", "agent", "terminated"].all()
 
 
+@pytest.mark.parametrize("kwargs", [{"use_mask": True}, {"return_state": True}, {"lean": False}])
+def test_stock_code_path_where_lean_does_not_apply(kwargs):
+    """Options the lean step does not implement fall back to the stock wrapper's code."""
+    env = SimpleSpreadEnv(simple_spread_v3.parallel_env(N=3), seed=0, **kwargs)
+    assert not env.lean
+    check_env_specs(env)
+    assert env.rollout(30, break_when_any_done=False)["next", "agent", "reward"].shape == (30, 3, 1)
+
+
 def test_rand_action_identical_to_stock():
     lean, stock = make_simple_spread_env(seed=0), stock_env(3, 25, 0)
     torch.manual_seed(5)
