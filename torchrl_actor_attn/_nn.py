@@ -76,11 +76,43 @@ class AgentLinear(nn.Module):
             raise ValueError(f"agent_dim must be -2 or -3, got {agent_dim}")
         return out if bias is None else out + bias
 
+    def forward_agent_major(self, x: torch.Tensor) -> torch.Tensor:
+        """The layer on agent-major input ``[n_agents, *M, in_features]`` -> ``[n_agents, *M, out_features]``.
+
+        Agent ``i``'s weights are applied to every row of ``x[i]`` (for ``shared=True`` one matrix to
+        all rows). One ``baddbmm`` with the bias fused in; when ``x`` is contiguous nothing is copied,
+        and the output is contiguous agent-major again, so that a stack of these layers (with
+        elementwise ops between them) never permutes memory. Same values as :meth:`forward` on the
+        corresponding ``[*M, n_agents, in]`` layout.
+        """
+        weight = scale_grad(self.weight, self.grad_scale)
+        bias = None if self.bias is None else scale_grad(self.bias, self.grad_scale)
+        return agent_major_linear(x, weight, bias, shared=self.shared)
+
     def extra_repr(self) -> str:
         return (
             f"n_agents={self.n_agents}, in_features={self.in_features}, "
             f"out_features={self.out_features}, shared={self.shared}, bias={self.bias is not None}"
         )
+
+
+def agent_major_linear(
+    x: torch.Tensor, weight: torch.Tensor, bias: torch.Tensor | None = None, *, shared: bool = False
+) -> torch.Tensor:
+    """``x [N, *M, in]`` times stacked ``weight [N, in, out]`` (or one ``[in, out]`` if ``shared``) plus ``bias``.
+
+    Per-agent weights: one ``bmm``/``baddbmm`` over the agent dim (rows ``*M`` folded into the matrix
+    rows, a view for contiguous ``x``). Shared weights: one ``mm``/``addmm`` over all rows.
+    """
+    n, f_in = x.shape[0], x.shape[-1]
+    rows = math.prod(x.shape[1:-1])
+    if shared:
+        flat = x.reshape(n * rows, f_in)
+        out = flat @ weight if bias is None else torch.addmm(bias, flat, weight)
+    else:
+        flat = x.reshape(n, rows, f_in)
+        out = torch.bmm(flat, weight) if bias is None else torch.baddbmm(bias.unsqueeze(-2), flat, weight)
+    return out.view(*x.shape[:-1], weight.shape[-1])
 
 
 class AgentMLP(nn.Module):
@@ -106,6 +138,14 @@ class AgentMLP(nn.Module):
     def forward(self, x: torch.Tensor, agent_dim: int = -2) -> torch.Tensor:
         for k, layer in enumerate(self.layers):
             x = layer(x, agent_dim=agent_dim)
+            if k < len(self.layers) - 1 or self.activate_last:
+                x = nn.functional.leaky_relu(x)
+        return x
+
+    def forward_agent_major(self, x: torch.Tensor) -> torch.Tensor:
+        """The MLP on agent-major input ``[n_agents, *M, in]`` (see :meth:`AgentLinear.forward_agent_major`)."""
+        for k, layer in enumerate(self.layers):
+            x = layer.forward_agent_major(x)
             if k < len(self.layers) - 1 or self.activate_last:
                 x = nn.functional.leaky_relu(x)
         return x

@@ -13,8 +13,6 @@ from torch import nn
 from ._nn import (
     AgentLinear,
     AgentMLP,
-    attend,
-    attention_scores,
     masked_softmax_over_others,
     scale_grad,
     zero_diagonal,
@@ -103,20 +101,47 @@ class AttentionCriticNet(nn.Module):
                 f"{tuple(action.shape[:-1])} differ"
             )
         act, s = nn.functional.leaky_relu, self.grad_scale
-        sa = torch.cat([observation, one_hot(action, self.n_actions, observation.dtype)], dim=-1)
-        sa_enc = act(self.state_action_encoder(sa))  # [*B, N, hidden]
-        s_enc = act(self.state_encoder(observation))
-        wq, wk = scale_grad(self.head_query, s), scale_grad(self.head_key, s)
-        wv, bv = scale_grad(self.head_value, s), scale_grad(self.head_value_bias, s)
-        q = torch.einsum("...nc,hcd->...hnd", s_enc, wq)  # [*B, H, N, d]
-        k = torch.einsum("...nc,hcd->...hnd", sa_enc, wk)
-        v = act(torch.einsum("...nc,hcd->...hnd", sa_enc, wv) + bv.unsqueeze(-2))
-        logits = attention_scores(q, k) / math.sqrt(self.attend_dim)  # [*B, H, N(i), N(j)]
-        attention = masked_softmax_over_others(logits)
-        heads = attend(attention, v)  # [*B, H, N, d]
-        heads = heads.movedim(-3, -2).flatten(-2)  # [*B, N, H*d]
-        q_values = self.q_head(torch.cat([s_enc, heads], dim=-1))
-        return q_values, attention.movedim(-3, -2), zero_diagonal(logits).movedim(-3, -2)
+        n, n_heads, d = self.n_agents, self.n_heads, self.attend_dim
+        # Everything runs agent-major ([N, *B, ...]): per-agent layers are one baddbmm each on
+        # contiguous memory, and the shared heads one GEMM over all N * B rows.
+        obs = observation.movedim(-2, 0)  # [N, *B, obs]
+        one_hot_actions = one_hot(action, self.n_actions, observation.dtype).movedim(-2, 0)
+        sa_enc = act(self.state_action_encoder.forward_agent_major(torch.cat([obs, one_hot_actions], dim=-1)))
+        s_enc = act(self.state_encoder.forward_agent_major(obs))  # [N, *B, hidden]
+        # Shared heads as one [hidden, heads * d] matrix each; keys and values in one GEMM
+        # ([k | v], the key part with a zero bias).
+        wq = scale_grad(self.head_query, s).movedim(0, 1).flatten(1)
+        wk = scale_grad(self.head_key, s).movedim(0, 1).flatten(1)
+        wv = scale_grad(self.head_value, s).movedim(0, 1).flatten(1)
+        bv = scale_grad(self.head_value_bias, s).flatten()
+        q = (s_enc @ wq).unflatten(-1, (n_heads, d))  # [N, *B, H, d]
+        kv = torch.addmm(torch.cat([torch.zeros_like(bv), bv]), sa_enc.flatten(0, -2), torch.cat([wk, wv], dim=1))
+        k, v = kv.view(*sa_enc.shape[:-1], 2, n_heads, d).unbind(-3)
+        v = act(v)
+        scale = math.sqrt(d)
+        if n <= _BROADCAST_MAX_AGENTS:
+            # Products over agent pairs by broadcasting, [N(i), N(j), *B, H]: for so few agents the
+            # batched 3x3 matmuls are slower than one elementwise pass.
+            logits = (q.unsqueeze(1) * k.unsqueeze(0)).sum(-1) / scale
+            eye = torch.eye(n, dtype=torch.bool, device=obs.device).view(n, n, *([1] * (logits.dim() - 2)))
+            attention = torch.softmax(logits.masked_fill(eye, float("-inf")), dim=1)
+            heads = (attention.unsqueeze(-1) * v.unsqueeze(0)).sum(1)  # [N(i), *B, H, d]
+            attention = attention.movedim(1, -1).movedim(0, -3)  # [*B, N(i), H, N(j)]
+            logits = logits.masked_fill(eye, 0.0).movedim(1, -1).movedim(0, -3)
+        else:
+            q, k, v = (t.movedim(0, -2) for t in (q, k, v))  # [*B, H, N, d]
+            logits = (q @ k.transpose(-1, -2)) / scale  # [*B, H, N(i), N(j)]
+            attention = masked_softmax_over_others(logits)
+            heads = (attention @ v).movedim(-2, 0)  # [N(i), *B, H, d]
+            attention, logits = attention.movedim(-3, -2), zero_diagonal(logits).movedim(-3, -2)
+        q_values = self.q_head.forward_agent_major(torch.cat([s_enc, heads.flatten(-2)], dim=-1))
+        return q_values.movedim(0, -2), attention, logits
+
+
+# Up to this many agents the critic's attention products are computed by broadcasting; above it
+# by batched matmuls (measured with batch 1024, 4 heads of 32: broadcasting is ~1.5x faster at
+# N <= 4, matmuls ~1.2x faster at N = 6 and ~3x at N = 8).
+_BROADCAST_MAX_AGENTS = 4
 
 
 class CentralisedMLPCriticNet(nn.Module):
