@@ -172,6 +172,12 @@ class MAACLoss(DiscreteSACLoss):
         missing = [k for k in self.qvalue_network.in_keys if k not in td.keys(True)]
         if missing:
             raise ValueError(f"MAACLoss: the batch lacks the critic's input keys {missing}")
+        if self.num_qvalue_nets == 1:
+            # One Q-net (MAAC): vmap over a dim of size 1 only adds batching-rule overhead and
+            # copies; call the critic once with the single parameter set (same values).
+            with params[0].to_module(self.qvalue_network, preserve_module_state=False):
+                out = self.qvalue_network(td)
+            return out.unsqueeze(0)
         return self._vmap_qnetworkN0(td, params)
 
     @staticmethod
