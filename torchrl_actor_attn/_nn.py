@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import functools
 import math
 
 import torch
@@ -166,6 +167,18 @@ def scale_grad(x: torch.Tensor, scale: float) -> torch.Tensor:
     if scale == 1.0:
         return x
     return x * scale + (x * (1.0 - scale)).detach()
+
+
+@functools.lru_cache(maxsize=None)
+def others_index(n: int, device: torch.device | None = None) -> torch.Tensor:
+    """``[n, n-1]`` int64: row ``i`` lists the other agents ``[j for j in range(n) if j != i]``.
+
+    Example:
+        >>> others_index(3).tolist()
+        [[1, 2], [0, 2], [0, 1]]
+    """
+    with torch.inference_mode(False):  # cached: must not be an inference tensor
+        return torch.tensor([[j for j in range(n) if j != i] for i in range(n)], device=device)
 
 
 def masked_softmax_over_others(logits: torch.Tensor) -> torch.Tensor:

@@ -11,7 +11,7 @@ from tensordict.utils import NestedKey
 from torch import nn
 from torchrl.modules import ProbabilisticActor
 
-from ._nn import AgentLinear, AgentMLP, masked_softmax_over_others
+from ._nn import AgentLinear, AgentMLP, agent_major_linear, others_index, scale_grad
 from ._validation import check_agent_features, check_n_agents, check_positive_int, get_entry
 from .variants import Variant, get_variant
 
@@ -107,28 +107,45 @@ class ActorAttentionNet(nn.Module):
         if not self.head:
             if others is not None:
                 raise ValueError("others= needs the attention head (head=True)")
-            return self.policy(observation), None
+            return self.policy.forward_agent_major(observation.movedim(-2, 0)).movedim(0, -2), None
         act = nn.functional.leaky_relu
-        n = self.n_agents
-        if others is not None:
-            obs_all = self._check_others(others, observation)
-            e = act(self.encoder(obs_all, agent_dim=-3))  # shared or not: one row per (i, j)
-        elif self.share_encoder:
-            # One encoder: e_ij = E(s_j) is the same for every i, so encode N rows, not N^2.
-            e = act(self.encoder(observation)).unsqueeze(-3).expand(*observation.shape[:-2], n, n, self.hidden)
+        n, d = self.n_agents, self.attend_dim
+        # Agent-major throughout ([N, ...]): every per-agent layer is one baddbmm on contiguous
+        # memory. Agent i's head only needs the N-1 *other* agents, so keys and values are computed
+        # for the pairs (i, j != i) alone, ordered by ``idx[i] = [j for j != i]``.
+        idx = others_index(n, observation.device)  # [N, N-1]
+        obs = observation.movedim(-2, 0)  # [N, *B, F]
+        if others is None and self.share_encoder:
+            # One encoder: e_j = E(s_j) is the same for every i, so encode N rows, not N^2.
+            e_own = act(self.encoder.forward_agent_major(obs))  # [N, *B, H]
+            e_oth = e_own[idx]  # [N(i), N-1, *B, H]
         else:
-            # e[..., i, j, :] = E_i(s_j): agent i's encoder applied to every agent's observation.
-            obs_all = observation.unsqueeze(-3).expand(*observation.shape[:-2], n, n, self.obs_dim)
-            e = act(self.encoder(obs_all, agent_dim=-3))
-        own = torch.diagonal(e, dim1=-3, dim2=-2).movedim(-1, -2)  # e_ii: [*B, N, H]
-        q = self.query(own)  # [*B, N, d]
-        k = self.key(e, agent_dim=-3)  # [*B, N(i), N(j), d]
-        v = act(self.value(e, agent_dim=-3))
-        scores = (k * q.unsqueeze(-2)).sum(-1) / math.sqrt(self.attend_dim)  # [*B, N, N]
-        attention = masked_softmax_over_others(scores)
-        x = (attention.unsqueeze(-1) * v).sum(-2)  # [*B, N, d]
-        h = act(self.mlp_actor(observation))
-        return self.policy(torch.cat([h, x], dim=-1)), attention
+            if others is None:
+                seen = obs[idx]  # [N(i), N-1, *B, F]: s_j for j != i
+            else:
+                seen = self._check_others(others, observation).movedim(-3, 0).movedim(-2, 1)
+                seen = seen[torch.arange(n, device=idx.device).unsqueeze(-1), idx]  # others[..., i, j != i, :]
+            # e_ij = E_i(s_j): agent i's encoder on what it sees of agent j; e_ii = E_i(s_i).
+            e_own = act(self.encoder.forward_agent_major(obs))
+            e_oth = act(self.encoder.forward_agent_major(seen))
+        q = self.query.forward_agent_major(e_own)  # [N, *B, d]
+        # Keys and values in one product: [W_k | W_v], the key part with a zero bias.
+        w_kv = torch.cat([scale_grad(self.key.weight, self.key.grad_scale),
+                          scale_grad(self.value.weight, self.value.grad_scale)], dim=-1)
+        b_v = scale_grad(self.value.bias, self.value.grad_scale)
+        b_kv = torch.cat([torch.zeros_like(b_v), b_v], dim=-1)
+        kv = agent_major_linear(e_oth, w_kv, b_kv, shared=self.share_head)  # [N, N-1, *B, 2d]
+        k, v = kv.unflatten(-1, (2, d)).unbind(-2)
+        v = act(v)
+        scores = (k * q.unsqueeze(1)).sum(-1) / math.sqrt(d)  # [N(i), N-1, *B]
+        att = torch.softmax(scores, dim=1)
+        x = (att.unsqueeze(-1) * v).sum(1)  # [N, *B, d]
+        h = act(self.mlp_actor.forward_agent_major(obs))
+        logits = self.policy.forward_agent_major(torch.cat([h, x], dim=-1)).movedim(0, -2)
+        # [*B, N, N] with an exact zero diagonal: row i holds att_ij at the columns j != i.
+        att = att.movedim(1, -1).movedim(0, -2)  # [*B, N(i), N-1]
+        attention = att.new_zeros(*att.shape[:-1], n).scatter(-1, idx.expand(*att.shape[:-2], n, n - 1), att)
+        return logits, attention
 
     def _check_others(self, others: torch.Tensor, observation: torch.Tensor) -> torch.Tensor:
         """Validate ``others`` and put each agent's own observation on its diagonal."""
