@@ -46,10 +46,11 @@ def check_agent_actions(a: torch.Tensor, name: str, n_agents: int, n_actions: in
         a = a.squeeze(-1)
     if a.dim() < 1 or a.shape[-1] != n_agents:
         raise ValueError(f"{name} must have shape [*batch, n_agents={n_agents}], got {tuple(a.shape)}")
-    if not torch._C._functorch.is_batchedtensor(a) and a.numel() and (
-        bool((a < 0).any()) or bool((a >= n_actions).any())
-    ):
-        raise ValueError(f"{name} holds indices outside [0, {n_actions}): min {int(a.min())}, max {int(a.max())}")
+    if not torch._C._functorch.is_batchedtensor(a) and a.numel():
+        # One pass over the data and one sync (cheaper than two comparisons and two .any()).
+        low, high = (int(v) for v in torch.aminmax(a))
+        if low < 0 or high >= n_actions:
+            raise ValueError(f"{name} holds indices outside [0, {n_actions}): min {low}, max {high}")
     return a
 
 
