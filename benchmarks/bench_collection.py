@@ -9,8 +9,10 @@ Measured in one run, for each number of agents N (joint steps of all agents per 
 (e) ``collector_<policy>_stock``: the same collector with the stock wrapper.
 
 Policies: ``mlp`` (a small MLP, 2 x 64, in a TorchRL ``ProbabilisticActor`` sampling a
-categorical action, the usual TorchRL pipeline) and ``attention`` (the ActorAttention policy,
-``make_policy(env, "ac-head")``). Every measurement is repeated ``--repeats`` times, the
+categorical action, the usual TorchRL pipeline), ``attention`` (the ActorAttention policy,
+``make_policy(env, "ac-head")``) and ``noop`` (constant action 0 in a bare ``TensorDictModule``:
+no compute, so it shows what the collector machinery alone allows). ``policy_*_forward`` times
+the policy alone on one step's tensordict. Every measurement is repeated ``--repeats`` times, the
 configurations interleaved so that load changes on a shared machine hit all of them alike; the
 best repeat (the least disturbed one) is reported, all samples are kept in the JSON.
 
@@ -139,7 +141,20 @@ def attention_policy(env):
     return make_policy(env, variant="ac-head")
 
 
-POLICIES = {"mlp": mlp_policy, "attention": attention_policy}
+class _NoOp(torch.nn.Module):
+    def forward(self, observation):
+        return torch.zeros(observation.shape[:-1], dtype=torch.int64)
+
+
+def noop_policy(env):
+    """Always action 0 through a bare TensorDictModule: the collector's own ceiling."""
+    from tensordict.nn import TensorDictModule
+
+    group = next(iter(env.group_map))
+    return TensorDictModule(_NoOp(), in_keys=[(group, "observation")], out_keys=[(group, "action")])
+
+
+POLICIES = {"mlp": mlp_policy, "attention": attention_policy, "noop": noop_policy}
 
 
 def bench_collector(
@@ -364,6 +379,7 @@ def main(argv: list[str] | None = None) -> dict:
         "policies": {
             "mlp": "ProbabilisticActor(TensorDictModule(MLP 2x64 tanh)), Categorical, log-prob",
             "attention": "make_policy(env, 'ac-head') (ActorAttention, hidden 128)",
+            "noop": "TensorDictModule returning action 0 (no compute): the collector's ceiling",
         },
         "machine": machine_info(args.threads),
         "load_average": {"start": load_start, "end": load_average()},

@@ -345,17 +345,20 @@ class SimpleSpreadEnv(PettingZooWrapper):
         return self._raw.world
 
     # ------------------------------------------------------------------ lean internals
-    def _observations(self) -> np.ndarray:
+    def _observations(self) -> torch.Tensor:
         """All agents' observations ``[N, obs_dim]`` (float32), as mpe2's ``observe`` computes them.
 
         mpe2 concatenates float64 arrays (differences ``entity - self``) and casts to float32; the
-        same float64 differences cast once give identical values.
+        same float64 differences cast once give identical values. The tensor is allocated by
+        torch and filled through a numpy view: torch's allocations are 64-byte aligned, numpy's
+        are not always, and an unaligned input makes the policy's first matmul measurably slower.
         """
         world = self._raw.world
         layout = self._layout
         pos = np.array([a.state.p_pos for a in world.agents], dtype=np.float64)
         vel = np.array([a.state.p_vel for a in world.agents], dtype=np.float64)
-        out = np.empty((self._n_agents, layout.obs_dim), dtype=np.float32)
+        obs = torch.empty((self._n_agents, layout.obs_dim), dtype=torch.float32)
+        out = obs.numpy()
         out[:, layout.velocity] = vel
         out[:, layout.position] = pos
         if layout.n_landmarks:
@@ -368,7 +371,7 @@ class SimpleSpreadEnv(PettingZooWrapper):
         if layout.dim_c:
             comm = np.array([a.state.c for a in world.agents], dtype=np.float64)
             out[:, layout.communication] = comm[others].reshape(self._n_agents, -1)
-        return out
+        return obs
 
     def _output(self, group_entries: dict, root_entries: dict) -> TensorDictBase:
         """Nest CPU tensors as the stock wrapper's outputs are: ``{group: {...}, **root}``.
@@ -385,10 +388,10 @@ class SimpleSpreadEnv(PettingZooWrapper):
         )
         return TensorDict._new_unsafe(root_entries, batch_size=torch.Size([]), device=device)
 
-    def _reset_output(self, obs: np.ndarray) -> TensorDictBase:
+    def _reset_output(self, obs: torch.Tensor) -> TensorDictBase:
         """The tensordict the stock ``_reset`` returns: observations and all-False done flags."""
         n = self._n_agents
-        group = {"observation": torch.from_numpy(obs)}
+        group = {"observation": obs}
         root = {}
         for key in ("done", "terminated", "truncated"):
             group[key] = torch.zeros((n, 1), dtype=torch.bool)
@@ -451,6 +454,8 @@ class SimpleSpreadEnv(PettingZooWrapper):
         terminated = [terms[a] for a in names]
         truncated = [truncs[a] for a in names]
         obs = self._observations()
+        reward = torch.empty((n, 1), dtype=torch.float32)
+        reward.numpy()[:, 0] = rewards  # float -> float32 as torch.tensor(r, dtype=float32) does
         any_term, any_trunc = any(terminated), any(truncated)
         if any_term or any_trunc:
             # End of episode: replay the parallel wrapper's removal of dead agents.
@@ -470,8 +475,8 @@ class SimpleSpreadEnv(PettingZooWrapper):
         # done_on_any (the parallel default): the env is done when any agent is.
         return self._output(
             {
-                "observation": torch.from_numpy(obs),
-                "reward": torch.from_numpy(np.array(rewards, dtype=np.float32).reshape(n, 1)),
+                "observation": obs,
+                "reward": reward,
                 "done": done_t,
                 "terminated": term_t,
                 "truncated": trunc_t,
