@@ -169,7 +169,7 @@ def scale_grad(x: torch.Tensor, scale: float) -> torch.Tensor:
     return x * scale + (x * (1.0 - scale)).detach()
 
 
-@functools.lru_cache(maxsize=None)
+@functools.cache
 def others_index(n: int, device: torch.device | None = None) -> torch.Tensor:
     """``[n, n-1]`` int64: row ``i`` lists the other agents ``[j for j in range(n) if j != i]``.
 
