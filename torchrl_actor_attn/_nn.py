@@ -202,21 +202,3 @@ def zero_diagonal(x: torch.Tensor) -> torch.Tensor:
     n = x.shape[-1]
     return x.masked_fill(torch.eye(n, dtype=torch.bool, device=x.device), 0.0)
 
-
-# Below this many agents, attention products are computed by broadcasting: a batched matmul of
-# thousands of 3x3 matrices runs at ~1 GFLOP/s on CPU, the elementwise form several times faster.
-_BROADCAST_MAX_AGENTS = 16
-
-
-def attention_scores(query: torch.Tensor, keys: torch.Tensor) -> torch.Tensor:
-    """``query [*, N, d]`` . ``keys [*, M, d]`` -> ``[*, N, M]`` (no scaling)."""
-    if keys.shape[-2] <= _BROADCAST_MAX_AGENTS:
-        return (query.unsqueeze(-2) * keys.unsqueeze(-3)).sum(-1)
-    return query @ keys.transpose(-1, -2)
-
-
-def attend(attention: torch.Tensor, values: torch.Tensor) -> torch.Tensor:
-    """``attention [*, N, M]`` weighted sum of ``values [*, M, d]`` -> ``[*, N, d]``."""
-    if values.shape[-2] <= _BROADCAST_MAX_AGENTS:
-        return (attention.unsqueeze(-1) * values.unsqueeze(-3)).sum(-2)
-    return attention @ values
