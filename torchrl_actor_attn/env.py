@@ -26,9 +26,14 @@ from collections.abc import Sequence
 import numpy as np
 import torch
 from tensordict import TensorDict, TensorDictBase
-from torchrl.envs import PettingZooWrapper
+from torchrl.envs import EnvBase, PettingZooWrapper
 
-__all__ = ["ObservationLayout", "SimpleSpreadEnv", "make_simple_spread_env"]
+__all__ = [
+    "BatchedSimpleSpreadEnv",
+    "ObservationLayout",
+    "SimpleSpreadEnv",
+    "make_simple_spread_env",
+]
 
 _DIM_P = 2  # mpe2 world.dim_p (positions and velocities are 2-D)
 _DIM_C = 2  # simple_spread sets world.dim_c = 2; agents are silent, so the channel is all zeros
@@ -353,12 +358,16 @@ class SimpleSpreadEnv(PettingZooWrapper):
         torch and filled through a numpy view: torch's allocations are 64-byte aligned, numpy's
         are not always, and an unaligned input makes the policy's first matmul measurably slower.
         """
+        obs = torch.empty((self._n_agents, self._layout.obs_dim), dtype=torch.float32)
+        self._write_observations(obs.numpy())
+        return obs
+
+    def _write_observations(self, out: np.ndarray) -> None:
+        """Write all agents' observations into ``out``, a float32 ``[N, obs_dim]`` array (view)."""
         world = self._raw.world
         layout = self._layout
         pos = np.array([a.state.p_pos for a in world.agents], dtype=np.float64)
         vel = np.array([a.state.p_vel for a in world.agents], dtype=np.float64)
-        obs = torch.empty((self._n_agents, layout.obs_dim), dtype=torch.float32)
-        out = obs.numpy()
         out[:, layout.velocity] = vel
         out[:, layout.position] = pos
         if layout.n_landmarks:
@@ -371,7 +380,6 @@ class SimpleSpreadEnv(PettingZooWrapper):
         if layout.dim_c:
             comm = np.array([a.state.c for a in world.agents], dtype=np.float64)
             out[:, layout.communication] = comm[others].reshape(self._n_agents, -1)
-        return obs
 
     def _output(self, group_entries: dict, root_entries: dict) -> TensorDictBase:
         """Nest CPU tensors as the stock wrapper's outputs are: ``{group: {...}, **root}``.
@@ -433,44 +441,20 @@ class SimpleSpreadEnv(PettingZooWrapper):
         actions = action.tolist()
         if min(actions) < 0 or max(actions) >= self._n_actions:
             raise ValueError(f"actions must be in [0, {self._n_actions}), got {actions}")
-        raw = self._raw
-        if len(raw.agents) != n:
-            # The stock wrapper fails here too (it would need use_mask=True for dead agents).
-            raise ValueError(
-                "Dead agents found in the environment, you need to set use_mask=True to allow "
-                "this (step called after the episode ended without a reset?)."
-            )
-
-        # What aec_to_parallel_wrapper.step does, minus last() and the wrappers' attribute
-        # forwarding: one AEC step per agent; the world moves on the last one.
-        for a in actions:
-            raw.step(a)
-        names = self._agent_names
-        # The parallel wrapper sums each agent's reward over the N sub-steps; mpe2 clears rewards
-        # to 0 after every sub-step but the last, so the sum is `0 + reward`.
-        rewards = [0 + raw.rewards[a] for a in names]
-        terms = raw.terminations
-        truncs = raw.truncations
-        terminated = [terms[a] for a in names]
-        truncated = [truncs[a] for a in names]
-        obs = self._observations()
+        obs = torch.empty((n, self._layout.obs_dim), dtype=torch.float32)
         reward = torch.empty((n, 1), dtype=torch.float32)
-        reward.numpy()[:, 0] = rewards  # float -> float32 as torch.tensor(r, dtype=float32) does
-        any_term, any_trunc = any(terminated), any(truncated)
-        if any_term or any_trunc:
-            # End of episode: replay the parallel wrapper's removal of dead agents.
-            while raw.agents and (
-                raw.terminations[raw.agent_selection] or raw.truncations[raw.agent_selection]
-            ):
-                raw.step(None)
+        ended = self._advance(actions, obs.numpy(), reward.numpy()[:, 0])
+        if ended is not None:
+            terminated, truncated = ended
+            any_term, any_trunc = any(terminated), any(truncated)
             term_t = torch.tensor(terminated, dtype=torch.bool).view(n, 1)
             trunc_t = torch.tensor(truncated, dtype=torch.bool).view(n, 1)
             done_t = term_t | trunc_t
         else:
+            any_term = any_trunc = False
             term_t = torch.zeros((n, 1), dtype=torch.bool)
             trunc_t = torch.zeros((n, 1), dtype=torch.bool)
             done_t = torch.zeros((n, 1), dtype=torch.bool)
-        self._env.agents = raw.agents
 
         # done_on_any (the parallel default): the env is done when any agent is.
         return self._output(
@@ -487,6 +471,48 @@ class SimpleSpreadEnv(PettingZooWrapper):
                 "truncated": torch.tensor([any_trunc]),
             },
         )
+
+    def _advance(
+        self, actions: list[int], obs_out: np.ndarray, reward_out: np.ndarray
+    ) -> tuple[list[bool], list[bool]] | None:
+        """One lean joint step with validated ``actions`` (one int per agent, index order).
+
+        Writes the observations into ``obs_out`` (float32 ``[N, obs_dim]``) and the rewards into
+        ``reward_out`` (float32 ``[N]``), both views the caller owns. Returns ``None`` while the
+        episode goes on, else the per-agent ``(terminated, truncated)`` lists of its last step.
+        Shared by :meth:`_step` and :class:`BatchedSimpleSpreadEnv`.
+        """
+        raw = self._raw
+        if len(raw.agents) != self._n_agents:
+            # The stock wrapper fails here too (it would need use_mask=True for dead agents).
+            raise ValueError(
+                "Dead agents found in the environment, you need to set use_mask=True to allow "
+                "this (step called after the episode ended without a reset?)."
+            )
+        # What aec_to_parallel_wrapper.step does, minus last() and the wrappers' attribute
+        # forwarding: one AEC step per agent; the world moves on the last one.
+        for a in actions:
+            raw.step(a)
+        names = self._agent_names
+        # The parallel wrapper sums each agent's reward over the N sub-steps; mpe2 clears rewards
+        # to 0 after every sub-step but the last, so the sum is `0 + reward`. Assigning the
+        # floats casts them to float32 as torch.tensor(r, dtype=float32) does.
+        rewards = raw.rewards
+        reward_out[:] = [0 + rewards[a] for a in names]
+        terms = raw.terminations
+        truncs = raw.truncations
+        terminated = [terms[a] for a in names]
+        truncated = [truncs[a] for a in names]
+        self._write_observations(obs_out)
+        ended = any(terminated) or any(truncated)
+        if ended:
+            # End of episode: replay the parallel wrapper's removal of dead agents.
+            while raw.agents and (
+                raw.terminations[raw.agent_selection] or raw.truncations[raw.agent_selection]
+            ):
+                raw.step(None)
+        self._env.agents = raw.agents
+        return (terminated, truncated) if ended else None
 
     def _step_proc_data(self, next_tensordict_out):
         # The lean _step already returns complete, correctly shaped entries.
@@ -604,6 +630,278 @@ class SimpleSpreadEnv(PettingZooWrapper):
         return self._env.render()
 
 
+class BatchedSimpleSpreadEnv(EnvBase):
+    """``E`` lean :class:`SimpleSpreadEnv` instances stepped together: ``batch_size = [E]``.
+
+    A batched wrapper holding several PettingZoo (mpe2) envs, each behind its own
+    :class:`SimpleSpreadEnv`. One :meth:`step` advances every sub-env once with the lean per-env
+    code (:meth:`SimpleSpreadEnv._advance`, the same code as a single env's step) and writes the
+    results straight into stacked ``[E, N, ...]`` tensors, so that a collector's and a policy's
+    per-call overhead is paid once per ``E`` joint steps. Sub-env ``k`` is exactly the single env
+    it holds: its slice of every output is bit-identical to that env's own (hence the stock
+    wrapper's) output for the same actions.
+
+    Keys, dtypes and per-env shapes are those of :class:`SimpleSpreadEnv` with a leading ``E``:
+    ``("agent", "observation")`` ``[E, N, obs_dim]``, ``("agent", "action")`` ``[E, N]``,
+    ``("agent", "reward"/"done"/"terminated"/"truncated")`` ``[E, N, 1]`` and the root
+    ``"done"/"terminated"/"truncated"`` ``[E, 1]``.
+
+    Resets follow TorchRL's batched-env convention: :meth:`reset` without a tensordict (or with
+    an all-True ``"_reset"``) resets every sub-env; a ``"_reset"`` mask (``[E, 1]`` at the root,
+    as :meth:`~torchrl.envs.EnvBase.step_and_maybe_reset` and the collectors write it, or
+    ``[E, N, 1]`` under the group) resets only the sub-envs it marks, and
+    :meth:`~torchrl.envs.EnvBase.reset` keeps the input's entries for the others. Seeding
+    (:meth:`set_seed`) seeds sub-env ``k`` with ``seed + k``.
+
+    Args:
+        envs: the sub-envs, lean :class:`SimpleSpreadEnv` instances with identical specs (same
+            ``N``), on the same device. Use :func:`make_simple_spread_env` with ``num_envs``.
+
+    Examples:
+        >>> env = make_simple_spread_env(n_agents=3, num_envs=4, seed=0)
+        >>> env.batch_size, env.num_envs
+        (torch.Size([4]), 4)
+        >>> td = env.rollout(30, break_when_any_done=False)  # auto-resets after 25 steps
+        >>> td["next", "agent", "observation"].shape
+        torch.Size([4, 30, 3, 18])
+    """
+
+    def __init__(self, envs: Sequence[SimpleSpreadEnv]):
+        envs = list(envs) if isinstance(envs, (list, tuple)) else envs
+        if not isinstance(envs, list) or not envs:
+            raise ValueError(f"envs must be a non-empty list of SimpleSpreadEnv, got {envs!r}")
+        for k, env in enumerate(envs):
+            if not isinstance(env, SimpleSpreadEnv):
+                raise TypeError(f"envs[{k}] must be a SimpleSpreadEnv, got {type(env).__name__}")
+            if not env.lean:
+                raise ValueError(
+                    f"envs[{k}] does not use the lean path (lean=False or an option it does not "
+                    "cover); BatchedSimpleSpreadEnv steps sub-envs with the lean code only"
+                )
+        first = envs[0]
+        for k, env in enumerate(envs[1:], 1):
+            if env.device != first.device or not (
+                env.full_observation_spec == first.full_observation_spec
+                and env.full_action_spec == first.full_action_spec
+                and env.full_reward_spec == first.full_reward_spec
+                and env.full_done_spec == first.full_done_spec
+            ):
+                raise ValueError(f"envs[{k}] has other specs or device than envs[0]")
+        n_envs = len(envs)
+        super().__init__(device=first.device, batch_size=torch.Size([n_envs]))
+        self._envs = envs
+        self._n_envs = n_envs
+        self._group = first.group
+        self._n_agents = first.n_agents
+        self._n_actions = first.n_actions
+        self._layout = first.observation_layout
+        self._action_key = (first.group, "action")
+        # Expand each spec from [] to [E] (nested group specs from [N] to [E, N]).
+        self.full_observation_spec = first.full_observation_spec.expand(n_envs).clone()
+        self.full_action_spec = first.full_action_spec.expand(n_envs).clone()
+        self.full_reward_spec = first.full_reward_spec.expand(n_envs).clone()
+        self.full_done_spec = first.full_done_spec.expand(n_envs).clone()
+        state = first.full_state_spec
+        if state is not None and len(state.keys()):
+            self.full_state_spec = state.expand(n_envs).clone()
+        # Per-agent and root done flags of the last step or reset (rows of non-reset sub-envs in
+        # a partial reset's output come from here).
+        n = self._n_agents
+        self._flags = {
+            key: (
+                torch.zeros((n_envs, n, 1), dtype=torch.bool),
+                torch.zeros((n_envs, 1), dtype=torch.bool),
+            )
+            for key in ("done", "terminated", "truncated")
+        }
+
+    # ------------------------------------------------------------------ public properties
+    @property
+    def envs(self) -> list[SimpleSpreadEnv]:
+        """The sub-envs (a copy of the list; sub-env ``k`` is batch index ``k``)."""
+        return list(self._envs)
+
+    @property
+    def num_envs(self) -> int:
+        """Number of sub-envs ``E``."""
+        return self._n_envs
+
+    @property
+    def group(self) -> str:
+        """Name of the agents' group in the tensordicts (``"agent"``)."""
+        return self._group
+
+    @property
+    def n_agents(self) -> int:
+        """Number of agents ``N`` (in every sub-env)."""
+        return self._n_agents
+
+    @property
+    def n_actions(self) -> int:
+        """Number of discrete actions per agent (5)."""
+        return self._n_actions
+
+    @property
+    def agent_names(self) -> list[str]:
+        """PettingZoo agent names in group (index) order."""
+        return self._envs[0].agent_names
+
+    @property
+    def group_map(self) -> dict[str, list[str]]:
+        """``{group: agent names}``, as :class:`~torchrl.envs.PettingZooWrapper` has it."""
+        return {self._group: self._envs[0].agent_names}
+
+    @property
+    def observation_layout(self) -> ObservationLayout:
+        """The :class:`ObservationLayout` of the per-agent observations."""
+        return self._layout
+
+    # ------------------------------------------------------------------ EnvBase API
+    def _set_seed(self, seed: int | None) -> None:
+        for k, env in enumerate(self._envs):
+            env.set_seed(None if seed is None else seed + k, static_seed=True)
+        self._reset_flags(slice(None))
+
+    def _reset_flags(self, rows) -> None:
+        for group_flag, root_flag in self._flags.values():
+            group_flag[rows] = False
+            root_flag[rows] = False
+
+    def _output(self, group_entries: dict, root_entries: dict) -> TensorDictBase:
+        device = self.device
+        if device is not None and device.type != "cpu":
+            group_entries = {k: v.to(device) for k, v in group_entries.items()}
+            root_entries = {k: v.to(device) for k, v in root_entries.items()}
+        root_entries[self._group] = TensorDict._new_unsafe(
+            group_entries, batch_size=torch.Size([self._n_envs, self._n_agents]), device=device
+        )
+        return TensorDict._new_unsafe(
+            root_entries, batch_size=torch.Size([self._n_envs]), device=device
+        )
+
+    def _reset_mask(self, tensordict: TensorDictBase | None) -> np.ndarray | None:
+        """Which sub-envs to reset: ``None`` for all, else a bool array ``[E]``."""
+        if tensordict is None:
+            return None
+        masks = []
+        for key in ("_reset", (self._group, "_reset")):
+            value = tensordict.get(key, None)
+            if value is not None:
+                value = torch.as_tensor(value).to("cpu", torch.bool)
+                if value.ndim == 0 or value.shape[0] != self._n_envs:
+                    raise ValueError(
+                        f"{key!r} must have a leading dimension of num_envs={self._n_envs}, "
+                        f"got shape {tuple(value.shape)}"
+                    )
+                masks.append(value.reshape(self._n_envs, -1).any(-1))
+        if not masks:
+            return None
+        mask = masks[0] if len(masks) == 1 else masks[0] | masks[1]
+        return None if bool(mask.all()) else mask.numpy()
+
+    def _reset(self, tensordict: TensorDictBase | None = None, **kwargs) -> TensorDictBase:
+        mask = self._reset_mask(tensordict)
+        n_envs, n = self._n_envs, self._n_agents
+        obs = torch.empty((n_envs, n, self._layout.obs_dim), dtype=torch.float32)
+        out = obs.numpy()
+        for k, env in enumerate(self._envs):
+            if mask is None or mask[k]:
+                env._env.reset(**kwargs)  # as SimpleSpreadEnv's lean _reset does
+            # Sub-envs not reset report their current observation (their world is unchanged);
+            # TorchRL's reset() keeps the input's entries for them anyway.
+            env._write_observations(out[k])
+        if mask is None:
+            self._reset_flags(slice(None))
+        else:
+            self._reset_flags(torch.from_numpy(mask))
+        group, root = {"observation": obs}, {}
+        for key, (group_flag, root_flag) in self._flags.items():
+            group[key] = group_flag.clone()
+            root[key] = root_flag.clone()
+        return self._output(group, root)
+
+    def _step(self, tensordict: TensorDictBase) -> TensorDictBase:
+        action = tensordict.get(self._action_key, None)
+        if not isinstance(action, torch.Tensor):
+            raise ValueError(
+                f"the input tensordict needs an action tensor at {self._action_key!r}, "
+                f"got {type(action).__name__}"
+            )
+        n_envs, n = self._n_envs, self._n_agents
+        if action.shape != (n_envs, n):
+            raise ValueError(
+                f"expected categorical actions of shape ({n_envs}, {n}) at {self._action_key}, "
+                f"got {tuple(action.shape)}"
+            )
+        if action.is_floating_point() or action.dtype == torch.bool:
+            raise TypeError(f"actions must be integer indices, got dtype {action.dtype}")
+        rows = action.tolist()
+        if min(map(min, rows)) < 0 or max(map(max, rows)) >= self._n_actions:
+            raise ValueError(f"actions must be in [0, {self._n_actions}), got {rows}")
+        obs = torch.empty((n_envs, n, self._layout.obs_dim), dtype=torch.float32)
+        reward = torch.empty((n_envs, n, 1), dtype=torch.float32)
+        obs_np, reward_np = obs.numpy(), reward.numpy()
+        term = torch.zeros((n_envs, n, 1), dtype=torch.bool)
+        trunc = torch.zeros((n_envs, n, 1), dtype=torch.bool)
+        any_ended = False
+        for k, (env, actions) in enumerate(zip(self._envs, rows)):
+            ended = env._advance(actions, obs_np[k], reward_np[k, :, 0])
+            if ended is not None:
+                if not any_ended:
+                    term_np, trunc_np = term.numpy(), trunc.numpy()
+                    any_ended = True
+                term_np[k, :, 0], trunc_np[k, :, 0] = ended
+        if any_ended:
+            done = term | trunc
+            # done_on_any: a sub-env is done when any of its agents is.
+            root_term, root_trunc = term.any(1), trunc.any(1)
+            root_done = root_term | root_trunc
+        else:
+            done = torch.zeros((n_envs, n, 1), dtype=torch.bool)
+            root_term = torch.zeros((n_envs, 1), dtype=torch.bool)
+            root_trunc = torch.zeros((n_envs, 1), dtype=torch.bool)
+            root_done = torch.zeros((n_envs, 1), dtype=torch.bool)
+        flags = self._flags
+        flags["done"] = (done, root_done)
+        flags["terminated"] = (term, root_term)
+        flags["truncated"] = (trunc, root_trunc)
+        return self._output(
+            {
+                "observation": obs,
+                "reward": reward,
+                "done": done.clone(),
+                "terminated": term.clone(),
+                "truncated": trunc.clone(),
+            },
+            {
+                "done": root_done.clone(),
+                "terminated": root_term.clone(),
+                "truncated": root_trunc.clone(),
+            },
+        )
+
+    def _step_proc_data(self, next_tensordict_out):
+        # _step already returns complete, correctly shaped entries.
+        if not self.run_type_checks:
+            return next_tensordict_out
+        return super()._step_proc_data(next_tensordict_out)
+
+    def rand_action(self, tensordict: TensorDictBase | None = None):
+        """Random categorical actions ``[E, N]`` (uniform, from torch's RNG)."""
+        action = torch.randint(
+            0, self._n_actions, (self._n_envs, self._n_agents), device=self.device
+        )
+        if tensordict is None:
+            return self._output({"action": action}, {})
+        tensordict.set(self._action_key, action)
+        return tensordict
+
+    def close(self, *, raise_if_closed: bool = True):
+        for env in self._envs:
+            env.close()
+        super().close(raise_if_closed=raise_if_closed)
+
+
 def make_simple_spread_env(
     n_agents: int = 3,
     max_cycles: int = 25,
@@ -612,8 +910,9 @@ def make_simple_spread_env(
     render: bool = False,
     device: torch.device | str | None = "cpu",
     lean: bool = True,
+    num_envs: int | None = None,
     **kwargs,
-) -> SimpleSpreadEnv:
+) -> SimpleSpreadEnv | BatchedSimpleSpreadEnv:
     """Build mpe2 ``simple_spread`` (N agents, N landmarks, discrete actions) for TorchRL.
 
     Picklable as a factory (``functools.partial(make_simple_spread_env, n_agents=3)``), e.g. for
@@ -631,6 +930,10 @@ def make_simple_spread_env(
             default; tensors then live on the CPU).
         lean: use :class:`SimpleSpreadEnv`'s fast path (same outputs as the stock wrapper).
             ``False`` runs the stock :class:`~torchrl.envs.PettingZooWrapper` code.
+        num_envs: ``None`` (the default) builds one :class:`SimpleSpreadEnv` (batch size
+            ``[]``). An int ``E >= 1`` builds a :class:`BatchedSimpleSpreadEnv` of ``E`` such envs
+            (batch size ``[E]``; needs ``lean=True`` and ``render=False``), sub-env ``k`` seeded
+            with ``seed + k``: each sub-env is exactly ``make_simple_spread_env(..., seed=seed + k)``.
         **kwargs: extra keyword arguments of ``mpe2.simple_spread_v3.parallel_env``
             (e.g. ``dynamic_rescaling``, ``terminate_on_success``). Partial observability
             (``num_agent_neighbors``/``num_landmark_neighbors``) is not supported.
@@ -651,9 +954,27 @@ def make_simple_spread_env(
         seed = _check_int(seed, "seed", 0)
     if not isinstance(render, bool):
         raise TypeError(f"render must be a bool, got {type(render).__name__}")
+    if num_envs is not None:
+        num_envs = _check_int(num_envs, "num_envs", 1)
+        if not lean:
+            raise ValueError("num_envs needs lean=True (sub-envs are stepped with the lean code)")
+        if render:
+            raise ValueError("num_envs does not support render=True")
     for reserved in ("N", "continuous_actions", "render_mode"):
         if reserved in kwargs:
             raise ValueError(f"{reserved!r} is set by make_simple_spread_env; pass it differently")
+    if num_envs is not None:
+        env = BatchedSimpleSpreadEnv(
+            [
+                make_simple_spread_env(
+                    n_agents, max_cycles, local_ratio, None, render, device, lean, **kwargs
+                )
+                for _ in range(num_envs)
+            ]
+        )
+        if seed is not None:
+            env.set_seed(seed)  # sub-env k: seed + k
+        return env
     from mpe2 import simple_spread_v3
 
     pz_env = simple_spread_v3.parallel_env(
