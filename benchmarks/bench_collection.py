@@ -6,7 +6,11 @@ Measured in one run, for each number of agents N (joint steps of all agents per 
 (b) ``stock_rollout``: ``torchrl.envs.PettingZooWrapper`` ``rollout`` with random actions;
 (c) ``lean_rollout``: :class:`~torchrl_actor_attn.SimpleSpreadEnv` ``rollout``, random actions;
 (d) ``collector_<policy>_lean``: ``torchrl.collectors.Collector`` with the lean env and a policy;
-(e) ``collector_<policy>_stock``: the same collector with the stock wrapper.
+(e) ``collector_<policy>_stock``: the same collector with the stock wrapper;
+(f) ``collector_<policy>_batched_E<E>``: the same collector with
+    ``make_simple_spread_env(num_envs=E)`` (a :class:`~torchrl_actor_attn.env.BatchedSimpleSpreadEnv`,
+    batch size ``[E]``): one policy call and one collector step per ``E`` joint steps. Joint
+    steps are counted per sub-env (``E`` per collector step), as for the other rows.
 
 Policies: ``mlp`` (a small MLP, 2 x 64, in a TorchRL ``ProbabilisticActor`` sampling a
 categorical action, the usual TorchRL pipeline), ``attention`` (the ActorAttention policy,
@@ -20,6 +24,7 @@ Usage::
 
     .venv/bin/python benchmarks/bench_collection.py                     # N = 3, 6, 10
     .venv/bin/python benchmarks/bench_collection.py --n-agents 3 --frames 1000 --repeats 1
+    .venv/bin/python benchmarks/bench_collection.py --n-agents 3 --num-envs 8 16 --policies noop
 """
 
 from __future__ import annotations
@@ -158,19 +163,35 @@ POLICIES = {"mlp": mlp_policy, "attention": attention_policy, "noop": noop_polic
 
 
 def bench_collector(
-    n_agents: int, frames: int, seed: int, lean: bool, policy: str
+    n_agents: int, frames: int, seed: int, lean: bool, policy: str, num_envs: int | None = None
 ) -> dict[str, float]:
-    """(d)/(e) ``Collector`` batches of up to 1000 frames (after one warm-up batch)."""
+    """(d)/(e)/(f) ``Collector`` batches of up to 1000 frames (after one warm-up batch).
+
+    With ``num_envs=E`` the env is ``make_simple_spread_env(num_envs=E)`` and a batch holds a
+    multiple of ``E`` frames (joint steps of one sub-env).
+    """
     from torchrl.collectors import Collector
 
     torch.manual_seed(seed)
-    env = _make_env(n_agents, lean, seed)
-    batch = min(frames, 1000)
+    if num_envs is None:
+        env = _make_env(n_agents, lean, seed)
+        policy_env = env
+        batch = min(frames, 1000)
+    else:
+        from torchrl_actor_attn.env import make_simple_spread_env
+
+        env = make_simple_spread_env(n_agents=n_agents, seed=seed, num_envs=num_envs)
+        policy_env = env.envs[0]  # the policy builders read per-agent sizes from unbatched specs
+        batch = num_envs * max(1, min(frames, 1000) // num_envs)
     n_batches = max(1, frames // batch)
     # device= pins policy, env and storage devices: without it the collector casts its carrier
     # tensordict to the env's device at every step (a full tensordict copy).
     collector = Collector(
-        env, POLICIES[policy](env), frames_per_batch=batch, total_frames=-1, device=env.device
+        env,
+        POLICIES[policy](policy_env),
+        frames_per_batch=batch,
+        total_frames=-1,
+        device=env.device,
     )
     it = iter(collector)
     next(it)  # warm-up
@@ -267,6 +288,20 @@ def main(argv: list[str] | None = None) -> dict:
         choices=list(POLICIES),
         help="collector policies",
     )
+    parser.add_argument(
+        "--num-envs",
+        type=int,
+        nargs="*",
+        default=[1, 4, 8, 16],
+        help="E values of the batched env (make_simple_spread_env(num_envs=E)); none to skip",
+    )
+    parser.add_argument(
+        "--batched-policies",
+        nargs="*",
+        default=["mlp", "attention"],
+        choices=list(POLICIES),
+        help="policies of the batched-env collectors",
+    )
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument(
         "--out", type=Path, default=ROOT / "results" / "bench_collection.json", help="JSON output"
@@ -275,6 +310,8 @@ def main(argv: list[str] | None = None) -> dict:
     for name in ("frames", "repeats", "threads"):
         if getattr(args, name) < 1:
             parser.error(f"--{name} must be >= 1, got {getattr(args, name)}")
+    if any(e < 1 for e in args.num_envs):
+        parser.error(f"--num-envs values must be >= 1, got {args.num_envs}")
     if any(n < 2 or n > 10 for n in args.n_agents):
         parser.error(f"--n-agents values must be in [2, 10], got {args.n_agents}")
     torch.set_num_threads(args.threads)
@@ -289,6 +326,12 @@ def main(argv: list[str] | None = None) -> dict:
             name = f"collector_{policy}_{'lean' if lean else 'stock'}"
             configs[name] = lambda n, p=policy, lean=lean: bench_collector(
                 n, args.frames, args.seed, lean, p
+            )
+
+    for policy in args.batched_policies:
+        for e in args.num_envs:
+            configs[f"collector_{policy}_batched_E{e}"] = lambda n, p=policy, e=e: bench_collector(
+                n, args.frames, args.seed, True, p, num_envs=e
             )
 
     for policy in args.policies:  # diagnostics: the policy's forward alone
@@ -306,7 +349,7 @@ def main(argv: list[str] | None = None) -> dict:
 
     results = {}
     header = (
-        f"{'N':>3}  {'configuration':<26} {'steps/s':>8} {'x raw':>6}   "
+        f"{'N':>3}  {'configuration':<34} {'steps/s':>8} {'x raw':>6}   "
         f"{'steps/cpu-s':>11} {'x raw':>6}"
     )
     lines = [header, "-" * len(header)]
@@ -330,11 +373,11 @@ def main(argv: list[str] | None = None) -> dict:
             if name.startswith("policy_"):
                 us = {clock: 1e6 / b[clock] for clock in b}
                 lines.append(
-                    f"{n:>3}  {name:<26} {us['wall']:>6.0f}us {'':>6}   {us['cpu']:>9.0f}us"
+                    f"{n:>3}  {name:<34} {us['wall']:>6.0f}us {'':>6}   {us['cpu']:>9.0f}us"
                 )
             else:
                 lines.append(
-                    f"{n:>3}  {name:<26} {b['wall']:>8.0f} {r['wall']:>6.2f}   "
+                    f"{n:>3}  {name:<34} {b['wall']:>8.0f} {r['wall']:>6.2f}   "
                     f"{b['cpu']:>11.0f} {r['cpu']:>6.2f}"
                 )
         entry["lean_over_stock"] = {
@@ -357,6 +400,30 @@ def main(argv: list[str] | None = None) -> dict:
             for name in configs
             if name in ("raw", "lean_rollout") or name.startswith(("policy_", "collector_"))
         }
+        # Batched env: ratio to raw per E, and the smallest E reaching 0.75x raw (per clock).
+        if args.num_envs:
+            entry["batched_ratio_to_raw"] = {
+                p: {
+                    clock: {
+                        str(e): round(
+                            best[clock][f"collector_{p}_batched_E{e}"] / best[clock]["raw"], 3
+                        )
+                        for e in args.num_envs
+                    }
+                    for clock in ("wall", "cpu")
+                }
+                for p in args.batched_policies
+            }
+            entry["batched_min_E_at_0.75x_raw"] = {
+                p: {
+                    clock: min(
+                        (int(e) for e, r in ratios.items() if r >= 0.75),
+                        default=None,
+                    )
+                    for clock, ratios in entry["batched_ratio_to_raw"][p].items()
+                }
+                for p in args.batched_policies
+            }
         results[str(n)] = entry
     print("\n".join(lines))
 
@@ -375,7 +442,9 @@ def main(argv: list[str] | None = None) -> dict:
         "repeats": args.repeats,
         "seed": args.seed,
         "collector": "Collector(env, policy, frames_per_batch=min(frames, 1000), "
-        "device=env.device)",
+        "device=env.device); batched_E<E>: env = make_simple_spread_env(num_envs=E), "
+        "frames_per_batch = E * (min(frames, 1000) // E), steps counted per sub-env",
+        "num_envs": args.num_envs,
         "policies": {
             "mlp": "ProbabilisticActor(TensorDictModule(MLP 2x64 tanh)), Categorical, log-prob",
             "attention": "make_policy(env, 'ac-head') (ActorAttention, hidden 128)",
