@@ -93,7 +93,7 @@ def main(argv: list[str] | None = None) -> int:
         "# training (see config.json for every setting)",
         (args.run_dir / "command.txt").read_text().strip() if (args.run_dir / "command.txt").is_file() else "(see config.json)",
         "# collection",
-        " ".join(shlex.quote(a) for a in ["python", "scripts/collect_run.py", *sys.argv[1:]] if argv is None else ["python", "scripts/collect_run.py", *argv]),
+        shlex.join(["python", "scripts/collect_run.py", *(sys.argv[1:] if argv is None else argv)]),
     ]
     atomic_write_text(out / "command.txt", "\n".join(commands) + "\n")
     print(f"written {out}")

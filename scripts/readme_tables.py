@@ -71,15 +71,69 @@ def learning_table() -> str:
     return "\n".join(rows) + "\n"
 
 
+def _machine(m: dict) -> str:
+    return f"{m.get('processor') or m.get('cpu', '?')}, {m.get('cpu_count', '?')} cores, torch {m.get('torch') or m.get('versions', {}).get('torch', '?')}"
+
+
+def collection_table(d: dict) -> str:
+    rows = ["| N | raw mpe2 loop (steps/s) | stock wrapper rollout | lean rollout | Collector + ac-head, stock env | Collector + ac-head, lean env | Collector + ac-head, batched E=4 / 8 / 16 |",
+            "| --- | --- | --- | --- | --- | --- | --- |"]
+    for n, r in d["results"].items():
+        def ratio(key):
+            return f"{r[key]['ratio_to_raw_cpu']:.2f}x" if key in r else "–"
+        batched = " / ".join(ratio(f"collector_attention_batched_E{e}") for e in (4, 8, 16))
+        rows.append(f"| {n} | {r['raw']['steps_per_cpu_s']:.0f} | {ratio('stock_rollout')} | {ratio('lean_rollout')} | "
+                    f"{ratio('collector_attention_stock')} | {ratio('collector_attention_lean')} | {batched} |")
+    return "\n".join(rows) + "\n\nRatios are joint steps per CPU-second against the raw mpe2 random-action loop measured in the same run.\n"
+
+
+def update_table(d: dict) -> str:
+    rows = ["| contender | CPU ms / update (median) | time vs package | GFLOP / update | GFLOP/s |", "| --- | --- | --- | --- | --- |"]
+    names = {"package": "this package (MAACLoss + Adam + SoftUpdate)", "maac_loop": "per-agent Python loop (original MAAC style)",
+             "stock_sac_q2": "TorchRL DiscreteSACLoss + MultiAgentMLP, 2 Q-nets", "stock_sac_q1": "TorchRL DiscreteSACLoss + MultiAgentMLP, 1 Q-net"}
+    for key, r in d["results"].items():
+        rows.append(f"| {names.get(key, key)} | {1000 * r['cpu_s_median']:.1f} | {r['time_vs_package_cpu']:.2f} | "
+                    f"{r['gflop_per_update']:.2f} | {r['achieved_gflops_cpu']:.1f} |")
+    mm = d["matmul"]
+    rows.append("")
+    rows.append(f"Measured single-thread matmul peak (1024x1024 @ 1024x1024): {mm['matmul_1024_gflops']:.0f} GFLOP/s; "
+                f"the package's update reaches {100 * mm['package_achieved_vs_1024_peak']:.0f}% of it.")
+    rows.append("")
+    rows.append("| N | batch | loop / package (CPU time) |")
+    rows.append("| --- | --- | --- |")
+    for r in d["sweep_package_vs_loop"].values():
+        rows.append(f"| {r['n_agents']} | {r['batch_size']} | {r['loop_over_package_cpu']:.2f} |")
+    return "\n".join(rows) + "\n"
+
+
+def scaling_table(d: dict) -> str:
+    rows = ["| N | actor fwd (ms) | critic fwd (ms) | update (ms) | GFLOP / update | ms / GFLOP | ops / update |",
+            "| --- | --- | --- | --- | --- | --- | --- |"]
+    for n, r in d["results"].items():
+        u = r["update"]
+        rows.append(f"| {n} | {1000 * r['actor_fwd']['cpu_s_median']:.1f} | {1000 * r['critic_fwd']['cpu_s_median']:.1f} | "
+                    f"{1000 * u['cpu_s_median']:.1f} | {u['gflop']:.2f} | {u['ms_per_gflop_cpu']:.1f} | {r['ops_per_update']} |")
+    rows.append("")
+    rows.append("| N | env joint steps/s (CPU) | agent steps/s |")
+    rows.append("| --- | --- | --- |")
+    for n, r in d["env_steps"].items():
+        rows.append(f"| {n} | {r['steps_per_s_cpu']:.0f} | {r['agent_steps_per_s_cpu']:.0f} |")
+    return "\n".join(rows) + "\n"
+
+
+BENCHES = {"bench_collection": collection_table, "bench_update": update_table, "bench_scaling": scaling_table}
+
+
 def bench_block() -> str:
     parts = []
-    for path in sorted(RESULTS.glob("bench_*.json")):
-        data = json.loads(path.read_text())
-        table = data.get("markdown")
-        if table:
-            parts.append(f"**{path.stem}** — `{data.get('command', '?')}`\n\n{table.strip()}\n")
-        else:
-            parts.append(f"**{path.stem}** — `{data.get('command', '?')}` (see `{path.as_posix()}`)\n")
+    for name, make in BENCHES.items():
+        path = RESULTS / f"{name}.json"
+        if not path.is_file():
+            continue
+        d = json.loads(path.read_text())
+        machine = d.get("machine", {})
+        command = d.get("command") or machine.get("command", "?")
+        parts.append(f"**{name}** — `{command}` ({_machine(machine)}; `{path.as_posix()}`)\n\n{make(d)}")
     return "\n".join(parts) if parts else "_(no results/bench_*.json yet)_\n"
 
 

@@ -2,7 +2,7 @@
 
 from .actor import ActorAttention, ActorAttentionNet, make_policy
 from .critic import AttentionCritic, AttentionCriticNet, CentralisedMLPCriticNet, MLPCritic, make_critic
-from .env import ObservationLayout, SimpleSpreadEnv, make_simple_spread_env
+from .env import BatchedSimpleSpreadEnv, ObservationLayout, SimpleSpreadEnv, make_simple_spread_env
 from .loss import MAACLoss
 from .variants import VARIANTS, Variant, get_variant
 
@@ -10,6 +10,7 @@ __all__ = [
     "ActorAttention",
     "ActorAttentionNet",
     "AttentionCritic",
+    "BatchedSimpleSpreadEnv",
     "AttentionCriticNet",
     "CentralisedMLPCriticNet",
     "MAACLoss",

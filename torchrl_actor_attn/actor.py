@@ -289,7 +289,8 @@ def env_dims(env, group: str | None = None) -> tuple[str, int, int, int]:
     n_agents = len(group_map[group])
     check_n_agents(n_agents)
     obs_spec = env.observation_spec.get((group, "observation"), None)
-    if obs_spec is None or len(obs_spec.shape) != 2:
+    # Batched envs add leading dims ([num_envs, n_agents, obs_dim]); the last two are per joint step.
+    if obs_spec is None or len(obs_spec.shape) < 2 or obs_spec.shape[-2] != n_agents:
         raise ValueError(f"the env needs a flat per-agent observation at {(group, 'observation')!r}")
     action_spec = env.full_action_spec[group, "action"]
     n_actions = getattr(action_spec.space, "n", None)

@@ -37,7 +37,14 @@ def _f(default, help: str):
 
 @dataclass
 class TrainConfig:
-    """Every setting of a training run (MAAC's defaults; DESIGN §3). One line of doc per field."""
+    """Every setting of a training run. One line of doc per field.
+
+    MAAC's schedule and sizes (DESIGN §3), except the entropy settings: MAAC's fixed alpha = 0.01
+    with the sampled actor loss collapsed the policy entropy within ~200 episodes and did not
+    learn in the first 1,000 (results/learning/early_recipe_check.json); a learned alpha from 0.1
+    towards entropy 1.2 with the exact-expectation actor loss did, and is the default.
+    ``--learn-alpha false --alpha 0.01 --actor-loss-form sample`` is MAAC's exact setting.
+    """
 
     variant: str = _f("ac-head", "model variant: ac-head, c-head, a-head, no-head, mlp-share, head-share, mlp-head-share")
     seed: int = _f(0, "seed of torch, numpy, python and the envs")
@@ -56,12 +63,12 @@ class TrainConfig:
     critic_weight_decay: float = _f(1e-3, "Adam weight decay of the critic")
     tau: float = _f(1e-3, "soft target update rate, after every gradient step")
     gamma: float = _f(0.99, "discount")
-    alpha: float = _f(0.01, "entropy coefficient (MAAC: 1 / reward_scale = 0.01); initial value if learned")
-    learn_alpha: bool = _f(False, "learn alpha towards target_entropy instead of keeping it fixed")
-    target_entropy: float = _f(0.5, "target policy entropy (nats) when alpha is learned")
-    lr_alpha: float = _f(3e-4, "Adam learning rate of log(alpha) when learned")
+    alpha: float = _f(0.1, "entropy coefficient; the initial value when learned (MAAC: fixed 1 / reward_scale = 0.01)")
+    learn_alpha: bool = _f(True, "learn alpha towards target_entropy (MAAC: false, fixed alpha)")
+    target_entropy: float = _f(1.2, "target policy entropy (nats) when alpha is learned (log 5 = 1.61 is uniform)")
+    lr_alpha: float = _f(1e-3, "Adam learning rate of log(alpha) when learned")
     num_qvalue_nets: int = _f(1, "1 (MAAC) or 2 (clipped double Q)")
-    actor_loss_form: str = _f("sample", "'sample' (MAAC) or 'expectation' (exact discrete-SAC expectation)")
+    actor_loss_form: str = _f("expectation", "'expectation' (exact discrete-SAC expectation) or 'sample' (MAAC)")
     critic_grad_clip: float | None = _f(None, "critic grad-norm clip (None: MAAC's 10 * n_agents)")
     actor_grad_clip: float = _f(0.5, "actor grad-norm clip, per agent (MAAC)")
     normalize_rewards: bool = _f(True, "standardise rewards by the running mean/std of all stored rewards (MAAC)")
