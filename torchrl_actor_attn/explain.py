@@ -546,8 +546,9 @@ def _draw_panel(ax, episode: ExplanationEpisode, step: int, target: int, attenti
         spine.set_edgecolor(agent_color(target))
         spine.set_linewidth(border_width)
     pos = episode.agent_pos[step - 1]
+    # Landmarks above the agents: a black dot inside an agent's disc shows a covered landmark.
     for k, lm in enumerate(episode.landmark_pos):
-        ax.add_patch(Circle(lm, episode.landmark_size[k], facecolor=LANDMARK_COLOR, edgecolor="none", zorder=2))
+        ax.add_patch(Circle(lm, episode.landmark_size[k], facecolor=LANDMARK_COLOR, edgecolor="none", zorder=3.5))
     for i, p in enumerate(pos):
         ax.add_patch(Circle(p, episode.agent_size[i], facecolor=agent_color(i), edgecolor="black",
                             linewidth=1.6 if i == target else 0.6, zorder=3))
@@ -606,7 +607,8 @@ def draw_attention_grid(
 ) -> AttentionFigure:
     """Draw the paper's Fig. 4: rows = target agents, columns = steps, arrows ∝ attention.
 
-    Every panel shows the world at that step (agents in :data:`AGENT_COLORS`, landmarks black,
+    Every panel shows the world at that step (agents in :data:`AGENT_COLORS`, landmarks black and
+    drawn above the agents, so that a covered landmark shows as a dot inside the agent's disc,
     true radii, fixed world coordinates shared by all panels: a square view fitted to the
     landmarks and the agents at the drawn steps) and an arrow from the row's target
     to every other agent, coloured :data:`ARROW_COLOR`, whose shaft width is ``max_width *
