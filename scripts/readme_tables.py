@@ -79,8 +79,9 @@ def collection_table(d: dict) -> str:
     rows = ["| N | raw mpe2 loop (steps/s) | stock wrapper rollout | lean rollout | Collector + ac-head, stock env | Collector + ac-head, lean env | Collector + ac-head, batched E=4 / 8 / 16 |",
             "| --- | --- | --- | --- | --- | --- | --- |"]
     for n, r in d["results"].items():
-        def ratio(key):
+        def ratio(key, r=r):
             return f"{r[key]['ratio_to_raw_cpu']:.2f}x" if key in r else "–"
+
         batched = " / ".join(ratio(f"collector_attention_batched_E{e}") for e in (4, 8, 16))
         rows.append(f"| {n} | {r['raw']['steps_per_cpu_s']:.0f} | {ratio('stock_rollout')} | {ratio('lean_rollout')} | "
                     f"{ratio('collector_attention_stock')} | {ratio('collector_attention_lean')} | {batched} |")
@@ -121,6 +122,21 @@ def scaling_table(d: dict) -> str:
     return "\n".join(rows) + "\n"
 
 
+def faithfulness_table() -> str:
+    files = sorted((RESULTS / "explain").glob("faithfulness*.json")) if (RESULTS / "explain").is_dir() else []
+    if not files:
+        return "_(no results/explain/faithfulness*.json yet)_\n"
+    rows = ["| actor | neutral value | states | P(KL_most > KL_least) | mean KL most / least | median ratio | command |",
+            "| --- | --- | --- | --- | --- | --- | --- |"]
+    for path in files:
+        d = json.loads(path.read_text())
+        for key, label in (("trained", f"trained ({d['variant']})"), ("random_actor", "re-initialised")):
+            r = d[key]
+            rows.append(f"| {label} | {r['baseline']} | {r['states']} | {r['fraction_most_greater']:.3f} | "
+                        f"{r['mean_kl_most']:.2e} / {r['mean_kl_least']:.2e} | {r['median_ratio']:.2f} | `{d['command']}` |")
+    return "\n".join(rows) + "\n"
+
+
 BENCHES = {"bench_collection": collection_table, "bench_update": update_table, "bench_scaling": scaling_table}
 
 
@@ -137,7 +153,7 @@ def bench_block() -> str:
     return "\n".join(parts) if parts else "_(no results/bench_*.json yet)_\n"
 
 
-BLOCKS = {"tags": tags_table, "results:reference": reference_table, "results:learning": learning_table,
+BLOCKS = {"tags": tags_table, "results:faithfulness": faithfulness_table, "results:reference": reference_table, "results:learning": learning_table,
           "bench": bench_block}
 
 

@@ -1,7 +1,13 @@
 """torchrl_actor_attn: explainable attention-based multi-agent RL (Itaya et al.) as TorchRL components."""
 
 from .actor import ActorAttention, ActorAttentionNet, make_policy
-from .critic import AttentionCritic, AttentionCriticNet, CentralisedMLPCriticNet, MLPCritic, make_critic
+from .critic import (
+    AttentionCritic,
+    AttentionCriticNet,
+    CentralisedMLPCriticNet,
+    MLPCritic,
+    make_critic,
+)
 from .env import BatchedSimpleSpreadEnv, ObservationLayout, SimpleSpreadEnv, make_simple_spread_env
 from .loss import MAACLoss
 from .variants import VARIANTS, Variant, get_variant
