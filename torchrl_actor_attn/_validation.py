@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import torch
 from tensordict import TensorDictBase
+from tensordict.nn import TensorDictModule
 from tensordict.utils import NestedKey
 
 
@@ -62,3 +63,12 @@ def check_n_agents(n_agents: int) -> None:
 def check_positive_int(value: int, name: str) -> None:
     if not isinstance(value, int) or isinstance(value, bool) or value < 1:
         raise ValueError(f"{name} must be a positive int, got {value!r}")
+
+
+class CheckedModule(TensorDictModule):
+    """A ``TensorDictModule`` that names a missing input key (``ValueError``) before its network runs."""
+
+    def forward(self, tensordict: TensorDictBase, *args, **kwargs) -> TensorDictBase:
+        for key in self.in_keys:
+            get_entry(tensordict, key, type(self).__name__)
+        return super().forward(tensordict, *args, **kwargs)

@@ -5,14 +5,12 @@ from __future__ import annotations
 import math
 
 import torch
-from tensordict import TensorDictBase
-from tensordict.nn import TensorDictModule
 from tensordict.utils import NestedKey
 from torch import nn
 from torchrl.modules import ProbabilisticActor
 
 from ._nn import AgentLinear, AgentMLP, agent_major_linear, others_index, scale_grad
-from ._validation import check_agent_features, check_n_agents, check_positive_int, get_entry
+from ._validation import CheckedModule, check_agent_features, check_n_agents, check_positive_int
 from .variants import Variant, get_variant
 
 
@@ -164,7 +162,7 @@ class ActorAttentionNet(nn.Module):
         return torch.where(eye, own, others.to(observation.dtype))
 
 
-class ActorAttention(TensorDictModule):
+class ActorAttention(CheckedModule):
     """TensorDict wrapper of :class:`ActorAttentionNet`: observation in, logits and actor-attention out.
 
     Args:
@@ -210,10 +208,6 @@ class ActorAttention(TensorDictModule):
     def net(self) -> ActorAttentionNet:
         """The wrapped plain network (registered once, under ``module``)."""
         return self.module.net
-
-    def forward(self, tensordict: TensorDictBase, *args, **kwargs) -> TensorDictBase:
-        get_entry(tensordict, self.in_keys[0], type(self).__name__)
-        return super().forward(tensordict, *args, **kwargs)
 
 
 class _DropNone(nn.Module):

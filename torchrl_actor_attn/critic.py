@@ -5,8 +5,6 @@ from __future__ import annotations
 import math
 
 import torch
-from tensordict import TensorDictBase
-from tensordict.nn import TensorDictModule
 from tensordict.utils import NestedKey
 from torch import nn
 
@@ -18,11 +16,11 @@ from ._nn import (
     zero_diagonal,
 )
 from ._validation import (
+    CheckedModule,
     check_agent_actions,
     check_agent_features,
     check_n_agents,
     check_positive_int,
-    get_entry,
 )
 from .actor import env_dims
 from .variants import Variant, get_variant
@@ -179,18 +177,13 @@ class CentralisedMLPCriticNet(nn.Module):
         return self.mlp(x)
 
 
-class _CriticModule(TensorDictModule):
+class _CriticModule(CheckedModule):
     """Shared wrapper logic: named input checks before the network runs."""
 
     @property
     def net(self) -> nn.Module:
         """The wrapped plain network."""
         return self.module
-
-    def forward(self, tensordict: TensorDictBase, *args, **kwargs) -> TensorDictBase:
-        for key in self.in_keys:
-            get_entry(tensordict, key, type(self).__name__)
-        return super().forward(tensordict, *args, **kwargs)
 
 
 class AttentionCritic(_CriticModule):
