@@ -187,7 +187,37 @@ def _aec_chain_is_plain(parallel_env) -> bool:
     return isinstance(env, SimpleEnv)
 
 
-class SimpleSpreadEnv(PettingZooWrapper):
+class _TaskInfo:
+    """Read-only facts about the task shared by the single and the batched env; each sets
+    ``_group``, ``_agent_names``, ``_n_agents``, ``_n_actions`` and ``_layout``."""
+
+    @property
+    def group(self) -> str:
+        """Name of the agents' group in the tensordicts (``"agent"``)."""
+        return self._group
+
+    @property
+    def agent_names(self) -> list[str]:
+        """PettingZoo agent names in group (index) order."""
+        return list(self._agent_names)
+
+    @property
+    def n_agents(self) -> int:
+        """Number of agents ``N`` (in every sub-env of a batched env)."""
+        return self._n_agents
+
+    @property
+    def n_actions(self) -> int:
+        """Number of discrete actions per agent (5)."""
+        return self._n_actions
+
+    @property
+    def observation_layout(self) -> ObservationLayout:
+        """The :class:`ObservationLayout` of the per-agent observations."""
+        return self._layout
+
+
+class SimpleSpreadEnv(PettingZooWrapper, _TaskInfo):
     """:class:`~torchrl.envs.PettingZooWrapper` for mpe2 ``simple_spread`` with a lean step.
 
     Use :func:`make_simple_spread_env` to build one. All agents form one group (``"agent"``);
@@ -313,31 +343,6 @@ class SimpleSpreadEnv(PettingZooWrapper):
     def lean(self) -> bool:
         """Whether the lean step/reset path is active (see the class docstring)."""
         return self._lean
-
-    @property
-    def group(self) -> str:
-        """Name of the agents' group in the tensordicts (``"agent"``)."""
-        return self._group
-
-    @property
-    def agent_names(self) -> list[str]:
-        """PettingZoo agent names in group (index) order."""
-        return list(self._agent_names)
-
-    @property
-    def n_agents(self) -> int:
-        """Number of agents ``N``."""
-        return self._n_agents
-
-    @property
-    def n_actions(self) -> int:
-        """Number of discrete actions per agent (5)."""
-        return self._n_actions
-
-    @property
-    def observation_layout(self) -> ObservationLayout:
-        """The :class:`ObservationLayout` of this env's per-agent observations."""
-        return self._layout
 
     @property
     def pettingzoo_env(self):
@@ -630,7 +635,7 @@ class SimpleSpreadEnv(PettingZooWrapper):
         return self._env.render()
 
 
-class BatchedSimpleSpreadEnv(EnvBase):
+class BatchedSimpleSpreadEnv(EnvBase, _TaskInfo):
     """``E`` lean :class:`SimpleSpreadEnv` instances stepped together: ``batch_size = [E]``.
 
     A batched wrapper holding several PettingZoo (mpe2) envs, each behind its own
@@ -692,6 +697,7 @@ class BatchedSimpleSpreadEnv(EnvBase):
         self._envs = envs
         self._n_envs = n_envs
         self._group = first.group
+        self._agent_names = first.agent_names
         self._n_agents = first.n_agents
         self._n_actions = first.n_actions
         self._layout = first.observation_layout
@@ -727,34 +733,9 @@ class BatchedSimpleSpreadEnv(EnvBase):
         return self._n_envs
 
     @property
-    def group(self) -> str:
-        """Name of the agents' group in the tensordicts (``"agent"``)."""
-        return self._group
-
-    @property
-    def n_agents(self) -> int:
-        """Number of agents ``N`` (in every sub-env)."""
-        return self._n_agents
-
-    @property
-    def n_actions(self) -> int:
-        """Number of discrete actions per agent (5)."""
-        return self._n_actions
-
-    @property
-    def agent_names(self) -> list[str]:
-        """PettingZoo agent names in group (index) order."""
-        return self._envs[0].agent_names
-
-    @property
     def group_map(self) -> dict[str, list[str]]:
         """``{group: agent names}``, as :class:`~torchrl.envs.PettingZooWrapper` has it."""
-        return {self._group: self._envs[0].agent_names}
-
-    @property
-    def observation_layout(self) -> ObservationLayout:
-        """The :class:`ObservationLayout` of the per-agent observations."""
-        return self._layout
+        return {self._group: self.agent_names}
 
     # ------------------------------------------------------------------ EnvBase API
     def _set_seed(self, seed: int | None) -> None:
