@@ -151,14 +151,14 @@ def matmul_flops(a_shape: tuple, b_shape: tuple) -> int:
     return 2 * m * k * n * (batch[0] if batch else 1)
 
 
-def matmul_peak(shapes, reps: int = 15) -> dict:
-    """Time each ``(op, a_shape, b_shape)`` on fresh contiguous operands (``mm``/``bmm``), interleaved.
+def matmul_peak(shapes, reps: int = 15, dtype: torch.dtype = torch.float32) -> dict:
+    """Time each ``(op, a_shape, b_shape)`` on fresh contiguous ``dtype`` operands (``mm``/``bmm``), interleaved.
 
     Returns ``{key: {"s": median seconds, "gflops": rate}}``; ``key`` is ``"op a x b"``.
     """
     contenders, meta = {}, {}
     for op, a_shape, b_shape in shapes:
-        a, b = torch.randn(a_shape), torch.randn(b_shape)
+        a, b = torch.randn(a_shape, dtype=dtype), torch.randn(b_shape, dtype=dtype)
         key = f"{op} {list(a_shape)} x {list(b_shape)}"
         contenders[key] = (lambda a=a, b=b: torch.bmm(a, b)) if len(a_shape) == 3 else (lambda a=a, b=b: a @ b)
         meta[key] = matmul_flops(a_shape, b_shape)

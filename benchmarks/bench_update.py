@@ -11,6 +11,8 @@ Contenders, timed interleaved in one process (see ``_common.py``):
   code (``_maac_loop_reference.py``), started from the same weights. ``--check`` (on by default)
   first verifies on a small batch that it computes the same logits, Q-values, losses and updated
   parameters as the package when both draw the same actions.
+* ``package_bf16`` / ``maac_loop_bf16``: the same two with ``precision="bfloat16"`` (CPU autocast:
+  bfloat16 matrix products, float32 weights, losses and optimiser); ``--no-bf16`` skips them.
 * ``stock_sac_q2`` / ``stock_sac_q1``: TorchRL's :class:`~torchrl.objectives.DiscreteSACLoss` with
   :class:`~torchrl.modules.MultiAgentMLP` actor and centralised critic (hidden 128, depth 2,
   ``share_params=False``), 2 Q-nets (TorchRL's default) or 1; same optimiser, clipping and target update.
@@ -79,12 +81,17 @@ def make_batch(batch_size: int, n_agents: int, obs_dim: int, n_actions: int = N_
 # -- contenders ------------------------------------------------------------------------------------
 
 
-def build_package(n_agents: int, hidden: int, n_heads: int, batch_size: int, threads: int, seed: int = 0):
-    """A :class:`Trainer` (its update is the package contender); no env steps are taken."""
+def build_package(n_agents: int, hidden: int, n_heads: int, batch_size: int, threads: int, seed: int = 0,
+                  precision: str = "float32"):
+    """A :class:`Trainer` (its update is the package contender); no env steps are taken.
+
+    It uses MAAC's loss settings (fixed alpha 0.01, sampled actor loss), which the loop reference
+    implements, rather than the package's defaults (learned alpha, expectation actor loss).
+    """
     from torchrl_actor_attn.training import TrainConfig, Trainer
 
-    cfg = TrainConfig(n_agents=n_agents, hidden=hidden, n_heads=n_heads, batch_size=batch_size,
-                      threads=threads, seed=seed, progress=False, eval_every=0,
+    cfg = TrainConfig(learn_alpha=False, alpha=0.01, actor_loss_form="sample", n_agents=n_agents, hidden=hidden, n_heads=n_heads, batch_size=batch_size,
+                      threads=threads, seed=seed, progress=False, eval_every=0, precision=precision,
                       run_dir=tempfile.mkdtemp(prefix="bench_update_"))
     return Trainer(cfg)
 
@@ -238,6 +245,8 @@ def main(argv: list[str] | None = None) -> dict:
     p.add_argument("--threads", type=int, default=1, help="torch intra-op threads")
     p.add_argument("--no-check", dest="check", action="store_false", help="skip the same-computation check")
     p.add_argument("--no-stock", dest="stock", action="store_false", help="skip TorchRL's stock DiscreteSACLoss")
+    p.add_argument("--no-bf16", dest="bf16", action="store_false",
+                   help="skip the bfloat16-autocast contenders (package_bf16, maac_loop_bf16)")
     p.add_argument("--profile", type=int, default=0, metavar="K",
                    help="profile K package updates (torch.profiler, record_shapes) and print the top ops")
     p.add_argument("--sweep", nargs="*", default=["3:64", "3:256", "6:256", "6:1024", "10:1024"], metavar="N:B",
@@ -261,6 +270,17 @@ def main(argv: list[str] | None = None) -> dict:
         "package": lambda: trainer.update(batch),
         "maac_loop": lambda: ref.update(*ref_batch),
     }
+    if args.bf16:
+        # The same two updates with bfloat16 matrix products (CPU autocast; AMX where the CPU has it).
+        trainer_bf16 = build_package(n, args.hidden, args.n_heads, args.batch_size, args.threads, precision="bfloat16")
+        ref_bf16 = loop_from_package(trainer_bf16)
+
+        def loop_bf16():
+            with torch.autocast("cpu", dtype=torch.bfloat16):
+                return ref_bf16.update(*ref_batch)
+
+        contenders["package_bf16"] = lambda: trainer_bf16.update(batch)
+        contenders["maac_loop_bf16"] = loop_bf16
     if args.stock:
         for k in (2, 1):
             update = build_stock(n, obs_dim, args.hidden, k, trainer.config)
@@ -276,6 +296,8 @@ def main(argv: list[str] | None = None) -> dict:
     shapes = [("mm", (1024, 1024), (1024, 1024))] + sorted(recorder.calls)
     peak = C.matmul_peak(shapes, reps=max(5, args.reps // 2))
     big = peak.pop(f"mm {[1024, 1024]} x {[1024, 1024]}")
+    big_bf16 = C.matmul_peak(shapes[:1], reps=max(5, args.reps // 2), dtype=torch.bfloat16)
+    big_bf16 = next(iter(big_bf16.values()))
     ideal_s = sum(count * peak[f"{op} {list(a)} x {list(b)}"]["s"] for (op, a, b), count in recorder.calls.items())
     shape_flops = sum(count * C.matmul_flops(a, b) for (_, a, b), count in recorder.calls.items())
 
@@ -300,6 +322,7 @@ def main(argv: list[str] | None = None) -> dict:
     pkg_gflops = results["package"]["achieved_gflops_cpu"]
     roofline = {
         "matmul_1024_gflops": big["gflops"],
+        "matmul_1024_bf16_gflops": big_bf16["gflops"],
         "package_matmul_shapes": {k: v for k, v in peak.items()},
         "package_matmul_calls": {f"{op} {list(a)} x {list(b)}": c for (op, a, b), c in sorted(recorder.calls.items())},
         "package_matmul_flops_recorded": shape_flops,
@@ -312,6 +335,11 @@ def main(argv: list[str] | None = None) -> dict:
           f"{sum(recorder.calls.values())} matmuls at their isolated speed: {shape_flops / ideal_s / 1e9:.1f} GFLOP/s, "
           f"{1e3 * ideal_s:.1f} ms = {100 * ideal_s / base['cpu_s_median']:.0f}% of the update's "
           f"{1e3 * base['cpu_s_median']:.1f} ms")
+    print(f"single-thread bfloat16 matmul 1024x1024 @ 1024x1024: {big_bf16['gflops']:.1f} GFLOP/s")
+    if args.bf16:
+        print(f"bfloat16 autocast: package_bf16 is {results['maac_loop']['cpu_s_median'] / results['package_bf16']['cpu_s_median']:.2f}x "
+              f"faster than maac_loop (float32) and {results['maac_loop_bf16']['cpu_s_median'] / results['package_bf16']['cpu_s_median']:.2f}x "
+              f"faster than maac_loop_bf16 (cpu time)")
     print(f"package update achieves {pkg_gflops:.1f} GFLOP/s = {100 * pkg_gflops / big['gflops']:.0f}% of the 1024^3 "
           f"matmul rate; the package is {results['maac_loop']['time_vs_package_cpu']:.2f}x faster than maac_loop "
           f"(cpu time), {results['maac_loop']['time_vs_package_wall']:.2f}x (wall)")

@@ -261,6 +261,8 @@ BAD_CONFIGS = {
     "string_gamma": ({"gamma": "0.9"}, "gamma"),
     "bad_loss_form": ({"actor_loss_form": "mean"}, "actor_loss_form"),
     "three_q_nets": ({"num_qvalue_nets": 3}, "num_qvalue_nets"),
+    "zero_envs": ({"num_envs": 0}, "num_envs"),
+    "bad_precision": ({"precision": "float16"}, "precision"),
 }
 
 
@@ -334,3 +336,71 @@ def test_attention_image_plays_the_whole_episode():
     assert lengths == [40, 40]
     assert a.dtype.name == "uint8" and a.ndim == 3 and a.shape[-1] == 3
     assert (a == b).all()  # same seed, same picture
+
+
+def test_batched_envs_store_each_env_in_time_order(tmp_path):
+    """num_envs=3: the budget rounds up to 3 episodes at a time, every frame lands in the buffer, and
+    the buffer holds each env's transitions in time order (row t's next observation is row t+1's
+    observation within an episode), not the envs interleaved."""
+    cfg = TrainConfig(episodes=5, num_envs=3, steps_per_update=30, batch_size=32, hidden=16, eval_every=0,
+                      log_every=1, progress=False, run_dir=str(tmp_path / "run"))
+    trainer = Trainer(cfg)
+    summary = trainer.run()
+    assert summary["episodes"] == 6 and summary["frames"] == 6 * 25
+    assert summary["updates"] == 4 * (150 // 30 - 1)  # 5 rounds of 30 frames; the first is < batch_size
+    split = summary["time_split"]
+    assert set(split) == {"collect_s", "update_s", "eval_and_checkpoint_s"}
+    assert min(split.values()) >= 0 and split["update_s"] > 0 and sum(split.values()) <= summary["wall_clock_s"]
+    assert len(trainer.buffer) == 150
+    # 5 rounds, each [E=3, T=10] flattened env-major: regroup into each env's own time line.
+    data = trainer.buffer.storage[:150].reshape(5, 3, 10).transpose(0, 1).reshape(3, 50)
+    obs, nxt = data["agent", "observation"], data["next", "agent", "observation"]
+    done = data["next", "agent", "done"][..., 0, 0]  # [E, T]; the buffer keeps the agents' done flags
+    assert done.sum(1).tolist() == [2, 2, 2] and done[:, 24].all() and done[:, 49].all()
+    within = ~done[:, :-1]
+    assert torch.equal(nxt[:, :-1][within], obs[:, 1:][within])
+    # three different envs (seeds seed + k), not one env copied three times
+    assert len({tuple(o.flatten().tolist()) for o in obs[:, 0]}) == 3
+
+
+def test_resume_with_batched_envs(tmp_path):
+    run_dir = tmp_path / "run"
+    assert _train(run_dir, 4, "--num-envs", "2") == 0
+    assert main(["train", "--resume", str(run_dir), "--episodes", "8"]) == 0
+    summary = json.loads((run_dir / "summary.json").read_text())
+    assert summary["episodes"] == 8 and summary["frames"] == 8 * 25
+
+
+def test_bfloat16_updates_autocast_only_the_arithmetic(tmp_path):
+    """precision="bfloat16": the same update on the same batch gives nearly (not exactly) the float32
+    losses; weights, gradients and optimiser state stay float32."""
+    from tensordict import TensorDict
+
+    def trainer(precision):
+        cfg = TrainConfig(episodes=8, batch_size=64, hidden=32, eval_every=0, progress=False,
+                          precision=precision, run_dir=str(tmp_path / precision))
+        return Trainer(cfg)
+
+    g = torch.Generator().manual_seed(0)
+    zeros = torch.zeros(64, 3, 1, dtype=torch.bool)
+    batch = TensorDict({
+        ("agent", "observation"): torch.randn(64, 3, 18, generator=g),
+        ("agent", "action"): torch.randint(5, (64, 3), generator=g),
+        ("next", "agent", "observation"): torch.randn(64, 3, 18, generator=g),
+        ("next", "agent", "reward"): torch.randn(64, 3, 1, generator=g),
+        ("next", "agent", "done"): zeros, ("next", "agent", "terminated"): zeros,
+        ("next", "done"): zeros[:, 0], ("next", "terminated"): zeros[:, 0],
+    }, [64])
+    outs = {}
+    for precision in ("float32", "bfloat16"):
+        t = trainer(precision)
+        torch.manual_seed(1)
+        outs[precision] = t.update(batch.clone())
+        for p in t.critic_params + t.actor_params:
+            assert p.dtype == torch.float32 and p.grad.dtype == torch.float32
+        assert all(v.dtype == torch.float32 for s in t.critic_optim.state.values() for v in s.values()
+                   if isinstance(v, torch.Tensor) and v.is_floating_point())
+    for key in ("loss_qvalue", "loss_actor"):
+        a, b = outs["float32"][key].item(), outs["bfloat16"][key].item()
+        assert outs["bfloat16"][key].dtype == torch.float32
+        assert a != b and abs(a - b) <= 0.05 * abs(a) + 1e-3, (key, a, b)

@@ -201,4 +201,3 @@ def zero_diagonal(x: torch.Tensor) -> torch.Tensor:
     """Zero the ``[..., N, N]`` diagonal out of place (the self-entries of attention logits)."""
     n = x.shape[-1]
     return x.masked_fill(torch.eye(n, dtype=torch.bool, device=x.device), 0.0)
-

@@ -102,9 +102,18 @@ class ActorAttentionNet(nn.Module):
         self, observation: torch.Tensor, others: torch.Tensor | None = None
     ) -> tuple[torch.Tensor, torch.Tensor | None]:
         check_agent_features(observation, "observation", self.n_agents, self.obs_dim)
-        if not self.head:
-            if others is not None:
+        if others is not None:
+            if not self.head:
                 raise ValueError("others= needs the attention head (head=True)")
+            others = self._check_others(others, observation)
+        return self._compute(observation, others)
+
+    def _compute(
+        self, observation: torch.Tensor, others: torch.Tensor | None
+    ) -> tuple[torch.Tensor, torch.Tensor | None]:
+        # The arithmetic of forward() on validated inputs: a pure tensor function, so that
+        # compile_network() can hand it to torch.compile without graph breaks.
+        if not self.head:
             return self.policy.forward_agent_major(observation.movedim(-2, 0)).movedim(0, -2), None
         act = nn.functional.leaky_relu
         n, d = self.n_agents, self.attend_dim
@@ -121,7 +130,7 @@ class ActorAttentionNet(nn.Module):
             if others is None:
                 seen = obs[idx]  # [N(i), N-1, *B, F]: s_j for j != i
             else:
-                seen = self._check_others(others, observation).movedim(-3, 0).movedim(-2, 1)
+                seen = others.movedim(-3, 0).movedim(-2, 1)
                 seen = seen[torch.arange(n, device=idx.device).unsqueeze(-1), idx]  # others[..., i, j != i, :]
             # e_ij = E_i(s_j): agent i's encoder on what it sees of agent j; e_ii = E_i(s_i).
             e_own = act(self.encoder.forward_agent_major(obs))

@@ -98,6 +98,10 @@ class AttentionCriticNet(nn.Module):
                 f"observation batch {tuple(observation.shape[:-2])} and action batch "
                 f"{tuple(action.shape[:-1])} differ"
             )
+        return self._compute(observation, action)
+
+    def _compute(self, observation: torch.Tensor, action: torch.Tensor):
+        # The arithmetic of forward() on validated inputs (see ActorAttentionNet._compute).
         act, s = nn.functional.leaky_relu, self.grad_scale
         n, n_heads, d = self.n_agents, self.n_heads, self.attend_dim
         # Everything runs agent-major ([N, *B, ...]): per-agent layers are one baddbmm each on
@@ -120,12 +124,9 @@ class AttentionCriticNet(nn.Module):
         if n <= _BROADCAST_MAX_AGENTS:
             # Products over agent pairs by broadcasting, [N(i), N(j), *B, H]: for so few agents the
             # batched 3x3 matmuls are slower than one elementwise pass.
-            logits = (q.unsqueeze(1) * k.unsqueeze(0)).sum(-1) / scale
-            eye = torch.eye(n, dtype=torch.bool, device=obs.device).view(n, n, *([1] * (logits.dim() - 2)))
-            attention = torch.softmax(logits.masked_fill(eye, float("-inf")), dim=1)
-            heads = (attention.unsqueeze(-1) * v.unsqueeze(0)).sum(1)  # [N(i), *B, H, d]
+            heads, attention, logits = _attend_by_broadcast(q, k, v, scale)
             attention = attention.movedim(1, -1).movedim(0, -3)  # [*B, N(i), H, N(j)]
-            logits = logits.masked_fill(eye, 0.0).movedim(1, -1).movedim(0, -3)
+            logits = logits.movedim(1, -1).movedim(0, -3)
         else:
             q, k, v = (t.movedim(0, -2) for t in (q, k, v))  # [*B, H, N, d]
             logits = (q @ k.transpose(-1, -2)) / scale  # [*B, H, N(i), N(j)]
@@ -134,6 +135,17 @@ class AttentionCriticNet(nn.Module):
             attention, logits = attention.movedim(-3, -2), zero_diagonal(logits).movedim(-3, -2)
         q_values = self.q_head.forward_agent_major(torch.cat([s_enc, heads.flatten(-2)], dim=-1))
         return q_values.movedim(0, -2), attention, logits
+
+
+def _attend_by_broadcast(q: torch.Tensor, k: torch.Tensor, v: torch.Tensor, scale: float):
+    """Attention of agent-major ``q, k, v [N, *B, H, d]`` -> ``(heads [N(i), *B, H, d], attention,
+    logits [N(i), N(j), *B, H])``; the logits' diagonal is zeroed."""
+    n = q.shape[0]
+    logits = (q.unsqueeze(1) * k.unsqueeze(0)).sum(-1) / scale
+    eye = torch.eye(n, dtype=torch.bool, device=q.device).view(n, n, *([1] * (logits.dim() - 2)))
+    attention = torch.softmax(logits.masked_fill(eye, float("-inf")), dim=1)
+    heads = (attention.unsqueeze(-1) * v.unsqueeze(0)).sum(1)
+    return heads, attention, logits.masked_fill(eye, 0.0)
 
 
 # Up to this many agents the critic's attention products are computed by broadcasting; above it

@@ -158,7 +158,8 @@ class MAACLoss(DiscreteSACLoss):
             raise ValueError(f"MAACLoss: the batch lacks the actor's input keys {missing}")
         with params.to_module(self.actor_network, preserve_module_state=False):
             dist = self.actor_network.get_dist(td)
-        log_probs = torch.log_softmax(dist.logits, dim=-1)
+        # Losses reduce in float32 even when the modules run under bfloat16 autocast.
+        log_probs = torch.log_softmax(dist.logits.float(), dim=-1)
         with torch.no_grad():
             action = dist.sample()
         return action, log_probs, td
@@ -176,9 +177,11 @@ class MAACLoss(DiscreteSACLoss):
             # One Q-net (MAAC): vmap over a dim of size 1 only adds batching-rule overhead and
             # copies; call the critic once with the single parameter set (same values).
             with params[0].to_module(self.qvalue_network, preserve_module_state=False):
-                out = self.qvalue_network(td)
-            return out.unsqueeze(0)
-        return self._vmap_qnetworkN0(td, params)
+                out = self.qvalue_network(td).unsqueeze(0)
+        else:
+            out = self._vmap_qnetworkN0(td, params)
+        # Float32 outputs, so that the losses reduce in float32 under bfloat16 autocast too.
+        return out.apply(lambda t: t.float() if t.is_floating_point() else t)
 
     @staticmethod
     def _gather(values: torch.Tensor, action: torch.Tensor) -> torch.Tensor:
@@ -189,6 +192,7 @@ class MAACLoss(DiscreteSACLoss):
     @staticmethod
     def _row_entropy(attention: torch.Tensor) -> torch.Tensor:
         """Mean entropy of attention rows (``0 log 0 = 0``; the zero diagonal adds nothing)."""
+        attention = attention.float()
         return -(attention * attention.clamp_min(1e-12).log()).sum(-1).mean()
 
     def _reduce_agents(self, per_agent: torch.Tensor, tensordict: TensorDictBase) -> torch.Tensor:
@@ -273,7 +277,7 @@ class MAACLoss(DiscreteSACLoss):
         raw_logits = actor_out.get(self.tensor_keys.logits, None)
         reg = torch.zeros((), device=loss.device)
         if raw_logits is not None and self.logits_reg:
-            reg = self.logits_reg * (raw_logits**2).flatten(0, -3).mean(0).mean(-1).sum()
+            reg = self.logits_reg * (raw_logits.float() ** 2).flatten(0, -3).mean(0).mean(-1).sum()
             loss = loss + reg
         metadata["actor_logits_reg"] = reg.detach()
         attention = actor_out.get(self.tensor_keys.actor_attention, None)

@@ -30,6 +30,9 @@ from .variants import VARIANTS, get_variant
 TASK = "simple_spread"
 
 
+_PRECISIONS = {"float32": None, "bfloat16": torch.bfloat16}  # -> autocast dtype (None: no autocast)
+
+
 def _f(default, help: str):
     """A config field with its one-line documentation (shown by ``actor-attn train --help``)."""
     return field(default=default, metadata={"help": help})
@@ -79,6 +82,10 @@ class TrainConfig:
     checkpoint_every: int = _f(1000, "write last.pt every this many episodes")
     log_every: int = _f(100, "log training scalars every this many episodes")
     threads: int = _f(1, "torch intra-op threads")
+    num_envs: int = _f(1, "envs stepped as one batch by the collector (MAAC: 12 rollout threads); the "
+                          "episode budget is rounded up to a multiple of it")
+    precision: str = _f("float32", "arithmetic of the gradient updates: 'float32', or 'bfloat16' (autocast: "
+                                   "bfloat16 matrix products, float32 weights, optimiser and losses)")
     run_dir: str | None = _f(None, "run folder (default runs/<task>__<variant>__<seed>__<time>)")
     progress: bool = _f(True, "show a tqdm progress bar")
 
@@ -92,6 +99,7 @@ class TrainConfig:
             "batch_size": self.batch_size, "steps_per_update": self.steps_per_update,
             "updates_per_round": self.updates_per_round, "eval_episodes": self.eval_episodes,
             "checkpoint_every": self.checkpoint_every, "log_every": self.log_every, "threads": self.threads,
+            "num_envs": self.num_envs,
         }
         for name, value in ints.items():
             if not isinstance(value, int) or isinstance(value, bool) or value < 1:
@@ -138,6 +146,8 @@ class TrainConfig:
         for name in ("learn_alpha", "normalize_rewards", "progress"):
             if not isinstance(getattr(self, name), bool):
                 raise ValueError(f"{name} must be a bool, got {getattr(self, name)!r}")
+        if self.precision not in _PRECISIONS:
+            raise ValueError(f"precision must be one of {', '.join(_PRECISIONS)}, got {self.precision!r}")
         if self.hidden % self.n_heads:
             raise ValueError(f"hidden={self.hidden} must be divisible by n_heads={self.n_heads}")
         return self
@@ -321,13 +331,17 @@ class Trainer:
         if self.config.normalize_rewards:
             key = ("next", self.group, "reward")
             batch.set(key, self.reward_norm(batch.get(key)))
-        out = self.loss(batch)
+        dtype = _PRECISIONS[self.config.precision]
+        # Autocast covers the forward pass only; backward follows the forward's dtypes by itself.
+        with torch.autocast(batch.device.type if batch.device else "cpu", dtype=dtype, enabled=dtype is not None):
+            out = self.loss(batch)
+            total = out["loss_qvalue"] + out["loss_actor"]
+            if self.alpha_optim is not None:
+                total = total + out["loss_alpha"]
         self.critic_optim.zero_grad(set_to_none=True)
         self.actor_optim.zero_grad(set_to_none=True)
-        total = out["loss_qvalue"] + out["loss_actor"]
         if self.alpha_optim is not None:
             self.alpha_optim.zero_grad(set_to_none=True)
-            total = total + out["loss_alpha"]
         total.backward()
         critic_norm = torch.nn.utils.clip_grad_norm_(self.critic_params, self.critic_clip)
         actor_norms = clip_grad_norm_per_agent(self.actor_params, self.config.actor_grad_clip, self.config.n_agents)
@@ -366,54 +380,64 @@ class Trainer:
         eval_env = make_simple_spread_env(n_agents=cfg.n_agents, max_cycles=cfg.max_cycles, local_ratio=cfg.local_ratio)
         # The budget is in episodes. A resumed run restarts its envs, so an episode a checkpoint cut
         # in the middle (steps_per_update not a multiple of max_cycles) is dropped and replayed.
-        remaining = (cfg.episodes - self.episodes) * cfg.max_cycles
+        # With E envs in lockstep, E episodes end together: the budget is rounded up to a multiple
+        # of E, and a round collects steps_per_update joint steps rounded to a multiple of E.
+        n_envs = cfg.num_envs
+        remaining = _round_up(max(cfg.episodes - self.episodes, 0), n_envs) * cfg.max_cycles
         total_frames = self.frames + remaining
         if remaining <= 0:
             logger.experiment.close()
             return self._summary(time.perf_counter())
         env_seed = cfg.seed + self.episodes  # a resumed run continues with fresh episodes
+        frames_per_batch = max(1, round(cfg.steps_per_update / n_envs)) * n_envs
         collector = Collector(
             lambda: make_simple_spread_env(
-                n_agents=cfg.n_agents, max_cycles=cfg.max_cycles, local_ratio=cfg.local_ratio, seed=env_seed
+                n_agents=cfg.n_agents, max_cycles=cfg.max_cycles, local_ratio=cfg.local_ratio, seed=env_seed,
+                num_envs=n_envs if n_envs > 1 else None,
             ),
             self.policy,
-            frames_per_batch=cfg.steps_per_update,
-            total_frames=_round_up(remaining, cfg.steps_per_update),
+            frames_per_batch=frames_per_batch,
+            total_frames=_round_up(remaining, frames_per_batch),
             exploration_type=ExplorationType.RANDOM,
         )
         keys = [(self.group, "observation"), (self.group, "action"), ("next", self.group, "observation"),
                 ("next", self.group, "reward"), ("next", self.group, "done"), ("next", self.group, "terminated")]
         progress = _progress(cfg, self.episodes)
-        episode_return = torch.zeros(cfg.n_agents)
-        start = time.perf_counter()
+        episode_return = torch.zeros(n_envs, cfg.n_agents)
+        start = round_start = time.perf_counter()
         frames_at_start, updates_at_start = self.frames, self.updates
+        # Where the wall-clock goes: env steps + policy + buffer writes (collect), gradient steps, the rest.
+        timing = {"collect_s": 0.0, "update_s": 0.0, "eval_and_checkpoint_s": 0.0}
         next_log = (self.episodes // cfg.log_every + 1) * cfg.log_every
         next_eval = (self.episodes // cfg.eval_every + 1) * cfg.eval_every if cfg.eval_every else None
         next_ckpt = (self.episodes // cfg.checkpoint_every + 1) * cfg.checkpoint_every
         finished_returns: list[torch.Tensor] = []
         try:
             for data in collector:
-                data = data.reshape(-1)
-                take = min(data.numel(), total_frames - self.frames)
-                data = data[:take]
-                self.buffer.extend(data.select(*keys).clone())
-                reward = data.get(("next", self.group, "reward"))
-                self.reward_norm.update(reward)
-                done = data.get(("next", "done")).reshape(-1)
+                data = data.reshape(n_envs, -1)  # [E, T]: env-major, time last
+                steps = min(data.shape[1], -(-(total_frames - self.frames) // n_envs))
+                data = data[:, :steps]
+                self.buffer.extend(data.select(*keys).reshape(-1).clone())
+                reward = data.get(("next", self.group, "reward"))[..., 0]  # [E, T, N]
+                self.reward_norm.update(reward.reshape(-1, cfg.n_agents, 1))
+                done = data.get(("next", "done")).reshape(n_envs, steps)
                 new_episodes = 0
-                for t in range(take):  # episode bookkeeping only: cheap, 100 rows per batch
-                    episode_return += reward[t, :, 0]
-                    if done[t]:
-                        finished_returns.append(episode_return.clone())
-                        episode_return.zero_()
-                        new_episodes += 1
-                self.frames += take
+                for t in range(steps):  # episode bookkeeping only: cheap, steps_per_update / E rows
+                    episode_return += reward[:, t]
+                    if done[:, t].any():
+                        finished_returns.extend(episode_return[done[:, t]].clone())
+                        episode_return[done[:, t]] = 0.0
+                        new_episodes += int(done[:, t].sum())
+                self.frames += steps * n_envs
                 self.episodes += new_episodes
                 losses = None
+                tick = time.perf_counter()
+                timing["collect_s"] += tick - round_start
                 if len(self.buffer) >= cfg.batch_size:
                     for _ in range(cfg.updates_per_round):
                         losses = self.update(self.buffer.sample())
                     collector.update_policy_weights_()
+                timing["update_s"] += time.perf_counter() - tick
                 elapsed = time.perf_counter() - start
                 if losses is not None and self.episodes >= next_log:
                     monitor.log_losses(losses, self.episodes)
@@ -427,12 +451,15 @@ class Trainer:
                     finished_returns.clear()
                     next_log = (self.episodes // cfg.log_every + 1) * cfg.log_every
                 progress.update(new_episodes)
+                tick = time.perf_counter()
                 if next_eval is not None and self.episodes >= next_eval:
                     self._evaluate(evaluate, eval_env, monitor)
                     next_eval = (self.episodes // cfg.eval_every + 1) * cfg.eval_every
                 if self.episodes >= next_ckpt:
                     self.save("last.pt")
                     next_ckpt = (self.episodes // cfg.checkpoint_every + 1) * cfg.checkpoint_every
+                round_start = time.perf_counter()
+                timing["eval_and_checkpoint_s"] += round_start - tick
                 if self.frames >= total_frames:
                     break
         finally:
@@ -442,7 +469,7 @@ class Trainer:
             self._evaluate(evaluate, eval_env, monitor)
         self.save("last.pt")
         logger.experiment.flush()
-        summary = self._summary(start, frames_at_start, updates_at_start)
+        summary = {**self._summary(start, frames_at_start, updates_at_start), "time_split": timing}
         atomic_write_text(self.run_dir / "summary.json", json.dumps(summary, indent=2))
         logger.experiment.close()
         return summary
