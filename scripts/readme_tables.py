@@ -91,14 +91,17 @@ def collection_table(d: dict) -> str:
 def update_table(d: dict) -> str:
     rows = ["| contender | CPU ms / update (median) | time vs package | GFLOP / update | GFLOP/s |", "| --- | --- | --- | --- | --- |"]
     names = {"package": "this package (MAACLoss + Adam + SoftUpdate)", "maac_loop": "per-agent Python loop (original MAAC style)",
-             "stock_sac_q2": "TorchRL DiscreteSACLoss + MultiAgentMLP, 2 Q-nets", "stock_sac_q1": "TorchRL DiscreteSACLoss + MultiAgentMLP, 1 Q-net"}
+             "stock_sac_q2": "TorchRL DiscreteSACLoss + MultiAgentMLP, 2 Q-nets", "stock_sac_q1": "TorchRL DiscreteSACLoss + MultiAgentMLP, 1 Q-net",
+             "package_bf16": "this package, `precision=\"bfloat16\"` (autocast)", "maac_loop_bf16": "per-agent Python loop, bfloat16 autocast"}
     for key, r in d["results"].items():
         rows.append(f"| {names.get(key, key)} | {1000 * r['cpu_s_median']:.1f} | {r['time_vs_package_cpu']:.2f} | "
                     f"{r['gflop_per_update']:.2f} | {r['achieved_gflops_cpu']:.1f} |")
     mm = d["matmul"]
     rows.append("")
     rows.append(f"Measured single-thread matmul peak (1024x1024 @ 1024x1024): {mm['matmul_1024_gflops']:.0f} GFLOP/s; "
-                f"the package's update reaches {100 * mm['package_achieved_vs_1024_peak']:.0f}% of it.")
+                f"the package's update reaches {100 * mm['package_achieved_vs_1024_peak']:.0f}% of it."
+                + (f" The bfloat16 peak (AMX) is {mm['matmul_1024_bf16_gflops']:.0f} GFLOP/s."
+                   if "matmul_1024_bf16_gflops" in mm else ""))
     rows.append("")
     rows.append("| N | batch | loop / package (CPU time) |")
     rows.append("| --- | --- | --- |")
@@ -137,7 +140,25 @@ def faithfulness_table() -> str:
     return "\n".join(rows) + "\n"
 
 
-BENCHES = {"bench_collection": collection_table, "bench_update": update_table, "bench_scaling": scaling_table}
+def training_table(d: dict) -> str:
+    rows = ["| config | envs | update precision | threads | frames/s | updates/s | collect ms / frame | ms / update | "
+            "wall vs baseline | projected 100k episodes (min) |",
+            "| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |"]
+    for name, r in d["results"].items():
+        m = r["median"]
+        rows.append(f"| `{name}` | {r['num_envs']} | {r['precision']} | {r.get('threads', 1)} | {m['frames_per_s']:.0f} | {m['updates_per_s']:.2f} | "
+                    f"{m['collect_ms_per_frame']:.3f} | {m['update_ms']:.1f} | {m['speedup_vs_baseline_wall']:.2f}x | "
+                    f"**{m['projected_paper_scale_min']:.0f}** |")
+    c = d["config"]
+    rows.append("")
+    rows.append(f"Whole `Trainer` runs of {c['episodes_per_run']} episodes (ac-head, MAAC's schedule, no evaluation), medians of "
+                f"{c['rounds']} alternating rounds; the projection is 2.5M frames x the measured collection cost per frame "
+                f"+ 100k updates x the measured cost per update.")
+    return "\n".join(rows) + "\n"
+
+
+BENCHES = {"bench_collection": collection_table, "bench_update": update_table, "bench_scaling": scaling_table,
+           "bench_training": training_table}
 
 
 def bench_block() -> str:

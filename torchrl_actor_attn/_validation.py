@@ -72,3 +72,16 @@ class CheckedModule(TensorDictModule):
         for key in self.in_keys:
             get_entry(tensordict, key, type(self).__name__)
         return super().forward(tensordict, *args, **kwargs)
+
+    def _write_to_tensordict(self, tensordict, tensors, tensordict_out=None, out_keys=None):
+        # TensorDictModule passes every output through TensorDict.from_any, whose fall-through type
+        # checks end in an importlib lookup (for pandas) of ~0.2 ms per tensor: 13 per MAAC update,
+        # 2 per env step. Plain tensors written in place need none of it.
+        out_keys = self.out_keys_source if out_keys is None else out_keys
+        if (tensordict_out is not None or self.inplace is not True or len(out_keys) != len(tensors)
+                or not all(isinstance(t, torch.Tensor) for t in tensors)):
+            return super()._write_to_tensordict(tensordict, tensors, tensordict_out, out_keys)
+        for key, tensor in zip(out_keys, tensors):
+            if key != "_":
+                tensordict.set(key, tensor)
+        return tensordict

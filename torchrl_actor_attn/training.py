@@ -262,8 +262,8 @@ class Trainer:
         critic_params = list(self.loss.qvalue_network_params.values(True, True))
         actor_params = list(self.loss.actor_network_params.values(True, True))
         self.critic_params, self.actor_params = critic_params, actor_params
-        self.critic_optim = torch.optim.Adam(critic_params, lr=config.lr_critic, weight_decay=config.critic_weight_decay)
-        self.actor_optim = torch.optim.Adam(actor_params, lr=config.lr_actor)
+        self.critic_optim = torch.optim.Adam(critic_params, lr=config.lr_critic, weight_decay=config.critic_weight_decay, fused=True)
+        self.actor_optim = torch.optim.Adam(actor_params, lr=config.lr_actor, fused=True)
         self.alpha_optim = torch.optim.Adam([self.loss.log_alpha], lr=config.lr_alpha) if config.learn_alpha else None
         self.critic_clip = config.critic_grad_clip or 10.0 * config.n_agents
         self.reward_norm = RewardNormalizer(config.n_agents)
