@@ -8,7 +8,9 @@ Writes ``config.json`` (the run's resolved config), ``summary.json`` (the traine
 ``eval_best.json`` (``actor-attn eval RUN_DIR/best.pt`` over ``--episodes`` seeded episodes),
 ``curve.csv`` and ``curve.png`` (paper_mean_reward against episodes, training and evaluation, read
 from the run's TensorBoard events, with the reference controllers from
-results/reference_policies.json), and ``command.txt`` (how the run was started and collected).
+results/reference_policies.json), ``time_to_quality.json`` (wall-clock until the evaluations
+during training first reached -2.0, -1.9 and -1.8) and ``command.txt`` (how the run was started
+and collected).
 """
 
 from __future__ import annotations
@@ -35,6 +37,33 @@ def read_scalars(run_dir: Path, tags: list[str]) -> dict[str, list[tuple[int, fl
             if tag in acc.Tags()["scalars"]:
                 out[tag].update({e.step: e.value for e in acc.Scalars(tag)})  # later files win (resume)
     return {t: sorted(v.items()) for t, v in out.items()}
+
+
+def time_to_quality(run_dir: Path, thresholds: list[float], tag: str = "eval/paper_mean_reward") -> dict:
+    """Wall-clock from the run's first TensorBoard event to the first evaluation reaching each threshold."""
+    from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
+
+    start, points = None, {}
+    for path in sorted(glob.glob(str(run_dir / "tb" / "**" / "events.*"), recursive=True)):
+        acc = EventAccumulator(path, size_guidance={"scalars": 0})
+        acc.Reload()
+        for t in acc.Tags()["scalars"]:
+            first = min(e.wall_time for e in acc.Scalars(t))
+            start = first if start is None else min(start, first)
+        if tag in acc.Tags()["scalars"]:
+            points.update({e.step: (e.wall_time, e.value) for e in acc.Scalars(tag)})
+    command = (run_dir / "command.txt").read_text() if (run_dir / "command.txt").is_file() else ""
+    reached = {}
+    for threshold in thresholds:
+        hit = next(((step, w, v) for step, (w, v) in sorted(points.items()) if v >= threshold), None)
+        reached[f"{threshold:.3f}"] = None if hit is None or start is None else {
+            "episode": hit[0], "wall_clock_min": (hit[1] - start) / 60, "eval_paper_mean_reward": hit[2]}
+    return {
+        "tag": tag, "thresholds": reached,
+        "resumed": "--resume" in command,
+        "note": "first 20-episode evaluation during training at or above the threshold; wall-clock from the run's "
+                "first TensorBoard event (a resumed run's figure includes the time it was stopped)",
+    }
 
 
 def plot(curves: dict[str, list[tuple[int, float]]], references: dict[str, float], title: str, path: Path) -> None:
@@ -82,6 +111,8 @@ def main(argv: list[str] | None = None) -> int:
     curves = read_scalars(args.run_dir, tags)
     rows = ["tag,episode,value"] + [f"{t},{s},{v}" for t in tags for s, v in curves[t]]
     atomic_write_text(out / "curve.csv", "\n".join(rows) + "\n")
+    ttq = time_to_quality(args.run_dir, [-2.0, -1.9, -1.8])
+    atomic_write_text(out / "time_to_quality.json", json.dumps(ttq, indent=2) + "\n")
     refs = {}
     ref_file = Path("results/reference_policies.json")
     if ref_file.is_file():

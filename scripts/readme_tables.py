@@ -49,12 +49,22 @@ def reference_table() -> str:
     return "\n".join(rows) + "\n"
 
 
+def _minutes_to_quality(run: Path) -> str:
+    path = run / "time_to_quality.json"
+    if not path.is_file():
+        return "–"
+    d = json.loads(path.read_text())
+    if d["resumed"]:
+        return "(resumed)"
+    return " / ".join("–" if v is None else f"{v['wall_clock_min']:.0f}" for v in d["thresholds"].values())
+
+
 def learning_table() -> str:
     runs = sorted(p for p in (RESULTS / "learning").glob("*/eval_best.json")) if (RESULTS / "learning").is_dir() else []
     if not runs:
         return "_(no runs under results/learning/ yet)_\n"
-    rows = ["| run | episodes | wall-clock (min) | best eval during training (20 ep.) | best.pt over 100 episodes: paper_mean_reward | 95% CI | collision episodes | final coverage | curve |",
-            "| --- | --- | --- | --- | --- | --- | --- | --- | --- |"]
+    rows = ["| run | episodes | wall-clock (min) | best eval during training (20 ep.) | best.pt over 100 episodes: paper_mean_reward | 95% CI | collision episodes | final coverage | minutes to eval >= -2.0 / -1.9 / -1.8 | curve |",
+            "| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |"]
     for ev_path in runs:
         d = ev_path.parent
         ev = json.loads(ev_path.read_text())
@@ -64,10 +74,12 @@ def learning_table() -> str:
         rows.append(f"| `{d.name}` | {summary['episodes']} | {_fmt(wall / 60 if wall else None, 0)} | "
                     f"{_fmt(summary.get('best_eval_paper_mean_reward'))} | **{_fmt(ev['paper_mean_reward'])}** | "
                     f"[{_fmt(lo)}, {_fmt(hi)}] | {ev['collision_episodes']} | {_fmt(ev['final_coverage'], 2)} | "
-                    f"[png]({d.as_posix()}/curve.png) |")
+                    f"{_minutes_to_quality(d)} | [png]({d.as_posix()}/curve.png) |")
     rows.append("")
     rows.append("Exact commands in each run's `command.txt`, every setting in its `config.json`. "
-                "Wall-clock is the last (resumed) segment only when a run was resumed.")
+                "Wall-clock is the last (resumed) segment only when a run was resumed. Minutes to quality: "
+                "from the run's start to the first 20-episode evaluation during training at or above the "
+                "threshold (`time_to_quality.json`; '–': not reached or not recorded).")
     return "\n".join(rows) + "\n"
 
 
