@@ -54,9 +54,8 @@ def _minutes_to_quality(run: Path) -> str:
     if not path.is_file():
         return "–"
     d = json.loads(path.read_text())
-    if d["resumed"]:
-        return "(resumed)"
-    return " / ".join("–" if v is None else f"{v['wall_clock_min']:.0f}" for v in d["thresholds"].values())
+    text = " / ".join("–" if v is None else f"{v['wall_clock_min']:.0f}" for v in d["thresholds"].values())
+    return text + " (resumed: includes the stop)" if d["resumed"] else text
 
 
 def learning_table() -> str:
