@@ -7,12 +7,14 @@ episodes of the ``ac-head`` variant with the paper's schedule (batch 1024, 4 gra
 writes), ``update_s`` (gradient steps) and the rest. From the measured cost per frame and per
 update it projects a paper-scale run: 100,000 episodes = 2.5M frames and 100,000 updates.
 
-Contenders (``--configs``, each ``NAME=num_envs:precision``):
+Contenders (``--configs``, each ``NAME=num_envs:precision[:threads[:batch_size]]``):
 
 * ``e1_fp32`` (the baseline): one env, float32 updates — the Trainer's defaults;
 * ``e12_fp32``: 12 envs stepped as one batch (MAAC ran 12 rollout threads), float32;
 * ``e12_bf16``: 12 envs and ``precision="bfloat16"`` (CPU autocast for the updates);
-* ``e12_bf16_2threads``: the same with 2 torch threads (both cores of this machine).
+* ``e12_bf16_2threads``: the same with 2 torch threads (both cores of this machine);
+* ``e12_bf16_b256`` / ``e12_bf16_b256_2threads``: as the two above with batch 256 instead of MAAC's
+  1024 (the fastest configuration to a given reward found here; not MAAC's schedule).
 
 Contenders run one after another, ``--rounds`` times in alternating order (one thread unless the
 config says otherwise), and every ratio is against the baseline measured in the same run (medians
@@ -36,26 +38,31 @@ import _common as C
 import torch
 
 PAPER_EPISODES = 100_000
-DEFAULT_CONFIGS = ["e1_fp32=1:float32", "e12_fp32=12:float32", "e12_bf16=12:bfloat16", "e12_bf16_2threads=12:bfloat16:2"]
+DEFAULT_CONFIGS = ["e1_fp32=1:float32", "e12_fp32=12:float32", "e12_bf16=12:bfloat16", "e12_bf16_2threads=12:bfloat16:2",
+                   "e12_bf16_b256=12:bfloat16:1:256", "e12_bf16_b256_2threads=12:bfloat16:2:256"]
 
 
-def parse_config(spec: str) -> tuple[str, int, str, int]:
-    """``"NAME=num_envs:precision[:threads]"`` -> ``(name, num_envs, precision, threads)`` (threads default 1)."""
+def parse_config(spec: str) -> tuple[str, int, str, int, int]:
+    """``"NAME=num_envs:precision[:threads[:batch_size]]"`` -> ``(name, num_envs, precision, threads, batch_size)``
+    (threads default 1, batch size default 1024, MAAC's)."""
     try:
         name, rest = spec.split("=")
-        num_envs, precision, *threads = rest.split(":")
-        if len(threads) > 1:
+        num_envs, precision, *extra = rest.split(":")
+        if len(extra) > 2:
             raise ValueError
-        return name, int(num_envs), precision, int(threads[0]) if threads else 1
+        threads = int(extra[0]) if extra else 1
+        batch_size = int(extra[1]) if len(extra) > 1 else 1024
+        return name, int(num_envs), precision, threads, batch_size
     except ValueError:
-        raise argparse.ArgumentTypeError(f"expected NAME=num_envs:precision[:threads], got {spec!r}") from None
+        raise argparse.ArgumentTypeError(f"expected NAME=num_envs:precision[:threads[:batch_size]], got {spec!r}") from None
 
 
-def run_once(episodes: int, num_envs: int, precision: str, threads: int, seed: int) -> dict:
+def run_once(episodes: int, num_envs: int, precision: str, threads: int, batch_size: int, seed: int) -> dict:
     """One Trainer run; returns its summary plus the per-frame and per-update costs."""
     from torchrl_actor_attn.training import TrainConfig, Trainer
 
     cfg = TrainConfig(episodes=episodes, num_envs=num_envs, precision=precision, threads=threads, seed=seed,
+                      batch_size=batch_size,
                       eval_every=0, checkpoint_every=10**9, progress=False,
                       run_dir=tempfile.mkdtemp(prefix="bench_training_"))
     summary = Trainer(cfg).run()
@@ -77,9 +84,9 @@ def run_once(episodes: int, num_envs: int, precision: str, threads: int, seed: i
 def main(argv: list[str] | None = None) -> dict:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--episodes", type=int, default=600, help="episodes per run (the first ~41 fill the buffer)")
-    p.add_argument("--rounds", type=int, default=2, help="runs per contender, in alternating order")
+    p.add_argument("--rounds", type=int, default=3, help="runs per contender, in alternating order")
     p.add_argument("--configs", nargs="+", type=parse_config, default=[parse_config(c) for c in DEFAULT_CONFIGS],
-                   metavar="NAME=E:PRECISION[:THREADS]", help="contenders; the first is the baseline")
+                   metavar="NAME=E:PRECISION[:THREADS[:BATCH]]", help="contenders; the first is the baseline")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--out", type=Path, default=C.ROOT / "results" / "bench_training.json")
     args = p.parse_args(argv)
@@ -90,8 +97,8 @@ def main(argv: list[str] | None = None) -> dict:
     runs: dict[str, list[dict]] = {name: [] for name, *_ in args.configs}
     for r in range(args.rounds):
         order = args.configs if r % 2 == 0 else args.configs[::-1]
-        for name, num_envs, precision, threads in order:
-            out = run_once(args.episodes, num_envs, precision, threads, args.seed)
+        for name, num_envs, precision, threads, batch_size in order:
+            out = run_once(args.episodes, num_envs, precision, threads, batch_size, args.seed)
             runs[name].append(out)
             print(f"round {r + 1} {name}: {out['wall_clock_s']:.1f} s, {out['frames_per_s']:.0f} frames/s, "
                   f"{out['update_ms']:.1f} ms/update, {out['collect_ms_per_frame']:.3f} ms/frame collected, "
@@ -103,19 +110,20 @@ def main(argv: list[str] | None = None) -> dict:
            for name, rs in runs.items()}
     base = args.configs[0][0]
     rows, results = [], {}
-    for name, num_envs, precision, threads in args.configs:
+    for name, num_envs, precision, threads, batch_size in args.configs:
         m = med[name]
         m["speedup_vs_baseline_wall"] = med[base]["wall_clock_s"] / m["wall_clock_s"]
         m["collect_speedup_vs_baseline"] = med[base]["collect_ms_per_frame"] / m["collect_ms_per_frame"]
         m["update_speedup_vs_baseline"] = med[base]["update_ms"] / m["update_ms"]
-        results[name] = {"num_envs": num_envs, "precision": precision, "threads": threads, "median": m,
+        results[name] = {"num_envs": num_envs, "precision": precision, "threads": threads, "batch_size": batch_size,
+                         "median": m,
                          "runs": runs[name]}
-        rows.append([name, num_envs, precision, threads, f"{m['wall_clock_s']:.1f}", f"{m['frames_per_s']:.0f}",
+        rows.append([name, num_envs, precision, threads, batch_size, f"{m['wall_clock_s']:.1f}", f"{m['frames_per_s']:.0f}",
                      f"{m['updates_per_s']:.2f}", f"{m['collect_ms_per_frame']:.3f}", f"{m['update_ms']:.1f}",
                      f"{m['speedup_vs_baseline_wall']:.2f}", f"{m['projected_paper_scale_min']:.0f}"])
     print(f"\nac-head, MAAC schedule, {args.episodes} episodes per run, "
           f"medians of {args.rounds} round(s); baseline {base}")
-    print(C.fmt_table(rows, ["config", "envs", "precision", "threads", "wall s", "frames/s", "updates/s", "collect ms/frame",
+    print(C.fmt_table(rows, ["config", "envs", "precision", "threads", "batch", "wall s", "frames/s", "updates/s", "collect ms/frame",
                              "ms/update", "x baseline", "100k-ep min"]))
     info["load_average_at_end"] = list(os.getloadavg())
     data = {

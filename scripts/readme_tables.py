@@ -78,7 +78,8 @@ def learning_table() -> str:
     rows.append("Exact commands in each run's `command.txt`, every setting in its `config.json`. "
                 "Wall-clock is the last (resumed) segment only when a run was resumed. Minutes to quality: "
                 "from the run's start to the first 20-episode evaluation during training at or above the "
-                "threshold (`time_to_quality.json`; '–': not reached or not recorded).")
+                "threshold (`time_to_quality.json`; '–': not reached or not recorded). Runs shared the 2-core "
+                "machine with other runs and benchmarks, so their wall-clock is an upper bound.")
     return "\n".join(rows) + "\n"
 
 
@@ -152,17 +153,17 @@ def faithfulness_table() -> str:
 
 
 def training_table(d: dict) -> str:
-    rows = ["| config | envs | update precision | threads | frames/s | updates/s | collect ms / frame | ms / update | "
+    rows = ["| config | envs | update precision | threads | batch | frames/s | updates/s | collect ms / frame | ms / update | "
             "wall vs baseline | projected 100k episodes (min) |",
-            "| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |"]
+            "| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |"]
     for name, r in d["results"].items():
         m = r["median"]
-        rows.append(f"| `{name}` | {r['num_envs']} | {r['precision']} | {r.get('threads', 1)} | {m['frames_per_s']:.0f} | {m['updates_per_s']:.2f} | "
+        rows.append(f"| `{name}` | {r['num_envs']} | {r['precision']} | {r.get('threads', 1)} | {r.get('batch_size', 1024)} | {m['frames_per_s']:.0f} | {m['updates_per_s']:.2f} | "
                     f"{m['collect_ms_per_frame']:.3f} | {m['update_ms']:.1f} | {m['speedup_vs_baseline_wall']:.2f}x | "
                     f"**{m['projected_paper_scale_min']:.0f}** |")
     c = d["config"]
     rows.append("")
-    rows.append(f"Whole `Trainer` runs of {c['episodes_per_run']} episodes (ac-head, MAAC's schedule, no evaluation), medians of "
+    rows.append(f"Whole `Trainer` runs of {c['episodes_per_run']} episodes (ac-head, MAAC's schedule but for the batch column, no evaluation), medians of "
                 f"{c['rounds']} alternating rounds; the projection is 2.5M frames x the measured collection cost per frame "
                 f"+ 100k updates x the measured cost per update.")
     return "\n".join(rows) + "\n"

@@ -30,8 +30,9 @@ def test_time_to_quality_finds_the_first_evaluation_at_the_threshold(tmp_path):
 
 
 def test_bench_training_config_parser():
-    assert parse_config("fast=12:bfloat16") == ("fast", 12, "bfloat16", 1)
-    assert parse_config("fast=12:bfloat16:2") == ("fast", 12, "bfloat16", 2)
-    for bad in ("fast", "fast=12", "fast=x:float32", "fast=1:float32:2:3"):
+    assert parse_config("fast=12:bfloat16") == ("fast", 12, "bfloat16", 1, 1024)
+    assert parse_config("fast=12:bfloat16:2") == ("fast", 12, "bfloat16", 2, 1024)
+    assert parse_config("fast=12:bfloat16:2:256") == ("fast", 12, "bfloat16", 2, 256)
+    for bad in ("fast", "fast=12", "fast=x:float32", "fast=1:float32:2:256:9"):
         with pytest.raises(argparse.ArgumentTypeError, match="NAME=num_envs:precision"):
             parse_config(bad)
