@@ -35,7 +35,6 @@ import tempfile
 from pathlib import Path
 
 import _common as C
-import torch
 
 PAPER_EPISODES = 100_000
 DEFAULT_CONFIGS = ["e1_fp32=1:float32", "e12_fp32=12:float32", "e12_bf16=12:bfloat16", "e12_bf16_2threads=12:bfloat16:2",

@@ -111,8 +111,7 @@ class ActorAttentionNet(nn.Module):
     def _compute(
         self, observation: torch.Tensor, others: torch.Tensor | None
     ) -> tuple[torch.Tensor, torch.Tensor | None]:
-        # The arithmetic of forward() on validated inputs: a pure tensor function, so that
-        # compile_network() can hand it to torch.compile without graph breaks.
+        # The arithmetic of forward() on validated inputs: tensor ops only, no checks.
         if not self.head:
             return self.policy.forward_agent_major(observation.movedim(-2, 0)).movedim(0, -2), None
         act = nn.functional.leaky_relu

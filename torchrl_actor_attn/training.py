@@ -262,7 +262,10 @@ class Trainer:
         critic_params = list(self.loss.qvalue_network_params.values(True, True))
         actor_params = list(self.loss.actor_network_params.values(True, True))
         self.critic_params, self.actor_params = critic_params, actor_params
-        self.critic_optim = torch.optim.Adam(critic_params, lr=config.lr_critic, weight_decay=config.critic_weight_decay, fused=True)
+        # fused: one kernel for all parameters instead of a Python loop of small ops per tensor.
+        self.critic_optim = torch.optim.Adam(
+            critic_params, lr=config.lr_critic, weight_decay=config.critic_weight_decay, fused=True
+        )
         self.actor_optim = torch.optim.Adam(actor_params, lr=config.lr_actor, fused=True)
         self.alpha_optim = torch.optim.Adam([self.loss.log_alpha], lr=config.lr_alpha) if config.learn_alpha else None
         self.critic_clip = config.critic_grad_clip or 10.0 * config.n_agents
@@ -415,7 +418,7 @@ class Trainer:
         try:
             for data in collector:
                 data = data.reshape(n_envs, -1)  # [E, T]: env-major, time last
-                steps = min(data.shape[1], -(-(total_frames - self.frames) // n_envs))
+                steps = min(data.shape[1], math.ceil((total_frames - self.frames) / n_envs))
                 data = data[:, :steps]
                 self.buffer.extend(data.select(*keys).reshape(-1).clone())
                 reward = data.get(("next", self.group, "reward"))[..., 0]  # [E, T, N]
