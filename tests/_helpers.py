@@ -1,7 +1,9 @@
-"""Assertions shared by the env test files."""
+"""Helpers shared by the env test files: the stock wrapper, a replay policy, bit-identity."""
 
 import torch
+from mpe2 import simple_spread_v3
 from tensordict import TensorDictBase
+from torchrl.envs import PettingZooWrapper
 
 
 def assert_identical(a: TensorDictBase, b: TensorDictBase) -> None:
@@ -19,3 +21,30 @@ def assert_identical(a: TensorDictBase, b: TensorDictBase) -> None:
         if x.dtype == torch.float32:  # bit patterns: also tells -0.0 from 0.0
             x, y = x.view(torch.int32), y.view(torch.int32)
         assert torch.equal(x, y), key
+
+
+def stock_env(
+    n_agents: int, max_cycles: int, seed: int, device="cpu", **kwargs
+) -> PettingZooWrapper:
+    """The plain TorchRL wrapper, built and seeded the way make_simple_spread_env does."""
+    env = PettingZooWrapper(
+        simple_spread_v3.parallel_env(
+            N=n_agents, max_cycles=max_cycles, continuous_actions=False, **kwargs
+        ),
+        use_mask=False,
+        categorical_actions=True,
+        device=device,
+    )
+    env.set_seed(seed)
+    return env
+
+
+def replay_policy(actions: torch.Tensor, group: str = "agent"):
+    """A policy that plays a pre-drawn action sequence, one row (``[E, N]`` or ``[N]``) per call."""
+    rows = iter(actions)
+
+    def policy(td):
+        td.set((group, "action"), next(rows).clone())
+        return td
+
+    return policy

@@ -9,7 +9,7 @@ import pickle
 import numpy as np
 import pytest
 import torch
-from _helpers import assert_identical
+from _helpers import assert_identical, replay_policy, stock_env
 from mpe2 import simple_spread_v3
 from pettingzoo.test import parallel_api_test
 from tensordict.nn import TensorDictModule
@@ -23,31 +23,6 @@ torch.set_num_threads(1)
 
 
 # ---------------------------------------------------------------------------------- helpers
-def stock_env(
-    n_agents: int, max_cycles: int, seed: int, device="cpu", **kwargs
-) -> PettingZooWrapper:
-    """The plain TorchRL wrapper, built and seeded the way make_simple_spread_env does."""
-    env = PettingZooWrapper(
-        simple_spread_v3.parallel_env(
-            N=n_agents, max_cycles=max_cycles, continuous_actions=False, **kwargs
-        ),
-        use_mask=False,
-        categorical_actions=True,
-        device=device,
-    )
-    env.set_seed(seed)
-    return env
-
-
-def replay_policy(actions: torch.Tensor, group: str = "agent"):
-    """A policy that plays a pre-drawn action sequence, one row per call."""
-    rows = iter(actions)
-
-    def policy(td):
-        td.set((group, "action"), next(rows).clone())
-        return td
-
-    return policy
 
 
 def world_state(env) -> dict:

@@ -6,12 +6,10 @@ from __future__ import annotations
 import numpy as np
 import pytest
 import torch
-from _helpers import assert_identical
-from mpe2 import simple_spread_v3
+from _helpers import assert_identical, replay_policy, stock_env
 from tensordict import TensorDict
 from tensordict.nn import TensorDictModule
 from torchrl.collectors import Collector
-from torchrl.envs import PettingZooWrapper
 from torchrl.envs.utils import check_env_specs, step_mdp
 
 from torchrl_actor_attn.env import BatchedSimpleSpreadEnv, SimpleSpreadEnv, make_simple_spread_env
@@ -19,26 +17,6 @@ from torchrl_actor_attn.env import BatchedSimpleSpreadEnv, SimpleSpreadEnv, make
 torch.set_num_threads(1)
 
 
-def stock_env(n_agents: int, max_cycles: int, seed: int) -> PettingZooWrapper:
-    env = PettingZooWrapper(
-        simple_spread_v3.parallel_env(N=n_agents, max_cycles=max_cycles, continuous_actions=False),
-        use_mask=False,
-        categorical_actions=True,
-        device="cpu",
-    )
-    env.set_seed(seed)
-    return env
-
-
-def replay_policy(actions: torch.Tensor, group: str = "agent"):
-    """Plays a pre-drawn action sequence, one row (``[E, N]`` or ``[N]``) per call."""
-    rows = iter(actions)
-
-    def policy(td):
-        td.set((group, "action"), next(rows).clone())
-        return td
-
-    return policy
 
 
 def draw_actions(steps: int, *shape: int, seed: int = 0) -> torch.Tensor:
