@@ -8,7 +8,7 @@ Measured in one run, for each number of agents N (joint steps of all agents per 
 (d) ``collector_<policy>_lean``: ``torchrl.collectors.Collector`` with the lean env and a policy;
 (e) ``collector_<policy>_stock``: the same collector with the stock wrapper;
 (f) ``collector_<policy>_batched_E<E>``: the same collector with
-    ``make_simple_spread_env(num_envs=E)`` (a :class:`~torchrl_actor_attn.env.BatchedSimpleSpreadEnv`,
+    ``make_simple_spread_env(num_envs=E)`` (a :class:`~torchrl_actor_attn.envs.BatchedSimpleSpreadEnv`,
     batch size ``[E]``): one policy call and one collector step per ``E`` joint steps. Joint
     steps are counted per sub-env (``E`` per collector step), as for the other rows.
 
@@ -92,7 +92,7 @@ def _make_env(n_agents: int, lean: bool, seed: int):
     from mpe2 import simple_spread_v3
     from torchrl.envs import PettingZooWrapper
 
-    from torchrl_actor_attn.env import make_simple_spread_env
+    from torchrl_actor_attn.envs import make_simple_spread_env
 
     if lean:
         return make_simple_spread_env(n_agents=n_agents, seed=seed)
@@ -141,7 +141,7 @@ def mlp_policy(env):
 
 
 def attention_policy(env):
-    from torchrl_actor_attn.actor import make_policy
+    from torchrl_actor_attn.modules.actor import make_policy
 
     return make_policy(env, variant="ac-head")
 
@@ -178,7 +178,7 @@ def bench_collector(
         policy_env = env
         batch = min(frames, 1000)
     else:
-        from torchrl_actor_attn.env import make_simple_spread_env
+        from torchrl_actor_attn.envs import make_simple_spread_env
 
         env = make_simple_spread_env(n_agents=n_agents, seed=seed, num_envs=num_envs)
         policy_env = env.envs[0]  # the policy builders read per-agent sizes from unbatched specs

@@ -99,7 +99,7 @@ class OpCounter(TorchDispatchMode):
 
 
 def env_steps(n_agents: int, frames: int, seed: int = 0) -> dict:
-    from torchrl_actor_attn.env import make_simple_spread_env
+    from torchrl_actor_attn.envs import make_simple_spread_env
 
     env = make_simple_spread_env(n_agents=n_agents, seed=seed)
     env.rollout(50, break_when_any_done=False)  # warm-up

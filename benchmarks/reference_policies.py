@@ -31,7 +31,7 @@ torch.set_num_threads(1)
 import mpe2  # noqa: E402
 import torchrl  # noqa: E402
 
-from torchrl_actor_attn.env import make_simple_spread_env  # noqa: E402
+from torchrl_actor_attn.envs import make_simple_spread_env  # noqa: E402
 from torchrl_actor_attn.evaluation import evaluate  # noqa: E402
 from torchrl_actor_attn.scripted import (  # noqa: E402
     AssignmentPolicy,

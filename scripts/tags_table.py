@@ -1,4 +1,4 @@
-"""Print the README's TensorBoard tags table, generated from ``torchrl_actor_attn.monitoring``.
+"""Print the README's TensorBoard tags table, generated from ``torchrl_actor_attn.training.monitoring``.
 
 Usage::
 
@@ -25,7 +25,7 @@ def _cell(text: str) -> str:
 
 def tags_table() -> str:
     """The markdown table ``tag | meaning`` of every scalar and image tag the trainer writes."""
-    from torchrl_actor_attn.monitoring import IMAGE_TAGS, SCALAR_TAGS
+    from torchrl_actor_attn.training.monitoring import IMAGE_TAGS, SCALAR_TAGS
 
     rows = ["| tag | meaning |", "| --- | --- |"]
     rows += [f"| `{tag}` | {_cell(meaning)} |" for tag, meaning in SCALAR_TAGS.items()]

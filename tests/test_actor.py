@@ -8,7 +8,7 @@ from tensordict import TensorDict
 from torchrl.envs.utils import ExplorationType, set_exploration_type
 
 from torchrl_actor_attn import ActorAttention, ActorAttentionNet, make_policy
-from torchrl_actor_attn._nn import AgentLinear
+from torchrl_actor_attn.modules.agent_layers import AgentLinear
 
 HEAD_KWARGS = {
     "ac-head": {},

@@ -208,7 +208,7 @@ def test_n_agents_must_be_an_int_of_at_least_two(cls, n_agents):
 @pytest.mark.parametrize("name", ["obs_dim", "n_actions", "hidden"])
 def test_sizes_must_be_positive_ints(name):
     kwargs = {"obs_dim": OBS, "n_actions": A, "hidden": 8, name: 0}
-    with pytest.raises(ValueError, match=f"{name} must be a positive int, got 0"):
+    with pytest.raises(ValueError, match=f"{name} must be an int >= 1, got 0"):
         ActorAttentionNet(N, kwargs["obs_dim"], kwargs["n_actions"], hidden=kwargs["hidden"])
 
 

@@ -18,8 +18,8 @@ import pytest
 from torchrl_actor_attn.checkpoint import load_checkpoint
 from torchrl_actor_attn.cli import build_parser, main
 from torchrl_actor_attn.evaluation import evaluate
-from torchrl_actor_attn.monitoring import IMAGE_TAGS, SCALAR_TAGS
 from torchrl_actor_attn.training import TrainConfig, load_policy
+from torchrl_actor_attn.training.monitoring import IMAGE_TAGS, SCALAR_TAGS
 
 REPO = Path(__file__).resolve().parents[1]
 SMALL = ["--batch-size", "64", "--hidden", "16", "--eval-episodes", "1", "--progress", "false"]

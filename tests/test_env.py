@@ -1,4 +1,4 @@
-"""Tests of torchrl_actor_attn.env: specs, layout against the world state, lean == stock."""
+"""Tests of torchrl_actor_attn.envs: specs, layout against the world state, lean == stock."""
 
 from __future__ import annotations
 
@@ -17,7 +17,7 @@ from torchrl.collectors import Collector
 from torchrl.envs import PettingZooWrapper
 from torchrl.envs.utils import check_env_specs
 
-from torchrl_actor_attn.env import ObservationLayout, SimpleSpreadEnv, make_simple_spread_env
+from torchrl_actor_attn.envs import ObservationLayout, SimpleSpreadEnv, make_simple_spread_env
 
 torch.set_num_threads(1)
 

@@ -12,7 +12,7 @@ from tensordict.nn import TensorDictModule
 from torchrl.collectors import Collector
 from torchrl.envs.utils import check_env_specs, step_mdp
 
-from torchrl_actor_attn.env import BatchedSimpleSpreadEnv, SimpleSpreadEnv, make_simple_spread_env
+from torchrl_actor_attn.envs import BatchedSimpleSpreadEnv, SimpleSpreadEnv, make_simple_spread_env
 
 torch.set_num_threads(1)
 
@@ -166,7 +166,7 @@ def test_collector_identical_to_stock_per_sub_env():
 
 
 def test_collector_with_actor_attention_policy():
-    from torchrl_actor_attn.actor import make_policy
+    from torchrl_actor_attn.modules.actor import make_policy
 
     env = make_simple_spread_env(num_envs=4, seed=0)
     # make_policy reads per-agent sizes from an unbatched env's specs; the policy itself takes

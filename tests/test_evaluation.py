@@ -12,9 +12,9 @@ import torch
 from tensordict.nn import TensorDictModule
 from torchrl.envs import StepCounter, TransformedEnv
 
-from torchrl_actor_attn.actor import make_policy
-from torchrl_actor_attn.env import make_simple_spread_env
+from torchrl_actor_attn.envs import make_simple_spread_env
 from torchrl_actor_attn.evaluation import EvaluationResult, evaluate, world_metrics
+from torchrl_actor_attn.modules.actor import make_policy
 from torchrl_actor_attn.scripted import (
     AssignmentPolicy,
     NearestLandmarkPolicy,

@@ -6,7 +6,7 @@ import pytest
 import torch
 from torch import nn
 
-from torchrl_actor_attn._nn import (
+from torchrl_actor_attn.modules.agent_layers import (
     AgentLinear,
     AgentMLP,
     masked_softmax_over_others,

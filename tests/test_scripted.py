@@ -10,8 +10,8 @@ import torch
 from tensordict import TensorDict
 from torchrl.envs.utils import ExplorationType, set_exploration_type
 
-from torchrl_actor_attn.actor import make_policy
-from torchrl_actor_attn.env import ObservationLayout, make_simple_spread_env
+from torchrl_actor_attn.envs import ObservationLayout, make_simple_spread_env
+from torchrl_actor_attn.modules.actor import make_policy
 from torchrl_actor_attn.scripted import (
     AssignmentPolicy,
     NearestLandmarkPolicy,

@@ -16,8 +16,8 @@ from tensordict import TensorDict
 
 from torchrl_actor_attn.checkpoint import load_checkpoint
 from torchrl_actor_attn.cli import main
-from torchrl_actor_attn.monitoring import IMAGE_TAGS, SCALAR_TAGS
 from torchrl_actor_attn.training import TrainConfig, Trainer, load_policy
+from torchrl_actor_attn.training.monitoring import IMAGE_TAGS, SCALAR_TAGS
 from torchrl_actor_attn.variants import get_variant
 
 _SIZES = {k: 0 for k in ("compressedHistograms", "images", "audio", "scalars", "histograms", "tensors")}
@@ -316,9 +316,9 @@ def test_resume_after_a_checkpoint_inside_an_episode(tmp_path, monkeypatch):
 
 
 def test_attention_image_plays_the_whole_episode():
-    from torchrl_actor_attn.actor import make_policy
-    from torchrl_actor_attn.env import make_simple_spread_env
-    from torchrl_actor_attn.monitoring import attention_matrix_image
+    from torchrl_actor_attn.envs import make_simple_spread_env
+    from torchrl_actor_attn.modules.actor import make_policy
+    from torchrl_actor_attn.training.monitoring import attention_matrix_image
 
     env = make_simple_spread_env(max_cycles=40)
     policy = make_policy(env, "a-head", hidden=16)

@@ -1,32 +1,84 @@
-"""torchrl_actor_attn: explainable attention-based multi-agent RL (Itaya et al.) as TorchRL components."""
+"""torchrl_actor_attn: explainable attention-based multi-agent RL (Itaya et al.) as TorchRL components.
 
-from .actor import ActorAttention, ActorAttentionNet, make_policy
-from .critic import (
-    AttentionCritic,
-    AttentionCriticNet,
-    CentralisedMLPCriticNet,
-    MLPCritic,
-    make_critic,
-)
-from .env import BatchedSimpleSpreadEnv, ObservationLayout, SimpleSpreadEnv, make_simple_spread_env
-from .loss import MAACLoss
-from .variants import VARIANTS, Variant, get_variant
+The package mirrors TorchRL's layout: :mod:`.envs` (the simple_spread env), :mod:`.modules` (the
+actor-attention policy and the critics), :mod:`.objectives` (:class:`MAACLoss`); around them
+:mod:`.training`, :mod:`.evaluation`, :mod:`.scripted` controllers, :mod:`.checkpoint`,
+:mod:`.explain` and the ``actor-attn`` command (:mod:`.cli`).
 
-__all__ = [
-    "ActorAttention",
-    "ActorAttentionNet",
-    "AttentionCritic",
-    "BatchedSimpleSpreadEnv",
-    "AttentionCriticNet",
-    "CentralisedMLPCriticNet",
-    "MAACLoss",
-    "MLPCritic",
-    "ObservationLayout",
-    "SimpleSpreadEnv",
-    "VARIANTS",
-    "Variant",
-    "get_variant",
-    "make_critic",
-    "make_policy",
-    "make_simple_spread_env",
-]
+Names are imported on first use, so that ``import torchrl_actor_attn`` (and ``actor-attn --help``)
+does not pay for torch and TorchRL until something needs them.
+"""
+
+from __future__ import annotations
+
+import importlib
+import importlib.abc
+import importlib.util
+import sys
+
+# public name -> submodule that defines it
+_EXPORTS = {
+    "ActorAttention": "modules.actor",
+    "ActorAttentionNet": "modules.actor",
+    "make_policy": "modules.actor",
+    "AttentionCritic": "modules.critic",
+    "AttentionCriticNet": "modules.critic",
+    "CentralisedMLPCriticNet": "modules.critic",
+    "MLPCritic": "modules.critic",
+    "make_critic": "modules.critic",
+    "BatchedSimpleSpreadEnv": "envs.batched",
+    "ObservationLayout": "envs.layout",
+    "SimpleSpreadEnv": "envs.simple_spread",
+    "make_simple_spread_env": "envs.factory",
+    "MAACLoss": "objectives.maac",
+    "VARIANTS": "variants",
+    "Variant": "variants",
+    "get_variant": "variants",
+    "evaluate": "evaluation",
+    "EvaluationResult": "evaluation",
+}
+
+__all__ = sorted(_EXPORTS)
+
+
+def __getattr__(name: str):
+    module = _EXPORTS.get(name)
+    if module is None:
+        raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+    value = getattr(importlib.import_module(f"{__name__}.{module}"), name)
+    globals()[name] = value  # later look-ups skip this hook
+    return value
+
+
+def __dir__() -> list[str]:
+    return sorted(set(globals()) | set(_EXPORTS))
+
+
+# Module paths of the flat 0.1 layout, kept importable (``from torchrl_actor_attn.env import ...``).
+_MOVED = {
+    "env": "envs",
+    "actor": "modules.actor",
+    "critic": "modules.critic",
+    "loss": "objectives.maac",
+    "monitoring": "training.monitoring",
+}
+
+
+class _MovedModuleFinder(importlib.abc.MetaPathFinder, importlib.abc.Loader):
+    """Resolves an old module path to the module that now holds its contents."""
+
+    def find_spec(self, fullname, path, target=None):
+        prefix, _, leaf = fullname.rpartition(".")
+        if prefix != __name__ or leaf not in _MOVED:
+            return None
+        return importlib.util.spec_from_loader(fullname, self)
+
+    def create_module(self, spec):
+        return importlib.import_module(f"{__name__}.{_MOVED[spec.name.rpartition('.')[2]]}")
+
+    def exec_module(self, module) -> None:
+        pass  # the target module is already executed
+
+
+if not any(isinstance(f, _MovedModuleFinder) for f in sys.meta_path):
+    sys.meta_path.append(_MovedModuleFinder())

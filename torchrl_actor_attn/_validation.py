@@ -2,6 +2,9 @@
 
 from __future__ import annotations
 
+import math
+import numbers
+
 import torch
 from tensordict import TensorDictBase
 from tensordict.nn import TensorDictModule
@@ -55,14 +58,67 @@ def check_agent_actions(a: torch.Tensor, name: str, n_agents: int, n_actions: in
     return a
 
 
+class ArgumentTypeError(TypeError, ValueError):
+    """An argument of the wrong type. A ``TypeError`` that is also a ``ValueError``, so that code
+    written against either of the two exceptions the package used to raise still catches it."""
+
+
+def check_int(value, name: str, low: int | None = None, high: int | None = None, *, why: str = "") -> int:
+    """``value`` as an int, or a clear error: :class:`ArgumentTypeError` if it is not an int (bools
+    are not), ``ValueError`` if it lies outside ``[low, high]``. Every argument check of the package
+    uses it, so the same mistake gets the same exception and message everywhere:
+    ``"<name> must be an int <bounds>[ (<why>)], got <value>"``.
+
+    Example:
+        >>> check_int(3, "n_agents", 2, 10)
+        3
+        >>> check_int(0, "episodes", 1)
+        Traceback (most recent call last):
+        ...
+        ValueError: episodes must be an int >= 1, got 0
+        >>> check_int("3", "seed", 0)
+        Traceback (most recent call last):
+        ...
+        torchrl_actor_attn._validation.ArgumentTypeError: seed must be an int >= 0, got '3' (str)
+    """
+    if low is not None and high is not None:
+        bounds = f" in [{low}, {high}]"
+    else:
+        bounds = f" >= {low}" if low is not None else (f" <= {high}" if high is not None else "")
+    expected = f"{name} must be an int{bounds}{f' ({why})' if why else ''}"
+    if isinstance(value, bool) or not isinstance(value, numbers.Integral):
+        raise ArgumentTypeError(f"{expected}, got {value!r} ({type(value).__name__})")
+    value = int(value)
+    if (low is not None and value < low) or (high is not None and value > high):
+        raise ValueError(f"{expected}, got {value}")
+    return value
+
+
+def check_positive(value, name: str) -> float:
+    """``value`` as a float, or a clear error: :class:`ArgumentTypeError` if it is not a real number,
+    ``ValueError`` if it is not finite and > 0.
+
+    Example:
+        >>> check_positive(0.5, "dt")
+        0.5
+        >>> check_positive(-1, "dt")
+        Traceback (most recent call last):
+        ...
+        ValueError: dt must be a finite number > 0, got -1
+    """
+    if isinstance(value, bool) or not isinstance(value, numbers.Real):
+        raise ArgumentTypeError(f"{name} must be a number, got {value!r} ({type(value).__name__})")
+    if not (math.isfinite(value) and value > 0):
+        raise ValueError(f"{name} must be a finite number > 0, got {value!r}")
+    return float(value)
+
+
 def check_n_agents(n_agents: int) -> None:
-    if not isinstance(n_agents, int) or isinstance(n_agents, bool) or n_agents < 2:
-        raise ValueError(f"n_agents must be an int >= 2 (attention needs other agents), got {n_agents!r}")
+    check_int(n_agents, "n_agents", 2, why="attention needs other agents")
 
 
 def check_positive_int(value: int, name: str) -> None:
-    if not isinstance(value, int) or isinstance(value, bool) or value < 1:
-        raise ValueError(f"{name} must be a positive int, got {value!r}")
+    check_int(value, name, 1)
 
 
 class CheckedModule(TensorDictModule):

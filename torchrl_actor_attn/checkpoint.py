@@ -106,3 +106,50 @@ def load_checkpoint(path: str | os.PathLike, expect: dict[str, Any] | None = Non
                 f"checkpoint {str(path)!r} was made with {key}={config.get(key)!r}, expected {key}={value!r}"
             )
     return state
+
+
+# -- rebuilding trained modules from a run's checkpoint ------------------------------------
+
+
+def load_policy(checkpoint: str | os.PathLike, env=None):
+    """Rebuild the trained policy (and its env) from a checkpoint: ``(policy, env, config)``."""
+    from .envs import make_simple_spread_env
+    from .modules.actor import make_policy
+    from .training.config import TrainConfig
+
+    state = load_checkpoint(checkpoint)
+    config = TrainConfig(**{k: v for k, v in state["config"].items() if k in TrainConfig.__dataclass_fields__})
+    env = env or make_simple_spread_env(
+        n_agents=config.n_agents, max_cycles=config.max_cycles, local_ratio=config.local_ratio
+    )
+    policy = make_policy(env, config.variant, hidden=config.hidden)
+    try:
+        policy.load_state_dict(state["policy"])
+    except (KeyError, RuntimeError) as err:
+        raise CheckpointError(f"checkpoint {str(checkpoint)!r} holds no policy for {config.variant!r}: {err}") from err
+    return policy, env, config
+
+
+def load_critic(checkpoint: str | os.PathLike, env):
+    """The *trained* attention critic of a checkpoint, or ``None`` when the variant has no critic head.
+
+    The checkpoint's loss state holds the trained critic parameters under
+    ``qvalue_network_params.*`` (stacked over the Q-networks; network 0 is taken); they are loaded
+    into a fresh :func:`~torchrl_actor_attn.make_critic` of the checkpoint's variant.
+    """
+    from .modules.critic import make_critic
+    from .variants import get_variant
+
+    state = load_checkpoint(checkpoint)
+    config = state["config"]
+    if not get_variant(config["variant"]).critic_head:
+        return None
+    critic = make_critic(env, config["variant"], hidden=config["hidden"], n_heads=config["n_heads"])
+    prefix = "qvalue_network_params."
+    params = {k[len(prefix):]: v[0] for k, v in state.get("loss", {}).items() if k.startswith(prefix)}
+    try:
+        critic.load_state_dict(params)
+    except RuntimeError as err:
+        raise CheckpointError(f"checkpoint {str(checkpoint)!r} holds no critic for {config['variant']!r}: {err}") from err
+    return critic.eval()
+

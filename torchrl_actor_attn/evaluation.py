@@ -30,10 +30,12 @@ from dataclasses import asdict, dataclass, field
 
 import numpy as np
 import torch
-from torchrl.envs import EnvBase, TransformedEnv
+from torchrl.envs import EnvBase
 from torchrl.envs.utils import ExplorationType, set_exploration_type, step_mdp
 
-from .env import make_simple_spread_env
+from ._validation import check_int
+from .envs import make_simple_spread_env
+from .envs.utils import env_max_cycles, env_world
 
 __all__ = ["EvaluationResult", "evaluate", "world_metrics"]
 
@@ -153,45 +155,6 @@ def world_metrics(
     }
 
 
-def _base_env(env: EnvBase) -> EnvBase:
-    while isinstance(env, TransformedEnv):
-        env = env.base_env
-    return env
-
-
-def _world_of(env: EnvBase):
-    """The mpe2 ``World`` behind ``env`` (``env.world`` or the wrapped PettingZoo env's)."""
-    base = _base_env(env)
-    for get in (lambda e: e.world, lambda e: e._env.unwrapped.world):
-        try:
-            world = get(base)
-        except AttributeError:
-            continue
-        if hasattr(world, "agents") and hasattr(world, "landmarks"):
-            return world
-    raise TypeError(
-        f"evaluate needs an mpe2 simple_spread env (a PettingZooWrapper around mpe2 or "
-        f"make_simple_spread_env); cannot find its world in {type(env).__name__}"
-    )
-
-
-def _max_cycles_of(env: EnvBase) -> int | None:
-    base = _base_env(env)
-    for get in (lambda e: e.max_cycles, lambda e: e._env.unwrapped.max_cycles):
-        try:
-            value = get(base)
-        except AttributeError:
-            continue
-        if isinstance(value, int):
-            return value
-    return None
-
-
-def _check_int(value, name: str, minimum: int) -> None:
-    if isinstance(value, bool) or not isinstance(value, int) or value < minimum:
-        raise ValueError(f"{name} must be an int >= {minimum}, got {value!r}")
-
-
 def _std(x: np.ndarray) -> float:
     return float(x.std(ddof=1)) if x.size > 1 else 0.0
 
@@ -240,7 +203,7 @@ def evaluate(
     """
     if not callable(policy):
         raise TypeError(f"policy must be callable (a TensorDict module), got {type(policy).__name__}")
-    _check_int(episodes, "episodes", 1)
+    check_int(episodes, "episodes", 1)
     if isinstance(seed, bool) or not isinstance(seed, int):
         raise TypeError(f"seed must be an int, got {seed!r}")
     if not isinstance(deterministic, bool):
@@ -248,9 +211,9 @@ def evaluate(
     if isinstance(coverage_radius, bool) or not isinstance(coverage_radius, (int, float)) or not coverage_radius > 0:
         raise ValueError(f"coverage_radius must be a positive number, got {coverage_radius!r}")
     if n_agents is not None:
-        _check_int(n_agents, "n_agents", 1)
+        check_int(n_agents, "n_agents", 1)
     if max_cycles is not None:
-        _check_int(max_cycles, "max_cycles", 1)
+        check_int(max_cycles, "max_cycles", 1)
     if env is None:
         env = make_simple_spread_env(
             n_agents=3 if n_agents is None else n_agents,
@@ -259,11 +222,11 @@ def evaluate(
     elif not isinstance(env, EnvBase):
         raise TypeError(f"env must be a torchrl EnvBase or None, got {type(env).__name__}")
 
-    world = _world_of(env)
+    world = env_world(env)
     env_agents = len(world.agents)
     if n_agents is not None and n_agents != env_agents:
         raise ValueError(f"n_agents={n_agents} but the env has {env_agents} agents")
-    env_cycles = _max_cycles_of(env)
+    env_cycles = env_max_cycles(env)
     if max_cycles is not None and env_cycles is not None and max_cycles != env_cycles:
         raise ValueError(f"max_cycles={max_cycles} but the env has max_cycles={env_cycles}")
     horizon = env_cycles if env_cycles is not None else (25 if max_cycles is None else max_cycles)

@@ -41,6 +41,8 @@ from tensordict.nn import TensorDictModule, TensorDictModuleBase
 from tensordict.utils import NestedKey
 from torch import nn
 
+from ._validation import check_positive
+
 __all__ = [
     "AssignmentPolicy",
     "NearestLandmarkPolicy",
@@ -71,12 +73,6 @@ def _check_observation(obs: torch.Tensor, owner: str) -> None:
         raise ValueError(
             f"{owner}: observation must have shape [*batch, n_agents, obs_dim], got {tuple(obs.shape)}"
         )
-
-
-def _check_positive(value: float, name: str) -> float:
-    if isinstance(value, bool) or not isinstance(value, (int, float)) or not value > 0:
-        raise ValueError(f"{name} must be a positive number, got {value!r}")
-    return float(value)
 
 
 class _Layout:
@@ -271,10 +267,10 @@ class _GoToNet(nn.Module):
         self.physics = dict(
             braking=braking,
             tolerance=float(tolerance),
-            dt=_check_positive(dt, "dt"),
+            dt=check_positive(dt, "dt"),
             damping=float(damping),
-            accel=_check_positive(accel, "accel"),
-            mass=_check_positive(mass, "mass"),
+            accel=check_positive(accel, "accel"),
+            mass=check_positive(mass, "mass"),
         )
 
     def choose(self, landmarks: torch.Tensor) -> torch.Tensor:  # [*B, N, L, 2] -> [*B, N]

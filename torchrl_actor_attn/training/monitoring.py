@@ -80,7 +80,7 @@ class TrainingMonitor:
     def log_attention_image(self, policy, env, seed: int, step: int) -> None:
         image = attention_matrix_image(policy, env, seed, self.group)
         self.logger.experiment.add_image("explain/actor_attention", image, global_step=step, dataformats="HWC")
-        from .explain import scene_image
+        from ..explain import scene_image
 
         scene = scene_image(policy, env, seed)
         self.logger.experiment.add_image("explain/scene", scene, global_step=step, dataformats="HWC")
@@ -94,11 +94,11 @@ def attention_matrix_image(policy, env, seed: int, group: str = "agent") -> np.n
     import matplotlib.pyplot as plt
     from torchrl.envs.utils import ExplorationType, set_exploration_type
 
-    from .evaluation import _max_cycles_of
+    from ..envs.utils import env_max_cycles
 
     # the env keeps max_cycles on the wrapped mpe2 env (``env.max_cycles`` does not exist): without
     # this lookup every episode was cut at 25 steps
-    horizon = _max_cycles_of(env) or 25
+    horizon = env_max_cycles(env) or 25
     env.set_seed(seed)
     with torch.no_grad(), set_exploration_type(ExplorationType.DETERMINISTIC):
         rollout = env.rollout(horizon, policy)

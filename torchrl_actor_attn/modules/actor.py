@@ -9,9 +9,10 @@ from tensordict.utils import NestedKey
 from torch import nn
 from torchrl.modules import ProbabilisticActor
 
-from ._nn import AgentLinear, AgentMLP, agent_major_linear, others_index, scale_grad
-from ._validation import CheckedModule, check_agent_features, check_n_agents, check_positive_int
-from .variants import Variant, get_variant
+from .._validation import CheckedModule, check_agent_features, check_n_agents, check_positive_int
+from ..envs.utils import env_dims
+from ..variants import Variant, get_variant
+from .agent_layers import AgentLinear, AgentMLP, agent_major_linear, others_index, scale_grad
 
 
 class ActorAttentionNet(nn.Module):
@@ -275,27 +276,3 @@ def make_policy(env, variant: str | Variant = "ac-head", *, hidden: int = 128, g
         log_prob_key=(group, "action_log_prob"),
         spec=env.full_action_spec[group, "action"],
     )
-
-
-def env_dims(env, group: str | None = None) -> tuple[str, int, int, int]:
-    """``(group, n_agents, obs_dim, n_actions)`` read from a multi-agent env's specs."""
-    group_map = getattr(env, "group_map", None)
-    if not group_map:
-        raise TypeError(f"expected a multi-agent TorchRL env with a group_map, got {type(env).__name__}")
-    if group is None:
-        if len(group_map) != 1:
-            raise ValueError(f"the env has several agent groups {list(group_map)}; pass group=")
-        group = next(iter(group_map))
-    if group not in group_map:
-        raise ValueError(f"unknown group {group!r}; the env has {list(group_map)}")
-    n_agents = len(group_map[group])
-    check_n_agents(n_agents)
-    obs_spec = env.observation_spec.get((group, "observation"), None)
-    # Batched envs add leading dims ([num_envs, n_agents, obs_dim]); the last two are per joint step.
-    if obs_spec is None or len(obs_spec.shape) < 2 or obs_spec.shape[-2] != n_agents:
-        raise ValueError(f"the env needs a flat per-agent observation at {(group, 'observation')!r}")
-    action_spec = env.full_action_spec[group, "action"]
-    n_actions = getattr(action_spec.space, "n", None)
-    if n_actions is None:
-        raise ValueError(f"actions at {(group, 'action')!r} must be discrete, got {type(action_spec).__name__}")
-    return group, n_agents, int(obs_spec.shape[-1]), int(n_actions)

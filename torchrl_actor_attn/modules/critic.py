@@ -8,22 +8,22 @@ import torch
 from tensordict.utils import NestedKey
 from torch import nn
 
-from ._nn import (
-    AgentLinear,
-    AgentMLP,
-    masked_softmax_over_others,
-    scale_grad,
-    zero_diagonal,
-)
-from ._validation import (
+from .._validation import (
     CheckedModule,
     check_agent_actions,
     check_agent_features,
     check_n_agents,
     check_positive_int,
 )
-from .actor import env_dims
-from .variants import Variant, get_variant
+from ..envs.utils import env_dims
+from ..variants import Variant, get_variant
+from .agent_layers import (
+    AgentLinear,
+    AgentMLP,
+    masked_softmax_over_others,
+    scale_grad,
+    zero_diagonal,
+)
 
 
 def one_hot(actions: torch.Tensor, n_actions: int, dtype: torch.dtype) -> torch.Tensor:

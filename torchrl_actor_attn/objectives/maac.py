@@ -11,7 +11,7 @@ from tensordict.utils import NestedKey
 from torchrl.objectives import DiscreteSACLoss
 from torchrl.objectives.utils import distance_loss
 
-from ._validation import get_entry
+from .._validation import get_entry
 
 _ACTOR_LOSS_FORMS = ("sample", "expectation")
 

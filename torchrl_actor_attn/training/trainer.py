@@ -2,13 +2,11 @@
 
 from __future__ import annotations
 
-import dataclasses
 import json
 import math
 import os
 import random
 import time
-from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
@@ -18,224 +16,12 @@ from tensordict import TensorDictBase
 from torchrl.collectors import Collector
 from torchrl.data import LazyTensorStorage, TensorDictReplayBuffer
 from torchrl.envs.utils import ExplorationType
-from torchrl.objectives import SoftUpdate, ValueEstimators
 
-from .actor import make_policy
-from .checkpoint import CheckpointError, atomic_write_text, load_checkpoint, save_checkpoint
-from .critic import make_critic
-from .env import make_simple_spread_env
-from .loss import MAACLoss
-from .variants import VARIANTS, get_variant
-
-TASK = "simple_spread"
-
-
-_PRECISIONS = {"float32": None, "bfloat16": torch.bfloat16}  # -> autocast dtype (None: no autocast)
-
-
-def _f(default, help: str):
-    """A config field with its one-line documentation (shown by ``actor-attn train --help``)."""
-    return field(default=default, metadata={"help": help})
-
-
-@dataclass
-class TrainConfig:
-    """Every setting of a training run. One line of doc per field.
-
-    MAAC's schedule and sizes (DESIGN §3), except the entropy settings: MAAC's fixed alpha = 0.01
-    with the sampled actor loss collapsed the policy entropy within ~200 episodes and did not
-    learn in the first 1,000 (results/learning/early_recipe_check.json); a learned alpha from 0.1
-    towards entropy 1.2 with the exact-expectation actor loss did, and is the default.
-    ``--learn-alpha false --alpha 0.01 --actor-loss-form sample`` is MAAC's exact setting.
-    """
-
-    variant: str = _f("ac-head", "model variant: ac-head, c-head, a-head, no-head, mlp-share, head-share, mlp-head-share")
-    seed: int = _f(0, "seed of torch, numpy, python and the envs")
-    episodes: int = _f(100_000, "training budget in episodes (the paper: 100,000)")
-    n_agents: int = _f(3, "agents (and landmarks) in simple_spread")
-    max_cycles: int = _f(25, "steps per episode")
-    local_ratio: float = _f(0.5, "weight of the local (collision) reward in mpe2's reward")
-    hidden: int = _f(128, "hidden width of actor and critic")
-    n_heads: int = _f(4, "critic attention heads")
-    buffer_size: int = _f(1_000_000, "replay buffer capacity in joint steps")
-    batch_size: int = _f(1024, "transitions per gradient step")
-    steps_per_update: int = _f(100, "joint env steps collected between update rounds")
-    updates_per_round: int = _f(4, "gradient steps per update round")
-    lr_actor: float = _f(1e-3, "Adam learning rate of the actor")
-    lr_critic: float = _f(1e-3, "Adam learning rate of the critic")
-    critic_weight_decay: float = _f(1e-3, "Adam weight decay of the critic")
-    tau: float = _f(1e-3, "soft target update rate, after every gradient step")
-    gamma: float = _f(0.99, "discount")
-    alpha: float = _f(0.1, "entropy coefficient; the initial value when learned (MAAC: fixed 1 / reward_scale = 0.01)")
-    learn_alpha: bool = _f(True, "learn alpha towards target_entropy (MAAC: false, fixed alpha)")
-    target_entropy: float = _f(1.2, "target policy entropy (nats) when alpha is learned (log 5 = 1.61 is uniform)")
-    lr_alpha: float = _f(1e-3, "Adam learning rate of log(alpha) when learned")
-    num_qvalue_nets: int = _f(1, "1 (MAAC) or 2 (clipped double Q)")
-    actor_loss_form: str = _f("expectation", "'expectation' (exact discrete-SAC expectation) or 'sample' (MAAC)")
-    critic_grad_clip: float | None = _f(None, "critic grad-norm clip (None: MAAC's 10 * n_agents)")
-    actor_grad_clip: float = _f(0.5, "actor grad-norm clip, per agent (MAAC)")
-    normalize_rewards: bool = _f(True, "standardise rewards by the running mean/std of all stored rewards (MAAC)")
-    eval_every: int = _f(1000, "evaluate every this many training episodes (0: never)")
-    eval_episodes: int = _f(20, "episodes per evaluation")
-    eval_seed: int = _f(1_000_000, "first seed of the evaluation episodes")
-    image_every: int = _f(5, "log an actor-attention image every this many evaluations (0: never)")
-    checkpoint_every: int = _f(1000, "write last.pt every this many episodes")
-    log_every: int = _f(100, "log training scalars every this many episodes")
-    threads: int = _f(1, "torch intra-op threads")
-    num_envs: int = _f(1, "envs stepped as one batch by the collector (MAAC: 12 rollout threads); the "
-                          "episode budget is rounded up to a multiple of it")
-    precision: str = _f("float32", "arithmetic of the gradient updates: 'float32', or 'bfloat16' (autocast: "
-                                   "bfloat16 matrix products, float32 weights, optimiser and losses)")
-    run_dir: str | None = _f(None, "run folder (default runs/<task>__<variant>__<seed>__<time>)")
-    progress: bool = _f(True, "show a tqdm progress bar")
-
-    def validate(self) -> TrainConfig:
-        """Raise ``ValueError`` on impossible settings; called before anything is written."""
-        if self.variant not in VARIANTS:
-            raise ValueError(f"unknown variant {self.variant!r}; expected one of {', '.join(VARIANTS)}")
-        ints = {
-            "episodes": self.episodes, "n_agents": self.n_agents, "max_cycles": self.max_cycles,
-            "hidden": self.hidden, "n_heads": self.n_heads, "buffer_size": self.buffer_size,
-            "batch_size": self.batch_size, "steps_per_update": self.steps_per_update,
-            "updates_per_round": self.updates_per_round, "eval_episodes": self.eval_episodes,
-            "checkpoint_every": self.checkpoint_every, "log_every": self.log_every, "threads": self.threads,
-            "num_envs": self.num_envs,
-        }
-        for name, value in ints.items():
-            if not isinstance(value, int) or isinstance(value, bool) or value < 1:
-                raise ValueError(f"{name} must be a positive int, got {value!r}")
-        for name in ("eval_every", "image_every", "seed", "eval_seed"):
-            value = getattr(self, name)
-            if not isinstance(value, int) or isinstance(value, bool) or value < 0:
-                raise ValueError(f"{name} must be an int >= 0, got {value!r}")
-        if not 2 <= self.n_agents <= 10:
-            raise ValueError(f"n_agents must be in [2, 10], got {self.n_agents}")
-        if self.batch_size > self.buffer_size:
-            raise ValueError(f"batch_size={self.batch_size} is larger than buffer_size={self.buffer_size}")
-        if self.batch_size > self.episodes * self.max_cycles:
-            raise ValueError(
-                f"batch_size={self.batch_size} exceeds the whole budget of {self.episodes * self.max_cycles} "
-                "joint steps: no update would ever run"
-            )
-        for name in ("lr_actor", "lr_critic", "tau", "alpha", "lr_alpha", "actor_grad_clip", "gamma",
-                     "local_ratio", "critic_weight_decay", "target_entropy"):
-            value = getattr(self, name)
-            if not (isinstance(value, (int, float)) and not isinstance(value, bool) and math.isfinite(value)):
-                raise ValueError(f"{name} must be a finite number, got {value!r}")
-        for name in ("lr_actor", "lr_critic", "tau", "alpha", "lr_alpha", "actor_grad_clip"):
-            value = getattr(self, name)
-            if not value > 0:
-                raise ValueError(f"{name} must be a positive number, got {value!r}")
-        if self.tau > 1:
-            raise ValueError(f"tau must be in (0, 1], got {self.tau}")
-        if not 0 < self.gamma <= 1:
-            raise ValueError(f"gamma must be in (0, 1], got {self.gamma}")
-        if not 0 <= self.local_ratio <= 1:
-            raise ValueError(f"local_ratio must be in [0, 1], got {self.local_ratio}")
-        if self.critic_weight_decay < 0:
-            raise ValueError(f"critic_weight_decay must be >= 0, got {self.critic_weight_decay}")
-        if self.critic_grad_clip is not None and not (
-            isinstance(self.critic_grad_clip, (int, float)) and not isinstance(self.critic_grad_clip, bool)
-            and math.isfinite(self.critic_grad_clip) and self.critic_grad_clip > 0
-        ):
-            raise ValueError(f"critic_grad_clip must be > 0 or None, got {self.critic_grad_clip}")
-        if self.num_qvalue_nets not in (1, 2):
-            raise ValueError(f"num_qvalue_nets must be 1 or 2, got {self.num_qvalue_nets}")
-        if self.actor_loss_form not in ("sample", "expectation"):
-            raise ValueError(f"actor_loss_form must be 'sample' or 'expectation', got {self.actor_loss_form!r}")
-        for name in ("learn_alpha", "normalize_rewards", "progress"):
-            if not isinstance(getattr(self, name), bool):
-                raise ValueError(f"{name} must be a bool, got {getattr(self, name)!r}")
-        if self.precision not in _PRECISIONS:
-            raise ValueError(f"precision must be one of {', '.join(_PRECISIONS)}, got {self.precision!r}")
-        if self.hidden % self.n_heads:
-            raise ValueError(f"hidden={self.hidden} must be divisible by n_heads={self.n_heads}")
-        return self
-
-    def to_dict(self) -> dict[str, Any]:
-        return dataclasses.asdict(self)
-
-
-class RewardNormalizer:
-    """Running per-agent mean/std of every reward added to the buffer (MAAC standardises rewards
-    with the buffer's statistics); applied to sampled batches, never to stored data."""
-
-    def __init__(self, n_agents: int) -> None:
-        self.count = 0
-        self.sum = torch.zeros(n_agents, dtype=torch.float64)
-        self.sum_sq = torch.zeros(n_agents, dtype=torch.float64)
-
-    def update(self, reward: torch.Tensor) -> None:  # [*, N, 1]
-        r = reward.reshape(-1, reward.shape[-2]).double()
-        self.count += r.shape[0]
-        self.sum += r.sum(0)
-        self.sum_sq += (r**2).sum(0)
-
-    def __call__(self, reward: torch.Tensor) -> torch.Tensor:
-        if self.count < 2:
-            return reward
-        mean = self.sum / self.count
-        std = (self.sum_sq / self.count - mean**2).clamp_min(1e-12).sqrt()
-        return ((reward - mean.float().unsqueeze(-1)) / std.float().clamp_min(1e-6).unsqueeze(-1))
-
-    def state_dict(self) -> dict[str, Any]:
-        return {"count": self.count, "sum": self.sum, "sum_sq": self.sum_sq}
-
-    def load_state_dict(self, state: dict[str, Any]) -> None:
-        self.count, self.sum, self.sum_sq = int(state["count"]), state["sum"], state["sum_sq"]
-
-
-def clip_grad_norm_per_agent(params: list[torch.nn.Parameter], max_norm: float, n_agents: int) -> torch.Tensor:
-    """Clip each agent's gradient norm separately (MAAC clips each agent's policy on its own).
-
-    Parameters stacked per agent (``p.per_agent``, leading dim ``n_agents``) are clipped row by
-    row; shared ones count towards every agent and are scaled by the smallest agent factor.
-    Returns the per-agent norms before clipping.
-    """
-    sq = torch.zeros(n_agents)
-    shared_sq = torch.zeros(())
-    for p in params:
-        if p.grad is None:
-            continue
-        if getattr(p, "per_agent", False):
-            sq = sq + p.grad.pow(2).reshape(n_agents, -1).sum(-1)
-        else:
-            shared_sq = shared_sq + p.grad.pow(2).sum()
-    norms = (sq + shared_sq).sqrt()
-    coef = (max_norm / (norms + 1e-6)).clamp(max=1.0)
-    for p in params:
-        if p.grad is None:
-            continue
-        if getattr(p, "per_agent", False):
-            p.grad.mul_(coef.view(n_agents, *([1] * (p.grad.dim() - 1))))
-        else:
-            p.grad.mul_(coef.min())
-    return norms
-
-
-def default_run_dir(config: TrainConfig) -> Path:
-    return Path("runs") / f"{TASK}__{config.variant}__{config.seed}__{time.strftime('%Y%m%d-%H%M%S')}"
-
-
-def build_components(config: TrainConfig, env=None):
-    """``(env, policy, critic, loss, target_updater)`` for a config; the pieces a user could build by hand."""
-    env = env or make_simple_spread_env(
-        n_agents=config.n_agents, max_cycles=config.max_cycles, local_ratio=config.local_ratio, seed=config.seed
-    )
-    policy = make_policy(env, config.variant, hidden=config.hidden)
-    critic = make_critic(env, config.variant, hidden=config.hidden, n_heads=config.n_heads)
-    loss = MAACLoss(
-        policy,
-        critic,
-        num_qvalue_nets=config.num_qvalue_nets,
-        alpha_init=config.alpha,
-        fixed_alpha=not config.learn_alpha,
-        target_entropy=config.target_entropy,
-        actor_loss_form=config.actor_loss_form,
-    )
-    loss.make_value_estimator(ValueEstimators.TD0, gamma=config.gamma)
-    updater = SoftUpdate(loss, tau=config.tau)
-    return env, policy, critic, loss, updater
+from ..checkpoint import CheckpointError, atomic_write_text, load_checkpoint, save_checkpoint
+from ..envs import make_simple_spread_env
+from ..variants import get_variant
+from .components import RewardNormalizer, build_components, clip_grad_norm_per_agent
+from .config import _PRECISIONS, TrainConfig, default_run_dir
 
 
 class Trainer:
@@ -363,7 +149,7 @@ class Trainer:
 
     def run(self, command: str | None = None) -> dict[str, Any]:
         """Train to the budget; ``command`` (the CLI line) is appended to ``run_dir/command.txt``."""
-        from .evaluation import evaluate
+        from ..evaluation import evaluate
         from .monitoring import TrainingMonitor
 
         cfg = self.config
@@ -552,17 +338,3 @@ def _python_rng_state() -> list[int]:
 def _set_python_rng_state(s) -> None:
     random.setstate((s[0], tuple(s[1]), s[2]))
 
-
-def load_policy(checkpoint: str | os.PathLike, env=None):
-    """Rebuild the trained policy (and its env) from a checkpoint: ``(policy, env, config)``."""
-    state = load_checkpoint(checkpoint)
-    config = TrainConfig(**{k: v for k, v in state["config"].items() if k in TrainConfig.__dataclass_fields__})
-    env = env or make_simple_spread_env(
-        n_agents=config.n_agents, max_cycles=config.max_cycles, local_ratio=config.local_ratio
-    )
-    policy = make_policy(env, config.variant, hidden=config.hidden)
-    try:
-        policy.load_state_dict(state["policy"])
-    except (KeyError, RuntimeError) as err:
-        raise CheckpointError(f"checkpoint {str(checkpoint)!r} holds no policy for {config.variant!r}: {err}") from err
-    return policy, env, config

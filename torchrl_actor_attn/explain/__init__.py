@@ -1,0 +1,82 @@
+"""Visual explanation of the actor-attention policy (Itaya et al., Fig. 4 and Section IV-D).
+
+What this module gives:
+
+* :func:`explain_episode` plays one seeded episode and records, per step, the world state from the
+  simulator (agent and landmark positions), the actions, the actor-attention and, with a critic,
+  the critic's attention: an :class:`ExplanationEpisode`.
+* :func:`draw_attention_grid` draws the paper's Fig. 4 from it: one row per target agent (panel
+  border in the target's colour), one column per step, agents coloured (agent_0 red, agent_1
+  green, agent_2 blue, further agents in :data:`AGENT_COLORS`), landmarks black, an arrow from
+  the target to every other agent whose shaft width is proportional to the target's attention to
+  it and whose value is written on it. :func:`save_attention_gif` makes an animated GIF of the
+  whole episode with the same overlay (one frame per step, all targets side by side), and
+  :func:`plot_attention_over_time` plots every agent's attention to every other agent across the
+  episode, the critic's attention (mean over heads) beside the actor's.
+* :func:`find_cooperative_scenes` scans seeded episodes for cooperative scenes (the Table III
+  criterion: the target ends at a landmark other than the one nearest its start, while another
+  agent takes that one) and ranks them.
+* :func:`scene_image` is the TensorBoard hook: the Fig. 4 grid of one episode as an ``HxWx3``
+  uint8 array (tag ``explain/scene``).
+* :func:`faithfulness` checks that the attention is faithful to the policy: masking the input of
+  the most-attended other agent must change the action distribution more than masking the
+  least-attended one.
+
+**Coordinates.** Everything is drawn by matplotlib (Agg canvas, no display needed) in *fixed world
+coordinates* read from the mpe2 world (``world.agents[i].state.p_pos``, ``world.landmarks[k]
+.state.p_pos``), ``+x`` right and ``+y`` up, entities as discs of their true radius
+(``entity.size``: 0.15 for agents, 0.05 for landmarks), one view for all panels of a figure
+(square, fitted to the landmarks and the agents' positions at the drawn steps; the GIF's to every
+state of the episode). mpe2's own renderer (``render_rgb``) differs: its
+camera re-centres on ``max |p|`` of the current frame every step (the view zooms as the agents
+move) while the disc radii stay fixed in pixels, so its frames are not metrically comparable from
+step to step. Positions drawn here are the simulator's state exactly (checked by the tests against
+the observations).
+
+**Steps.** Step ``s`` (1-based, as in the paper) shows the state in which the agents chose their
+``s``-th action, and the attention of that decision: ``agent_pos[s - 1]`` and
+``actor_attention[s - 1]``.
+"""
+
+from ..checkpoint import load_critic
+from .draw import (
+    AGENT_COLOR_NAMES,
+    AGENT_COLORS,
+    ARROW_COLOR,
+    AttentionFigure,
+    Panel,
+    draw_attention_grid,
+    parse_steps,
+    plot_attention_over_time,
+    save_attention_gif,
+    scene_image,
+    write_explanation,
+)
+from .faithfulness import actor_net, faithfulness, reinitialized_actor, sample_states
+from .record import ExplanationEpisode, explain_episode
+from .scenes import CooperativeScene, cooperative_scenes, find_cooperative_scenes
+
+__all__ = [
+    "AGENT_COLORS",
+    "AGENT_COLOR_NAMES",
+    "ARROW_COLOR",
+    "AttentionFigure",
+    "CooperativeScene",
+    "ExplanationEpisode",
+    "Panel",
+    "actor_net",
+    "cooperative_scenes",
+    "draw_attention_grid",
+    "explain_episode",
+    "faithfulness",
+    "find_cooperative_scenes",
+    "load_critic",
+    "parse_steps",
+    "plot_attention_over_time",
+    "reinitialized_actor",
+    "sample_states",
+    "save_attention_gif",
+    "scene_image",
+    "write_explanation",
+]
+
