@@ -1,8 +1,11 @@
 """Seeded evaluation of any TorchRL policy on simple_spread: the paper's mean reward, returns, collisions, coverage.
 
-:func:`evaluate` plays ``episodes`` episodes one after the other; episode ``k`` is reset with seed
-``seed + k`` (``env.reset(seed=seed + k)``, which seeds mpe2's spawn RNG), so every policy sees the
-same initial states for the same ``seed``. Metrics are computed from the mpe2 world state after
+:func:`evaluate` plays ``episodes`` episodes one after the other with
+:func:`~torchrl_actor_attn.episodes.play_episode`; episode ``k`` is reset with seed ``seed + k``
+(``env.reset(seed=seed + k)``, which seeds mpe2's spawn RNG), so every policy sees the same initial
+states for the same ``seed``, and episode 0 is the episode that
+:func:`~torchrl_actor_attn.explain.explain_episode` and the TensorBoard ``explain/*`` images show
+for that seed. Metrics are computed from the mpe2 world state after
 every step (float64, ``env.world``), not from the rewards, and vectorised over agents and
 landmarks:
 
@@ -31,11 +34,11 @@ from dataclasses import asdict, dataclass, field
 import numpy as np
 import torch
 from torchrl.envs import EnvBase
-from torchrl.envs.utils import ExplorationType, set_exploration_type, step_mdp
 
 from ._validation import check_int
 from .envs import make_simple_spread_env
 from .envs.utils import env_max_cycles, env_world
+from .episodes import episode_action_key, play_episode
 
 __all__ = ["EvaluationResult", "evaluate", "world_metrics"]
 
@@ -180,7 +183,7 @@ def evaluate(
         env: the env; ``None`` builds ``make_simple_spread_env(n_agents, max_cycles)``. Must expose
             the mpe2 world (``env.world`` or a wrapped mpe2 PettingZoo env) and a single group.
         episodes: number of episodes (>= 1); episode ``k`` uses reset seed ``seed + k``.
-        seed: first episode seed. torch's global RNG is also seeded with it inside a forked RNG
+        seed: first episode seed (>= 0). torch's global RNG is also seeded with it inside a forked RNG
             state, so stochastic policies drawing from it are reproducible and the caller's RNG is
             untouched.
         deterministic: ``ExplorationType.DETERMINISTIC`` (argmax of a ``ProbabilisticActor``) if
@@ -204,8 +207,7 @@ def evaluate(
     if not callable(policy):
         raise TypeError(f"policy must be callable (a TensorDict module), got {type(policy).__name__}")
     check_int(episodes, "episodes", 1)
-    if isinstance(seed, bool) or not isinstance(seed, int):
-        raise TypeError(f"seed must be an int, got {seed!r}")
+    check_int(seed, "seed", 0)
     if not isinstance(deterministic, bool):
         raise TypeError(f"deterministic must be a bool, got {deterministic!r}")
     if isinstance(coverage_radius, bool) or not isinstance(coverage_radius, (int, float)) or not coverage_radius > 0:
@@ -231,61 +233,33 @@ def evaluate(
         raise ValueError(f"max_cycles={max_cycles} but the env has max_cycles={env_cycles}")
     horizon = env_cycles if env_cycles is not None else (25 if max_cycles is None else max_cycles)
 
-    action_keys = list(env.action_keys)
-    if len(action_keys) != 1 or not isinstance(action_keys[0], tuple):
-        raise ValueError(f"evaluate supports a single agent group, the env has actions {action_keys}")
-    action_key = action_keys[0]
-    group = action_key[:-1]
-    reward_key = ("next", *group, "reward")
-    policy_out = getattr(policy, "out_keys", None)
-    if policy_out is not None and action_key not in list(policy_out):
-        raise ValueError(
-            f"policy writes {list(policy_out)} but the env (group {group[0]!r}) expects {action_key!r}"
-        )
+    action_key = episode_action_key(policy, env)
+    reward_key = ("next", *action_key[:-1], "reward")
 
     per_episode = {k: [] for k in ("paper", "returns", "steps", "spawn", "coll", "pairs",
                                     "pairs_after", "coverage", "all_cov", "final_d")}
     sizes = np.array([a.size for a in world.agents], dtype=np.float64)
     n_landmarks = len(world.landmarks)
 
-    was_training = getattr(policy, "training", None)
-    if isinstance(policy, torch.nn.Module):
-        policy.eval()
-    exploration = ExplorationType.DETERMINISTIC if deterministic else ExplorationType.RANDOM
-    try:
-        with torch.random.fork_rng(devices=[]), torch.no_grad(), set_exploration_type(exploration):
-            torch.manual_seed(seed)
-            for k in range(episodes):
-                td = env.reset(seed=seed + k)
-                m0 = world_metrics(*_positions(world), sizes, coverage_radius)
-                paper_steps, rewards, pairs = [], [], []
-                for _ in range(horizon):
-                    out = policy(td)
-                    td = out if out is not None else td
-                    if td.get(action_key, None) is None:
-                        raise ValueError(f"policy did not write the env's action entry {action_key!r}")
-                    td = env.step(td)
-                    m = world_metrics(*_positions(world), sizes, coverage_radius)
-                    paper_steps.append(m["paper"])
-                    pairs.append(int(m["pairs"]))
-                    rewards.append(td.get(reward_key).reshape(-1).double().cpu().numpy())
-                    done = bool(td.get(("next", "done")).any())
-                    td = step_mdp(td)
-                    if done:
-                        break
-                per_episode["paper"].append(float(np.mean(paper_steps)))
-                per_episode["returns"].append(np.sum(rewards, axis=0))
-                per_episode["steps"].append(len(paper_steps))
-                per_episode["spawn"].append(int(m0["pairs"]) > 0)
-                per_episode["coll"].append(any(p > 0 for p in pairs[1:]))
-                per_episode["pairs"].append(sum(pairs))
-                per_episode["pairs_after"].append(sum(pairs[1:]))
-                per_episode["coverage"].append(float(m["covered"].mean()))
-                per_episode["all_cov"].append(bool(m["covered"].all()))
-                per_episode["final_d"].append(float(m["D"]))
-    finally:
-        if isinstance(policy, torch.nn.Module) and was_training:
-            policy.train()
+    # One fork and one seed for all episodes (not one per episode): a stochastic policy's draws
+    # run on from episode to episode, and episode 0 equals play_episode(policy, env, seed).
+    with torch.random.fork_rng(devices=[]):
+        torch.manual_seed(seed)
+        for k in range(episodes):
+            rec = _EpisodeMetrics(world, sizes, coverage_radius, reward_key)
+            play_episode(policy, env, seed + k, deterministic=deterministic, max_steps=horizon,
+                         on_reset=rec.on_reset, on_step=rec.on_step, seed_torch=False)
+            m, pairs = rec.last, rec.pairs
+            per_episode["paper"].append(float(np.mean(rec.paper)))
+            per_episode["returns"].append(np.sum(rec.rewards, axis=0))
+            per_episode["steps"].append(len(rec.paper))
+            per_episode["spawn"].append(int(rec.first["pairs"]) > 0)
+            per_episode["coll"].append(any(p > 0 for p in pairs[1:]))
+            per_episode["pairs"].append(sum(pairs))
+            per_episode["pairs_after"].append(sum(pairs[1:]))
+            per_episode["coverage"].append(float(m["covered"].mean()))
+            per_episode["all_cov"].append(bool(m["covered"].all()))
+            per_episode["final_d"].append(float(m["D"]))
 
     paper = np.asarray(per_episode["paper"])
     returns = np.stack(per_episode["returns"])  # [episodes, n_agents]
@@ -319,6 +293,30 @@ def evaluate(
         coverage_radius=float(coverage_radius),
         episode_paper_mean_reward=[float(x) for x in paper],
     )
+
+
+class _EpisodeMetrics:
+    """:func:`play_episode` callbacks that collect one episode's world metrics and rewards."""
+
+    def __init__(self, world, sizes: np.ndarray, coverage_radius: float, reward_key: tuple) -> None:
+        self.world, self.sizes, self.radius, self.reward_key = world, sizes, coverage_radius, reward_key
+        self.paper: list[np.ndarray] = []
+        self.rewards: list[np.ndarray] = []
+        self.pairs: list[int] = []
+        self.first: dict | None = None
+        self.last: dict | None = None
+
+    def _metrics(self) -> dict:
+        return world_metrics(*_positions(self.world), self.sizes, self.radius)
+
+    def on_reset(self, td) -> None:
+        self.first = self._metrics()
+
+    def on_step(self, td) -> None:
+        m = self.last = self._metrics()
+        self.paper.append(m["paper"])
+        self.pairs.append(int(m["pairs"]))
+        self.rewards.append(td.get(self.reward_key).reshape(-1).double().cpu().numpy())
 
 
 def _positions(world) -> tuple[np.ndarray, np.ndarray]:

@@ -491,7 +491,23 @@ def scene_image(policy, env, seed: int = 0, steps: Iterable[int] = range(1, 5), 
         >>> img.dtype, img.ndim
         (dtype('uint8'), 3)
     """
-    episode = explain_episode(policy, env, seed, (1,), critic=critic)
+    return scene_grid_image(explain_episode(policy, env, seed, (1,), critic=critic), steps, dpi=dpi)
+
+
+def scene_grid_image(episode: ExplanationEpisode, steps: Iterable[int] = range(1, 5), *,
+                     dpi: int = 70) -> np.ndarray:
+    """:func:`scene_image` of an already recorded episode (the TensorBoard logger records one
+    episode and draws both of its images from it).
+
+    ``steps`` beyond the episode's end are dropped (all steps if none is left).
+
+    Example:
+        >>> ep = ExplanationEpisode(
+        ...     agent_pos=np.arange(18.0).reshape(3, 3, 2) / 10, landmark_pos=np.ones((3, 2)),
+        ...     actor_attention=np.full((2, 3, 3), 0.5) * (1 - np.eye(3)))
+        >>> scene_grid_image(ep, range(1, 9), dpi=30).shape[-1]
+        3
+    """
     shown = [s for s in steps if isinstance(s, numbers.Integral) and 1 <= s <= episode.n_steps]
     return draw_attention_grid(episode, shown or None, dpi=dpi).image
 

@@ -1,6 +1,8 @@
 """Record one seeded episode for explanation: :class:`ExplanationEpisode` and :func:`explain_episode`.
 
-the observations).
+The episode is played by :func:`~torchrl_actor_attn.episodes.play_episode`, the loop that
+:func:`~torchrl_actor_attn.evaluation.evaluate` uses too: ``explain_episode(policy, env, seed)`` is
+episode 0 of ``evaluate(policy, env, seed=seed)`` (same reset, same torch seed, same actions).
 
 **Steps.** Step ``s`` (1-based, as in the paper) shows the state in which the agents chose their
 ``s``-th action, and the attention of that decision: ``agent_pos[s - 1]`` and
@@ -16,10 +18,10 @@ from typing import Any
 
 import numpy as np
 import torch
-from torchrl.envs.utils import ExplorationType, set_exploration_type, step_mdp
 
 from .._validation import check_int
-from ..envs.utils import env_group, env_max_cycles, env_world
+from ..envs.utils import env_group, env_world
+from ..episodes import play_episode
 
 # ---------------------------------------------------------------------------------------- record
 
@@ -188,12 +190,13 @@ def explain_episode(
         env: a :func:`~torchrl_actor_attn.make_simple_spread_env` env (its mpe2 world is read).
         seed: reset seed (``env.reset(seed=seed)``, as :func:`~torchrl_actor_attn.evaluation.evaluate`
             seeds episode ``k`` with ``seed + k``); torch's RNG is seeded with it too, in a forked
-            RNG state, for sampled actions.
+            RNG state, for sampled actions (see :func:`~torchrl_actor_attn.episodes.play_episode`).
         steps: the steps (1-based) to draw by default; must lie within the episode.
         critic: optional attention critic (e.g. :func:`load_critic`); its attention is recorded at
             the actions taken.
         deterministic: arg-max actions (``True``) or sampled ones.
-        max_steps: steps to play (default: the env's ``max_cycles``).
+        max_steps: steps to play at most (default: the env's ``max_cycles``; a ``ValueError``
+            says so when the env does not tell it).
 
     Returns:
         an :class:`ExplanationEpisode`.
@@ -208,62 +211,56 @@ def explain_episode(
     if not callable(policy):
         raise TypeError(f"policy must be a callable TensorDict module, got {type(policy).__name__}")
     seed = check_int(seed, "seed", 0)
-    if not isinstance(deterministic, bool):
-        raise TypeError(f"deterministic must be a bool, got {deterministic!r}")
     world = env_world(env)
     group = env_group(env)
-    horizon = env_max_cycles(env) if max_steps is None else check_int(max_steps, "max_steps", 1)
-    if horizon is None:
-        raise ValueError(f"cannot read the episode length of {type(env).__name__}; pass max_steps=")
     att_key, action_key = (group, "actor_attention"), (group, "action")
     records: dict[str, list] = {k: [] for k in ("pos", "att", "catt", "act", "logits", "rew", "obs")}
-    modules = [m for m in (policy, critic) if isinstance(m, torch.nn.Module)]
-    modes = [m.training for m in modules]
-    exploration = ExplorationType.DETERMINISTIC if deterministic else ExplorationType.RANDOM
+    landmark_pos: list[np.ndarray] = []  # filled at reset (landmarks do not move)
+
+    def positions() -> np.ndarray:
+        return np.array([a.state.p_pos for a in world.agents], dtype=np.float64)
+
+    def on_reset(td) -> None:
+        landmark_pos.append(np.array([lm.state.p_pos for lm in world.landmarks], dtype=np.float64))
+        records["pos"].append(positions())
+
+    def on_step(td) -> None:
+        # td is the transition: its root holds what the policy saw and wrote, the world the next state
+        att = td.get(att_key, None)
+        if att is None:
+            raise ValueError(
+                f"the policy wrote no actor-attention at {att_key!r}: explanations need a "
+                "variant with an actor head (ac-head, a-head, *-share)"
+            )
+        records["obs"].append(td.get((group, "observation")).numpy().copy())
+        records["att"].append(att.numpy().copy())
+        records["act"].append(td.get(action_key).numpy().copy())
+        logits = td.get((group, "logits"), None)
+        if logits is not None:
+            records["logits"].append(logits.numpy().copy())
+        if critic is not None:
+            ctd = critic(td.select((group, "observation"), action_key).clone())
+            catt = ctd.get((group, "critic_attention"), None)
+            if catt is None:
+                raise ValueError("the critic wrote no (group, 'critic_attention'): pass an AttentionCritic")
+            records["catt"].append(catt.numpy().copy())
+        records["rew"].append(td.get(("next", group, "reward")).reshape(-1).numpy().copy())
+        records["pos"].append(positions())
+
+    critic_training = critic.training if isinstance(critic, torch.nn.Module) else None
     try:
-        for m in modules:
-            m.eval()
-        with torch.random.fork_rng(devices=[]), torch.no_grad(), set_exploration_type(exploration):
-            torch.manual_seed(seed)
-            td = env.reset(seed=seed)
-            landmarks = np.array([lm.state.p_pos for lm in world.landmarks], dtype=np.float64)
-            for _ in range(horizon):
-                records["pos"].append(np.array([a.state.p_pos for a in world.agents], dtype=np.float64))
-                records["obs"].append(td.get((group, "observation")).numpy().copy())
-                out = policy(td)
-                td = out if out is not None else td
-                att = td.get(att_key, None)
-                if att is None:
-                    raise ValueError(
-                        f"the policy wrote no actor-attention at {att_key!r}: explanations need a "
-                        "variant with an actor head (ac-head, a-head, *-share)"
-                    )
-                records["att"].append(att.numpy().copy())
-                records["act"].append(td.get(action_key).numpy().copy())
-                logits = td.get((group, "logits"), None)
-                if logits is not None:
-                    records["logits"].append(logits.numpy().copy())
-                if critic is not None:
-                    ctd = critic(td.select((group, "observation"), action_key).clone())
-                    catt = ctd.get((group, "critic_attention"), None)
-                    if catt is None:
-                        raise ValueError("the critic wrote no (group, 'critic_attention'): pass an AttentionCritic")
-                    records["catt"].append(catt.numpy().copy())
-                td = env.step(td)
-                records["rew"].append(td.get(("next", group, "reward")).reshape(-1).numpy().copy())
-                done = bool(td.get(("next", "done")).any())
-                td = step_mdp(td)
-                if done:
-                    break
-            records["pos"].append(np.array([a.state.p_pos for a in world.agents], dtype=np.float64))
+        if critic_training is not None:
+            critic.eval()
+        play_episode(policy, env, seed, deterministic=deterministic, max_steps=max_steps,
+                     on_reset=on_reset, on_step=on_step)
     finally:
-        for m, mode in zip(modules, modes):
-            m.train(mode)
+        if critic_training is not None:
+            critic.train(critic_training)
     n_steps = len(records["att"])
     steps = tuple(s for s in steps)
     return ExplanationEpisode(
         agent_pos=np.stack(records["pos"]),
-        landmark_pos=landmarks,
+        landmark_pos=landmark_pos[0],
         actor_attention=np.stack(records["att"]),
         critic_attention=np.stack(records["catt"]) if records["catt"] else None,
         actions=np.stack(records["act"]),

@@ -78,33 +78,69 @@ class TrainingMonitor:
         self.logger.log_scalar("eval/team_return", float(result.team_return), step=step)
 
     def log_attention_image(self, policy, env, seed: int, step: int) -> None:
-        image = attention_matrix_image(policy, env, seed, self.group)
-        self.logger.experiment.add_image("explain/actor_attention", image, global_step=step, dataformats="HWC")
-        from ..explain import scene_image
+        """Log ``explain/actor_attention`` and ``explain/scene``, both drawn from the one episode
+        ``explain_episode(policy, env, seed)``: episode 0 of ``evaluate(policy, env, seed=seed)``."""
+        from ..explain import explain_episode
+        from ..explain.draw import scene_grid_image
 
-        scene = scene_image(policy, env, seed)
+        episode = explain_episode(policy, env, seed)
+        image = attention_matrices_image(episode.actor_attention)
+        self.logger.experiment.add_image("explain/actor_attention", image, global_step=step, dataformats="HWC")
+        scene = scene_grid_image(episode)
         self.logger.experiment.add_image("explain/scene", scene, global_step=step, dataformats="HWC")
 
 
 def attention_matrix_image(policy, env, seed: int, group: str = "agent") -> np.ndarray:
-    """Run one deterministic episode and draw its actor-attention as ``HxWx3`` uint8 heatmaps."""
-    import matplotlib
+    """Play one deterministic episode and draw its actor-attention as ``HxWx3`` uint8 heatmaps.
 
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-    from torchrl.envs.utils import ExplorationType, set_exploration_type
+    The episode is :func:`~torchrl_actor_attn.episodes.play_episode` with ``seed``, the one that
+    ``evaluate(policy, env, seed=seed)`` plays first; it lasts the env's ``max_cycles`` (or until
+    ``done``). See :func:`attention_matrices_image` for the drawing.
 
-    from ..envs.utils import env_max_cycles
+    Example:
+        >>> from torchrl_actor_attn import make_policy, make_simple_spread_env
+        >>> env = make_simple_spread_env(max_cycles=3)
+        >>> img = attention_matrix_image(make_policy(env, hidden=8), env, seed=0)
+        >>> img.dtype.name, img.shape[-1]
+        ('uint8', 3)
+    """
+    from ..episodes import play_episode
 
-    # the env keeps max_cycles on the wrapped mpe2 env (``env.max_cycles`` does not exist): without
-    # this lookup every episode was cut at 25 steps
-    horizon = env_max_cycles(env) or 25
-    env.set_seed(seed)
-    with torch.no_grad(), set_exploration_type(ExplorationType.DETERMINISTIC):
-        rollout = env.rollout(horizon, policy)
-    att = rollout.get((group, "actor_attention")).numpy()  # [T, N, N]
+    key = (group, "actor_attention")
+    att: list[torch.Tensor] = []
+
+    def on_step(td: TensorDictBase) -> None:
+        value = td.get(key, None)
+        if value is None:
+            raise ValueError(
+                f"the policy wrote no actor-attention at {key!r}: the image needs a variant with an "
+                "actor head (ac-head, a-head, *-share)"
+            )
+        att.append(value)
+
+    play_episode(policy, env, seed, on_step=on_step)
+    return attention_matrices_image(torch.stack(att).numpy())
+
+
+def attention_matrices_image(attention: np.ndarray) -> np.ndarray:
+    """Draw ``[T, N, N]`` actor-attention as two ``N x N`` heatmaps, step 1 and the episode mean.
+
+    Row ``i`` is agent ``i``'s attention over the other agents, each cell labelled with its value;
+    the result is an ``HxWx3`` uint8 image (Agg canvas, no pyplot state touched).
+
+    Example:
+        >>> att = np.full((4, 3, 3), 0.5) * (1 - np.eye(3))
+        >>> attention_matrices_image(att).shape
+        (320, 640, 3)
+    """
+    from ..explain.draw import _figure, _render
+
+    att = np.asarray(attention, dtype=np.float64)
+    if att.ndim != 3 or att.shape[1] != att.shape[2] or att.shape[0] < 1:
+        raise ValueError(f"attention must be [T >= 1, N, N], got shape {list(att.shape)}")
     n = att.shape[-1]
-    fig, axes = plt.subplots(1, 2, figsize=(6.4, 3.2), dpi=100)
+    fig = _figure(6.4, 3.2, dpi=100)
+    axes = fig.subplots(1, 2)
     for ax, mat, title in ((axes[0], att[0], "step 1"), (axes[1], att.mean(0), "episode mean")):
         ax.imshow(mat, vmin=0, vmax=1, cmap="viridis")
         for i in range(n):
@@ -116,7 +152,4 @@ def attention_matrix_image(policy, env, seed: int, group: str = "agent") -> np.n
         ax.set_xticks(range(n))
         ax.set_yticks(range(n))
     fig.tight_layout()
-    fig.canvas.draw()
-    image = np.asarray(fig.canvas.buffer_rgba())[..., :3].copy()
-    plt.close(fig)
-    return image
+    return _render(fig)
