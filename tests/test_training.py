@@ -323,14 +323,17 @@ def test_attention_image_plays_the_whole_episode():
     env = make_simple_spread_env(max_cycles=40)
     policy = make_policy(env, "a-head", hidden=16)
     lengths = []
-    rollout = env.rollout
+    step, reset = env.step, env.reset
 
-    def spy(max_steps, *args, **kwargs):
-        td = rollout(max_steps, *args, **kwargs)
-        lengths.append(td.shape[0])
-        return td
+    def spy_reset(*args, **kwargs):
+        lengths.append(0)
+        return reset(*args, **kwargs)
 
-    env.rollout = spy
+    def spy_step(td):
+        lengths[-1] += 1  # steps played in the current image's episode
+        return step(td)
+
+    env.reset, env.step = spy_reset, spy_step
     a = attention_matrix_image(policy, env, seed=5)
     b = attention_matrix_image(policy, env, seed=5)
     assert lengths == [40, 40]

@@ -121,13 +121,15 @@ def play_episode(
     for name, fn in (("on_reset", on_reset), ("on_step", on_step)):
         if fn is not None and not callable(fn):
             raise TypeError(f"{name} must be callable or None, got {type(fn).__name__}")
-    action_key = episode_action_key(policy, env)
+    if not isinstance(env, EnvBase):
+        raise TypeError(f"env must be a torchrl EnvBase, got {type(env).__name__}")
     if max_steps is None:
         horizon = env_max_cycles(env)
         if horizon is None:
             raise ValueError(f"cannot read the episode length of {type(env).__name__}; pass max_steps=")
     else:
         horizon = check_int(max_steps, "max_steps", 1)
+    action_key = episode_action_key(policy, env)
 
     module = policy if isinstance(policy, torch.nn.Module) else None
     was_training = module.training if module is not None else False
