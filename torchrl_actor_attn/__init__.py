@@ -36,6 +36,7 @@ _EXPORTS = {
     "get_variant": "variants",
     "evaluate": "evaluation",
     "EvaluationResult": "evaluation",
+    "play_episode": "episodes",
 }
 
 __all__ = sorted(_EXPORTS)

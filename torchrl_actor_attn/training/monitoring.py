@@ -33,7 +33,7 @@ SCALAR_TAGS: dict[str, str] = {
     "perf/updates_per_s": "gradient steps per second since the run (or resume) started",
 }
 IMAGE_TAGS: dict[str, str] = {
-    "explain/actor_attention": "actor-attention matrices of one evaluation episode (first step and episode mean), every `image_every` evaluations",
+    "explain/actor_attention": "actor-attention matrices (first step and episode mean) of the evaluation episode with reset seed `eval_seed`, the one `explain/scene` shows, every `image_every` evaluations",
     "explain/scene": "Fig. 4 grid of one deterministic evaluation episode, reset seed `eval_seed` (rows: target agents, columns: steps 1-4; arrows from the target to each other agent, width proportional to its actor-attention, value written on it), every `image_every` evaluations",
 }
 
