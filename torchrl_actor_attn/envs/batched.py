@@ -6,16 +6,17 @@ from collections.abc import Sequence
 
 import numpy as np
 import torch
-from tensordict import TensorDict, TensorDictBase
+from tensordict import TensorDictBase
 from torchrl.envs import EnvBase
 
+from ._lean import _LeanIO
 from .simple_spread import SimpleSpreadEnv
 from .utils import _TaskInfo
 
 __all__ = ["BatchedSimpleSpreadEnv"]
 
 
-class BatchedSimpleSpreadEnv(EnvBase, _TaskInfo):
+class BatchedSimpleSpreadEnv(_LeanIO, EnvBase, _TaskInfo):
     """``E`` lean :class:`SimpleSpreadEnv` instances stepped together: ``batch_size = [E]``.
 
     A batched wrapper holding several PettingZoo (mpe2) envs, each behind its own
@@ -83,6 +84,8 @@ class BatchedSimpleSpreadEnv(EnvBase, _TaskInfo):
         self._n_actions = first.n_actions
         self._layout = first.observation_layout
         self._action_key = (first.group, "action")
+        self._lean = True  # sub-envs are lean (checked above): outputs are always complete
+        self._set_lean_batch(self.batch_size)
         # Expand each spec from [] to [E] (nested group specs from [N] to [E, N]).
         self.full_observation_spec = first.full_observation_spec.expand(n_envs).clone()
         self.full_action_spec = first.full_action_spec.expand(n_envs).clone()
@@ -129,18 +132,6 @@ class BatchedSimpleSpreadEnv(EnvBase, _TaskInfo):
             group_flag[rows] = False
             root_flag[rows] = False
 
-    def _output(self, group_entries: dict, root_entries: dict) -> TensorDictBase:
-        device = self.device
-        if device is not None and device.type != "cpu":
-            group_entries = {k: v.to(device) for k, v in group_entries.items()}
-            root_entries = {k: v.to(device) for k, v in root_entries.items()}
-        root_entries[self._group] = TensorDict._new_unsafe(
-            group_entries, batch_size=torch.Size([self._n_envs, self._n_agents]), device=device
-        )
-        return TensorDict._new_unsafe(
-            root_entries, batch_size=torch.Size([self._n_envs]), device=device
-        )
-
     def _reset_mask(self, tensordict: TensorDictBase | None) -> np.ndarray | None:
         """Which sub-envs to reset: ``None`` for all, else a bool array ``[E]``."""
         if tensordict is None:
@@ -183,31 +174,16 @@ class BatchedSimpleSpreadEnv(EnvBase, _TaskInfo):
         return self._output(group, root)
 
     def _step(self, tensordict: TensorDictBase) -> TensorDictBase:
-        action = tensordict.get(self._action_key, None)
-        if not isinstance(action, torch.Tensor):
-            raise ValueError(
-                f"the input tensordict needs an action tensor at {self._action_key!r}, "
-                f"got {type(action).__name__}"
-            )
+        flat = self._checked_actions(tensordict)
         n_envs, n = self._n_envs, self._n_agents
-        if action.shape != (n_envs, n):
-            raise ValueError(
-                f"expected categorical actions of shape ({n_envs}, {n}) at {self._action_key}, "
-                f"got {tuple(action.shape)}"
-            )
-        if action.is_floating_point() or action.dtype == torch.bool:
-            raise TypeError(f"actions must be integer indices, got dtype {action.dtype}")
-        rows = action.tolist()
-        if min(map(min, rows)) < 0 or max(map(max, rows)) >= self._n_actions:
-            raise ValueError(f"actions must be in [0, {self._n_actions}), got {rows}")
         obs = torch.empty((n_envs, n, self._layout.obs_dim), dtype=torch.float32)
         reward = torch.empty((n_envs, n, 1), dtype=torch.float32)
         obs_np, reward_np = obs.numpy(), reward.numpy()
         term = torch.zeros((n_envs, n, 1), dtype=torch.bool)
         trunc = torch.zeros((n_envs, n, 1), dtype=torch.bool)
         any_ended = False
-        for k, (env, actions) in enumerate(zip(self._envs, rows)):
-            ended = env._advance(actions, obs_np[k], reward_np[k, :, 0])
+        for k, env in enumerate(self._envs):
+            ended = env._advance(flat[k * n : (k + 1) * n], obs_np[k], reward_np[k, :, 0])
             if ended is not None:
                 if not any_ended:
                     term_np, trunc_np = term.numpy(), trunc.numpy()
@@ -242,21 +218,9 @@ class BatchedSimpleSpreadEnv(EnvBase, _TaskInfo):
             },
         )
 
-    def _step_proc_data(self, next_tensordict_out):
-        # _step already returns complete, correctly shaped entries.
-        if not self.run_type_checks:
-            return next_tensordict_out
-        return super()._step_proc_data(next_tensordict_out)
-
     def rand_action(self, tensordict: TensorDictBase | None = None):
         """Random categorical actions ``[E, N]`` (uniform, from torch's RNG)."""
-        action = torch.randint(
-            0, self._n_actions, (self._n_envs, self._n_agents), device=self.device
-        )
-        if tensordict is None:
-            return self._output({"action": action}, {})
-        tensordict.set(self._action_key, action)
-        return tensordict
+        return self._lean_rand_action(tensordict)
 
     def close(self, *, raise_if_closed: bool = True):
         for env in self._envs:

@@ -23,9 +23,10 @@ from collections.abc import Sequence
 
 import numpy as np
 import torch
-from tensordict import TensorDict, TensorDictBase
+from tensordict import TensorDictBase
 from torchrl.envs import PettingZooWrapper
 
+from ._lean import _LeanIO
 from .layout import ObservationLayout
 from .utils import _TaskInfo
 
@@ -57,7 +58,7 @@ def _aec_chain_is_plain(parallel_env) -> bool:
 
 
 
-class SimpleSpreadEnv(PettingZooWrapper, _TaskInfo):
+class SimpleSpreadEnv(_LeanIO, PettingZooWrapper, _TaskInfo):
     """:class:`~torchrl.envs.PettingZooWrapper` for mpe2 ``simple_spread`` with a lean step.
 
     Use :func:`make_simple_spread_env` to build one. All agents form one group (``"agent"``);
@@ -158,6 +159,7 @@ class SimpleSpreadEnv(PettingZooWrapper, _TaskInfo):
         self._n_agents = len(self._agent_names)
         self._n_actions = int(self.full_action_spec[group, "action"].space.n)
         self._action_key = (group, "action")
+        self._set_lean_batch(self.batch_size)
         raw = self._env.unwrapped
         self._raw = raw
         # Agent i's "other agents" in observation order: j = 0..N-1 skipping i.
@@ -226,21 +228,6 @@ class SimpleSpreadEnv(PettingZooWrapper, _TaskInfo):
             comm = np.array([a.state.c for a in world.agents], dtype=np.float64)
             out[:, layout.communication] = comm[others].reshape(self._n_agents, -1)
 
-    def _output(self, group_entries: dict, root_entries: dict) -> TensorDictBase:
-        """Nest CPU tensors as the stock wrapper's outputs are: ``{group: {...}, **root}``.
-
-        Built with ``_new_unsafe`` (no per-entry validation: shapes are right by construction)
-        and with the env's device, as the stock wrapper's spec-made tensordicts carry it.
-        """
-        device = self.device
-        if device is not None and device.type != "cpu":
-            group_entries = {k: v.to(device) for k, v in group_entries.items()}
-            root_entries = {k: v.to(device) for k, v in root_entries.items()}
-        root_entries[self._group] = TensorDict._new_unsafe(
-            group_entries, batch_size=torch.Size([self._n_agents]), device=device
-        )
-        return TensorDict._new_unsafe(root_entries, batch_size=torch.Size([]), device=device)
-
     def _reset_output(self, obs: torch.Tensor) -> TensorDictBase:
         """The tensordict the stock ``_reset`` returns: observations and all-False done flags."""
         n = self._n_agents
@@ -269,23 +256,8 @@ class SimpleSpreadEnv(PettingZooWrapper, _TaskInfo):
     def _step(self, tensordict: TensorDictBase) -> TensorDictBase:
         if not self._lean:
             return super()._step(tensordict)
-        action = tensordict.get(self._action_key, None)
-        if not isinstance(action, torch.Tensor):
-            raise ValueError(
-                f"the input tensordict needs an action tensor at {self._action_key!r}, "
-                f"got {type(action).__name__}"
-            )
+        actions = self._checked_actions(tensordict)
         n = self._n_agents
-        if action.shape != (n,):
-            raise ValueError(
-                f"expected categorical actions of shape ({n},) at {self._action_key}, "
-                f"got {tuple(action.shape)}"
-            )
-        if action.is_floating_point() or action.dtype == torch.bool:
-            raise TypeError(f"actions must be integer indices, got dtype {action.dtype}")
-        actions = action.tolist()
-        if min(actions) < 0 or max(actions) >= self._n_actions:
-            raise ValueError(f"actions must be in [0, {self._n_actions}), got {actions}")
         obs = torch.empty((n, self._layout.obs_dim), dtype=torch.float32)
         reward = torch.empty((n, 1), dtype=torch.float32)
         ended = self._advance(actions, obs.numpy(), reward.numpy()[:, 0])
@@ -359,12 +331,6 @@ class SimpleSpreadEnv(PettingZooWrapper, _TaskInfo):
         self._env.agents = raw.agents
         return (terminated, truncated) if ended else None
 
-    def _step_proc_data(self, next_tensordict_out):
-        # The lean _step already returns complete, correctly shaped entries.
-        if self._lean and not self.run_type_checks:
-            return next_tensordict_out
-        return super()._step_proc_data(next_tensordict_out)
-
     def rand_action(self, tensordict: TensorDictBase | None = None):
         """Random categorical actions (same draws from torch's RNG as the stock wrapper).
 
@@ -376,13 +342,7 @@ class SimpleSpreadEnv(PettingZooWrapper, _TaskInfo):
         """
         if not self._lean or (tensordict is not None and self._group not in tensordict.keys()):
             return super().rand_action(tensordict)
-        action = torch.randint(
-            0, self._n_actions, (self._n_agents,), device=self.device, dtype=torch.int64
-        )
-        if tensordict is None:
-            return self._output({"action": action}, {})
-        tensordict.set(self._action_key, action)
-        return tensordict
+        return self._lean_rand_action(tensordict)
 
     # ------------------------------------------------------------------ scene control
     def _check_positions(self, value, name: str, rows: int) -> np.ndarray:
