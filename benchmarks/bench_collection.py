@@ -10,7 +10,13 @@ Measured in one run, for each number of agents N (joint steps of all agents per 
 (f) ``collector_<policy>_batched_E<E>``: the same collector with
     ``make_simple_spread_env(num_envs=E)`` (a :class:`~torchrl_actor_attn.envs.BatchedSimpleSpreadEnv`,
     batch size ``[E]``): one policy call and one collector step per ``E`` joint steps. Joint
-    steps are counted per sub-env (``E`` per collector step), as for the other rows.
+    steps are counted per sub-env (``E`` per collector step), as for the other rows;
+(g) ``collector_<policy>_serial_E<E>``: the same collector, policy and frames with TorchRL's own
+    batching of the same ``E`` lean envs, ``torchrl.envs.SerialEnv(E,
+    functools.partial(make_simple_spread_env, ...))`` (one process, sub-envs stepped one after
+    the other through TorchRL's generic batched-env code): what the dedicated
+    :class:`~torchrl_actor_attn.envs.BatchedSimpleSpreadEnv` buys over the stock route
+    (``--no-serial`` skips it).
 
 Policies: ``mlp`` (a small MLP, 2 x 64, in a TorchRL ``ProbabilisticActor`` sampling a
 categorical action, the usual TorchRL pipeline), ``attention`` (the ActorAttention policy,
@@ -22,23 +28,24 @@ best repeat (the least disturbed one) is reported, all samples are kept in the J
 
 Usage::
 
-    .venv/bin/python benchmarks/bench_collection.py                     # N = 3, 6, 10
-    .venv/bin/python benchmarks/bench_collection.py --n-agents 3 --frames 1000 --repeats 1
-    .venv/bin/python benchmarks/bench_collection.py --n-agents 3 --num-envs 8 16 --policies noop
+    python benchmarks/bench_collection.py                     # N = 3, 6, 10
+    python benchmarks/bench_collection.py --n-agents 3 --frames 1000 --repeats 1
+    python benchmarks/bench_collection.py --n-agents 3 --num-envs 8 16 --policies noop
+    python benchmarks/bench_collection.py --n-agents 3 --num-envs 12 --policies attention \\
+        --batched-policies attention --out runs/serial.json   # batched vs SerialEnv at E = 12
 """
 
 from __future__ import annotations
 
 import argparse
-import json
+import functools
 import os
 import platform
-import shlex
 import sys
-import tempfile
 import time
 from pathlib import Path
 
+import _common as C
 import numpy as np
 import torch
 
@@ -163,26 +170,52 @@ POLICIES = {"mlp": mlp_policy, "attention": attention_policy, "noop": noop_polic
 
 
 def bench_collector(
-    n_agents: int, frames: int, seed: int, lean: bool, policy: str, num_envs: int | None = None
+    n_agents: int,
+    frames: int,
+    seed: int,
+    lean: bool,
+    policy: str,
+    num_envs: int | None = None,
+    serial: bool = False,
 ) -> dict[str, float]:
-    """(d)/(e)/(f) ``Collector`` batches of up to 1000 frames (after one warm-up batch).
+    """(d)/(e)/(f)/(g) ``Collector`` batches of up to 1000 frames (after one warm-up batch).
 
-    With ``num_envs=E`` the env is ``make_simple_spread_env(num_envs=E)`` and a batch holds a
+    With ``num_envs=E`` the env is ``make_simple_spread_env(num_envs=E)`` (or, with
+    ``serial=True``, ``SerialEnv(E, partial(make_simple_spread_env, ...))``) and a batch holds a
     multiple of ``E`` frames (joint steps of one sub-env).
     """
     from torchrl.collectors import Collector
 
+    from torchrl_actor_attn.envs import make_simple_spread_env
+
+    if serial and num_envs is None:
+        raise ValueError("serial=True needs num_envs")
     torch.manual_seed(seed)
     if num_envs is None:
         env = _make_env(n_agents, lean, seed)
         policy_env = env
         batch = min(frames, 1000)
     else:
-        from torchrl_actor_attn.envs import make_simple_spread_env
+        if serial:
+            from torchrl.envs import SerialEnv
 
-        env = make_simple_spread_env(n_agents=n_agents, seed=seed, num_envs=num_envs)
-        policy_env = env.envs[0]  # the policy builders read per-agent sizes from unbatched specs
+            # Sub-env k seeded with seed + k, as the batched env seeds it (SerialEnv.set_seed
+            # would chain seeds through torchrl's seed_generator instead): the same episodes.
+            env = SerialEnv(
+                num_envs,
+                [
+                    functools.partial(make_simple_spread_env, n_agents=n_agents, seed=seed + k)
+                    for k in range(num_envs)
+                ],
+            )
+            # The policy builders read per-agent sizes from unbatched specs.
+            policy_env = make_simple_spread_env(n_agents=n_agents)
+        else:
+            env = make_simple_spread_env(n_agents=n_agents, seed=seed, num_envs=num_envs)
+            policy_env = env.envs[0]
         batch = num_envs * max(1, min(frames, 1000) // num_envs)
+    # Same weights for every contender of a policy (env construction may draw from torch's RNG).
+    torch.manual_seed(seed)
     n_batches = max(1, frames // batch)
     # device= pins policy, env and storage devices: without it the collector casts its carrier
     # tensordict to the env's device at every step (a full tensordict copy).
@@ -198,7 +231,7 @@ def bench_collector(
     with Timed() as t:
         for _ in range(n_batches):
             next(it)
-    collector.shutdown()
+    collector.shutdown()  # closes the env too
     return t.rates(n_batches * batch)
 
 
@@ -259,20 +292,6 @@ def load_average() -> list[float] | None:
         return None
 
 
-def write_json_atomic(path: Path, data: dict) -> None:
-    """Write ``data`` to ``path`` through a temporary file in the same folder and ``os.replace``."""
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=path.name + ".", suffix=".tmp")
-    try:
-        with os.fdopen(fd, "w") as f:
-            json.dump(data, f, indent=2)
-            f.write("\n")
-        os.replace(tmp, path)
-    except BaseException:
-        os.unlink(tmp)
-        raise
-
-
 def main(argv: list[str] | None = None) -> dict:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--n-agents", type=int, nargs="+", default=[3, 6, 10], help="values of N")
@@ -301,6 +320,13 @@ def main(argv: list[str] | None = None) -> dict:
         default=["mlp", "attention"],
         choices=list(POLICIES),
         help="policies of the batched-env collectors",
+    )
+    parser.add_argument(
+        "--serial",
+        action=argparse.BooleanOptionalAction,
+        default=True,
+        help="also time SerialEnv(E, make_simple_spread_env) for every --num-envs E (policies: "
+        "--batched-policies)",
     )
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument(
@@ -333,6 +359,10 @@ def main(argv: list[str] | None = None) -> dict:
             configs[f"collector_{policy}_batched_E{e}"] = lambda n, p=policy, e=e: bench_collector(
                 n, args.frames, args.seed, True, p, num_envs=e
             )
+            if args.serial:
+                configs[f"collector_{policy}_serial_E{e}"] = lambda n, p=policy, e=e: (
+                    bench_collector(n, args.frames, args.seed, True, p, num_envs=e, serial=True)
+                )
 
     for policy in args.policies:  # diagnostics: the policy's forward alone
         configs[f"policy_{policy}_forward"] = lambda n, p=policy: policy_forward(n, args.seed, p)
@@ -424,13 +454,40 @@ def main(argv: list[str] | None = None) -> dict:
                 }
                 for p in args.batched_policies
             }
+            if args.serial:
+                # Same E, policy and frames through TorchRL's SerialEnv: ratio to raw, and how
+                # much faster the dedicated batched env is (> 1: BatchedSimpleSpreadEnv wins).
+                entry["serial_ratio_to_raw"] = {
+                    p: {
+                        clock: {
+                            str(e): round(
+                                best[clock][f"collector_{p}_serial_E{e}"] / best[clock]["raw"], 3
+                            )
+                            for e in args.num_envs
+                        }
+                        for clock in ("wall", "cpu")
+                    }
+                    for p in args.batched_policies
+                }
+                entry["batched_over_serial"] = {
+                    p: {
+                        clock: {
+                            str(e): round(
+                                best[clock][f"collector_{p}_batched_E{e}"]
+                                / best[clock][f"collector_{p}_serial_E{e}"],
+                                3,
+                            )
+                            for e in args.num_envs
+                        }
+                        for clock in ("wall", "cpu")
+                    }
+                    for p in args.batched_policies
+                }
         results[str(n)] = entry
     print("\n".join(lines))
 
     report = {
-        "command": shlex.join([Path(sys.executable).name, *sys.argv])
-        if argv is None
-        else shlex.join(argv),
+        "command": C.command_line(__file__, argv),
         "started": time.strftime("%Y-%m-%dT%H:%M:%S", time.localtime(started)),
         "wall_s": round(time.time() - started, 1),
         "unit": (
@@ -443,7 +500,8 @@ def main(argv: list[str] | None = None) -> dict:
         "seed": args.seed,
         "collector": "Collector(env, policy, frames_per_batch=min(frames, 1000), "
         "device=env.device); batched_E<E>: env = make_simple_spread_env(num_envs=E), "
-        "frames_per_batch = E * (min(frames, 1000) // E), steps counted per sub-env",
+        "frames_per_batch = E * (min(frames, 1000) // E), steps counted per sub-env; serial_E<E>: "
+        "env = SerialEnv(E, partial(make_simple_spread_env, n_agents=N)), same batches",
         "num_envs": args.num_envs,
         "policies": {
             "mlp": "ProbabilisticActor(TensorDictModule(MLP 2x64 tanh)), Categorical, log-prob",
@@ -454,7 +512,7 @@ def main(argv: list[str] | None = None) -> dict:
         "load_average": {"start": load_start, "end": load_average()},
         "results": results,
     }
-    write_json_atomic(args.out, report)
+    C.write_json(args.out, report)
     print(f"wrote {args.out}", file=sys.stderr)
     return report
 

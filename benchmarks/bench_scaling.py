@@ -23,8 +23,8 @@ It also measures simple_spread env steps per second (``make_simple_spread_env(n_
 
 Usage::
 
-    .venv/bin/python benchmarks/bench_scaling.py                    # writes results/bench_scaling.json
-    .venv/bin/python benchmarks/bench_scaling.py --n-agents 3 6 --reps 3 --out /tmp/s.json
+    python benchmarks/bench_scaling.py                    # writes results/bench_scaling.json
+    python benchmarks/bench_scaling.py --n-agents 3 6 --reps 3 --out runs/s.json
 """
 
 from __future__ import annotations
@@ -125,7 +125,7 @@ def main(argv: list[str] | None = None) -> dict:
     p.add_argument("--out", type=Path, default=C.ROOT / "results" / "bench_scaling.json")
     args = p.parse_args(argv)
     torch.set_num_threads(args.threads)
-    info = C.machine_info(args.threads)
+    info = C.machine_info(args.threads, __file__, argv)
 
     built, batches, small = {}, {}, {}
     for n in args.n_agents:

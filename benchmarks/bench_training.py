@@ -22,8 +22,8 @@ over rounds).
 
 Usage::
 
-    .venv/bin/python benchmarks/bench_training.py                      # writes results/bench_training.json
-    .venv/bin/python benchmarks/bench_training.py --episodes 200 --rounds 1 --out /tmp/t.json
+    python benchmarks/bench_training.py                      # writes results/bench_training.json
+    python benchmarks/bench_training.py --episodes 200 --rounds 1 --out runs/t.json
 """
 
 from __future__ import annotations
@@ -91,7 +91,7 @@ def main(argv: list[str] | None = None) -> dict:
     args = p.parse_args(argv)
     if args.episodes < 60 or args.rounds < 1:
         p.error("--episodes must be >= 60 (the buffer needs 1024 frames first) and --rounds >= 1")
-    info = C.machine_info(max(c[3] for c in args.configs))
+    info = C.machine_info(max(c[3] for c in args.configs), __file__, argv)
 
     runs: dict[str, list[dict]] = {name: [] for name, *_ in args.configs}
     for r in range(args.rounds):

@@ -23,9 +23,9 @@ forward and backward) and measures, in the same run, single-thread fp32 matmul s
 
 Usage::
 
-    .venv/bin/python benchmarks/bench_update.py                 # writes results/bench_update.json
-    .venv/bin/python benchmarks/bench_update.py --reps 10 --out /tmp/u.json
-    .venv/bin/python benchmarks/bench_update.py --profile 20     # also print the top ops of the package update
+    python benchmarks/bench_update.py                 # writes results/bench_update.json
+    python benchmarks/bench_update.py --reps 10 --out runs/u.json
+    python benchmarks/bench_update.py --profile 20     # also print the top ops of the package update
 """
 
 from __future__ import annotations
@@ -254,7 +254,7 @@ def main(argv: list[str] | None = None) -> dict:
     p.add_argument("--out", type=Path, default=C.ROOT / "results" / "bench_update.json")
     args = p.parse_args(argv)
     torch.set_num_threads(args.threads)
-    info = C.machine_info(args.threads)
+    info = C.machine_info(args.threads, __file__, argv)
     n, obs_dim = args.n_agents, obs_dim_for(args.n_agents)
 
     check = check_same_computation(n, args.hidden, args.n_heads, args.threads) if args.check else None

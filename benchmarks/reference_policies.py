@@ -8,19 +8,14 @@ everything atomically to a JSON file.
 
 Usage::
 
-    .venv/bin/python benchmarks/reference_policies.py            # 100 episodes, seed 0, N=3
-    .venv/bin/python benchmarks/reference_policies.py --episodes 20 --out /tmp/ref.json
+    python benchmarks/reference_policies.py            # 100 episodes, seed 0, N=3
+    python benchmarks/reference_policies.py --episodes 20 --out runs/ref.json
 """
 
 from __future__ import annotations
 
 import argparse
-import json
-import os
 import platform
-import shlex
-import sys
-import tempfile
 import time
 from pathlib import Path
 
@@ -28,6 +23,7 @@ import torch
 
 torch.set_num_threads(1)
 
+import _common as C  # noqa: E402
 import mpe2  # noqa: E402
 import torchrl  # noqa: E402
 
@@ -55,20 +51,6 @@ def policies(seed: int) -> dict:
     }
 
 
-def write_json_atomic(path: Path, data: dict) -> None:
-    """Write ``data`` to ``path`` through a temporary file in the same folder and ``os.replace``."""
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=path.name + ".", suffix=".tmp")
-    try:
-        with os.fdopen(fd, "w") as f:
-            json.dump(data, f, indent=2)
-            f.write("\n")
-        os.replace(tmp, path)
-    except BaseException:
-        os.unlink(tmp)
-        raise
-
-
 def main(argv: list[str] | None = None) -> dict:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--episodes", type=int, default=100, help="episodes per policy")
@@ -87,11 +69,8 @@ def main(argv: list[str] | None = None) -> dict:
         result = evaluate(policy, env, episodes=args.episodes, seed=args.seed)
         results[name] = {**result.to_dict(), "wall_s": round(time.perf_counter() - start, 2)}
 
-    argv_used = sys.argv[1:] if argv is None else argv
     data = {
-        "command": " ".join(
-            [".venv/bin/python", "benchmarks/reference_policies.py", *map(shlex.quote, argv_used)]
-        ),
+        "command": C.command_line(__file__, argv),
         "seed": args.seed,
         "episodes": args.episodes,
         "n_agents": args.n_agents,
@@ -106,7 +85,7 @@ def main(argv: list[str] | None = None) -> dict:
         },
         "results": results,
     }
-    write_json_atomic(args.out, data)
+    C.write_json(args.out, data)
 
     header = f"{'policy':34s} {'paper':>8s} {'CI95':>17s} {'team ret':>9s} {'coll ep':>7s} {'spawn':>5s} {'cover':>6s} {'final D':>7s}"
     print(header)

@@ -236,3 +236,50 @@ def test_step_validates_actions():
     td["agent", "action"] = torch.full((2, 3), -1, dtype=torch.int64)
     with pytest.raises(ValueError, match="in \\[0, 5\\)"):
         env.step(td)
+
+
+def test_serial_env_of_lean_envs_matches_the_batched_env():
+    """bench_collection's SerialEnv contender plays the same episodes as the batched env."""
+    import functools
+
+    from torchrl.envs import SerialEnv
+
+    n, num_envs, steps = 3, 2, 30  # past the 25-step truncation: auto-reset included
+    serial = SerialEnv(
+        num_envs,
+        [functools.partial(make_simple_spread_env, n_agents=n, seed=k) for k in range(num_envs)],
+    )
+    batched = make_simple_spread_env(n_agents=n, num_envs=num_envs, seed=0)
+    actions = draw_actions(steps, num_envs, n)
+    out = {}
+    for name, env in (("serial", serial), ("batched", batched)):
+        td = env.rollout(steps, replay_policy(actions), break_when_any_done=False)
+        out[name] = td.select(*[k for k in td.keys(True, True) if k[0] in ("agent", "next")])
+        env.close()
+    keys = [("next", "agent", k) for k in ("observation", "reward", "done", "truncated")]
+    keys += [("agent", "observation"), ("next", "done")]
+    for key in keys:
+        x, y = out["serial"][key], out["batched"][key]
+        assert x.shape == y.shape and x.dtype == y.dtype, key
+        assert torch.equal(x, y), key
+    assert bool(out["batched"]["next", "truncated"][:, 24].all())
+
+
+def test_single_and_batched_env_reject_bad_actions_alike():
+    """One set of action checks (envs/_lean.py): same exception and message shape for both."""
+    single = make_simple_spread_env(seed=0)
+    batched = make_simple_spread_env(num_envs=2, seed=0)
+    cases = {
+        "missing": (lambda shape: None, ValueError, "needs an action tensor at \\('agent', 'action'\\)"),
+        "shape": (lambda shape: torch.zeros(7, dtype=torch.int64), ValueError,
+                  "expected categorical actions of shape \\("),
+        "dtype": (lambda shape: torch.zeros(shape), TypeError, "integer indices, got dtype torch.float32"),
+        "range": (lambda shape: torch.full(shape, 5), ValueError, "actions must be in \\[0, 5\\), got \\["),
+    }
+    for env, shape in ((single, (3,)), (batched, (2, 3))):
+        env.reset()
+        for make, err, match in cases.values():
+            action = make(shape)
+            td = TensorDict({} if action is None else {"agent": {"action": action}}, batch_size=[])
+            with pytest.raises(err, match=match):
+                env._step(td)

@@ -65,7 +65,7 @@ def _train(args: argparse.Namespace) -> int:
     else:
         trainer = Trainer(TrainConfig(**overrides))
     print(f"run folder: {trainer.run_dir}")
-    summary = trainer.run(command=shlex.join(["actor-attn", *args.argv]))
+    summary = trainer.run(command=_command(args))
     print(json.dumps(summary, indent=2))
     return 0
 
@@ -77,7 +77,7 @@ def _eval(args: argparse.Namespace) -> int:
     policy, env, config = load_policy(args.checkpoint)
     result = evaluate(policy, env=env, episodes=args.episodes, seed=args.seed, deterministic=not args.sample)
     report = {"checkpoint": str(args.checkpoint), "variant": config.variant,
-              "command": shlex.join(["actor-attn", *args.argv]), **result.to_dict()}
+              "command": _command(args), **result.to_dict()}
     out = Path(args.out) if args.out else Path(args.checkpoint).with_suffix(".eval.json")
     atomic_write_text(out, json.dumps(report, indent=2))
     print(f"{config.variant}: paper_mean_reward {result.paper_mean_reward:.3f} "
@@ -88,10 +88,34 @@ def _eval(args: argparse.Namespace) -> int:
     return 0
 
 
-def _command(args: argparse.Namespace) -> str:
-    import shlex
+def _portable_arg(arg: str, root: str | Path | None = None) -> str:
+    """``arg`` with an absolute path inside ``root`` (default: the working directory) made relative.
 
-    return shlex.join(["actor-attn", *getattr(args, "argv", sys.argv[1:])])
+    Recorded commands end up in committed results; a path under the repository is kept in the
+    form that works from its root (``runs/x``), not as this machine's absolute path. Handles
+    ``--opt=PATH`` too; anything else (paths outside ``root`` included) is returned unchanged.
+
+    Examples:
+        >>> _portable_arg("/repo/runs/a/best.pt", root="/repo"), _portable_arg("--out=/repo/r.json", root="/repo")
+        ('runs/a/best.pt', '--out=r.json')
+        >>> _portable_arg("/elsewhere/x", root="/repo"), _portable_arg("--episodes", root="/repo")
+        ('/elsewhere/x', '--episodes')
+    """
+    import os
+
+    prefix, sep, value = arg.partition("=") if arg.startswith("--") else ("", "", arg)
+    if not os.path.isabs(value):
+        return arg
+    base = os.path.abspath(os.getcwd() if root is None else root)
+    path = os.path.abspath(value)
+    if os.path.commonpath([base, path]) != base:
+        return arg
+    return prefix + sep + Path(os.path.relpath(path, base)).as_posix()
+
+
+def _command(args: argparse.Namespace) -> str:
+    """The command line as run, for reports and ``command.txt``, with repository-relative paths."""
+    return shlex.join(["actor-attn", *(_portable_arg(a) for a in getattr(args, "argv", sys.argv[1:]))])
 
 
 def _explain(args: argparse.Namespace) -> int:
