@@ -10,7 +10,8 @@ Writes ``config.json`` (the run's resolved config), ``summary.json`` (the traine
 from the run's TensorBoard events, with the reference controllers from
 results/reference_policies.json), ``time_to_quality.json`` (wall-clock until the evaluations
 during training first reached -2.0, -1.9 and -1.8) and ``command.txt`` (how the run was started
-and collected).
+and collected). Paths in the committed files are relative to the repository root: a run folder
+outside it is shown as ``runs/<its name>`` (with a note in ``command.txt``).
 """
 
 from __future__ import annotations
@@ -19,7 +20,6 @@ import argparse
 import glob
 import json
 import shlex
-import shutil
 import sys
 from pathlib import Path
 
@@ -89,6 +89,29 @@ def plot(curves: dict[str, list[tuple[int, float]]], references: dict[str, float
     plt.close(fig)
 
 
+def shown_run_dir(run_dir: Path) -> tuple[str, str | None]:
+    """How the run folder appears in the committed evidence, and a note when that is not its path.
+
+    Under the working directory (the repository root): its relative path. Elsewhere (a copy in a
+    temporary folder, say): ``runs/<its name>``, where ``actor-attn train`` puts runs, with a note
+    saying so; committed files carry no absolute machine paths.
+    """
+    from torchrl_actor_attn.cli import _portable_arg
+
+    shown = _portable_arg(str(run_dir.resolve()))
+    if not Path(shown).is_absolute():
+        return shown, None
+    shown = f"runs/{run_dir.resolve().name}"
+    return shown, f"the run folder was outside the repository; it is shown as {shown}"
+
+
+def portable_text(text: str, run_dir: Path, shown: str) -> str:
+    """``text`` with the run folder's absolute path (as given and resolved) replaced by ``shown``."""
+    for form in {str(run_dir.resolve()), str(run_dir.absolute())}:
+        text = text.replace(form, shown)
+    return text
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("run_dir", type=Path)
@@ -101,12 +124,15 @@ def main(argv: list[str] | None = None) -> int:
 
     out = args.out / args.name
     out.mkdir(parents=True, exist_ok=True)
-    for name in ("config.json", "summary.json"):
-        shutil.copyfile(args.run_dir / name, out / name)
+    shown, note = shown_run_dir(args.run_dir)
+    for name in ("config.json", "summary.json"):  # they record run_dir
+        atomic_write_text(out / name, portable_text((args.run_dir / name).read_text(), args.run_dir, shown))
     eval_argv = ["eval", str(args.run_dir / "best.pt"), "--episodes", str(args.episodes),
                  "--seed", str(args.seed), "--out", str(out / "eval_best.json")]
     if cli(eval_argv) != 0:
         return 1
+    eval_file = out / "eval_best.json"
+    atomic_write_text(eval_file, portable_text(eval_file.read_text(), args.run_dir, shown))
     tags = ["train/paper_mean_reward", "eval/paper_mean_reward"]
     curves = read_scalars(args.run_dir, tags)
     rows = ["tag,episode,value"] + [f"{t},{s},{v}" for t in tags for s, v in curves[t]]
@@ -120,13 +146,14 @@ def main(argv: list[str] | None = None) -> int:
         refs = {k.replace("_", " "): ref[k]["paper_mean_reward"] for k in ("random", "nearest_landmark", "assignment") if k in ref}
     config = json.loads((args.run_dir / "config.json").read_text())
     plot(curves, refs, f"{config['variant']} seed {config['seed']} on simple_spread (N={config['n_agents']})", out / "curve.png")
+    train_file = args.run_dir / "command.txt"
     commands = [
         "# training (see config.json for every setting)",
-        (args.run_dir / "command.txt").read_text().strip() if (args.run_dir / "command.txt").is_file() else "(see config.json)",
-        "# collection",
+        train_file.read_text().strip() if train_file.is_file() else "(see config.json)",
+        "# collection" + (f" ({note})" if note else ""),
         shlex.join(["python", "scripts/collect_run.py", *(sys.argv[1:] if argv is None else argv)]),
     ]
-    atomic_write_text(out / "command.txt", "\n".join(commands) + "\n")
+    atomic_write_text(out / "command.txt", portable_text("\n".join(commands) + "\n", args.run_dir, shown))
     print(f"written {out}")
     return 0
 

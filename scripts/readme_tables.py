@@ -88,15 +88,20 @@ def _machine(m: dict) -> str:
 
 
 def collection_table(d: dict) -> str:
-    rows = ["| N | raw mpe2 loop (steps/s) | stock wrapper rollout | lean rollout | Collector + ac-head, stock env | Collector + ac-head, lean env | Collector + ac-head, batched E=4 / 8 / 16 |",
-            "| --- | --- | --- | --- | --- | --- | --- |"]
+    # The SerialEnv column appears once results/bench_collection.json has those contenders.
+    has_serial = any(k.startswith("collector_attention_serial_E") for r in d["results"].values() for k in r)
+    rows = ["| N | raw mpe2 loop (steps/s) | stock wrapper rollout | lean rollout | Collector + ac-head, stock env | Collector + ac-head, lean env | Collector + ac-head, batched E=4 / 8 / 16 |"
+            + (" Collector + ac-head, SerialEnv of lean envs E=4 / 8 / 16 |" if has_serial else ""),
+            "| --- | --- | --- | --- | --- | --- | --- |" + (" --- |" if has_serial else "")]
     for n, r in d["results"].items():
         def ratio(key, r=r):
             return f"{r[key]['ratio_to_raw_cpu']:.2f}x" if key in r else "–"
 
         batched = " / ".join(ratio(f"collector_attention_batched_E{e}") for e in (4, 8, 16))
+        serial = " / ".join(ratio(f"collector_attention_serial_E{e}") for e in (4, 8, 16))
         rows.append(f"| {n} | {r['raw']['steps_per_cpu_s']:.0f} | {ratio('stock_rollout')} | {ratio('lean_rollout')} | "
-                    f"{ratio('collector_attention_stock')} | {ratio('collector_attention_lean')} | {batched} |")
+                    f"{ratio('collector_attention_stock')} | {ratio('collector_attention_lean')} | {batched} |"
+                    + (f" {serial} |" if has_serial else ""))
     return "\n".join(rows) + "\n\nRatios are joint steps per CPU-second against the raw mpe2 random-action loop measured in the same run.\n"
 
 

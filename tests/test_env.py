@@ -412,3 +412,35 @@ def test_multiprocess_collector_with_factory():
     finally:
         collector.shutdown()
     assert shapes == [torch.Size([1, 50, 3, 1])] * 2
+
+
+# ---------------------------------------------------------------------------------- upstream fact
+def test_pettingzoo_env_task_lookup_still_fails():
+    """README "why PettingZooWrapper": torchrl's PettingZooEnv cannot find mpe2's simple_spread.
+
+    torchrl 0.14's lookup falls back to importing ``pettingzoo.mpe``, whose stub raises a plain
+    ImportError that the fallback (catching ModuleNotFoundError only) lets through; with every
+    PettingZoo extra installed the registry loads without MPE (RuntimeError). When this test
+    fails, the lookup works upstream: revisit the README section and envs/simple_spread.py.
+    """
+    import warnings
+
+    from torchrl.envs import PettingZooEnv
+
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")  # torchrl warns about the failed registry import
+        try:
+            env = PettingZooEnv(task="simple_spread_v3", parallel=True)
+        except ImportError as err:
+            assert type(err) is ImportError, f"expected a plain ImportError, got {type(err).__name__}: {err}"
+            assert "MPE2" in str(err), str(err)
+            return
+        except RuntimeError as err:
+            assert "not in available environments" in str(err), str(err)
+            return
+    env.close()
+    pytest.fail(
+        'PettingZooEnv(task="simple_spread_v3") works now: torchrl fixed its MPE task lookup '
+        "upstream. Update the README section 'why PettingZooWrapper, not PettingZooEnv' and the "
+        "docstring of torchrl_actor_attn/envs/simple_spread.py (and consider the stock path)."
+    )

@@ -16,19 +16,19 @@ override the inferred layout.
 **Steering on mpe2 physics.** An mpe2 step updates ``p <- p + dt * v`` *before*
 ``v <- (1 - damping) * v + (accel * dt / mass) * u`` (``dt = 0.1``, ``damping = 0.25``,
 ``accel = 5``, ``mass = 1``; ``u`` a unit vector along one axis, or zero for the no-op), so an
-action first moves the agent one step later. A "full thrust along the larger axis" rule overshoots
-(measured on single agents, mean distance to target over 25 steps 0.42, final 0.19). The default
-controller (``braking=True``) therefore picks, among the 5 actions, the one whose *two-step
-lookahead* position ``p + dt * v + dt * v'(u)`` is closest to the target. This brakes on its own
-(counter-thrust when the agent would overshoot), settles without oscillating, and chooses the no-op
-once the target is within ``accel * dt**2 / (2 * mass) = 0.025`` on each axis of the no-op
-lookahead position (a dead band that follows from the physics, no tolerance to tune).
-Single-agent measurement (20k random start/target pairs, mpe2 physics): mean distance 0.296,
-final 0.024; an exhaustive three-step plan reaches 0.294, longer "stopping point" lookaheads are
-worse (0.34). ``braking=False`` gives the naive rule: thrust along the axis with the larger
-``|dx|``/``|dy|``, no-op within ``tolerance``. On simple_spread (N=3, 100 episodes, seed 0,
-``benchmarks/reference_policies.py``) the paper metric is -2.28 (lookahead) vs -2.45 (naive) for
-:class:`NearestLandmarkPolicy` and -1.61 vs -2.05 for :class:`AssignmentPolicy`.
+action first moves the agent one step later. A "full thrust along the larger axis" rule therefore
+overshoots its target. The default controller (``braking=True``) picks,
+among the 5 actions, the one whose *two-step lookahead* position ``p + dt * v + dt * v'(u)`` is
+closest to the target. This brakes on its own (counter-thrust when the agent would overshoot),
+settles without oscillating, and chooses the no-op once the target is within
+``accel * dt**2 / (2 * mass) = 0.025`` on each axis of the no-op lookahead position (a dead band
+that follows from the physics, no tolerance to tune). In single-agent trials during development
+(random start/target pairs, mpe2 physics) it ended close to an exhaustive three-step plan, and
+longer "stopping point" lookaheads did worse. ``braking=False`` gives the naive rule: thrust along
+the axis with the larger ``|dx|``/``|dy|``, no-op within ``tolerance``. What the lookahead buys
+on simple_spread, for :class:`NearestLandmarkPolicy` and :class:`AssignmentPolicy`, is measured by
+``benchmarks/reference_policies.py``: see ``results/reference_policies.json`` and the README's
+reference-controllers table (the ``naive steering`` rows).
 """
 
 from __future__ import annotations

@@ -1,8 +1,10 @@
 """The mpe2 ``simple_spread`` task as a lean TorchRL environment.
 
 TorchRL's ``PettingZooEnv(task="simple_spread_v3")`` cannot find the task since PettingZoo moved
-MPE into the ``mpe2`` package, so this module builds ``mpe2.simple_spread_v3.parallel_env`` and
-wraps it with :class:`SimpleSpreadEnv`, a subclass of :class:`torchrl.envs.PettingZooWrapper`.
+MPE into the ``mpe2`` package (torchrl 0.14 still imports ``pettingzoo.mpe``, whose stub raises an
+``ImportError``; see the README and ``tests/test_env.py``), so this module builds
+``mpe2.simple_spread_v3.parallel_env`` and wraps it with :class:`SimpleSpreadEnv`, a subclass of
+:class:`torchrl.envs.PettingZooWrapper`.
 
 The subclass keeps the stock wrapper's specs and outputs (bit for bit, checked by the tests) but
 replaces its per-step path, which spends most of its time in generic machinery that

@@ -1,0 +1,148 @@
+"""The docs cannot go stale silently: README layout table == package files; no machine paths in
+committed text; recorded commands are repository-relative."""
+
+from __future__ import annotations
+
+import json
+import re
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+ROOT = Path(__file__).resolve().parents[1]
+PACKAGE = "torchrl_actor_attn"
+
+
+# ---------------------------------------------------------------------------------- layout table
+def layout_table(readme: str) -> dict[str, str]:
+    """``{module path: concept}`` from the first table of the README's "## Layout" section."""
+    match = re.search(r"^## Layout\n(.*?)(?=^## )", readme, flags=re.S | re.M)
+    assert match, 'README.md has no "## Layout" section followed by another "## " section'
+    rows = [line for line in match.group(1).splitlines() if line.startswith("|")]
+    assert rows[:2] == ["| module | concept |", "| --- | --- |"], rows[:2]
+    table = {}
+    for line in rows[2:]:
+        cells = [c.strip() for c in line.strip("|").split("|")]
+        assert len(cells) == 2 and re.fullmatch(r"`[\w/.]+\.py`", cells[0]), f"bad layout row: {line}"
+        module = cells[0].strip("`")
+        assert module not in table, f"{module} is listed twice"
+        assert cells[1], f"{module} has no concept"
+        table[module] = cells[1]
+    return table
+
+
+def test_layout_table_parser_catches_drift():
+    readme = "## Layout\n\n| module | concept |\n| --- | --- |\n| `a/b.py` | thing |\n| `a/c.py` | other |\n\n## Next\n"
+    assert layout_table(readme) == {"a/b.py": "thing", "a/c.py": "other"}
+    with pytest.raises(AssertionError, match="twice"):
+        layout_table(readme.replace("a/c.py", "a/b.py"))
+    with pytest.raises(AssertionError, match="bad layout row"):
+        layout_table(readme.replace("| `a/c.py` | other |", "| a/c | other |"))
+
+
+def test_readme_layout_table_lists_every_module_and_nothing_else():
+    listed = set(layout_table((ROOT / "README.md").read_text()))
+    on_disk = {p.relative_to(ROOT).as_posix() for p in (ROOT / PACKAGE).rglob("*.py")}
+    missing, stale = sorted(on_disk - listed), sorted(listed - on_disk)
+    assert not missing, f'modules missing from the README "## Layout" table: {missing}'
+    assert not stale, f'README "## Layout" table lists modules that do not exist: {stale}'
+
+
+# ---------------------------------------------------------------------------------- machine paths
+# An absolute path: POSIX (/x/y), home-relative (~/x) or Windows (C:\x), at a word boundary.
+_ABSOLUTE = re.compile(r"""(?:^|[\s"'`(=\[,:;])((?:/|~/|[A-Za-z]:\\)[\w.~+-]+(?:[/\\][\w.~+-]*)+)""", re.M)
+_ALLOWED = {"/proc/cpuinfo"}  # the kernel's interface, the same on every Linux machine
+
+
+def absolute_paths(text: str) -> list[str]:
+    """The absolute file-system paths in ``text`` (URLs and relative paths are not)."""
+    return [m.group(1) for m in _ABSOLUTE.finditer(text) if m.group(1) not in _ALLOWED]
+
+
+def test_absolute_path_finder():
+    text = 'ran "/work/main/.venv/bin/python x.py" --out /tmp/a.json ~/runs/x C:\\Users\\me\\r'
+    assert absolute_paths(text) == ["/work/main/.venv/bin/python", "/tmp/a.json", "~/runs/x", "C:\\Users\\me\\r"]
+    clean = "see https://github.com/pytorch/rl, results/x.json, .venv/bin/python, 1/N, ms / GFLOP, /proc/cpuinfo"
+    assert absolute_paths(clean) == []
+
+
+def committed_text_files(*paths: str) -> dict[str, str]:
+    try:
+        out = subprocess.run(["git", "ls-files", "-z", "--", *paths], cwd=ROOT, capture_output=True, check=True)
+    except (OSError, subprocess.CalledProcessError):
+        pytest.skip("not a git checkout")
+    files = {}
+    for name in filter(None, out.stdout.decode().split("\0")):
+        path = ROOT / name
+        if not path.is_file():  # deleted in the working tree, not yet committed
+            continue
+        data = path.read_bytes()
+        if b"\0" in data[:8192]:
+            continue  # binary (png, gif, checkpoints)
+        try:
+            files[name] = data.decode("utf-8")
+        except UnicodeDecodeError:
+            continue
+    return files
+
+
+def test_committed_results_readme_and_benchmarks_hold_no_absolute_paths():
+    files = committed_text_files("results", "README.md", "benchmarks")
+    assert "README.md" in files and any(n.startswith("results/") for n in files)
+    found = {name: paths for name, text in files.items() if (paths := absolute_paths(text))}
+    assert not found, f"absolute machine paths in committed files (record repository-relative paths): {found}"
+
+
+# ---------------------------------------------------------------------------------- recorded commands
+def test_benchmarks_record_repository_relative_commands(monkeypatch):
+    sys.path.insert(0, str(ROOT / "benchmarks"))
+    try:
+        import _common
+    finally:
+        sys.path.remove(str(ROOT / "benchmarks"))
+    monkeypatch.setattr(sys, "executable", "/somewhere/venv/bin/python")
+    command = _common.command_line(
+        str(ROOT / "benchmarks" / "bench_update.py"), ["--reps", "3", "--out", str(ROOT / "results" / "u.json")]
+    )
+    assert command == "python benchmarks/bench_update.py --reps 3 --out results/u.json"
+    assert _common.machine_info(1, str(ROOT / "benchmarks" / "bench_update.py"), [])["command"] == (
+        "python benchmarks/bench_update.py"
+    )
+
+
+def test_cli_records_paths_inside_the_working_directory_relative_to_it(tmp_path, monkeypatch):
+    from torchrl_actor_attn.cli import main
+
+    monkeypatch.chdir(tmp_path)
+    run = tmp_path / "runs" / "r"
+    assert main(["train", "--episodes", "2", "--batch-size", "8", "--hidden", "8", "--eval-every", "0",
+                 "--progress", "false", "--run-dir", str(run)]) == 0
+    command = (run / "command.txt").read_text()
+    assert command.strip().endswith("--run-dir runs/r"), command
+    assert str(tmp_path) not in command
+
+
+def test_collect_run_writes_no_machine_paths(tmp_path, monkeypatch):
+    """A run folder outside the repository is shown as runs/<name> in every collected text file."""
+    from torchrl_actor_attn.cli import main
+
+    run = tmp_path / "elsewhere" / "myrun"
+    assert main(["train", "--episodes", "4", "--batch-size", "8", "--hidden", "8", "--eval-every", "2",
+                 "--eval-episodes", "1", "--progress", "false", "--run-dir", str(run)]) == 0
+    sys.path.insert(0, str(ROOT / "scripts"))
+    try:
+        import collect_run
+    finally:
+        sys.path.remove(str(ROOT / "scripts"))
+    monkeypatch.chdir(ROOT)  # collect_run runs from the repository root (it reads results/)
+    out = tmp_path / "out"
+    assert collect_run.main([str(run), "--name", "x", "--episodes", "1", "--out", str(out)]) == 0
+    texts = {p.name: p.read_text() for p in (out / "x").iterdir() if p.suffix in (".json", ".txt", ".csv")}
+    assert {"command.txt", "eval_best.json", "config.json", "summary.json"} <= set(texts)
+    for name, text in texts.items():
+        assert str(run) not in text, name
+    assert json.loads(texts["eval_best.json"])["checkpoint"] == "runs/myrun/best.pt"
+    assert json.loads(texts["config.json"])["run_dir"] == "runs/myrun"
+    assert "outside the repository" in texts["command.txt"]
