@@ -62,8 +62,8 @@ def absolute_paths(text: str) -> list[str]:
 
 
 def test_absolute_path_finder():
-    text = 'ran "/work/main/.venv/bin/python x.py" --out /tmp/a.json ~/runs/x C:\\Users\\me\\r'
-    assert absolute_paths(text) == ["/work/main/.venv/bin/python", "/tmp/a.json", "~/runs/x", "C:\\Users\\me\\r"]
+    text = 'ran "/opt/venv/bin/python x.py" --out /tmp/a.json ~/runs/x C:\\Users\\me\\r'
+    assert absolute_paths(text) == ["/opt/venv/bin/python", "/tmp/a.json", "~/runs/x", "C:\\Users\\me\\r"]
     clean = "see https://github.com/pytorch/rl, results/x.json, .venv/bin/python, 1/N, ms / GFLOP, /proc/cpuinfo"
     assert absolute_paths(clean) == []
 
