@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 from dataclasses import dataclass
+from types import MappingProxyType
 
 import torch
 from tensordict import TensorDict, TensorDictBase
@@ -11,9 +12,29 @@ from tensordict.utils import NestedKey
 from torchrl.objectives import DiscreteSACLoss
 from torchrl.objectives.utils import distance_loss
 
-from .._validation import get_entry
+from .._validation import check_positive, get_entry
 
 _ACTOR_LOSS_FORMS = ("sample", "expectation")
+_REDUCTIONS = ("mean", "sum", "none")
+
+# The default entropy recipe, the one that learned on simple_spread: a learned alpha from 0.1 towards
+# a target entropy of 1.2 nats with the exact-expectation actor loss. MAAC's fixed alpha = 0.01 with
+# the sampled actor loss collapsed the policy entropy within ~200 episodes and did not learn in the
+# first 1,000 (results/learning/early_recipe_check.json). TrainConfig's defaults read these names.
+ALPHA_INIT = 0.1
+FIXED_ALPHA = False
+TARGET_ENTROPY = 1.2
+ACTOR_LOSS_FORM = "expectation"
+
+#: MAAC's exact entropy setting (Iqbal & Sha, 2019): alpha fixed at 1 / reward_scale = 0.01 and the
+#: sampled actor loss. ``MAACLoss.maac(policy, critic)`` applies it.
+MAAC_RECIPE = MappingProxyType({"alpha_init": 0.01, "fixed_alpha": True, "actor_loss_form": "sample"})
+
+# Always in the output; the two attention entropies only when the modules write attention.
+_ALWAYS_OUT = (
+    "loss_qvalue", "loss_actor", "loss_alpha", "alpha", "entropy", "td_error", "q_value",
+    "critic_attention_reg", "actor_logits_reg",
+)
 
 
 class MAACLoss(DiscreteSACLoss):
@@ -34,12 +55,30 @@ class MAACLoss(DiscreteSACLoss):
     * **regularisers**: ``attention_reg * mean(critic attention logits**2)`` per head and agent
       is added to ``loss_qvalue``; ``logits_reg * mean(policy logits**2)`` per agent to ``loss_actor``.
 
-    Losses are summed over agents and averaged over the batch. The output holds ``loss_qvalue``,
-    ``loss_actor``, ``loss_alpha`` and detached diagnostics: ``alpha``, ``entropy`` (policy, mean
-    over agents), ``actor_attention_entropy`` and ``critic_attention_entropy`` (when the modules
-    write attention), ``critic_attention_reg``, ``actor_logits_reg``, ``td_error`` (mean) and
-    ``q_value`` (mean of the chosen Q). Target networks are updated with TorchRL's
-    :class:`~torchrl.objectives.SoftUpdate`.
+    **Defaults: the recipe that learns, not MAAC's exact setting.** By default alpha is learned from
+    ``alpha_init=0.1`` towards ``target_entropy=1.2`` nats and the actor loss is the exact
+    expectation (the module constants ``ALPHA_INIT``, ``FIXED_ALPHA``, ``TARGET_ENTROPY``,
+    ``ACTOR_LOSS_FORM``, which :class:`~torchrl_actor_attn.training.TrainConfig`'s defaults read).
+    MAAC's exact setting (fixed alpha 0.01, sampled actor loss; ``MAAC_RECIPE``) kept the policy
+    from learning on simple_spread in our runs (results/learning/early_recipe_check.json); it is
+    one call away: ``MAACLoss.maac(policy, critic)``.
+
+    **Reduction.** Every loss term is summed over agents (``loss_alpha``: averaged over agents, as the
+    target entropy is per agent), then reduced over the batch by ``reduction`` (TorchRL's
+    convention): ``"mean"`` (default) and ``"sum"`` give scalars, ``"none"`` one value per sample
+    ``[*B]``. The regularisers (``critic_attention_reg`` in ``loss_qvalue``, ``actor_logits_reg`` in
+    ``loss_actor``) are reduced the same way, so ``loss_qvalue - critic_attention_reg`` is the TD
+    term under every reduction. Priority weights (prioritised replay) weight the TD, actor and
+    alpha terms, not the regularisers. The diagnostics stay scalar under every reduction (the
+    output's batch size is always ``[]``).
+
+    **Output** (:attr:`out_keys`, exactly the keys :meth:`forward` writes): ``loss_qvalue``,
+    ``loss_actor``, ``loss_alpha``; detached diagnostics ``alpha``, ``entropy`` (policy, mean over
+    agents), ``td_error`` (mean), ``q_value`` (mean of the chosen Q), ``critic_attention_reg``,
+    ``actor_logits_reg``, and ``actor_attention_entropy`` / ``critic_attention_entropy`` when the
+    actor / critic lists the attention key among its out_keys. The per-sample ``td_error`` is
+    also written into the input under the priority key. Target networks are updated with
+    TorchRL's :class:`~torchrl.objectives.SoftUpdate`.
 
     Args:
         actor_network: a probabilistic actor over categorical actions, e.g. :func:`make_policy`.
@@ -47,27 +86,37 @@ class MAACLoss(DiscreteSACLoss):
             *all* agents' actions, e.g. :func:`make_critic`.
         num_actions: number of actions (read from the critic when it has ``net.n_actions``).
         num_qvalue_nets: 1 (MAAC) or 2 (clipped double Q).
-        alpha_init: initial entropy coefficient (MAAC: ``1/reward_scale = 0.01``).
-        fixed_alpha: keep alpha fixed (MAAC) or learn it towards ``target_entropy``.
-        target_entropy: target policy entropy when alpha is learned (``"auto"``: ``0.98 log n_actions``).
+        alpha_init: initial entropy coefficient (MAAC: fixed ``1/reward_scale = 0.01``).
+        fixed_alpha: keep alpha fixed (MAAC) or learn it towards ``target_entropy`` (default).
+        target_entropy: target policy entropy in nats when alpha is learned (``"auto"``:
+            ``0.98 log n_actions``, which kept simple_spread's policy near uniform).
         loss_function: critic regression loss (``"l2"``: MSE, as MAAC).
         delay_actor: sample next actions from a target copy of the policy (MAAC) or the current one.
-        actor_loss_form: ``"sample"`` or ``"expectation"``.
+        actor_loss_form: ``"expectation"`` (default) or ``"sample"`` (MAAC).
         attention_reg: weight of the critic attention-logit regulariser (MAAC: 1e-3).
         logits_reg: weight of the policy-logit regulariser (MAAC: 1e-3).
         group: the agent group; ``None`` reads it from the critic's ``action_value`` out-key.
+        reduction: ``"mean"``, ``"sum"`` or ``"none"`` over the batch (see above).
         deactivate_vmap: replace the vmap over Q-nets by a loop.
+        **kwargs: further keywords of :class:`~torchrl.objectives.DiscreteSACLoss` (e.g.
+            ``min_alpha``, ``max_alpha``, ``use_prioritized_weights``).
 
     Example:
         >>> import torch
         >>> from torchrl_actor_attn import make_simple_spread_env, make_policy, make_critic
         >>> env = make_simple_spread_env(seed=0)
-        >>> loss = MAACLoss(make_policy(env, hidden=16), make_critic(env, hidden=16))
+        >>> policy, critic = make_policy(env, hidden=16), make_critic(env, hidden=16)
+        >>> loss = MAACLoss(policy, critic)  # learned alpha, expectation actor loss
         >>> data = env.rollout(4)
         >>> out = loss(data)
-        >>> sorted(k for k in out.keys() if k.startswith("loss_"))
-        ['loss_actor', 'loss_alpha', 'loss_qvalue']
-        >>> (out["loss_qvalue"] + out["loss_actor"]).backward()
+        >>> sorted(out.keys()) == sorted(loss.out_keys)
+        True
+        >>> (out["loss_qvalue"] + out["loss_actor"] + out["loss_alpha"]).backward()
+        >>> maac = MAACLoss.maac(policy, critic)  # MAAC's exact setting
+        >>> round(float(maac(data)["alpha"]), 6), maac.actor_loss_form
+        (0.01, 'sample')
+        >>> MAACLoss(policy, critic, reduction="none")(data)["loss_qvalue"].shape
+        torch.Size([4])
     """
 
     @dataclass
@@ -87,7 +136,8 @@ class MAACLoss(DiscreteSACLoss):
         critic_attention_logits: NestedKey = "critic_attention_logits"
 
     default_keys = _AcceptedKeys
-    out_keys = ["loss_actor", "loss_qvalue", "loss_alpha", "alpha", "entropy"]
+    # Replaced per instance in __init__ (the attention entropies depend on the modules).
+    out_keys = list(_ALWAYS_OUT)
 
     def __init__(
         self,
@@ -96,24 +146,28 @@ class MAACLoss(DiscreteSACLoss):
         *,
         num_actions: int | None = None,
         num_qvalue_nets: int = 1,
-        alpha_init: float = 0.01,
-        fixed_alpha: bool = True,
-        target_entropy: str | float = "auto",
+        alpha_init: float = ALPHA_INIT,
+        fixed_alpha: bool = FIXED_ALPHA,
+        target_entropy: str | float = TARGET_ENTROPY,
         loss_function: str = "l2",
         delay_actor: bool = True,
-        actor_loss_form: str = "sample",
+        actor_loss_form: str = ACTOR_LOSS_FORM,
         attention_reg: float = 1e-3,
         logits_reg: float = 1e-3,
         group: str | None = None,
+        reduction: str = "mean",
         deactivate_vmap: bool = False,
         **kwargs,
     ) -> None:
         if actor_loss_form not in _ACTOR_LOSS_FORMS:
             raise ValueError(f"actor_loss_form must be one of {_ACTOR_LOSS_FORMS}, got {actor_loss_form!r}")
+        if reduction not in _REDUCTIONS:
+            raise ValueError(f"reduction must be one of {_REDUCTIONS}, got {reduction!r}")
+        if kwargs.get("scalar_output_mode") is not None:
+            raise ValueError("scalar_output_mode is not used: MAACLoss keeps its diagnostics scalar under every reduction")
         if num_qvalue_nets not in (1, 2):
             raise ValueError(f"num_qvalue_nets must be 1 or 2, got {num_qvalue_nets!r}")
-        if not alpha_init > 0:
-            raise ValueError(f"alpha_init must be > 0, got {alpha_init!r}")
+        check_positive(alpha_init, "alpha_init")
         for value, name in ((attention_reg, "attention_reg"), (logits_reg, "logits_reg")):
             if value < 0:
                 raise ValueError(f"{name} must be >= 0, got {value!r}")
@@ -133,6 +187,9 @@ class MAACLoss(DiscreteSACLoss):
             alpha_init=alpha_init,
             fixed_alpha=fixed_alpha,
             target_entropy=target_entropy,
+            reduction=reduction,
+            # DiscreteSACLoss drops its scalars under reduction="none" unless told; ours stay scalar.
+            scalar_output_mode="exclude" if reduction == "none" else None,
             deactivate_vmap=deactivate_vmap,
             **kwargs,
         )
@@ -147,6 +204,48 @@ class MAACLoss(DiscreteSACLoss):
                 "action", "value", "action_value", "reward", "done", "terminated", "log_prob",
                 "logits", "actor_attention", "critic_attention", "critic_attention_logits",
             )})
+        self._set_out_keys()
+
+    @classmethod
+    def maac(cls, actor_network, qvalue_network, **kwargs) -> MAACLoss:
+        """The loss with MAAC's exact entropy setting (``MAAC_RECIPE``): alpha fixed at 0.01, sampled actor loss.
+
+        Every other keyword is passed on; the three that the recipe fixes are refused.
+
+        Example:
+            >>> from torchrl_actor_attn import make_simple_spread_env, make_policy, make_critic
+            >>> env = make_simple_spread_env(seed=0)
+            >>> loss = MAACLoss.maac(make_policy(env, hidden=16), make_critic(env, hidden=16), num_qvalue_nets=2)
+            >>> loss.actor_loss_form, round(float(loss._alpha), 6), loss.log_alpha.requires_grad
+            ('sample', 0.01, False)
+        """
+        clash = sorted(set(kwargs) & set(MAAC_RECIPE))
+        if clash:
+            raise TypeError(
+                f"MAACLoss.maac fixes {', '.join(clash)} (MAAC's exact setting {dict(MAAC_RECIPE)}); "
+                "call MAACLoss(...) to choose them"
+            )
+        return cls(actor_network, qvalue_network, **MAAC_RECIPE, **kwargs)
+
+    # -- keys ----------------------------------------------------------------------------------
+
+    def _writes(self, module, key: NestedKey) -> bool:
+        return key in module.out_keys
+
+    def _set_out_keys(self) -> None:
+        """``out_keys`` = exactly what :meth:`forward` writes (it depends on the modules' out_keys)."""
+        keys = list(_ALWAYS_OUT)
+        if self._writes(self.actor_network, self.tensor_keys.actor_attention):
+            keys.append("actor_attention_entropy")
+        if self._writes(self.qvalue_network, self.tensor_keys.critic_attention):
+            keys.append("critic_attention_entropy")
+        self.out_keys = keys
+
+    def _forward_value_estimator_keys(self, **kwargs) -> None:
+        # set_keys lands here: renamed attention keys change what forward writes.
+        super()._forward_value_estimator_keys(**kwargs)
+        if "_out_keys" in self.__dict__:  # not during DiscreteSACLoss.__init__
+            self._set_out_keys()
 
     # -- helpers -------------------------------------------------------------------------------
 
@@ -195,10 +294,10 @@ class MAACLoss(DiscreteSACLoss):
         attention = attention.float()
         return -(attention * attention.clamp_min(1e-12).log()).sum(-1).mean()
 
-    def _reduce_agents(self, per_agent: torch.Tensor, tensordict: TensorDictBase) -> torch.Tensor:
-        """Sum over agents (last dim), then TorchRL's reduction over the batch."""
-        weights = self._maybe_get_priority_weight(tensordict)
-        return self._reduce_loss(per_agent.sum(-1), weights=weights)
+    def _reduce(self, per_sample: torch.Tensor, tensordict: TensorDictBase | None = None) -> torch.Tensor:
+        """``reduction`` over the batch of a ``[*B]`` term; priority weights when ``tensordict`` is given."""
+        weights = None if tensordict is None else self._maybe_get_priority_weight(tensordict)
+        return self._reduce_loss(per_sample, weights=weights)
 
     # -- losses --------------------------------------------------------------------------------
 
@@ -241,20 +340,22 @@ class MAACLoss(DiscreteSACLoss):
                 f"{tuple(target.shape)} (one index per agent)"
             )
         chosen = self._gather(out.get(self.tensor_keys.action_value), action)  # [K, *B, N]
-        loss = distance_loss(chosen, target.expand_as(chosen), loss_function=self.loss_function).sum(0)
-        loss = self._reduce_agents(loss, tensordict)
+        td_loss = distance_loss(chosen, target.expand_as(chosen), loss_function=self.loss_function)
+        td_loss = td_loss.sum(0).sum(-1)  # summed over Q-nets and agents: [*B]
         metadata = {"td_error": (chosen - target).abs().detach().max(0).values, "q_value": chosen.detach().mean()}
         logits = out.get(self.tensor_keys.critic_attention_logits, None)
-        reg = torch.zeros((), device=loss.device)
+        reg = torch.zeros_like(td_loss)
         if logits is not None and self.attention_reg:
             n_others = logits.shape[-1] - 1
-            # MAAC: 1e-3 * mean over batch and the other agents of logit**2, per head and agent.
+            # MAAC: 1e-3 * mean over batch and the other agents of logit**2, per head and agent;
+            # per sample: summed over Q-nets, agents and heads, so that the batch mean is MAAC's.
             per_head = (logits**2).sum(-1) / n_others  # [K, *B, N, heads]
-            reg = self.attention_reg * per_head.flatten(1, -3).mean(1).sum()
-            loss = loss + reg
+            reg = self.attention_reg * per_head.sum((-1, -2)).sum(0)
+        reg = self._reduce(reg)
+        loss = self._reduce(td_loss, tensordict) + reg
         metadata["critic_attention_reg"] = reg.detach()
-        attention = out.get(self.tensor_keys.critic_attention, None)
-        if attention is not None:
+        if self._writes(self.qvalue_network, self.tensor_keys.critic_attention):
+            attention = get_entry(out, self.tensor_keys.critic_attention, "MAACLoss (critic output)")
             metadata["critic_attention_entropy"] = self._row_entropy(attention.detach())
         return loss, metadata
 
@@ -272,16 +373,18 @@ class MAACLoss(DiscreteSACLoss):
             per_agent = log_pi * (alpha * log_pi - advantage).detach()
         else:
             per_agent = (probs * (alpha * log_probs - q_all)).sum(-1)
-        loss = self._reduce_agents(per_agent, tensordict)
+        per_sample = per_agent.sum(-1)  # [*B]
         metadata = {"log_prob": (probs * log_probs).sum(-1).detach()}
         raw_logits = actor_out.get(self.tensor_keys.logits, None)
-        reg = torch.zeros((), device=loss.device)
+        reg = torch.zeros_like(per_sample)
         if raw_logits is not None and self.logits_reg:
-            reg = self.logits_reg * (raw_logits.float() ** 2).flatten(0, -3).mean(0).mean(-1).sum()
-            loss = loss + reg
+            # MAAC: 1e-3 * mean of logits**2 per agent; per sample: mean over actions, sum over agents.
+            reg = self.logits_reg * (raw_logits.float() ** 2).mean(-1).sum(-1)
+        reg = self._reduce(reg)
+        loss = self._reduce(per_sample, tensordict) + reg
         metadata["actor_logits_reg"] = reg.detach()
-        attention = actor_out.get(self.tensor_keys.actor_attention, None)
-        if attention is not None:
+        if self._writes(self.actor_network, self.tensor_keys.actor_attention):
+            attention = get_entry(actor_out, self.tensor_keys.actor_attention, "MAACLoss (actor output)")
             metadata["actor_attention_entropy"] = self._row_entropy(attention.detach())
         return loss, metadata
 
@@ -290,7 +393,8 @@ class MAACLoss(DiscreteSACLoss):
         loss_qvalue, meta_q = self.qvalue_loss(tensordict)
         loss_actor, meta_a = self.actor_loss(tensordict)
         log_prob = meta_a.pop("log_prob")  # sum_a pi log pi, [*B, N]
-        loss_alpha = self._alpha_loss(log_prob).mean()
+        # Averaged over agents: the target entropy is each agent's.
+        loss_alpha = self._reduce(self._alpha_loss(log_prob).mean(-1), tensordict)
         tensordict.set(self.tensor_keys.priority, meta_q.pop("td_error").unsqueeze(-1))
         out = {
             "loss_qvalue": loss_qvalue,

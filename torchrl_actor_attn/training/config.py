@@ -11,6 +11,7 @@ from typing import Any
 
 import torch
 
+from ..objectives.maac import ACTOR_LOSS_FORM, ALPHA_INIT, FIXED_ALPHA, TARGET_ENTROPY
 from ..variants import VARIANTS
 
 TASK = "simple_spread"
@@ -52,12 +53,12 @@ class TrainConfig:
     critic_weight_decay: float = _f(1e-3, "Adam weight decay of the critic")
     tau: float = _f(1e-3, "soft target update rate, after every gradient step")
     gamma: float = _f(0.99, "discount")
-    alpha: float = _f(0.1, "entropy coefficient; the initial value when learned (MAAC: fixed 1 / reward_scale = 0.01)")
-    learn_alpha: bool = _f(True, "learn alpha towards target_entropy (MAAC: false, fixed alpha)")
-    target_entropy: float = _f(1.2, "target policy entropy (nats) when alpha is learned (log 5 = 1.61 is uniform)")
+    alpha: float = _f(ALPHA_INIT, "entropy coefficient; the initial value when learned (MAAC: fixed 1 / reward_scale = 0.01)")
+    learn_alpha: bool = _f(not FIXED_ALPHA, "learn alpha towards target_entropy (MAAC: false, fixed alpha)")
+    target_entropy: float = _f(TARGET_ENTROPY, "target policy entropy (nats) when alpha is learned (log 5 = 1.61 is uniform)")
     lr_alpha: float = _f(1e-3, "Adam learning rate of log(alpha) when learned")
     num_qvalue_nets: int = _f(1, "1 (MAAC) or 2 (clipped double Q)")
-    actor_loss_form: str = _f("expectation", "'expectation' (exact discrete-SAC expectation) or 'sample' (MAAC)")
+    actor_loss_form: str = _f(ACTOR_LOSS_FORM, "'expectation' (exact discrete-SAC expectation) or 'sample' (MAAC)")
     critic_grad_clip: float | None = _f(None, "critic grad-norm clip (None: MAAC's 10 * n_agents)")
     actor_grad_clip: float = _f(0.5, "actor grad-norm clip, per agent (MAAC)")
     normalize_rewards: bool = _f(True, "standardise rewards by the running mean/std of all stored rewards (MAAC)")
