@@ -328,6 +328,8 @@ def test_loss_writes_priority_and_diagnostics(make_actor, make_batch):
     ({"num_qvalue_nets": 3}, "num_qvalue_nets"),
     ({"alpha_init": 0.0}, "alpha_init"),
     ({"attention_reg": -1.0}, "attention_reg"),
+    ({"reduction": "avg"}, "reduction"),
+    ({"reduction": "none", "scalar_output_mode": "non_tensor"}, "scalar_output_mode"),
 ])
 def test_invalid_loss_arguments(make_actor, kwargs, match):
     with pytest.raises(ValueError, match=match):
@@ -352,3 +354,157 @@ def test_every_variant_trains_on_env_data(env_and_rollout, variant):
     assert all(v.grad is not None for v in loss.actor_network_params.values(True, True))
     assert ("actor_attention_entropy" in out.keys()) == VARIANTS[variant].actor_head
     assert ("critic_attention_entropy" in out.keys()) == VARIANTS[variant].critic_head
+
+
+# -- defaults: the recipe that learns; MAAC's exact setting one call away ------------------------
+
+
+def test_defaults_are_the_learning_recipe_that_trainconfig_uses(make_actor, make_batch):
+    import inspect
+
+    from torchrl_actor_attn.objectives import maac
+    from torchrl_actor_attn.training import TrainConfig, build_components
+
+    defaults = {k: v.default for k, v in inspect.signature(MAACLoss).parameters.items()}
+    assert (defaults["alpha_init"], defaults["fixed_alpha"], defaults["target_entropy"], defaults["actor_loss_form"]) == (
+        0.1, False, 1.2, "expectation"
+    )
+    cfg = TrainConfig()
+    assert (cfg.alpha, cfg.learn_alpha, cfg.target_entropy, cfg.actor_loss_form) == (
+        maac.ALPHA_INIT, not maac.FIXED_ALPHA, maac.TARGET_ENTROPY, maac.ACTOR_LOSS_FORM
+    )
+    loss = _build(make_actor)
+    assert loss.actor_loss_form == "expectation"
+    assert loss.log_alpha.requires_grad and "log_alpha" in dict(loss.named_parameters())
+    torch.testing.assert_close(loss._alpha, torch.tensor(0.1))
+    torch.testing.assert_close(loss.target_entropy, torch.tensor(1.2))
+    out = loss(make_batch((8,)))
+    out["loss_alpha"].backward()
+    assert loss.log_alpha.grad.abs() > 0
+    # The trainer's loss (every setting passed explicitly) is the default loss.
+    _, _, _, trained, _ = build_components(cfg.__class__(hidden=16, n_heads=2))
+    assert trained.actor_loss_form == loss.actor_loss_form and trained.log_alpha.requires_grad
+    torch.testing.assert_close(trained.target_entropy, loss.target_entropy)
+    torch.testing.assert_close(trained._alpha, loss._alpha)
+
+
+def test_maac_classmethod_is_maacs_exact_setting(make_actor, make_batch):
+    from torchrl_actor_attn.objectives.maac import MAAC_RECIPE
+
+    assert dict(MAAC_RECIPE) == {"alpha_init": 0.01, "fixed_alpha": True, "actor_loss_form": "sample"}
+    actor = make_actor(N, OBS, A, hidden=16)
+    loss = MAACLoss.maac(actor, AttentionCritic(N, OBS, A, hidden=16, n_heads=2), num_qvalue_nets=2)
+    assert loss.actor_loss_form == "sample" and loss.num_qvalue_nets == 2
+    assert not loss.log_alpha.requires_grad and "log_alpha" not in dict(loss.named_parameters())
+    out = loss(make_batch((8,)))
+    torch.testing.assert_close(out["alpha"], torch.tensor(0.01))
+    assert not out["loss_alpha"].requires_grad
+    with pytest.raises(TypeError, match="alpha_init"):
+        MAACLoss.maac(actor, AttentionCritic(N, OBS, A, hidden=16, n_heads=2), alpha_init=0.1)
+
+
+def test_bench_update_gets_maacs_exact_loss_settings(monkeypatch, tmp_path):
+    """The benchmark compares against a MAAC-style loop: its package contender must use MAAC's settings."""
+    import tempfile
+    from pathlib import Path
+
+    monkeypatch.syspath_prepend(str(Path(__file__).resolve().parents[1] / "benchmarks"))
+    monkeypatch.setattr(tempfile, "mkdtemp", lambda prefix="": str(tmp_path))
+    import bench_update
+
+    from torchrl_actor_attn.objectives.maac import MAAC_RECIPE
+
+    trainer = bench_update.build_package(n_agents=3, hidden=16, n_heads=2, batch_size=8, threads=1)
+    loss = trainer.loss
+    assert loss.actor_loss_form == MAAC_RECIPE["actor_loss_form"]
+    assert not loss.log_alpha.requires_grad and trainer.alpha_optim is None
+    torch.testing.assert_close(loss._alpha, torch.tensor(MAAC_RECIPE["alpha_init"]))
+
+
+# -- out_keys and reduction ----------------------------------------------------------------------
+
+
+@pytest.mark.parametrize("variant", list(VARIANTS))
+@pytest.mark.parametrize("reduction", ["mean", "none"])
+def test_out_keys_are_exactly_what_forward_writes(env_and_rollout, variant, reduction):
+    env, data = env_and_rollout
+    loss = MAACLoss(make_policy(env, variant, hidden=16), make_critic(env, variant, hidden=16, n_heads=2),
+                    reduction=reduction)
+    out = loss(data.clone())
+    assert sorted(out.keys()) == sorted(loss.out_keys)
+    assert len(set(loss.out_keys)) == len(loss.out_keys)
+
+
+def test_out_keys_follow_set_keys_and_select_out_keys(make_actor, make_batch):
+    loss = _build(make_actor)
+    assert {"actor_attention_entropy", "critic_attention_entropy"} <= set(loss.out_keys)
+    # The actor does not write this key: no actor-attention entropy, neither listed nor written.
+    loss.set_keys(actor_attention=("agent", "elsewhere"))
+    assert "actor_attention_entropy" not in loss.out_keys
+    assert sorted(loss(make_batch((4,))).keys()) == sorted(loss.out_keys)
+    loss.select_out_keys("loss_actor", "loss_qvalue")
+    assert sorted(loss(make_batch((4,))).keys()) == ["loss_actor", "loss_qvalue"]
+
+
+REDUCED = ("loss_qvalue", "loss_actor", "loss_alpha", "critic_attention_reg", "actor_logits_reg")
+
+
+def test_reduction_applies_to_every_loss_term(make_actor, make_batch):
+    losses = {r: _build(make_actor, reduction=r, target_entropy=0.5) for r in ("mean", "sum", "none")}
+    for other in ("sum", "none"):
+        losses[other].load_state_dict(losses["mean"].state_dict())
+    data = make_batch((4, 3))  # a [T, B] batch: "none" keeps both dims
+    outs = {}
+    for r, loss in losses.items():
+        torch.manual_seed(7)
+        outs[r] = loss(data.clone())
+    for key in REDUCED:
+        none = outs["none"][key]
+        assert none.shape == (4, 3), key
+        assert outs["mean"][key].shape == () and outs["sum"][key].shape == (), key
+        torch.testing.assert_close(outs["mean"][key], none.mean(), msg=key)
+        torch.testing.assert_close(outs["sum"][key], none.sum(), msg=key)
+    # The regularisers are part of their losses under every reduction.
+    loss = losses["none"]
+    for key in ("loss_qvalue", "loss_actor", "loss_alpha"):
+        assert outs["none"][key].requires_grad, key
+    # Diagnostics stay scalar.
+    for key in set(loss.out_keys) - set(REDUCED):
+        assert outs["none"][key].shape == (), key
+    outs["none"]["loss_qvalue"].sum().backward()
+
+
+def test_reduction_none_gives_per_sample_values(make_actor, make_batch):
+    """Each sample's own value (not a broadcast mean), against the formulas."""
+    loss = _build(make_actor, reduction="none", alpha_init=0.2, target_entropy=0.5)
+    data = make_batch((6,))
+    # critic: per-sample TD term = sum over agents of (Q_i - y_i)**2; regulariser per sample
+    torch.manual_seed(1)
+    target = _manual_target(loss, data).squeeze(-1)
+    torch.manual_seed(1)
+    value, meta = loss.qvalue_loss(data)
+    with loss.qvalue_network_params[0].to_module(loss.qvalue_network):
+        q_out = loss.qvalue_network(data.clone())
+    q = q_out["agent", "action_value"].gather(-1, data["agent", "action"].unsqueeze(-1)).squeeze(-1)
+    logits = q_out["agent", "critic_attention_logits"]
+    reg = 1e-3 * ((logits**2).sum(-1) / (N - 1)).sum((-1, -2))
+    torch.testing.assert_close(meta["critic_attention_reg"], reg.detach())
+    torch.testing.assert_close(value, ((q - target) ** 2).sum(-1) + reg)
+    # actor: per-sample sum over agents of sum_a pi (alpha log pi - Q); logit regulariser per sample
+    torch.manual_seed(2)
+    value, meta = loss.actor_loss(data)
+    torch.manual_seed(2)
+    td = data.clone()
+    with loss.actor_network_params.to_module(loss.actor_network):
+        dist = loss.actor_network.get_dist(td)
+    td["agent", "action"] = dist.sample()
+    with torch.no_grad(), loss.qvalue_network_params[0].to_module(loss.qvalue_network):
+        q_all = loss.qvalue_network(td)["agent", "action_value"]
+    log_probs = torch.log_softmax(dist.logits, -1)
+    logits_reg = 1e-3 * (td["agent", "logits"] ** 2).mean(-1).sum(-1)
+    torch.testing.assert_close(meta["actor_logits_reg"], logits_reg.detach())
+    torch.testing.assert_close(value, (log_probs.exp() * (0.2 * log_probs - q_all)).sum((-1, -2)) + logits_reg)
+    # alpha: per sample, -log_alpha * (sum_a pi log pi + target entropy), averaged over agents
+    out = loss(data.clone())
+    neg_entropy = (log_probs.exp() * log_probs).sum(-1).detach()
+    torch.testing.assert_close(out["loss_alpha"], -loss.log_alpha * (neg_entropy + 0.5).mean(-1))

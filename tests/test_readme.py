@@ -1,8 +1,12 @@
-"""The README's generated blocks (tags, results, benchmarks) match the files they come from."""
+"""The README's generated blocks (tags, results, benchmarks) match the files they come from, and its
+TorchRL snippet runs and trains."""
 
+import re
 import subprocess
 import sys
 from pathlib import Path
+
+import pytest
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -19,3 +23,37 @@ def test_ci_runs_the_readme_test_command():
     ci = (ROOT / ".ci" / "run").read_text()
     assert ".venv/bin/python -m pytest" in readme
     assert ".venv/bin/python -m pytest" in ci and "scripts/setup.sh" in ci
+
+
+def _readme_snippet() -> str:
+    """The python block under "## In your own TorchRL code"."""
+    readme = (ROOT / "README.md").read_text()
+    section = readme.split("## In your own TorchRL code", 1)[1].split("\n## ", 1)[0]
+    match = re.search(r"```python\n(.*?)```", section, re.S)
+    assert match, "no python block under '## In your own TorchRL code'"
+    return match.group(1)
+
+
+@pytest.mark.filterwarnings("ignore::UserWarning")
+def test_readme_torchrl_snippet_trains():
+    import torch
+
+    code, n = re.subn(r"total_frames=[\d_]+", "total_frames=300", _readme_snippet())
+    assert n == 1, "the snippet's total_frames=... was not found"
+    setup, loop = code.split("\nfor ", 1)
+    ns: dict = {}
+    exec(compile(setup, "README.md", "exec"), ns)
+    loss = ns["loss"]
+    before = {k: v.detach().clone() for k, v in loss.named_parameters()}
+    assert "log_alpha" in before  # the default loss learns alpha
+    outs = []
+    loss.register_forward_hook(lambda module, args, out: outs.append(out.detach()))
+    exec(compile("for " + loop, "README.md", "exec"), ns)
+    assert len(outs) == 3  # one update per collected batch of 100 frames
+    for out in outs:
+        for key, value in out.items():
+            assert torch.isfinite(value).all(), f"{key} = {value}"
+    after = dict(loss.named_parameters())
+    unchanged = [k for k, v in before.items() if torch.equal(v, after[k].detach())]
+    assert not unchanged, f"parameters the snippet did not train: {unchanged}"
+    assert len(ns["buffer"]) == 300
