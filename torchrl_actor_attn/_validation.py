@@ -50,6 +50,9 @@ def check_agent_actions(a: torch.Tensor, name: str, n_agents: int, n_actions: in
         a = a.squeeze(-1)
     if a.dim() < 1 or a.shape[-1] != n_agents:
         raise ValueError(f"{name} must have shape [*batch, n_agents={n_agents}], got {tuple(a.shape)}")
+    # Under torch.vmap over the data (e.g. per-sample gradients) the range check would turn a
+    # batched tensor into Python ints, which vmap refuses: skip it there. No public predicate
+    # exists; tests/test_private_internals.py checks this private one.
     if not torch._C._functorch.is_batchedtensor(a) and a.numel():
         # One pass over the data and one sync (cheaper than two comparisons and two .any()).
         low, high = (int(v) for v in torch.aminmax(a))
@@ -130,9 +133,12 @@ class CheckedModule(TensorDictModule):
         return super().forward(tensordict, *args, **kwargs)
 
     def _write_to_tensordict(self, tensordict, tensors, tensordict_out=None, out_keys=None):
-        # TensorDictModule passes every output through TensorDict.from_any, whose fall-through type
-        # checks end in an importlib lookup (for pandas) of ~0.2 ms per tensor: 13 per MAAC update,
-        # 2 per env step. Plain tensors written in place need none of it.
+        # Overrides a private TensorDictModule hook (tests/test_private_internals.py checks that it
+        # is still called and gives the stock result). The stock one passes every output through
+        # TensorDict.from_any, whose fall-through type checks end in an importlib lookup (for pandas)
+        # per tensor: 13 per MAAC update, 2 per env step; for a plain tensor from_any is the identity.
+        # Measured on a shared 2-core machine: the stock path made a batch-1 policy step about a
+        # fifth slower. Plain tensors written in place need none of it.
         out_keys = self.out_keys_source if out_keys is None else out_keys
         if (tensordict_out is not None or self.inplace is not True or len(out_keys) != len(tensors)
                 or not all(isinstance(t, torch.Tensor) for t in tensors)):
