@@ -2,16 +2,20 @@
 
 from __future__ import annotations
 
+import math
+import numbers
 from typing import Any
 
 import torch
+from tensordict import TensorDictBase
 from torchrl.objectives import SoftUpdate, ValueEstimators
 
+from .._validation import ArgumentTypeError, check_int, check_positive
 from ..envs import make_simple_spread_env
 from ..modules.actor import make_policy
 from ..modules.critic import make_critic
 from ..objectives import MAACLoss
-from .config import TrainConfig
+from .config import _PRECISIONS, TrainConfig
 
 
 class RewardNormalizer:
@@ -91,3 +95,164 @@ def build_components(config: TrainConfig, env=None):
     updater = SoftUpdate(loss, tau=config.tau)
     return env, policy, critic, loss, updater
 
+
+
+class MAACUpdater:
+    """One MAAC gradient step on critic, actor (and alpha), then the soft target update.
+
+    Holds what a step needs: the loss, its target updater, the Adam optimisers, the clip
+    settings, the reward normaliser and the arithmetic precision. :class:`~torchrl_actor_attn.training.Trainer`
+    and ``examples/train_simple_spread.py`` both train through :meth:`step`.
+
+    Args:
+        loss: a :class:`~torchrl_actor_attn.MAACLoss` (or another TorchRL SAC-family loss with
+            ``actor_network_params`` / ``qvalue_network_params``) with its value estimator set.
+        target_updater: the loss's target updater (e.g. :class:`~torchrl.objectives.SoftUpdate`),
+            stepped after every gradient step (MAAC).
+        n_agents: agents of the group; the actor gradient is clipped per agent.
+        lr_actor: Adam learning rate of the actor.
+        lr_critic: Adam learning rate of the critic.
+        critic_weight_decay: Adam weight decay of the critic (>= 0).
+        lr_alpha: Adam learning rate of ``log(alpha)``; ``None`` keeps alpha fixed (no optimiser,
+            ``loss_alpha`` is not back-propagated).
+        actor_grad_clip: per-agent gradient-norm clip of the actor (MAAC: 0.5).
+        critic_grad_clip: gradient-norm clip of the critic; ``None``: MAAC's ``10 * n_agents``.
+        reward_norm: standardises the sampled batch's rewards (MAAC); ``None``: rewards as stored.
+        precision: ``"float32"``, or ``"bfloat16"`` (CPU autocast of the forward pass; weights,
+            gradients, optimiser state and losses stay float32).
+
+    Attributes:
+        critic_optim, actor_optim, alpha_optim: the optimisers (``alpha_optim`` is ``None`` when
+            alpha is fixed); replace them to train with another optimiser.
+        critic_params, actor_params: the loss's trainable parameters (gradients land there, not
+            on the modules passed to the loss).
+
+    Example:
+        >>> from torchrl_actor_attn import MAACLoss, make_critic, make_policy, make_simple_spread_env
+        >>> env = make_simple_spread_env(seed=0)
+        >>> loss = MAACLoss(make_policy(env, hidden=16), make_critic(env, hidden=16))
+        >>> loss.make_value_estimator(ValueEstimators.TD0, gamma=0.99)
+        >>> updater = MAACUpdater(loss, SoftUpdate(loss, tau=1e-3), n_agents=3, lr_alpha=None)
+        >>> out = updater.step(env.rollout(8))
+        >>> float(out["critic_grad_norm"]) > 0, out["loss_actor"].requires_grad
+        (True, False)
+        >>> sorted(updater.state_dict())
+        ['actor_optim', 'alpha_optim', 'critic_optim']
+    """
+
+    def __init__(
+        self,
+        loss,
+        target_updater,
+        *,
+        n_agents: int,
+        lr_actor: float = 1e-3,
+        lr_critic: float = 1e-3,
+        critic_weight_decay: float = 0.0,
+        lr_alpha: float | None = 1e-3,
+        actor_grad_clip: float = 0.5,
+        critic_grad_clip: float | None = None,
+        reward_norm: RewardNormalizer | None = None,
+        precision: str = "float32",
+    ) -> None:
+        for name in ("actor_network_params", "qvalue_network_params"):
+            if not hasattr(loss, name):
+                raise ArgumentTypeError(
+                    f"loss must be a SAC-family TorchRL loss such as MAACLoss (no {name}), got {type(loss).__name__}"
+                )
+        if not hasattr(target_updater, "step"):
+            raise ArgumentTypeError(f"target_updater must have a step() method, got {type(target_updater).__name__}")
+        self.n_agents = check_int(n_agents, "n_agents", 1)
+        if (isinstance(critic_weight_decay, bool) or not isinstance(critic_weight_decay, numbers.Real)
+                or not (math.isfinite(critic_weight_decay) and critic_weight_decay >= 0)):
+            raise ValueError(f"critic_weight_decay must be a finite number >= 0, got {critic_weight_decay!r}")
+        if precision not in _PRECISIONS:
+            raise ValueError(f"precision must be one of {', '.join(_PRECISIONS)}, got {precision!r}")
+        if reward_norm is not None and not isinstance(reward_norm, RewardNormalizer):
+            raise ArgumentTypeError(f"reward_norm must be a RewardNormalizer or None, got {type(reward_norm).__name__}")
+        self.loss, self.target_updater, self.reward_norm = loss, target_updater, reward_norm
+        self.actor_grad_clip = check_positive(actor_grad_clip, "actor_grad_clip")
+        self.critic_grad_clip = (10.0 * self.n_agents if critic_grad_clip is None
+                                 else check_positive(critic_grad_clip, "critic_grad_clip"))
+        self.precision = precision
+        self._autocast_dtype = _PRECISIONS[precision]
+        reward = loss.tensor_keys.reward
+        self.reward_key = ("next", *(reward if isinstance(reward, tuple) else (reward,)))
+        self.critic_params = list(loss.qvalue_network_params.values(True, True))
+        self.actor_params = list(loss.actor_network_params.values(True, True))
+        # fused: one kernel for all parameters instead of a Python loop of small ops per tensor.
+        self.critic_optim = torch.optim.Adam(
+            self.critic_params, lr=check_positive(lr_critic, "lr_critic"), weight_decay=critic_weight_decay,
+            fused=True,
+        )
+        self.actor_optim = torch.optim.Adam(self.actor_params, lr=check_positive(lr_actor, "lr_actor"), fused=True)
+        self.alpha_optim = (None if lr_alpha is None
+                            else torch.optim.Adam([loss.log_alpha], lr=check_positive(lr_alpha, "lr_alpha")))
+
+    def step(self, batch: TensorDictBase) -> TensorDictBase:
+        """One gradient step on ``batch`` (its rewards are normalised in place).
+
+        Returns:
+            The loss's output, detached, plus ``critic_grad_norm`` and ``actor_grad_norm`` (mean
+            over agents), both before clipping.
+        """
+        if not isinstance(batch, TensorDictBase):
+            raise ArgumentTypeError(f"batch must be a TensorDict, got {type(batch).__name__}")
+        if self.reward_norm is not None:
+            batch.set(self.reward_key, self.reward_norm(batch.get(self.reward_key)))
+        dtype = self._autocast_dtype
+        # Autocast covers the forward pass only; backward follows the forward's dtypes by itself.
+        with torch.autocast(batch.device.type if batch.device else "cpu", dtype=dtype, enabled=dtype is not None):
+            out = self.loss(batch)
+            total = out["loss_qvalue"] + out["loss_actor"]
+            if self.alpha_optim is not None:
+                total = total + out["loss_alpha"]
+        self.critic_optim.zero_grad(set_to_none=True)
+        self.actor_optim.zero_grad(set_to_none=True)
+        if self.alpha_optim is not None:
+            self.alpha_optim.zero_grad(set_to_none=True)
+        total.backward()
+        critic_norm = torch.nn.utils.clip_grad_norm_(self.critic_params, self.critic_grad_clip)
+        actor_norms = clip_grad_norm_per_agent(self.actor_params, self.actor_grad_clip, self.n_agents)
+        self.critic_optim.step()
+        self.actor_optim.step()
+        if self.alpha_optim is not None:
+            self.alpha_optim.step()
+        self.target_updater.step()
+        out = out.detach()
+        out.set("critic_grad_norm", critic_norm.detach())
+        out.set("actor_grad_norm", actor_norms.mean())
+        return out
+
+    def state_dict(self) -> dict[str, Any]:
+        """The optimisers' states (``alpha_optim`` is ``None`` when alpha is fixed); the weights
+        live in ``loss.state_dict()`` and the reward statistics in ``reward_norm.state_dict()``."""
+        return {
+            "critic_optim": self.critic_optim.state_dict(),
+            "actor_optim": self.actor_optim.state_dict(),
+            "alpha_optim": self.alpha_optim.state_dict() if self.alpha_optim is not None else None,
+        }
+
+    def load_state_dict(self, state: dict[str, Any]) -> None:
+        self.critic_optim.load_state_dict(state["critic_optim"])
+        self.actor_optim.load_state_dict(state["actor_optim"])
+        if self.alpha_optim is not None and state["alpha_optim"] is not None:
+            self.alpha_optim.load_state_dict(state["alpha_optim"])
+
+
+def make_maac_updater(config: TrainConfig, loss, target_updater, reward_norm: RewardNormalizer | None = None) -> MAACUpdater:
+    """The :class:`MAACUpdater` of a :class:`TrainConfig` (its optimiser, clip, alpha and precision
+    settings); ``reward_norm`` is used only when ``config.normalize_rewards``."""
+    return MAACUpdater(
+        loss,
+        target_updater,
+        n_agents=config.n_agents,
+        lr_actor=config.lr_actor,
+        lr_critic=config.lr_critic,
+        critic_weight_decay=config.critic_weight_decay,
+        lr_alpha=config.lr_alpha if config.learn_alpha else None,
+        actor_grad_clip=config.actor_grad_clip,
+        critic_grad_clip=config.critic_grad_clip,
+        reward_norm=reward_norm if config.normalize_rewards else None,
+        precision=config.precision,
+    )

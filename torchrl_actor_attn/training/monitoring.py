@@ -2,9 +2,14 @@
 
 from __future__ import annotations
 
+import os
+
 import numpy as np
 import torch
 from tensordict import TensorDictBase
+from torchrl.record.loggers.tensorboard import TensorboardLogger as _TorchRLTensorboardLogger
+
+from .._validation import check_int
 
 # Every scalar tag the trainer writes, with its meaning; the README table is generated from it
 # and a test reads the tags back from a real run's event file.
@@ -43,6 +48,45 @@ _LOSS_TAGS = {
     "critic_grad_norm": "train/critic_grad_norm", "actor_grad_norm": "train/actor_grad_norm",
     "actor_attention_entropy": "attention/actor_entropy", "critic_attention_entropy": "attention/critic_entropy",
 }
+
+
+class TensorboardLogger(_TorchRLTensorboardLogger):
+    """TorchRL's :class:`~torchrl.record.loggers.TensorboardLogger` whose ``SummaryWriter`` gets ``purge_step``.
+
+    A resumed run passes the first step it will log again: TensorBoard then hides the points a
+    killed run wrote at or after that step, so the curves continue without duplicates.
+
+    Args:
+        exp_name: sub-folder of ``log_dir`` that receives the event files.
+        log_dir: parent folder of the experiment.
+        purge_step: hide earlier events with ``step >= purge_step`` (``None``: hide nothing).
+
+    Example:
+        >>> import tempfile
+        >>> from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
+        >>> run = tempfile.mkdtemp()
+        >>> first = TensorboardLogger(exp_name="tb", log_dir=run)
+        >>> for step in (1, 2, 3):  # a run that logs step 3, then dies before checkpointing it
+        ...     first.log_scalar("train/alpha", 0.1, step=step)
+        >>> first.experiment.close()
+        >>> resumed = TensorboardLogger(exp_name="tb", log_dir=run, purge_step=3)
+        >>> resumed.log_scalar("train/alpha", 0.2, step=3)
+        >>> resumed.experiment.close()
+        >>> acc = EventAccumulator(resumed.log_dir)
+        >>> _ = acc.Reload()
+        >>> [(e.step, round(e.value, 1)) for e in acc.Scalars("train/alpha")]
+        [(1, 0.1), (2, 0.1), (3, 0.2)]
+    """
+
+    def __init__(self, exp_name: str, log_dir: str = "tb_logs", purge_step: int | None = None) -> None:
+        # set before super().__init__, which creates the writer
+        self.purge_step = None if purge_step is None else check_int(purge_step, "purge_step", 0)
+        super().__init__(exp_name=exp_name, log_dir=log_dir)
+
+    def _create_experiment(self):
+        from torch.utils.tensorboard import SummaryWriter
+
+        return SummaryWriter(log_dir=os.path.join(self.log_dir, self.exp_name), purge_step=self.purge_step)
 
 
 class TrainingMonitor:

@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import json
 import math
-import os
 import random
 import time
 from pathlib import Path
@@ -20,8 +19,9 @@ from torchrl.envs.utils import ExplorationType
 from ..checkpoint import CheckpointError, atomic_write_text, load_checkpoint, save_checkpoint
 from ..envs import make_simple_spread_env
 from ..variants import get_variant
-from .components import RewardNormalizer, build_components, clip_grad_norm_per_agent
-from .config import _PRECISIONS, TrainConfig, default_run_dir
+from .components import RewardNormalizer, build_components, make_maac_updater
+from .config import TrainConfig, default_run_dir
+from .monitoring import TensorboardLogger, TrainingMonitor
 
 
 class Trainer:
@@ -45,17 +45,9 @@ class Trainer:
         self.env, self.policy, self.critic, self.loss, self.updater = build_components(config)
         self.group = self.env.group
         self.variant = get_variant(config.variant)
-        critic_params = list(self.loss.qvalue_network_params.values(True, True))
-        actor_params = list(self.loss.actor_network_params.values(True, True))
-        self.critic_params, self.actor_params = critic_params, actor_params
-        # fused: one kernel for all parameters instead of a Python loop of small ops per tensor.
-        self.critic_optim = torch.optim.Adam(
-            critic_params, lr=config.lr_critic, weight_decay=config.critic_weight_decay, fused=True
-        )
-        self.actor_optim = torch.optim.Adam(actor_params, lr=config.lr_actor, fused=True)
-        self.alpha_optim = torch.optim.Adam([self.loss.log_alpha], lr=config.lr_alpha) if config.learn_alpha else None
-        self.critic_clip = config.critic_grad_clip or 10.0 * config.n_agents
         self.reward_norm = RewardNormalizer(config.n_agents)
+        # the gradient step (optimisers, clipping, reward normalisation, precision) shared with the example
+        self.maac_updater = make_maac_updater(config, self.loss, self.updater, self.reward_norm)
         self.buffer = TensorDictReplayBuffer(
             storage=LazyTensorStorage(config.buffer_size), batch_size=config.batch_size
         )
@@ -64,6 +56,31 @@ class Trainer:
         self.history: list[dict[str, float]] = []
         if resume:
             self._load(self.run_dir / "last.pt")
+
+    # The optimisers and parameters live in the updater; these names stay for checkpoints and tests.
+    @property
+    def critic_optim(self) -> torch.optim.Optimizer:
+        return self.maac_updater.critic_optim
+
+    @property
+    def actor_optim(self) -> torch.optim.Optimizer:
+        return self.maac_updater.actor_optim
+
+    @property
+    def alpha_optim(self) -> torch.optim.Optimizer | None:
+        return self.maac_updater.alpha_optim
+
+    @property
+    def critic_params(self) -> list[torch.nn.Parameter]:
+        return self.maac_updater.critic_params
+
+    @property
+    def actor_params(self) -> list[torch.nn.Parameter]:
+        return self.maac_updater.actor_params
+
+    @property
+    def critic_clip(self) -> float:
+        return self.maac_updater.critic_grad_clip
 
     # -- state -----------------------------------------------------------------------------------
 
@@ -78,9 +95,7 @@ class Trainer:
             "config": self.config.to_dict(),
             "policy": self.policy.state_dict(),
             "loss": self.loss.state_dict(),  # actor, critic, their targets and log_alpha
-            "critic_optim": self.critic_optim.state_dict(),
-            "actor_optim": self.actor_optim.state_dict(),
-            "alpha_optim": self.alpha_optim.state_dict() if self.alpha_optim else None,
+            **self.maac_updater.state_dict(),  # critic_optim, actor_optim, alpha_optim
             "reward_norm": self.reward_norm.state_dict(),
             "counters": {"episodes": self.episodes, "frames": self.frames, "updates": self.updates,
                          "evals": self.evals},
@@ -94,10 +109,7 @@ class Trainer:
         state = load_checkpoint(path, expect=expect)
         try:
             self.loss.load_state_dict(state["loss"])
-            self.critic_optim.load_state_dict(state["critic_optim"])
-            self.actor_optim.load_state_dict(state["actor_optim"])
-            if self.alpha_optim is not None and state["alpha_optim"] is not None:
-                self.alpha_optim.load_state_dict(state["alpha_optim"])
+            self.maac_updater.load_state_dict(state)
             self.reward_norm.load_state_dict(state["reward_norm"])
             counters = state["counters"]
         except (KeyError, RuntimeError, ValueError, TypeError) as err:
@@ -116,33 +128,10 @@ class Trainer:
     # -- one update ----------------------------------------------------------------------------
 
     def update(self, batch: TensorDictBase) -> TensorDictBase:
-        """One gradient step on critic, actor (and alpha), then the soft target update."""
-        if self.config.normalize_rewards:
-            key = ("next", self.group, "reward")
-            batch.set(key, self.reward_norm(batch.get(key)))
-        dtype = _PRECISIONS[self.config.precision]
-        # Autocast covers the forward pass only; backward follows the forward's dtypes by itself.
-        with torch.autocast(batch.device.type if batch.device else "cpu", dtype=dtype, enabled=dtype is not None):
-            out = self.loss(batch)
-            total = out["loss_qvalue"] + out["loss_actor"]
-            if self.alpha_optim is not None:
-                total = total + out["loss_alpha"]
-        self.critic_optim.zero_grad(set_to_none=True)
-        self.actor_optim.zero_grad(set_to_none=True)
-        if self.alpha_optim is not None:
-            self.alpha_optim.zero_grad(set_to_none=True)
-        total.backward()
-        critic_norm = torch.nn.utils.clip_grad_norm_(self.critic_params, self.critic_clip)
-        actor_norms = clip_grad_norm_per_agent(self.actor_params, self.config.actor_grad_clip, self.config.n_agents)
-        self.critic_optim.step()
-        self.actor_optim.step()
-        if self.alpha_optim is not None:
-            self.alpha_optim.step()
-        self.updater.step()
+        """One gradient step on critic, actor (and alpha), then the soft target update
+        (:meth:`MAACUpdater.step <torchrl_actor_attn.training.components.MAACUpdater.step>`)."""
+        out = self.maac_updater.step(batch)
         self.updates += 1
-        out = out.detach()
-        out.set("critic_grad_norm", critic_norm.detach())
-        out.set("actor_grad_norm", actor_norms.mean())
         return out
 
     # -- main loop -------------------------------------------------------------------------------
@@ -150,7 +139,6 @@ class Trainer:
     def run(self, command: str | None = None) -> dict[str, Any]:
         """Train to the budget; ``command`` (the CLI line) is appended to ``run_dir/command.txt``."""
         from ..evaluation import evaluate
-        from .monitoring import TrainingMonitor
 
         cfg = self.config
         self.run_dir.mkdir(parents=True, exist_ok=True)
@@ -160,7 +148,7 @@ class Trainer:
                 f.write(command + "\n")
         # On resume, purge the points a killed run logged after its last checkpoint (TensorBoard
         # hides events with step >= purge_step written before the restart); steps are episodes.
-        logger = _TensorboardLogger(
+        logger = TensorboardLogger(
             exp_name="tb", log_dir=str(self.run_dir), purge_step=self.episodes + 1 if self.resume else None
         )
         monitor = TrainingMonitor(logger, self.group)
@@ -292,18 +280,6 @@ class Trainer:
             "best_eval_paper_mean_reward": self.best_eval if self.history else None,
             "last_eval": self.history[-1] if self.history else None,
         }
-
-
-def _TensorboardLogger(exp_name: str, log_dir: str, purge_step: int | None = None):
-    """TorchRL's :class:`TensorboardLogger` whose ``SummaryWriter`` gets ``purge_step``."""
-    from torch.utils.tensorboard import SummaryWriter
-    from torchrl.record.loggers.tensorboard import TensorboardLogger
-
-    class _Logger(TensorboardLogger):
-        def _create_experiment(self) -> SummaryWriter:
-            return SummaryWriter(log_dir=os.path.join(self.log_dir, self.exp_name), purge_step=purge_step)
-
-    return _Logger(exp_name=exp_name, log_dir=log_dir)
 
 
 def _scalars(d: dict[str, Any]) -> dict[str, float]:
