@@ -53,45 +53,44 @@ from torchrl_actor_attn.training.config import default_run_dir
 # The package's learning recipe: every default is read from TrainConfig (MAAC's schedule and sizes;
 # a learned alpha from 0.1 towards entropy 1.2 with the exact-expectation actor loss). Settings
 # not exposed as flags are used as TrainConfig.<name> below; edit those lines to change them.
-R = TrainConfig
 
 
 @dataclasses.dataclass
 class Args:
     """The flags; names and --help texts are TrainConfig's, so the checkpoint's config is one too."""
 
-    variant: str = R.variant
-    seed: int = R.seed
-    episodes: int = R.episodes
-    num_envs: int = R.num_envs
-    n_agents: int = R.n_agents
-    max_cycles: int = R.max_cycles
-    hidden: int = R.hidden
-    buffer_size: int = R.buffer_size
-    batch_size: int = R.batch_size
-    steps_per_update: int = R.steps_per_update
-    updates_per_round: int = R.updates_per_round
-    lr_actor: float = R.lr_actor
-    lr_critic: float = R.lr_critic
-    gamma: float = R.gamma
-    tau: float = R.tau
-    alpha: float = R.alpha
-    learn_alpha: bool = R.learn_alpha
-    target_entropy: float = R.target_entropy
-    actor_loss_form: str = R.actor_loss_form
-    precision: str = R.precision
-    eval_every: int = R.eval_every
-    eval_episodes: int = R.eval_episodes
-    log_every: int = R.log_every
-    threads: int = R.threads
-    progress: bool = R.progress
-    run_dir: str | None = R.run_dir
+    variant: str = TrainConfig.variant
+    seed: int = TrainConfig.seed
+    episodes: int = TrainConfig.episodes
+    num_envs: int = TrainConfig.num_envs
+    n_agents: int = TrainConfig.n_agents
+    max_cycles: int = TrainConfig.max_cycles
+    hidden: int = TrainConfig.hidden
+    buffer_size: int = TrainConfig.buffer_size
+    batch_size: int = TrainConfig.batch_size
+    steps_per_update: int = TrainConfig.steps_per_update
+    updates_per_round: int = TrainConfig.updates_per_round
+    lr_actor: float = TrainConfig.lr_actor
+    lr_critic: float = TrainConfig.lr_critic
+    gamma: float = TrainConfig.gamma
+    tau: float = TrainConfig.tau
+    alpha: float = TrainConfig.alpha
+    learn_alpha: bool = TrainConfig.learn_alpha
+    target_entropy: float = TrainConfig.target_entropy
+    actor_loss_form: str = TrainConfig.actor_loss_form
+    precision: str = TrainConfig.precision
+    eval_every: int = TrainConfig.eval_every
+    eval_episodes: int = TrainConfig.eval_episodes
+    log_every: int = TrainConfig.log_every
+    threads: int = TrainConfig.threads
+    progress: bool = TrainConfig.progress
+    run_dir: str | None = TrainConfig.run_dir
 
 
 def parse_args(argv: list[str] | None = None) -> Args:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     for f in dataclasses.fields(Args):
-        doc = R.__dataclass_fields__[f.name].metadata["help"]
+        doc = TrainConfig.__dataclass_fields__[f.name].metadata["help"]
         flag = "--" + f.name.replace("_", "-")
         if f.type is bool:  # --learn-alpha / --no-learn-alpha
             parser.add_argument(flag, action=argparse.BooleanOptionalAction, default=f.default, help=doc)
@@ -112,7 +111,7 @@ def make_env(args: Args, seed: int | None = None):
     A module-level function (picklable), so that a multi-process collector can use it too.
     """
     env = make_simple_spread_env(
-        n_agents=args.n_agents, max_cycles=args.max_cycles, local_ratio=R.local_ratio, seed=seed,
+        n_agents=args.n_agents, max_cycles=args.max_cycles, local_ratio=TrainConfig.local_ratio, seed=seed,
         num_envs=args.num_envs if args.num_envs > 1 else None,
     )
     # RewardSum keeps each episode's running return, read at the episode's last step for the curves.
@@ -133,12 +132,12 @@ def main(args: Args) -> dict:
     env = make_env(args, seed=args.seed)
     group = env.group  # "agent"; every key comes from the env, none is hard-coded
     policy = make_policy(env, args.variant, hidden=args.hidden)  # also writes (group, "actor_attention")
-    critic = make_critic(env, args.variant, hidden=args.hidden, n_heads=R.n_heads)
+    critic = make_critic(env, args.variant, hidden=args.hidden, n_heads=TrainConfig.n_heads)
 
     # -- loss, target network, optimisers ----------------------------------------------------------
     loss = MAACLoss(
-        policy, critic, num_qvalue_nets=R.num_qvalue_nets, alpha_init=args.alpha, fixed_alpha=not args.learn_alpha,
-        target_entropy=args.target_entropy, actor_loss_form=args.actor_loss_form,
+        policy, critic, num_qvalue_nets=TrainConfig.num_qvalue_nets, alpha_init=args.alpha,
+        fixed_alpha=not args.learn_alpha, target_entropy=args.target_entropy, actor_loss_form=args.actor_loss_form,
     )
     # Episodes end by truncation, and TD(0) bootstraps through it (only `terminated` stops it).
     loss.make_value_estimator(ValueEstimators.TD0, gamma=args.gamma)
@@ -149,9 +148,10 @@ def main(args: Args) -> dict:
     # agent), Adam steps, soft update. The same piece `actor-attn train` uses.
     updater = MAACUpdater(
         loss, target_updater, n_agents=args.n_agents, lr_actor=args.lr_actor, lr_critic=args.lr_critic,
-        critic_weight_decay=R.critic_weight_decay, lr_alpha=R.lr_alpha if args.learn_alpha else None,
-        actor_grad_clip=R.actor_grad_clip, critic_grad_clip=R.critic_grad_clip,
-        reward_norm=reward_norm if R.normalize_rewards else None, precision=args.precision,
+        critic_weight_decay=TrainConfig.critic_weight_decay,
+        lr_alpha=TrainConfig.lr_alpha if args.learn_alpha else None,  # None: alpha stays fixed
+        actor_grad_clip=TrainConfig.actor_grad_clip, critic_grad_clip=TrainConfig.critic_grad_clip,
+        reward_norm=reward_norm if TrainConfig.normalize_rewards else None, precision=args.precision,
     )
 
     # -- data: collector and replay buffer ---------------------------------------------------------
@@ -173,7 +173,9 @@ def main(args: Args) -> dict:
     logger = TensorboardLogger(exp_name="tb", log_dir=str(run_dir))
     logger.log_hparams({k: (str(v) if v is None else v) for k, v in config.to_dict().items()})
     monitor = TrainingMonitor(logger, group)  # writes the documented tags; steps are training episodes
-    eval_env = make_simple_spread_env(n_agents=args.n_agents, max_cycles=args.max_cycles, local_ratio=R.local_ratio)
+    eval_env = make_simple_spread_env(
+        n_agents=args.n_agents, max_cycles=args.max_cycles, local_ratio=TrainConfig.local_ratio
+    )
     best, last_eval, evaluated_at = -math.inf, None, None
 
     def checkpoint(name: str, counters: dict) -> None:
@@ -187,7 +189,7 @@ def main(args: Args) -> dict:
         nonlocal best, evaluated_at
         evaluated_at = counters["episodes"]
         # deterministic policy on seeded episodes eval_seed, eval_seed + 1, ...
-        result = evaluate(policy, env=eval_env, episodes=args.eval_episodes, seed=R.eval_seed)
+        result = evaluate(policy, env=eval_env, episodes=args.eval_episodes, seed=TrainConfig.eval_seed)
         monitor.log_eval(result, counters["episodes"])
         if result.paper_mean_reward > best:  # the paper keeps the best checkpoint
             best = result.paper_mean_reward
@@ -213,16 +215,16 @@ def main(args: Args) -> dict:
             for _ in range(args.updates_per_round):
                 losses = updater.step(buffer.sample())
                 updates += 1
-            collector.update_policy_weights_()
+            collector.update_policy_weights_()  # shared weights here; worker processes need the push
 
         counters = {"episodes": episodes, "frames": frames, "updates": updates}
         if episodes >= next_log and losses is not None:
             returns, elapsed = torch.cat(finished), time.perf_counter() - start
             finished.clear()
             monitor.log_losses(losses, episodes)
-            monitor.log_train(returns, args.max_cycles, R.local_ratio, episodes,
+            monitor.log_train(returns, args.max_cycles, TrainConfig.local_ratio, episodes,
                               frames_per_s=frames / elapsed, updates_per_s=updates / elapsed)
-            bar.set_postfix(paper_reward=f"{2 * returns.mean().item() / args.max_cycles - 1:.3f}")
+            bar.set_postfix(episode_return=f"{returns.mean().item():.2f}")
             next_log = (episodes // args.log_every + 1) * args.log_every
         if episodes >= next_eval:
             last_eval = evaluate_and_keep_best(counters)
@@ -236,7 +238,7 @@ def main(args: Args) -> dict:
     if args.eval_every and evaluated_at != episodes:
         last_eval = evaluate_and_keep_best(counters)
     if get_variant(args.variant).actor_head:  # whom each agent looks at: explain/actor_attention, explain/scene
-        monitor.log_attention_image(policy, eval_env, R.eval_seed, episodes)
+        monitor.log_attention_image(policy, eval_env, TrainConfig.eval_seed, episodes)
     checkpoint("last.pt", counters)
     logger.experiment.close()
     summary = {"run_dir": str(run_dir), **counters, "wall_clock_s": time.perf_counter() - start,

@@ -2,11 +2,11 @@
 
 from ..checkpoint import load_policy
 from .components import (
-           MAACUpdater,
-           RewardNormalizer,
-           build_components,
-           clip_grad_norm_per_agent,
-           make_maac_updater,
+    MAACUpdater,
+    RewardNormalizer,
+    build_components,
+    clip_grad_norm_per_agent,
+    make_maac_updater,
 )
 from .config import TrainConfig
 from .monitoring import TensorboardLogger, TrainingMonitor

@@ -240,7 +240,9 @@ class MAACUpdater:
             self.alpha_optim.load_state_dict(state["alpha_optim"])
 
 
-def make_maac_updater(config: TrainConfig, loss, target_updater, reward_norm: RewardNormalizer | None = None) -> MAACUpdater:
+def make_maac_updater(
+    config: TrainConfig, loss, target_updater, reward_norm: RewardNormalizer | None = None
+) -> MAACUpdater:
     """The :class:`MAACUpdater` of a :class:`TrainConfig` (its optimiser, clip, alpha and precision
     settings); ``reward_norm`` is used only when ``config.normalize_rewards``."""
     return MAACUpdater(

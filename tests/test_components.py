@@ -1,0 +1,164 @@
+"""The shared gradient step (MAACUpdater) and TensorBoard logger of training/: what the Trainer and
+the example script both run."""
+
+from __future__ import annotations
+
+import re
+
+import pytest
+import torch
+from tensordict import TensorDict
+
+from torchrl_actor_attn.training import (
+    MAACUpdater,
+    RewardNormalizer,
+    TensorboardLogger,
+    TrainConfig,
+    Trainer,
+    build_components,
+    make_maac_updater,
+)
+
+CFG = dict(episodes=8, batch_size=64, hidden=16, eval_every=0, progress=False)
+
+
+def _batch(n: int = 64, seed: int = 0) -> TensorDict:
+    g = torch.Generator().manual_seed(seed)
+    zeros = torch.zeros(n, 3, 1, dtype=torch.bool)
+    return TensorDict({
+        ("agent", "observation"): torch.randn(n, 3, 18, generator=g),
+        ("agent", "action"): torch.randint(5, (n, 3), generator=g),
+        ("next", "agent", "observation"): torch.randn(n, 3, 18, generator=g),
+        ("next", "agent", "reward"): torch.randn(n, 3, 1, generator=g) - 2.0,
+        ("next", "agent", "done"): zeros, ("next", "agent", "terminated"): zeros,
+        ("next", "done"): zeros[:, 0], ("next", "terminated"): zeros[:, 0],
+    }, [n])
+
+
+def _updater(**kwargs):
+    torch.manual_seed(0)
+    _, _, _, loss, target = build_components(TrainConfig(**CFG))
+    return MAACUpdater(loss, target, n_agents=3, **kwargs)
+
+
+def test_trainer_update_is_the_updater_built_by_hand(tmp_path):
+    """The example builds MAACUpdater from keyword arguments, the Trainer from its config: same seed,
+    same batches -> bit-identical losses and weights."""
+    cfg = TrainConfig(**CFG, run_dir=str(tmp_path / "run"))
+    trainer = Trainer(cfg)
+    torch.manual_seed(cfg.seed)
+    _, _, _, loss, target = build_components(cfg)
+    norm = RewardNormalizer(3)
+    by_hand = MAACUpdater(
+        loss, target, n_agents=3, lr_actor=cfg.lr_actor, lr_critic=cfg.lr_critic,
+        critic_weight_decay=cfg.critic_weight_decay, lr_alpha=cfg.lr_alpha, actor_grad_clip=cfg.actor_grad_clip,
+        critic_grad_clip=cfg.critic_grad_clip, reward_norm=norm, precision=cfg.precision,
+    )
+    for r in (trainer.reward_norm, norm):
+        r.update(_batch(seed=9)["next", "agent", "reward"])
+    for i in range(3):
+        torch.manual_seed(100 + i)
+        a = trainer.update(_batch(seed=i))
+        torch.manual_seed(100 + i)
+        b = by_hand.step(_batch(seed=i))
+        for key in ("loss_qvalue", "loss_actor", "loss_alpha", "critic_grad_norm", "actor_grad_norm"):
+            assert torch.equal(a[key], b[key]), key
+    assert trainer.updates == 3
+    for (k, x), (_, y) in zip(trainer.loss.state_dict().items(), loss.state_dict().items()):
+        assert torch.equal(x, y), k
+    # the Trainer's names are the updater's objects
+    assert trainer.critic_optim is trainer.maac_updater.critic_optim
+    assert trainer.alpha_optim is trainer.maac_updater.alpha_optim
+    assert trainer.maac_updater.reward_norm is trainer.reward_norm
+
+
+def test_make_maac_updater_follows_the_config():
+    torch.manual_seed(0)
+    cfg = TrainConfig(**CFG, learn_alpha=False, normalize_rewards=False, critic_grad_clip=7.0, precision="bfloat16")
+    _, _, _, loss, target = build_components(cfg)
+    up = make_maac_updater(cfg, loss, target, RewardNormalizer(3))
+    assert up.alpha_optim is None and up.reward_norm is None
+    assert up.critic_grad_clip == 7.0 and up.precision == "bfloat16"
+    assert make_maac_updater(TrainConfig(**CFG), loss, target).critic_grad_clip == 30.0  # MAAC: 10 * N
+
+
+def test_fixed_alpha_is_not_trained():
+    up = _updater(lr_alpha=None)
+    before = up.loss.log_alpha.detach().clone()
+    up.step(_batch())
+    assert up.alpha_optim is None and up.state_dict()["alpha_optim"] is None
+    assert torch.equal(up.loss.log_alpha, before)
+    learned = _updater(lr_alpha=1e-2)
+    learned.step(_batch())
+    assert not torch.equal(learned.loss.log_alpha, before)
+
+
+def test_gradients_are_clipped_and_norms_reported_before_clipping():
+    up = _updater(critic_grad_clip=1e-4, actor_grad_clip=1e-5)
+    out = up.step(_batch())
+    critic = torch.linalg.vector_norm(torch.stack([p.grad.norm() for p in up.critic_params if p.grad is not None]))
+    assert out["critic_grad_norm"] > 1e-4 and critic <= 1e-4 * 1.001
+    assert out["actor_grad_norm"] > 1e-5
+    # every agent's own gradient (stacked parameters, row i) is clipped separately
+    stacked = [p for p in up.actor_params if p.grad is not None and getattr(p, "per_agent", False)]
+    assert stacked  # the ac-head actor has no shared parameters
+    per_agent = sum(p.grad.pow(2).reshape(3, -1).sum(-1) for p in stacked)
+    assert (per_agent.sqrt() <= 1e-5 * 1.001).all()
+
+
+def test_rewards_are_standardised_in_the_batch_only():
+    norm = RewardNormalizer(3)
+    stored = _batch(seed=5)["next", "agent", "reward"]
+    norm.update(stored)
+    up = _updater(reward_norm=norm)
+    batch = _batch(seed=5)
+    up.step(batch)
+    r = batch["next", "agent", "reward"]
+    torch.testing.assert_close(r.mean(0), torch.zeros(3, 1), atol=1e-5, rtol=0)
+    torch.testing.assert_close(r.std(0, unbiased=False), torch.ones(3, 1), atol=1e-4, rtol=0)
+    assert norm.count == 64  # stepping does not add to the statistics
+
+
+def test_state_dict_round_trip():
+    up = _updater()
+    up.step(_batch())
+    fresh = _updater()
+    fresh.load_state_dict(up.state_dict())
+    for name in ("critic_optim", "actor_optim", "alpha_optim"):
+        a, b = up.state_dict()[name]["state"], fresh.state_dict()[name]["state"]
+        assert a.keys() == b.keys()
+        for k in a:
+            for field, v in a[k].items():
+                assert torch.equal(v, b[k][field]), (name, k, field)
+
+
+@pytest.mark.parametrize(("kwargs", "error", "message"), [
+    ({"lr_actor": 0.0}, ValueError, "lr_actor must be a finite number > 0, got 0.0"),
+    ({"lr_critic": "1e-3"}, TypeError, "lr_critic must be a number"),
+    ({"critic_weight_decay": -1.0}, ValueError, "critic_weight_decay must be a finite number >= 0"),
+    ({"critic_grad_clip": float("inf")}, ValueError, "critic_grad_clip must be a finite number > 0"),
+    ({"precision": "float16"}, ValueError, "precision must be one of float32, bfloat16"),
+    ({"n_agents": 0}, ValueError, "n_agents must be an int >= 1, got 0"),
+    ({"reward_norm": "yes"}, TypeError, "reward_norm must be a RewardNormalizer"),
+])
+def test_bad_arguments_are_named(kwargs, error, message):
+    torch.manual_seed(0)
+    _, _, _, loss, target = build_components(TrainConfig(**CFG))
+    with pytest.raises(error, match=re.escape(message)):
+        MAACUpdater(loss, target, **{"n_agents": 3, **kwargs})
+
+
+def test_wrong_loss_batch_or_target_updater_is_named():
+    with pytest.raises(TypeError, match="loss must be a SAC-family TorchRL loss"):
+        MAACUpdater(torch.nn.Linear(2, 2), None, n_agents=3)
+    up = _updater()
+    with pytest.raises(TypeError, match="target_updater must have a step"):
+        MAACUpdater(up.loss, object(), n_agents=3)
+    with pytest.raises(TypeError, match="batch must be a TensorDict, got dict"):
+        up.step({"agent": 1})
+
+
+def test_tensorboard_logger_bad_purge_step(tmp_path):
+    with pytest.raises(ValueError, match="purge_step must be an int >= 0, got -1"):
+        TensorboardLogger(exp_name="tb", log_dir=str(tmp_path), purge_step=-1)
+    assert not any(tmp_path.iterdir())
