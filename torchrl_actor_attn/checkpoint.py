@@ -1,15 +1,45 @@
-"""Atomic, code-free checkpoints: write to a temp file and rename; load with ``weights_only=True``."""
+"""Atomic, code-free checkpoints: write to a temp file and rename; load with ``weights_only=True``.
+
+A run folder holds ``config.json``, ``last.pt`` (everything a resumed run needs but the replay
+buffer's rows), ``best.pt`` (weights of the best evaluation) and ``buffer/chunk_NNNNNN.pt``: each
+``last.pt`` write first appends the rows stored since the previous one as a new chunk file, and
+``last.pt`` records which chunks are valid. A resumed run replays them into a fresh buffer (see
+:func:`write_buffer_chunk`, :func:`read_buffer_chunk`). Every file is written atomically
+(:func:`atomic_write_bytes`), so a kill leaves the previous ``last.pt`` and the chunks it names.
+
+Why not ``torchrl.checkpoint`` (torchrl 0.14.1: ``Checkpoint``, ``CheckpointRotation``,
+``DumpLoadCheckpointAdapter`` for replay buffers, ``GlobalRNGState``)? Read and measured
+(``benchmarks/bench_checkpoint.py``, ``results/bench_checkpoint.json``):
+
+- size and speed: a replay buffer is a component saved whole (its ``dumps``: memory-mapped
+  storage, ~0.47 GB at 1M transitions of 3 agents) on *every* save; the chunks here write only
+  what changed since the last checkpoint (a 1,000-episode interval: 25k rows, ~12 MB).
+- a missing guarantee: ``Checkpoint.save`` never fsyncs, and publishing over an existing
+  checkpoint is two renames (old one to a hidden backup, new one in place): a kill between them
+  leaves no checkpoint at the path, and a kill during a save leaves ``.stage-*`` folders behind.
+- its ``CheckpointError`` is a ``RuntimeError`` (ours is a ``ValueError``, which the CLI reports
+  as a one-line error), and the env-side state (mpe2's spawn RNGs, the lockstep boundary) needs
+  custom code either way.
+
+What is kept: ``weights_only`` loading (a file carrying code is refused), truncated or foreign
+files raise :class:`CheckpointError`, and format-1 ``last.pt`` files (before the replay buffer
+was saved) still load; resuming one warns that it restarts with an empty buffer, so it continues
+but not exactly.
+"""
 
 from __future__ import annotations
 
 import os
+import re
 import tempfile
 from pathlib import Path
 from typing import Any
 
 import torch
 
-FORMAT_VERSION = 1
+FORMAT_VERSION = 2
+SUPPORTED_FORMATS = (1, 2)  # 1: no replay buffer, no env RNG states (loadable, resumes inexactly)
+_CHUNK_FORMAT = "torchrl_actor_attn.buffer_chunk.1"
 
 
 class CheckpointError(ValueError):
@@ -84,10 +114,13 @@ def load_checkpoint(path: str | os.PathLike, expect: dict[str, Any] | None = Non
             checkpoint's ``config`` entries.
 
     Raises:
-        CheckpointError: the file is missing, truncated, not a checkpoint of this format, or its
-            config differs from ``expect``.
+        CheckpointError: the file is missing or a directory, truncated, not a checkpoint of a
+            supported format (the message says which it found), or its config differs from
+            ``expect``.
     """
     path = Path(path)
+    if path.is_dir():
+        raise CheckpointError(f"checkpoint {str(path)!r} is a directory, not a checkpoint file")
     if not path.is_file():
         raise CheckpointError(f"checkpoint {str(path)!r} does not exist")
     try:
@@ -97,8 +130,14 @@ def load_checkpoint(path: str | os.PathLike, expect: dict[str, Any] | None = Non
             f"checkpoint {str(path)!r} is corrupt, truncated or unsafe to load ({type(err).__name__}: "
             f"{str(err).splitlines()[0] if str(err) else ''})"
         ) from err
-    if not isinstance(state, dict) or state.get("format_version") != FORMAT_VERSION or "config" not in state:
-        raise CheckpointError(f"{str(path)!r} is not a torchrl_actor_attn checkpoint (format {FORMAT_VERSION})")
+    supported = ", ".join(map(str, SUPPORTED_FORMATS))
+    if not isinstance(state, dict) or "config" not in state or "format_version" not in state:
+        raise CheckpointError(f"{str(path)!r} is not a torchrl_actor_attn checkpoint (formats {supported})")
+    if state["format_version"] not in SUPPORTED_FORMATS:
+        raise CheckpointError(
+            f"{str(path)!r} is not a torchrl_actor_attn checkpoint this version can read: found format "
+            f"{state['format_version']!r}, supported formats {supported}"
+        )
     config = state["config"]
     for key, value in (expect or {}).items():
         if config.get(key) != value:
@@ -106,6 +145,82 @@ def load_checkpoint(path: str | os.PathLike, expect: dict[str, Any] | None = Non
                 f"checkpoint {str(path)!r} was made with {key}={config.get(key)!r}, expected {key}={value!r}"
             )
     return state
+
+
+def load_state_dict_checked(module, state: dict[str, Any], path: str | os.PathLike, what: str) -> None:
+    """``module.load_state_dict(state)``, refusing a mismatch in one line that names it.
+
+    torch lists every tensor of another shape on its own line; a checkpoint whose config lies
+    about its weights (say 4 agents for weights of 3) would give a dozen. This names the
+    missing/unexpected keys or the first shape mismatch and how many there are.
+    """
+    own = module.state_dict()
+    if not isinstance(state, dict):
+        raise CheckpointError(f"checkpoint {str(path)!r} holds no {what} state (got {type(state).__name__})")
+    missing = [k for k in own if k not in state]
+    unexpected = [k for k in state if k not in own]
+    if missing or unexpected:
+        raise CheckpointError(
+            f"checkpoint {str(path)!r} does not fit this {what}: {len(missing)} missing key(s)"
+            f"{' (e.g. ' + repr(missing[0]) + ')' if missing else ''}, {len(unexpected)} unexpected"
+            f"{' (e.g. ' + repr(unexpected[0]) + ')' if unexpected else ''}"
+        )
+    shapes = [(k, tuple(state[k].shape), tuple(v.shape)) for k, v in own.items()
+              if isinstance(v, torch.Tensor) and isinstance(state[k], torch.Tensor) and state[k].shape != v.shape]
+    if shapes:
+        key, theirs, ours = shapes[0]
+        raise CheckpointError(
+            f"checkpoint {str(path)!r} does not fit this {what}: {len(shapes)} tensor(s) differ in shape, "
+            f"first {key!r}: {list(theirs)} in the checkpoint, {list(ours)} in the model (does its config "
+            "match its weights?)"
+        )
+    try:
+        module.load_state_dict(state)
+    except (RuntimeError, KeyError, TypeError, ValueError) as err:
+        raise CheckpointError(
+            f"checkpoint {str(path)!r} does not fit this {what}: {str(err).splitlines()[0]}"
+        ) from err
+
+
+# -- replay-buffer chunks -------------------------------------------------------------------
+
+
+def write_buffer_chunk(path: str | os.PathLike, start: int, rows) -> Path:
+    """Write the rows ``start .. start + len(rows) - 1`` (a flat TensorDict) of a run's buffer atomically.
+
+    Example:
+        >>> import tempfile, pathlib
+        >>> from tensordict import TensorDict
+        >>> p = pathlib.Path(tempfile.mkdtemp()) / "chunk_000000.pt"
+        >>> _ = write_buffer_chunk(p, 0, TensorDict({"a": torch.arange(3)}, batch_size=[3]))
+        >>> read_buffer_chunk(p, 0, 3)["a"]
+        tensor([0, 1, 2])
+    """
+    payload = {"format": _CHUNK_FORMAT, "start": int(start), "rows": len(rows), "data": rows.to_dict()}
+    return atomic_write_bytes(path, lambda f: torch.save(payload, f))
+
+
+def read_buffer_chunk(path: str | os.PathLike, start: int, rows: int):
+    """Read a chunk written by :func:`write_buffer_chunk`, checking it holds rows ``start`` to ``start + rows``."""
+    from tensordict import TensorDict
+
+    path = Path(path)
+    if not path.is_file():
+        raise CheckpointError(f"replay-buffer chunk {str(path)!r} named by last.pt does not exist")
+    try:
+        payload = torch.load(path, map_location="cpu", weights_only=True)
+    except Exception as err:
+        raise CheckpointError(
+            f"replay-buffer chunk {str(path)!r} is corrupt, truncated or unsafe to load ({type(err).__name__})"
+        ) from err
+    if not isinstance(payload, dict) or payload.get("format") != _CHUNK_FORMAT:
+        raise CheckpointError(f"{str(path)!r} is not a replay-buffer chunk ({_CHUNK_FORMAT})")
+    if (payload.get("start"), payload.get("rows")) != (start, rows):
+        raise CheckpointError(
+            f"replay-buffer chunk {str(path)!r} holds rows {payload.get('start')}+{payload.get('rows')}, "
+            f"last.pt expects {start}+{rows}"
+        )
+    return TensorDict(payload["data"], batch_size=[rows])
 
 
 # -- rebuilding trained modules from a run's checkpoint ------------------------------------
@@ -124,9 +239,9 @@ def load_policy(checkpoint: str | os.PathLike, env=None):
     )
     policy = make_policy(env, config.variant, hidden=config.hidden)
     try:
-        policy.load_state_dict(state["policy"])
-    except (KeyError, RuntimeError) as err:
-        raise CheckpointError(f"checkpoint {str(checkpoint)!r} holds no policy for {config.variant!r}: {err}") from err
+        load_state_dict_checked(policy, state.get("policy"), checkpoint, f"{config.variant!r} policy")
+    except CheckpointError as err:
+        raise CheckpointError(f"{err} (it holds no policy for {config.variant!r})") from err
     return policy, env, config
 
 
@@ -148,8 +263,61 @@ def load_critic(checkpoint: str | os.PathLike, env):
     prefix = "qvalue_network_params."
     params = {k[len(prefix):]: v[0] for k, v in state.get("loss", {}).items() if k.startswith(prefix)}
     try:
-        critic.load_state_dict(params)
-    except RuntimeError as err:
-        raise CheckpointError(f"checkpoint {str(checkpoint)!r} holds no critic for {config['variant']!r}: {err}") from err
+        load_state_dict_checked(critic, params, checkpoint, f"{config['variant']!r} critic")
+    except CheckpointError as err:
+        raise CheckpointError(f"{err} (it holds no critic for {config['variant']!r})") from err
     return critic.eval()
 
+
+
+# -- a run folder's own files ---------------------------------------------------------------
+
+_RUN_FILES = ("config.json", "last.pt", "best.pt", "summary.json", "command.txt")
+_TEMP_NAME = re.compile(r"^\.(config\.json|last\.pt|best\.pt|summary\.json|chunk_\d{6}\.pt|[^/]*\.eval\.json)\..+\.tmp$")
+
+
+def clean_stale_temporaries(run_dir: str | os.PathLike) -> list[Path]:
+    """Remove the temp files a kill during an atomic write left (``.last.pt.<random>.tmp``, ...).
+
+    Only temporaries of the run folder's own files (and of its ``buffer/`` chunks) are removed;
+    returns them.
+
+    Example:
+        >>> import tempfile, pathlib
+        >>> d = pathlib.Path(tempfile.mkdtemp())
+        >>> _ = (d / ".last.pt.abc123.tmp").write_bytes(b"half")
+        >>> [p.name for p in clean_stale_temporaries(d)]
+        ['.last.pt.abc123.tmp']
+    """
+    removed = []
+    for folder in (Path(run_dir), Path(run_dir) / "buffer"):
+        if not folder.is_dir():
+            continue
+        for p in sorted(folder.iterdir()):
+            if p.is_file() and _TEMP_NAME.match(p.name):
+                p.unlink()
+                removed.append(p)
+    return removed
+
+
+def run_files(run_dir: str | os.PathLike) -> list[Path]:
+    """The files and folders of a training run in ``run_dir`` (config, checkpoints, reports, ``tb/``, ``buffer/``)."""
+    run_dir = Path(run_dir)
+    if not run_dir.is_dir():
+        return []
+    found = [run_dir / n for n in _RUN_FILES if (run_dir / n).exists()]
+    found += sorted(run_dir.glob("*.eval.json"))
+    found += [run_dir / n for n in ("tb", "buffer") if (run_dir / n).exists()]
+    return found
+
+
+def clear_run_files(run_dir: str | os.PathLike) -> None:
+    """Delete a run's own files (see :func:`run_files`) and stale temporaries; other files stay."""
+    import shutil
+
+    clean_stale_temporaries(run_dir)
+    for p in run_files(run_dir):
+        if p.is_dir():
+            shutil.rmtree(p)
+        else:
+            p.unlink()

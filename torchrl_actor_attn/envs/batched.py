@@ -168,7 +168,7 @@ class BatchedSimpleSpreadEnv(EnvBase, _TaskInfo):
         out = obs.numpy()
         for k, env in enumerate(self._envs):
             if mask is None or mask[k]:
-                env._env.reset(**kwargs)  # as SimpleSpreadEnv's lean _reset does
+                env._reset_pettingzoo(**kwargs)  # as SimpleSpreadEnv's lean _reset does
             # Sub-envs not reset report their current observation (their world is unchanged);
             # TorchRL's reset() keeps the input's entries for them anyway.
             env._write_observations(out[k])

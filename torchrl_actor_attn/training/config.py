@@ -65,7 +65,10 @@ class TrainConfig:
     eval_episodes: int = _f(20, "episodes per evaluation")
     eval_seed: int = _f(1_000_000, "first seed of the evaluation episodes")
     image_every: int = _f(5, "log an actor-attention image every this many evaluations (0: never)")
-    checkpoint_every: int = _f(1000, "write last.pt every this many episodes")
+    checkpoint_every: int = _f(1000, "write last.pt every this many episodes (at the next round that ends "
+                                     "every env's episode, where a resume is exact)")
+    checkpoint_minutes: float = _f(5.0, "also write last.pt when this many minutes passed since the last one "
+                                        "(at the same boundaries), so a kill loses a bounded amount of work")
     log_every: int = _f(100, "log training scalars every this many episodes")
     threads: int = _f(1, "torch intra-op threads")
     num_envs: int = _f(1, "envs stepped as one batch by the collector (MAAC: 12 rollout threads); the "
@@ -136,7 +139,14 @@ class TrainConfig:
             raise ValueError(f"precision must be one of {', '.join(_PRECISIONS)}, got {self.precision!r}")
         if self.hidden % self.n_heads:
             raise ValueError(f"hidden={self.hidden} must be divisible by n_heads={self.n_heads}")
+        self._validate_checkpointing()
         return self
+
+    def _validate_checkpointing(self) -> None:
+        """Checks of the checkpoint fields (kept apart from the rest of :meth:`validate`)."""
+        from .._validation import check_positive
+
+        check_positive(self.checkpoint_minutes, "checkpoint_minutes")
 
     def to_dict(self) -> dict[str, Any]:
         return dataclasses.asdict(self)

@@ -7,6 +7,7 @@ import math
 import os
 import random
 import time
+import warnings
 from pathlib import Path
 from typing import Any
 
@@ -17,15 +18,40 @@ from torchrl.collectors import Collector
 from torchrl.data import LazyTensorStorage, TensorDictReplayBuffer
 from torchrl.envs.utils import ExplorationType
 
-from ..checkpoint import CheckpointError, atomic_write_text, load_checkpoint, save_checkpoint
+from ..checkpoint import (
+    CheckpointError,
+    atomic_write_text,
+    clean_stale_temporaries,
+    clear_run_files,
+    load_checkpoint,
+    load_state_dict_checked,
+    read_buffer_chunk,
+    run_files,
+    save_checkpoint,
+    write_buffer_chunk,
+)
 from ..envs import make_simple_spread_env
 from ..variants import get_variant
 from .components import RewardNormalizer, build_components, clip_grad_norm_per_agent
 from .config import _PRECISIONS, TrainConfig, default_run_dir
 
+BUFFER_DIR = "buffer"  # the replay buffer's chunk files, inside the run folder
+
+
+class TrainingDiverged(RuntimeError):
+    """A loss or gradient norm became non-finite; the run stopped before any checkpoint took it in."""
+
 
 class Trainer:
     """Runs (or resumes) one training run; :meth:`run` returns the final summary dict.
+
+    Args:
+        config: the run's settings.
+        resume: continue the run in ``config.run_dir`` from its ``last.pt`` (exactly, see
+            "Resuming and checkpoints" in the README); a folder with ``config.json`` but no
+            ``last.pt`` (killed before its first checkpoint) starts again from the beginning.
+        overwrite: replace the run already in ``config.run_dir`` (its own files are deleted when
+            :meth:`run` starts). Without it, a folder holding a run is refused.
 
     Example:
         >>> import tempfile
@@ -36,11 +62,24 @@ class Trainer:
         (8, True)
     """
 
-    def __init__(self, config: TrainConfig, *, resume: bool = False) -> None:
+    def __init__(self, config: TrainConfig, *, resume: bool = False, overwrite: bool = False) -> None:
         self.config = config.validate()
+        for name, value in (("resume", resume), ("overwrite", overwrite)):
+            if not isinstance(value, bool):
+                raise TypeError(f"{name} must be a bool, got {value!r}")
+        if resume and overwrite:
+            raise ValueError("resume and overwrite exclude each other: continue the run or replace it")
         torch.set_num_threads(config.threads)
         self.run_dir = Path(config.run_dir) if config.run_dir else default_run_dir(config)
-        self.resume = resume
+        if not resume and not overwrite:
+            existing = run_files(self.run_dir)
+            if existing:
+                raise ValueError(
+                    f"run folder {str(self.run_dir)!r} already holds a run ({', '.join(p.name for p in existing)}); "
+                    f"continue it with --resume {self.run_dir} (Trainer(config, resume=True)) or replace it "
+                    "with --overwrite (Trainer(config, overwrite=True))"
+                )
+        self.resume, self.overwrite = resume, overwrite
         self._seed_everything(config.seed)
         self.env, self.policy, self.critic, self.loss, self.updater = build_components(config)
         self.group = self.env.group
@@ -62,8 +101,27 @@ class Trainer:
         self.episodes = self.frames = self.updates = self.evals = 0
         self.best_eval = -math.inf
         self.history: list[dict[str, float]] = []
+        # Replay-buffer bookkeeping: rows ever stored (global index of the next row), the chunk
+        # files (index, first row, rows) that last.pt names, and the next chunk file's index.
+        self._rows = 0
+        self._chunks: list[list[int]] = []
+        self._next_chunk = 0
+        # Rollout state between rounds, saved at a boundary and restored by run(): the sub-envs'
+        # spawn-RNG states before their last reset, global RNG states, logging accumulators.
+        self._env_rng: list[dict] | None = None
+        self._restore_rng: dict[str, Any] | None = None
+        self._loop: dict[str, Any] = {}
+        self._finished_returns: list[torch.Tensor] = []
+        self._checkpoint_episodes: int | None = None  # episodes of the last good last.pt
+        self._loaded = self._restart = False
         if resume:
-            self._load(self.run_dir / "last.pt")
+            last = self.run_dir / "last.pt"
+            if last.exists():
+                self._load(last)
+            elif (self.run_dir / "config.json").is_file():
+                self._restart = True  # killed before its first checkpoint: start again with the same config
+            else:
+                raise CheckpointError(f"{str(self.run_dir)!r} holds no run to resume (no last.pt, no config.json)")
 
     # -- state -----------------------------------------------------------------------------------
 
@@ -73,7 +131,8 @@ class Trainer:
         np.random.seed(seed)
         random.seed(seed)
 
-    def state_dict(self) -> dict[str, Any]:
+    def _weights_state(self) -> dict[str, Any]:
+        """What best.pt holds: the model, optimisers and counters (no replay buffer or rollout state)."""
         return {
             "config": self.config.to_dict(),
             "policy": self.policy.state_dict(),
@@ -86,32 +145,121 @@ class Trainer:
                          "evals": self.evals},
             "best_eval": self.best_eval,
             "history": self.history,
+        }
+
+    def state_dict(self) -> dict[str, Any]:
+        """Everything last.pt holds: :meth:`_weights_state` plus RNGs, buffer chunk list and rollout state."""
+        n = self.config.n_agents
+        returns = torch.stack(self._finished_returns) if self._finished_returns else torch.zeros(0, n)
+        return {
+            **self._weights_state(),
             "rng": {"torch": torch.get_rng_state(), "numpy": _numpy_rng_state(), "python": _python_rng_state()},
+            "buffer": {"rows": self._rows, "capacity": self.config.buffer_size, "chunks": [list(c) for c in self._chunks],
+                       "next_chunk": self._next_chunk},
+            # JSON: PCG64 states hold 128-bit ints. None: the envs restart freshly seeded (no exact boundary).
+            "env": None if self._env_rng is None else {"spawn_rng": json.dumps(self._env_rng)},
+            "loop": {**self._loop, "finished_returns": returns},
         }
 
     def _load(self, path: Path) -> None:
         expect = {k: getattr(self.config, k) for k in ("variant", "n_agents", "hidden", "n_heads", "num_qvalue_nets")}
         state = load_checkpoint(path, expect=expect)
         try:
-            self.loss.load_state_dict(state["loss"])
+            load_state_dict_checked(self.loss, state["loss"], path, "model")
             self.critic_optim.load_state_dict(state["critic_optim"])
             self.actor_optim.load_state_dict(state["actor_optim"])
             if self.alpha_optim is not None and state["alpha_optim"] is not None:
                 self.alpha_optim.load_state_dict(state["alpha_optim"])
             self.reward_norm.load_state_dict(state["reward_norm"])
             counters = state["counters"]
+            rng = state["rng"]
         except (KeyError, RuntimeError, ValueError, TypeError) as err:
+            if isinstance(err, CheckpointError):
+                raise
             raise CheckpointError(f"checkpoint {str(path)!r} does not fit this model: {err}") from err
         self.episodes, self.frames = int(counters["episodes"]), int(counters["frames"])
         self.updates, self.evals = int(counters["updates"]), int(counters["evals"])
         self.best_eval = float(state["best_eval"])
         self.history = list(state["history"])
-        torch.set_rng_state(state["rng"]["torch"])
-        _set_numpy_rng_state(state["rng"]["numpy"])
-        _set_python_rng_state(state["rng"]["python"])
+        self._checkpoint_episodes = self.episodes
+        self._loaded = True
+        # Global RNGs are restored by run(), once the collector is built (building it may draw).
+        self._restore_rng = rng
+        torch.set_rng_state(rng["torch"])
+        if state.get("buffer") is None:
+            warnings.warn(
+                f"{str(path)!r} (format {state['format_version']}) holds no replay buffer nor env RNG states: "
+                "resuming with an empty buffer and freshly seeded envs, so the run continues but not exactly "
+                "as an uninterrupted one would",
+                RuntimeWarning,
+                stacklevel=3,
+            )
+            return
+        self._load_buffer(state["buffer"], path)
+        self._env_rng = None if state.get("env") is None else json.loads(state["env"]["spawn_rng"])
+        loop = dict(state.get("loop") or {})
+        returns = loop.pop("finished_returns", None)
+        self._finished_returns = list(returns) if returns is not None else []
+        self._loop = loop
+
+    def _load_buffer(self, record: dict[str, Any], path: Path) -> None:
+        """Refill the ring buffer from the chunk files: each row lands where it was (row % capacity)."""
+        cap = self.config.buffer_size
+        if record["capacity"] != cap:
+            raise CheckpointError(f"checkpoint {str(path)!r} has buffer_size={record['capacity']}, expected {cap}")
+        rows = int(record["rows"])
+        first = max(0, rows - cap)  # rows before it were overwritten by the ring
+        self._chunks = [list(c) for c in record["chunks"]]
+        self._next_chunk = int(record["next_chunk"])
+        covered = first
+        self.buffer._writer._cursor = first % cap  # where row `first` was written
+        for index, start, n in self._chunks:
+            if start + n <= first:
+                continue
+            if start > covered:
+                raise CheckpointError(f"{str(path)!r}: replay-buffer rows {covered}..{start - 1} are in no chunk")
+            data = read_buffer_chunk(self._chunk_path(index), start, n)
+            data = data[covered - start:]
+            self.buffer.extend(data)
+            covered = start + n
+        if covered != rows:
+            raise CheckpointError(f"{str(path)!r}: its chunks hold {covered} of {rows} replay-buffer rows")
+        self._rows = rows
+
+    def _chunk_path(self, index: int) -> Path:
+        return self.run_dir / BUFFER_DIR / f"chunk_{index:06d}.pt"
 
     def save(self, name: str) -> Path:
-        return save_checkpoint(self.run_dir / name, self.state_dict())
+        """Write ``name`` in the run folder; ``last.pt`` with the buffer rows stored since the last one."""
+        if name != "last.pt":
+            return save_checkpoint(self.run_dir / name, self._weights_state())
+        cap = self.config.buffer_size
+        saved = self._chunks[-1][1] + self._chunks[-1][2] if self._chunks else 0
+        start = max(saved, self._rows - cap)  # rows older than the ring holds are gone anyway
+        if self._rows > start:
+            index = self._next_chunk
+            positions = torch.arange(start, self._rows) % cap
+            write_buffer_chunk(self._chunk_path(index), start, self.buffer.storage.get(positions))
+            self._chunks.append([index, start, self._rows - start])
+            self._next_chunk = index + 1
+        # Chunks wholly overwritten by the ring are no longer named (their files go after last.pt).
+        obsolete = [c for c in self._chunks if c[1] + c[2] <= self._rows - cap]
+        self._chunks = [c for c in self._chunks if c not in obsolete]
+        path = save_checkpoint(self.run_dir / name, self.state_dict())
+        self._checkpoint_episodes = self.episodes
+        for index, _, _ in obsolete:
+            self._chunk_path(index).unlink(missing_ok=True)
+        return path
+
+    def _clean_run_folder(self) -> None:
+        """Remove what a kill left: temp files, and chunk files last.pt does not name."""
+        clean_stale_temporaries(self.run_dir)
+        valid = {self._chunk_path(c[0]).name for c in self._chunks}
+        folder = self.run_dir / BUFFER_DIR
+        if folder.is_dir():
+            for p in folder.glob("chunk_*.pt"):
+                if p.name not in valid:
+                    p.unlink()
 
     # -- one update ----------------------------------------------------------------------------
 
@@ -148,12 +296,28 @@ class Trainer:
     # -- main loop -------------------------------------------------------------------------------
 
     def run(self, command: str | None = None) -> dict[str, Any]:
-        """Train to the budget; ``command`` (the CLI line) is appended to ``run_dir/command.txt``."""
+        """Train to the budget; ``command`` (the CLI line) is appended to ``run_dir/command.txt``.
+
+        A resumed run whose budget is already reached changes nothing and returns
+        ``{"already_finished": True, ...}`` with the checkpoint's counters.
+        """
         from ..evaluation import evaluate
         from .monitoring import TrainingMonitor
 
         cfg = self.config
+        if self._loaded and self.episodes >= cfg.episodes:
+            return {"already_finished": True, "run_dir": str(self.run_dir), "episodes": self.episodes,
+                    "frames": self.frames, "updates": self.updates, "budget": cfg.episodes}
         self.run_dir.mkdir(parents=True, exist_ok=True)
+        if self.overwrite:
+            clear_run_files(self.run_dir)
+        elif self._restart:  # killed before its first checkpoint: drop its partial logs and chunks
+            keep = {"config.json", "command.txt"}
+            for p in run_files(self.run_dir):
+                if p.name not in keep:
+                    _remove_path(p)
+        self._clean_run_folder()
+        resumed = self._loaded
         atomic_write_text(self.run_dir / "config.json", json.dumps(cfg.to_dict(), indent=2))
         if command:
             with open(self.run_dir / "command.txt", "a") as f:
@@ -161,23 +325,21 @@ class Trainer:
         # On resume, purge the points a killed run logged after its last checkpoint (TensorBoard
         # hides events with step >= purge_step written before the restart); steps are episodes.
         logger = _TensorboardLogger(
-            exp_name="tb", log_dir=str(self.run_dir), purge_step=self.episodes + 1 if self.resume else None
+            exp_name="tb", log_dir=str(self.run_dir), purge_step=self.episodes + 1 if resumed else None
         )
         monitor = TrainingMonitor(logger, self.group)
-        if not self.resume:
+        if not resumed:
             logger.log_hparams({k: (str(v) if v is None else v) for k, v in cfg.to_dict().items()})
         eval_env = make_simple_spread_env(n_agents=cfg.n_agents, max_cycles=cfg.max_cycles, local_ratio=cfg.local_ratio)
-        # The budget is in episodes. A resumed run restarts its envs, so an episode a checkpoint cut
-        # in the middle (steps_per_update not a multiple of max_cycles) is dropped and replayed.
-        # With E envs in lockstep, E episodes end together: the budget is rounded up to a multiple
-        # of E, and a round collects steps_per_update joint steps rounded to a multiple of E.
+        # The budget is in episodes. With E envs in lockstep, E episodes end together: the budget
+        # is rounded up to a multiple of E, and a round collects steps_per_update joint steps
+        # rounded to a multiple of E. last.pt is written only after a round whose last step ended
+        # every env's episode: there the collector can be rebuilt and its envs reset exactly as
+        # the uninterrupted run's were (an old checkpoint cut inside an episode drops and replays it).
         n_envs = cfg.num_envs
         remaining = _round_up(max(cfg.episodes - self.episodes, 0), n_envs) * cfg.max_cycles
         total_frames = self.frames + remaining
-        if remaining <= 0:
-            logger.experiment.close()
-            return self._summary(time.perf_counter())
-        env_seed = cfg.seed + self.episodes  # a resumed run continues with fresh episodes
+        env_seed = cfg.seed + self.episodes  # without saved env RNG states: fresh episodes
         frames_per_batch = max(1, round(cfg.steps_per_update / n_envs)) * n_envs
         collector = Collector(
             lambda: make_simple_spread_env(
@@ -189,24 +351,42 @@ class Trainer:
             total_frames=_round_up(remaining, frames_per_batch),
             exploration_type=ExplorationType.RANDOM,
         )
+        sub_envs = _sub_envs(collector.env)
+        if self._env_rng is not None:
+            # Redraw the spawns the uninterrupted run's envs drew at the checkpoint's boundary.
+            for env, state in zip(sub_envs, self._env_rng, strict=True):
+                env.set_spawn_rng_state(state)
+            collector.reset()
+        if self._restore_rng is not None:  # after the collector's own construction draws
+            torch.set_rng_state(self._restore_rng["torch"])
+            _set_numpy_rng_state(self._restore_rng["numpy"])
+            _set_python_rng_state(self._restore_rng["python"])
+            self._restore_rng = None
         keys = [(self.group, "observation"), (self.group, "action"), ("next", self.group, "observation"),
                 ("next", self.group, "reward"), ("next", self.group, "done"), ("next", self.group, "terminated")]
         progress = _progress(cfg, self.episodes)
         episode_return = torch.zeros(n_envs, cfg.n_agents)
         start = round_start = time.perf_counter()
+        last_save = time.monotonic()
         frames_at_start, updates_at_start = self.frames, self.updates
         # Where the wall-clock goes: env steps + policy + buffer writes (collect), gradient steps, the rest.
         timing = {"collect_s": 0.0, "update_s": 0.0, "eval_and_checkpoint_s": 0.0}
-        next_log = (self.episodes // cfg.log_every + 1) * cfg.log_every
-        next_eval = (self.episodes // cfg.eval_every + 1) * cfg.eval_every if cfg.eval_every else None
-        next_ckpt = (self.episodes // cfg.checkpoint_every + 1) * cfg.checkpoint_every
-        finished_returns: list[torch.Tensor] = []
+        loop = self._loop
+        next_log = loop["next_log"] if loop.get("log_every") == cfg.log_every else (
+            (self.episodes // cfg.log_every + 1) * cfg.log_every)
+        next_eval = loop["next_eval"] if loop.get("eval_every") == cfg.eval_every else (
+            (self.episodes // cfg.eval_every + 1) * cfg.eval_every if cfg.eval_every else None)
+        next_ckpt = loop["next_ckpt"] if loop.get("checkpoint_every") == cfg.checkpoint_every else (
+            (self.episodes // cfg.checkpoint_every + 1) * cfg.checkpoint_every)
+        finished_returns = self._finished_returns
         try:
-            for data in collector:
+            for data in collector if remaining > 0 else ():
                 data = data.reshape(n_envs, -1)  # [E, T]: env-major, time last
                 steps = min(data.shape[1], math.ceil((total_frames - self.frames) / n_envs))
+                whole_round = steps == data.shape[1]
                 data = data[:, :steps]
                 self.buffer.extend(data.select(*keys).reshape(-1).clone())
+                self._rows += steps * n_envs
                 reward = data.get(("next", self.group, "reward"))[..., 0]  # [E, T, N]
                 self.reward_norm.update(reward.reshape(-1, cfg.n_agents, 1))
                 done = data.get(("next", "done")).reshape(n_envs, steps)
@@ -225,6 +405,7 @@ class Trainer:
                 if len(self.buffer) >= cfg.batch_size:
                     for _ in range(cfg.updates_per_round):
                         losses = self.update(self.buffer.sample())
+                        self._check_finite(losses)
                     collector.update_policy_weights_()
                 timing["update_s"] += time.perf_counter() - tick
                 elapsed = time.perf_counter() - start
@@ -244,24 +425,57 @@ class Trainer:
                 if next_eval is not None and self.episodes >= next_eval:
                     self._evaluate(evaluate, eval_env, monitor)
                     next_eval = (self.episodes // cfg.eval_every + 1) * cfg.eval_every
-                if self.episodes >= next_ckpt:
+                # A boundary: every env's episode ended on this round's last step, so its reset
+                # (inside the collector) started a new one from the spawn RNG state noted before.
+                boundary = whole_round and bool(done[:, -1].all())
+                finished = self.frames >= total_frames
+                if boundary and not finished and (
+                    self.episodes >= next_ckpt or time.monotonic() - last_save >= cfg.checkpoint_minutes * 60
+                ):
+                    if self.episodes >= next_ckpt:
+                        next_ckpt = (self.episodes // cfg.checkpoint_every + 1) * cfg.checkpoint_every
+                    self._env_rng = [env.spawn_rng_state(before_last_reset=True) for env in sub_envs]
+                    self._loop = {"next_log": next_log, "log_every": cfg.log_every, "next_eval": next_eval,
+                                  "eval_every": cfg.eval_every, "next_ckpt": next_ckpt,
+                                  "checkpoint_every": cfg.checkpoint_every}
                     self.save("last.pt")
-                    next_ckpt = (self.episodes // cfg.checkpoint_every + 1) * cfg.checkpoint_every
+                    last_save = time.monotonic()
                 round_start = time.perf_counter()
                 timing["eval_and_checkpoint_s"] += round_start - tick
-                if self.frames >= total_frames:
+                if finished:
+                    # Exact only if the last round was not cut short (no draws past the budget).
+                    self._env_rng = ([env.spawn_rng_state(before_last_reset=True) for env in sub_envs]
+                                     if boundary else None)
                     break
         finally:
             collector.shutdown()
             progress.close()
+        tick = time.perf_counter()
         if cfg.eval_every and (not self.history or self.history[-1]["episodes"] != self.episodes):
             self._evaluate(evaluate, eval_env, monitor)
+        self._loop = {"next_log": next_log, "log_every": cfg.log_every, "next_eval": next_eval,
+                      "eval_every": cfg.eval_every, "next_ckpt": next_ckpt, "checkpoint_every": cfg.checkpoint_every}
         self.save("last.pt")
         logger.experiment.flush()
+        timing["eval_and_checkpoint_s"] += time.perf_counter() - tick
         summary = {**self._summary(start, frames_at_start, updates_at_start), "time_split": timing}
         atomic_write_text(self.run_dir / "summary.json", json.dumps(summary, indent=2))
         logger.experiment.close()
         return summary
+
+    def _check_finite(self, losses: TensorDictBase) -> None:
+        """Stop on a non-finite loss or gradient norm, before any checkpoint can take it in."""
+        names = [k for k in ("loss_qvalue", "loss_actor", "loss_alpha", "critic_grad_norm", "actor_grad_norm")
+                 if k in losses.keys()]
+        values = torch.stack([losses.get(k).float().reshape(()) for k in names])
+        if bool(values.isfinite().all()):
+            return
+        bad = [f"{k}={v:.4g}" for k, v in zip(names, values.tolist()) if not math.isfinite(v)]
+        last = (f"{self.run_dir / 'last.pt'} (episode {self._checkpoint_episodes}) is the last good checkpoint"
+                if self._checkpoint_episodes is not None else "no checkpoint was written yet")
+        raise TrainingDiverged(
+            f"non-finite {', '.join(bad)} at update {self.updates} (episode {self.episodes}): training stopped; {last}"
+        )
 
     def _evaluate(self, evaluate, eval_env, monitor) -> None:
         cfg = self.config
@@ -304,6 +518,17 @@ def _TensorboardLogger(exp_name: str, log_dir: str, purge_step: int | None = Non
             return SummaryWriter(log_dir=os.path.join(self.log_dir, self.exp_name), purge_step=purge_step)
 
     return _Logger(exp_name=exp_name, log_dir=log_dir)
+
+
+def _sub_envs(env) -> list:
+    """The single envs behind a collector's env (a BatchedSimpleSpreadEnv's, or the env itself)."""
+    return env.envs if hasattr(env, "envs") else [env]
+
+
+def _remove_path(p: Path) -> None:
+    import shutil
+
+    shutil.rmtree(p) if p.is_dir() else p.unlink()
 
 
 def _scalars(d: dict[str, Any]) -> dict[str, float]:
