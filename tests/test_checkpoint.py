@@ -131,7 +131,7 @@ def test_not_a_checkpoint_of_this_format(tmp_path, payload):
 
 def test_missing_file_and_folder(tmp_path):
     _assert_refused(tmp_path / "nope.pt", "does not exist")
-    _assert_refused(tmp_path, "does not exist")
+    _assert_refused(tmp_path, "is a directory")  # not "does not exist"
 
 
 def test_expect_names_the_mismatch(runs):
@@ -176,14 +176,19 @@ def test_cli_resume_refuses_checkpoint_of_other_variant(runs, tmp_path, capsys):
     assert {p.name: p.read_bytes() for p in run_dir.iterdir()} == before
 
 
-def test_cli_resume_without_checkpoint(tmp_path, capsys):
+def test_cli_resume_without_checkpoint_starts_over_with_saved_config(tmp_path, capsys):
+    """A run killed before its first checkpoint (config.json, partial logs, no last.pt) is
+    started again from the beginning with its saved config (it used to be refused)."""
     run_dir = tmp_path / "run"
     run_dir.mkdir()
-    (run_dir / "config.json").write_text(json.dumps(_config(run_dir).to_dict()))
-    assert main(["train", "--resume", str(run_dir)]) == 2
-    err = capsys.readouterr().err
-    assert "last.pt" in err and "does not exist" in err and "Traceback" not in err
-    assert _files(run_dir) == ["config.json"]
+    (run_dir / "config.json").write_text(json.dumps(_config(run_dir, episodes=4).to_dict()))
+    (run_dir / "tb").mkdir()
+    (run_dir / "tb" / "events.out.tfevents.0.stale").write_bytes(b"partial")
+    assert main(["train", "--resume", str(run_dir)]) == 0
+    assert "Traceback" not in capsys.readouterr().err
+    state = load_checkpoint(run_dir / "last.pt")
+    assert state["counters"]["episodes"] == 4 and state["config"]["hidden"] == 16  # the saved config's
+    assert not (run_dir / "tb" / "events.out.tfevents.0.stale").exists()  # the killed part's logs went
 
 
 def test_checkpoint_with_missing_parts_is_refused(runs, tmp_path):

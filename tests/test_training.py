@@ -291,9 +291,11 @@ class _Crash(Exception):
 
 
 def test_resume_after_a_checkpoint_inside_an_episode(tmp_path, monkeypatch):
-    """steps_per_update 30 with 25-step episodes: the in-loop checkpoint cuts an episode; the
-    resumed run still ends with the full episode budget."""
-    cfg = TrainConfig(episodes=6, steps_per_update=30, batch_size=32, hidden=16, eval_every=0,
+    """steps_per_update 30 with 25-step episodes: a checkpoint due inside an episode waits for the
+    first round that ends on an episode boundary (30 and 25 meet every 150 frames, 6 episodes),
+    where a resume is exact; the resumed run still ends with the full episode budget. (It used to
+    checkpoint at episode 2, 10 frames into episode 3, and replay that episode.)"""
+    cfg = TrainConfig(episodes=12, steps_per_update=30, batch_size=32, hidden=16, eval_every=0,
                       checkpoint_every=2, log_every=2, progress=False, run_dir=str(tmp_path / "run"))
     real_save = Trainer.save
 
@@ -308,11 +310,11 @@ def test_resume_after_a_checkpoint_inside_an_episode(tmp_path, monkeypatch):
         Trainer(cfg).run()
     monkeypatch.undo()
     counters = load_checkpoint(tmp_path / "run" / "last.pt")["counters"]
-    assert counters["episodes"] == 2 and counters["frames"] == 60  # 10 frames into episode 3
+    assert counters["episodes"] == 6 and counters["frames"] == 150  # the first boundary after episode 2
     summary = Trainer(cfg, resume=True).run()
-    assert summary["episodes"] == 6
-    assert summary["frames"] == 60 + 4 * 25
-    assert json.loads((tmp_path / "run" / "summary.json").read_text())["episodes"] == 6
+    assert summary["episodes"] == 12
+    assert summary["frames"] == 150 + 6 * 25
+    assert json.loads((tmp_path / "run" / "summary.json").read_text())["episodes"] == 12
 
 
 def test_attention_image_plays_the_whole_episode():

@@ -46,6 +46,7 @@ def _add_config_arguments(parser: argparse.ArgumentParser) -> None:
 
 def _train(args: argparse.Namespace) -> int:
     from .training import Trainer
+    from .training.trainer import TrainingDiverged
 
     overrides = {f.name: getattr(args, f.name) for f in dataclasses.fields(TrainConfig)
                  if getattr(args, f.name) is not None}
@@ -56,16 +57,27 @@ def _train(args: argparse.Namespace) -> int:
             raise CheckpointError(f"{str(run_dir)!r} is not a run folder (no config.json)")
         saved = json.loads(config_file.read_text())
         # A resumed run keeps its model and schedule; only the budget and runtime knobs may change.
-        changeable = {"episodes", "threads", "progress", "eval_every", "checkpoint_every", "log_every"}
+        changeable = {"episodes", "threads", "progress", "eval_every", "checkpoint_every", "checkpoint_minutes",
+                      "log_every"}
+        if args.overwrite:
+            raise ValueError("--resume and --overwrite exclude each other: continue the run or replace it")
         refused = sorted(k for k, v in overrides.items() if k not in changeable and saved.get(k) != v)
         if refused:
             raise ValueError(f"cannot change {refused} when resuming; only {sorted(changeable)} may change")
         config = TrainConfig(**{**saved, **overrides, "run_dir": str(run_dir)})
         trainer = Trainer(config, resume=True)
     else:
-        trainer = Trainer(TrainConfig(**overrides))
+        trainer = Trainer(TrainConfig(**overrides), overwrite=args.overwrite)
     print(f"run folder: {trainer.run_dir}")
-    summary = trainer.run(command=shlex.join(["actor-attn", *args.argv]))
+    try:
+        summary = trainer.run(command=shlex.join(["actor-attn", *args.argv]))
+    except TrainingDiverged as err:
+        print(f"actor-attn train: error: {err}", file=sys.stderr)
+        return 3
+    if summary.get("already_finished"):
+        print(f"already finished at {summary['episodes']} episodes (budget {summary['budget']}); nothing "
+              f"changed. Pass --episodes above {summary['episodes']} to continue it.")
+        return 0
     print(json.dumps(summary, indent=2))
     return 0
 
@@ -186,7 +198,10 @@ def build_parser() -> argparse.ArgumentParser:
     sub = parser.add_subparsers(dest="command", required=True)
     train = sub.add_parser("train", help="train a variant on simple_spread (TensorBoard logs in the run folder)")
     _add_config_arguments(train)
-    train.add_argument("--resume", metavar="RUN_DIR", default=None, help="continue the run in RUN_DIR from last.pt")
+    train.add_argument("--resume", metavar="RUN_DIR", default=None,
+                       help="continue the run in RUN_DIR from last.pt (exactly; from the start if killed before it)")
+    train.add_argument("--overwrite", action="store_true",
+                       help="replace the run already in --run-dir (its config, checkpoints, logs, buffer chunks)")
     train.set_defaults(func=_train)
     ev = sub.add_parser("eval", help="evaluate a checkpoint (writes JSON beside it or to --out)")
     ev.add_argument("checkpoint")
