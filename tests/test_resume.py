@@ -177,6 +177,7 @@ sys.exit(main(sys.argv[1:]))
 """
 
 
+@pytest.mark.slow  # ~15 s each; the random-moment kill above stays in the default suite
 @pytest.mark.parametrize("target", ["write", "eval"])
 def test_kill_during_checkpoint_write_or_evaluation_then_resume_is_bit_exact(reference, tmp_path, target):
     run_dir = tmp_path / "run"
@@ -221,6 +222,7 @@ def test_chunks_and_temporaries_left_by_a_kill_are_removed_on_resume(tmp_path):
     assert main(["train", "--resume", str(run_dir), "--episodes", "10"]) == 0
     assert not any(p.exists() for p in stray)
     assert (run_dir / ".notes.tmp").exists()
+    (run_dir / ".notes.tmp").unlink()
     _assert_clean_run_folder(run_dir)
 
 

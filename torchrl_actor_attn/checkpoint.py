@@ -11,12 +11,16 @@ Why not ``torchrl.checkpoint`` (torchrl 0.14.1: ``Checkpoint``, ``CheckpointRota
 ``DumpLoadCheckpointAdapter`` for replay buffers, ``GlobalRNGState``)? Read and measured
 (``benchmarks/bench_checkpoint.py``, ``results/bench_checkpoint.json``):
 
-- size and speed: a replay buffer is a component saved whole (its ``dumps``: memory-mapped
-  storage, ~0.47 GB at 1M transitions of 3 agents) on *every* save; the chunks here write only
-  what changed since the last checkpoint (a 1,000-episode interval: 25k rows, ~12 MB).
-- a missing guarantee: ``Checkpoint.save`` never fsyncs, and publishing over an existing
-  checkpoint is two renames (old one to a hidden backup, new one in place): a kill between them
-  leaves no checkpoint at the path, and a kill during a save leaves ``.stage-*`` folders behind.
+- size: a replay buffer is a component saved whole (its ``dumps``: 482 MB at 1M transitions of
+  3 agents) on *every* save; a chunk here holds only what changed since the last checkpoint (a
+  1,000-episode interval: 25k rows, 12 MB, 0.05 s; last.pt itself 2.3 MB, 0.03 s). Its save of
+  the full buffer took 0.27 s against 2.1 s for one fsynced torch.save of it (a shared 2-core
+  machine, noisy): fast because it never syncs to disk (next point). Rebuilding a 1M-row buffer
+  from 40 chunks on resume took 0.9 s.
+- a missing guarantee: ``Checkpoint.save`` never fsyncs (after a power cut the renamed file may
+  be empty), and publishing over an existing checkpoint is two renames (old one to a hidden
+  backup, new one in place): a kill between them leaves no checkpoint at the path, and a kill
+  during a save leaves ``.stage-*`` folders behind.
 - its ``CheckpointError`` is a ``RuntimeError`` (ours is a ``ValueError``, which the CLI reports
   as a one-line error), and the env-side state (mpe2's spawn RNGs, the lockstep boundary) needs
   custom code either way.
@@ -196,7 +200,8 @@ def write_buffer_chunk(path: str | os.PathLike, start: int, rows) -> Path:
         >>> read_buffer_chunk(p, 0, 3)["a"]
         tensor([0, 1, 2])
     """
-    payload = {"format": _CHUNK_FORMAT, "start": int(start), "rows": len(rows), "data": rows.to_dict()}
+    # clone: torch.save writes a view's whole storage (a slice of the buffer would save all of it)
+    payload = {"format": _CHUNK_FORMAT, "start": int(start), "rows": len(rows), "data": rows.clone().to_dict()}
     return atomic_write_bytes(path, lambda f: torch.save(payload, f))
 
 
