@@ -1,14 +1,27 @@
-"""Input checks shared by the TensorDict modules: clear errors instead of deep torch traces."""
+"""Input checks shared by the TensorDict modules: clear errors instead of deep torch traces.
+
+The checks of plain Python arguments (:func:`check_int`, :func:`check_positive`, seeds, output
+paths) live in the torch-free :mod:`._checks` (so that ``actor-attn --help`` and a bad flag answer
+without importing torch) and are re-exported here: import them from this module.
+"""
 
 from __future__ import annotations
-
-import math
-import numbers
 
 import torch
 from tensordict import TensorDictBase
 from tensordict.nn import TensorDictModule
 from tensordict.utils import NestedKey
+
+from ._checks import (  # noqa: F401 (re-exported: the package imports every check from here)
+    MAX_EPISODES,
+    MAX_SEED,
+    ArgumentTypeError,
+    check_int,
+    check_output_dir,
+    check_output_file,
+    check_positive,
+    check_seed,
+)
 
 
 def get_entry(tensordict: TensorDictBase, key: NestedKey, owner: str) -> torch.Tensor:
@@ -23,7 +36,17 @@ def get_entry(tensordict: TensorDictBase, key: NestedKey, owner: str) -> torch.T
 
 
 def check_agent_features(x: torch.Tensor, name: str, n_agents: int, features: int) -> None:
-    """Require ``x`` to be a float tensor shaped ``[*batch, n_agents, features]``."""
+    """Require ``x`` to be a finite float tensor shaped ``[*batch, n_agents, features]``.
+
+    Example:
+        >>> x = torch.zeros(4, 3, 2)
+        >>> check_agent_features(x, "observation", 3, 2)
+        >>> x[1, 2, 0] = float("nan")
+        >>> check_agent_features(x, "observation", 3, 2)
+        Traceback (most recent call last):
+        ...
+        ValueError: observation of agent 2 is not finite (NaN or inf in 1 of 24 values)
+    """
     if not isinstance(x, torch.Tensor):
         raise TypeError(f"{name} must be a tensor, got {type(x).__name__}")
     if not x.is_floating_point():
@@ -32,6 +55,34 @@ def check_agent_features(x: torch.Tensor, name: str, n_agents: int, features: in
         raise ValueError(
             f"{name} must have shape [*batch, n_agents={n_agents}, {features}], got {tuple(x.shape)}"
         )
+    check_finite_per_agent(x, name, agent_dim=-2)
+
+
+def check_finite_per_agent(x: torch.Tensor, name: str, agent_dim: int = -2) -> None:
+    """Raise a ``ValueError`` naming the agent(s) whose entries of ``x`` hold a NaN or an inf.
+
+    Non-finite inputs would not fail on their own: softmax over a NaN key gives NaN attention for
+    every agent that attends to it, and arg-max of NaN logits is action 0. The common case costs
+    one fused ``isfinite().all()`` and one sync; which agent is bad is computed only on failure.
+    Skipped for a vmap-batched tensor (``DiscreteSACLoss`` runs its critics under ``torch.vmap``,
+    where a data-dependent ``bool`` cannot be taken), as :func:`check_agent_actions` does; the
+    loss's actor pass sees the same observations unbatched and checks them there.
+
+    Example:
+        >>> check_finite_per_agent(torch.tensor([[0.0, float("inf")], [1.0, float("nan")]]), "x", 0)
+        Traceback (most recent call last):
+        ...
+        ValueError: x of agents 0, 1 is not finite (NaN or inf in 2 of 4 values)
+    """
+    if torch._C._functorch.is_batchedtensor(x) or bool(torch.isfinite(x).all()):
+        return
+    bad = ~torch.isfinite(x.detach())
+    per_agent = bad.movedim(agent_dim, 0).flatten(1).any(1)
+    agents = per_agent.nonzero().flatten().tolist()
+    who = f"agent {agents[0]}" if len(agents) == 1 else "agents " + ", ".join(map(str, agents))
+    raise ValueError(
+        f"{name} of {who} is not finite (NaN or inf in {int(bad.sum())} of {x.numel()} values)"
+    )
 
 
 def check_agent_actions(a: torch.Tensor, name: str, n_agents: int, n_actions: int) -> torch.Tensor:
@@ -56,61 +107,6 @@ def check_agent_actions(a: torch.Tensor, name: str, n_agents: int, n_actions: in
         if low < 0 or high >= n_actions:
             raise ValueError(f"{name} holds indices outside [0, {n_actions}): min {low}, max {high}")
     return a
-
-
-class ArgumentTypeError(TypeError, ValueError):
-    """An argument of the wrong type. A ``TypeError`` that is also a ``ValueError``, so that code
-    written against either of the two exceptions the package used to raise still catches it."""
-
-
-def check_int(value, name: str, low: int | None = None, high: int | None = None, *, why: str = "") -> int:
-    """``value`` as an int, or a clear error: :class:`ArgumentTypeError` if it is not an int (bools
-    are not), ``ValueError`` if it lies outside ``[low, high]``. Every argument check of the package
-    uses it, so the same mistake gets the same exception and message everywhere:
-    ``"<name> must be an int <bounds>[ (<why>)], got <value>"``.
-
-    Example:
-        >>> check_int(3, "n_agents", 2, 10)
-        3
-        >>> check_int(0, "episodes", 1)
-        Traceback (most recent call last):
-        ...
-        ValueError: episodes must be an int >= 1, got 0
-        >>> check_int("3", "seed", 0)
-        Traceback (most recent call last):
-        ...
-        torchrl_actor_attn._validation.ArgumentTypeError: seed must be an int >= 0, got '3' (str)
-    """
-    if low is not None and high is not None:
-        bounds = f" in [{low}, {high}]"
-    else:
-        bounds = f" >= {low}" if low is not None else (f" <= {high}" if high is not None else "")
-    expected = f"{name} must be an int{bounds}{f' ({why})' if why else ''}"
-    if isinstance(value, bool) or not isinstance(value, numbers.Integral):
-        raise ArgumentTypeError(f"{expected}, got {value!r} ({type(value).__name__})")
-    value = int(value)
-    if (low is not None and value < low) or (high is not None and value > high):
-        raise ValueError(f"{expected}, got {value}")
-    return value
-
-
-def check_positive(value, name: str) -> float:
-    """``value`` as a float, or a clear error: :class:`ArgumentTypeError` if it is not a real number,
-    ``ValueError`` if it is not finite and > 0.
-
-    Example:
-        >>> check_positive(0.5, "dt")
-        0.5
-        >>> check_positive(-1, "dt")
-        Traceback (most recent call last):
-        ...
-        ValueError: dt must be a finite number > 0, got -1
-    """
-    if isinstance(value, bool) or not isinstance(value, numbers.Real):
-        raise ArgumentTypeError(f"{name} must be a number, got {value!r} ({type(value).__name__})")
-    if not (math.isfinite(value) and value > 0):
-        raise ValueError(f"{name} must be a finite number > 0, got {value!r}")
-    return float(value)
 
 
 def check_n_agents(n_agents: int) -> None:

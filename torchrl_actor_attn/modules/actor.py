@@ -9,7 +9,13 @@ from tensordict.utils import NestedKey
 from torch import nn
 from torchrl.modules import ProbabilisticActor
 
-from .._validation import CheckedModule, check_agent_features, check_n_agents, check_positive_int
+from .._validation import (
+    CheckedModule,
+    check_agent_features,
+    check_finite_per_agent,
+    check_n_agents,
+    check_positive_int,
+)
 from ..envs.utils import env_dims
 from ..variants import Variant, get_variant
 from .agent_layers import AgentLinear, AgentMLP, agent_major_linear, others_index, scale_grad
@@ -168,7 +174,10 @@ class ActorAttentionNet(nn.Module):
             )
         eye = torch.eye(n, dtype=torch.bool, device=observation.device).unsqueeze(-1)
         own = observation.unsqueeze(-3).expand(*lead, n, n, self.obs_dim)
-        return torch.where(eye, own, others.to(observation.dtype))
+        others = torch.where(eye, own, others.to(observation.dtype))
+        # Checked after the diagonal is replaced: a NaN there is never read.
+        check_finite_per_agent(others, "others seen by the attention head", agent_dim=-3)
+        return others
 
 
 class ActorAttention(CheckedModule):
