@@ -77,6 +77,25 @@ def check_positive(value, name: str) -> float:
     return float(value)
 
 
+def check_finite(value, name: str) -> float:
+    """``value`` as a float, or a clear error: :class:`ArgumentTypeError` if it is not a real number
+    (bools are not), ``ValueError`` if it is NaN or infinite.
+
+    Example:
+        >>> check_finite(-0.5, "target_entropy")
+        -0.5
+        >>> check_finite(float("nan"), "gamma")
+        Traceback (most recent call last):
+        ...
+        ValueError: gamma must be a finite number, got nan
+    """
+    if isinstance(value, bool) or not isinstance(value, numbers.Real):
+        raise ArgumentTypeError(f"{name} must be a number, got {value!r} ({type(value).__name__})")
+    if not math.isfinite(value):
+        raise ValueError(f"{name} must be a finite number, got {value!r}")
+    return float(value)
+
+
 def check_seed(value, name: str = "seed") -> int:
     """``value`` as a seed in ``[0, MAX_SEED]`` (see :data:`MAX_SEED`), or a clear error.
 

@@ -1,4 +1,26 @@
-"""The ``actor-attn`` command: ``train`` (or ``--resume``) a variant, ``eval`` a checkpoint."""
+"""The ``actor-attn`` command: train, evaluate and explain the actor-attention policy on simple_spread.
+
+subcommands:
+  train         train a variant (--variant) with MAAC's schedule; one --flag per setting;
+                TensorBoard logs and checkpoints (last.pt, best.pt) in the run folder (--run-dir);
+                --resume RUN_DIR continues a run from its last.pt
+  eval          evaluate a checkpoint on seeded episodes (paper mean reward, returns, collisions,
+                coverage); JSON beside the checkpoint or to --out
+  explain       Fig. 4 of one seeded episode: the actor-attention grid (PNG), a GIF and the
+                attention over time, into the --out folder
+  scenes        find cooperative scenes (the Table III criterion) in seeded episodes and draw the
+                best --top ones, with a scenes.json report, into the --out folder
+  faithfulness  does masking the most-attended agent change the policy more than masking the
+                least-attended one? (JSON, against a re-initialised actor as a sanity check)
+
+Bad arguments and unusable files exit with status 2 and one "actor-attn <command>: error:" line
+naming the problem, before any work is done or anything is written.
+
+example:
+  actor-attn train --variant ac-head --episodes 20000 --run-dir runs/ac
+  actor-attn eval runs/ac/best.pt --episodes 100
+  actor-attn explain runs/ac/best.pt --seed 3 --out explain
+"""
 
 from __future__ import annotations
 
@@ -11,8 +33,17 @@ import types
 import typing
 from pathlib import Path
 
-from .checkpoint import CheckpointError, atomic_write_text
-from .training import TrainConfig
+# Only torch-free modules at import time: ``actor-attn --help`` and a bad flag answer in a fraction
+# of a second; each subcommand imports torch, TorchRL and the package's modules when it runs.
+from ._checks import (
+    MAX_EPISODES,
+    check_int,
+    check_output_dir,
+    check_output_file,
+    check_positive,
+    check_seed,
+)
+from .training.config import TrainConfig
 
 
 def _bool(text: str) -> bool:
@@ -45,10 +76,22 @@ def _add_config_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def _train(args: argparse.Namespace) -> int:
-    from .training import Trainer
-
     overrides = {f.name: getattr(args, f.name) for f in dataclasses.fields(TrainConfig)
                  if getattr(args, f.name) is not None}
+    # Argument checks first: every bad setting at once, then the folder, before torch is imported.
+    if not args.resume:
+        TrainConfig(**overrides).validate()
+    if args.run_dir is not None:
+        check_output_dir(args.run_dir, "--run-dir")
+    elif args.resume is not None:
+        if Path(args.resume).is_dir():  # a missing folder is reported below (not a run folder)
+            check_output_dir(args.resume, "--resume")
+    else:
+        check_output_dir("runs", "the default run folder (see --run-dir)")
+
+    from .checkpoint import CheckpointError
+    from .training import Trainer
+
     if args.resume:
         run_dir = Path(args.resume)
         config_file = run_dir / "config.json"
@@ -71,14 +114,17 @@ def _train(args: argparse.Namespace) -> int:
 
 
 def _eval(args: argparse.Namespace) -> int:
+    episodes = check_int(args.episodes, "--episodes", 1, MAX_EPISODES)
+    seed = check_seed(args.seed, "--seed")
+    out = check_output_file(args.out or Path(args.checkpoint).with_suffix(".eval.json"), "--out")
+
+    from .checkpoint import atomic_write_text, load_policy
     from .evaluation import evaluate
-    from .training import load_policy
 
     policy, env, config = load_policy(args.checkpoint)
-    result = evaluate(policy, env=env, episodes=args.episodes, seed=args.seed, deterministic=not args.sample)
+    result = evaluate(policy, env=env, episodes=episodes, seed=seed, deterministic=not args.sample)
     report = {"checkpoint": str(args.checkpoint), "variant": config.variant,
               "command": shlex.join(["actor-attn", *args.argv]), **result.to_dict()}
-    out = Path(args.out) if args.out else Path(args.checkpoint).with_suffix(".eval.json")
     atomic_write_text(out, json.dumps(report, indent=2))
     print(f"{config.variant}: paper_mean_reward {result.paper_mean_reward:.3f} "
           f"(± {result.paper_mean_reward_std:.3f} over {result.episodes} episodes), "
@@ -89,28 +135,36 @@ def _eval(args: argparse.Namespace) -> int:
 
 
 def _command(args: argparse.Namespace) -> str:
-    import shlex
-
     return shlex.join(["actor-attn", *getattr(args, "argv", sys.argv[1:])])
 
 
 def _explain(args: argparse.Namespace) -> int:
+    seed = check_seed(args.seed, "--seed")
+    out = check_output_dir(args.out, "--out")
+
+    from .checkpoint import load_policy
     from .explain import explain_episode, load_critic, parse_steps, write_explanation
-    from .training import load_policy
 
     steps = parse_steps(args.steps)
     policy, env, config = load_policy(args.checkpoint)
     critic = None if args.no_critic else load_critic(args.checkpoint, env)
-    episode = explain_episode(policy, env, args.seed, steps, critic=critic)
+    episode = explain_episode(policy, env, seed, steps, critic=critic)
     meta = {"checkpoint": str(args.checkpoint), "variant": config.variant, "command": _command(args)}
-    files = write_explanation(episode, args.out, f"seed{args.seed}", gif=not args.no_gif, meta=meta,
-                              title=f"{config.variant}, seed {args.seed}: actor-attention")
+    files = write_explanation(episode, out, f"seed{seed}", gif=not args.no_gif, meta=meta,
+                              title=f"{config.variant}, seed {seed}: actor-attention")
     for kind, path in files.items():
         print(f"{kind}: {path}")
     return 0
 
 
 def _scenes(args: argparse.Namespace) -> int:
+    check_int(args.episodes, "--episodes", 1, MAX_EPISODES)
+    check_seed(args.seed, "--seed")
+    check_int(args.top, "--top", 1)
+    check_positive(args.at_radius, "--at-radius")
+    out = check_output_dir(args.out, "--out")
+
+    from .checkpoint import atomic_write_text, load_policy
     from .explain import (
         explain_episode,
         find_cooperative_scenes,
@@ -118,11 +172,8 @@ def _scenes(args: argparse.Namespace) -> int:
         parse_steps,
         write_explanation,
     )
-    from .training import load_policy
 
     steps = parse_steps(args.steps)
-    if args.top < 1:
-        raise ValueError(f"--top must be >= 1, got {args.top}")
     policy, env, config = load_policy(args.checkpoint)
     critic = load_critic(args.checkpoint, env)
     every = find_cooperative_scenes(policy, env, args.episodes, args.seed, at_radius=args.at_radius,
@@ -140,7 +191,6 @@ def _scenes(args: argparse.Namespace) -> int:
         "cooperative_actions_per_agent": [sum(s.target == i for s in every) for i in range(env.n_agents)],
         "scenes": [],
     }
-    out = Path(args.out)
     for rank, scene in enumerate(ranked, 1):
         episode = explain_episode(policy, env, scene.seed, steps, critic=critic)
         files = write_explanation(episode, out, f"scene{rank}_seed{scene.seed}_agent{scene.target}",
@@ -154,8 +204,13 @@ def _scenes(args: argparse.Namespace) -> int:
 
 
 def _faithfulness(args: argparse.Namespace) -> int:
+    check_int(args.states, "--states", 1)
+    check_seed(args.seed, "--seed")
+    check_seed(args.random_seed, "--random-seed")
+    out = check_output_file(args.out or Path(args.checkpoint).with_suffix(".faithfulness.json"), "--out")
+
+    from .checkpoint import atomic_write_text, load_policy
     from .explain import faithfulness, reinitialized_actor, sample_states
-    from .training import load_policy
 
     policy, env, config = load_policy(args.checkpoint)
     states = sample_states(policy, env, args.states, args.seed)
@@ -170,7 +225,6 @@ def _faithfulness(args: argparse.Namespace) -> int:
         "trained": trained,
         "random_actor": random,
     }
-    out = Path(args.out) if args.out else Path(args.checkpoint).with_suffix(".faithfulness.json")
     atomic_write_text(out, json.dumps(report, indent=2))
     for name, r in (("trained", trained), ("random actor", random)):
         print(f"{name}: masking the most-attended agent changes the policy more in "
@@ -182,7 +236,9 @@ def _faithfulness(args: argparse.Namespace) -> int:
 
 
 def build_parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(prog="actor-attn", description=__doc__)
+    parser = argparse.ArgumentParser(
+        prog="actor-attn", description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
+    )
     sub = parser.add_subparsers(dest="command", required=True)
     train = sub.add_parser("train", help="train a variant on simple_spread (TensorBoard logs in the run folder)")
     _add_config_arguments(train)
@@ -229,9 +285,19 @@ def main(argv: list[str] | None = None) -> int:
     args.argv = argv  # the command as given, for the reports (not sys.argv: main may be called from code)
     try:
         return args.func(args)
-    except (ValueError, TypeError) as err:  # includes CheckpointError: a clear message, no trace
-        print(f"actor-attn {args.command}: error: {err}", file=sys.stderr)
-        return 2
+    except ValueError as err:
+        # The package's own errors for bad input (CheckpointError and ArgumentTypeError are
+        # ValueErrors): one clear line. Anything else is a bug and keeps its traceback.
+        return _error(args, err)
+    except OSError as err:
+        if err.filename is None:  # not about a path the user gave: let it show where it came from
+            raise
+        return _error(args, err)
+
+
+def _error(args: argparse.Namespace, err: Exception) -> int:
+    print(f"actor-attn {args.command}: error: {err}", file=sys.stderr)
+    return 2
 
 
 if __name__ == "__main__":

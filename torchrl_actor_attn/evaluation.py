@@ -33,7 +33,7 @@ import torch
 from torchrl.envs import EnvBase
 from torchrl.envs.utils import ExplorationType, set_exploration_type, step_mdp
 
-from ._validation import check_int
+from ._validation import check_int, check_seed
 from .envs import make_simple_spread_env
 from .envs.utils import env_max_cycles, env_world
 
@@ -204,8 +204,7 @@ def evaluate(
     if not callable(policy):
         raise TypeError(f"policy must be callable (a TensorDict module), got {type(policy).__name__}")
     check_int(episodes, "episodes", 1)
-    if isinstance(seed, bool) or not isinstance(seed, int):
-        raise TypeError(f"seed must be an int, got {seed!r}")
+    check_seed(seed)  # a negative seed would fail deep in gymnasium, after the policy is built
     if not isinstance(deterministic, bool):
         raise TypeError(f"deterministic must be a bool, got {deterministic!r}")
     if isinstance(coverage_radius, bool) or not isinstance(coverage_radius, (int, float)) or not coverage_radius > 0:

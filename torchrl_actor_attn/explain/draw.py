@@ -64,6 +64,10 @@ def parse_steps(text: str) -> tuple[int, ...]:
         Traceback (most recent call last):
         ...
         ValueError: bad step range '4-1': expected a-b with 1 <= a <= b
+        >>> parse_steps("abc")
+        Traceback (most recent call last):
+        ...
+        ValueError: bad step 'abc': expected an int >= 1
     """
     if not isinstance(text, str) or not text.strip():
         raise ValueError(f"steps must be a non-empty string like '1-4' or '1,3', got {text!r}")
@@ -82,9 +86,9 @@ def parse_steps(text: str) -> tuple[int, ...]:
                     raise ValueError
                 steps.append(a)
         except ValueError:
-            kind = "range" if "-" in part else "step"
+            what = "step range" if "-" in part else "step"
             expect = "a-b with 1 <= a <= b" if "-" in part else "an int >= 1"
-            raise ValueError(f"bad step {kind} {part!r}: expected {expect}") from None
+            raise ValueError(f"bad {what} {part!r}: expected {expect}") from None
     return tuple(steps)
 
 

@@ -1,8 +1,32 @@
-"""Training on simple_spread with MAAC's schedule: config, components, trainer, TensorBoard monitoring."""
+"""Training on simple_spread with MAAC's schedule: config, components, trainer, TensorBoard monitoring.
 
-from ..checkpoint import load_policy
-from .components import RewardNormalizer, build_components, clip_grad_norm_per_agent
-from .config import TrainConfig
-from .trainer import Trainer
+Names are imported on first use (as in the top-level package), so that the CLI can read
+:class:`TrainConfig` for ``actor-attn --help`` without importing torch and TorchRL.
+"""
 
-__all__ = ["RewardNormalizer", "TrainConfig", "Trainer", "build_components", "clip_grad_norm_per_agent", "load_policy"]
+import importlib
+
+# public name -> module that defines it (relative to the package)
+_EXPORTS = {
+    "RewardNormalizer": ".training.components",
+    "build_components": ".training.components",
+    "clip_grad_norm_per_agent": ".training.components",
+    "TrainConfig": ".training.config",
+    "Trainer": ".training.trainer",
+    "load_policy": ".checkpoint",
+}
+
+__all__ = sorted(_EXPORTS)
+
+
+def __getattr__(name: str):
+    module = _EXPORTS.get(name)
+    if module is None:
+        raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+    value = getattr(importlib.import_module(module, "torchrl_actor_attn"), name)
+    globals()[name] = value  # later look-ups skip this hook
+    return value
+
+
+def __dir__() -> list[str]:
+    return sorted(set(globals()) | set(_EXPORTS))

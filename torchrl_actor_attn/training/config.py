@@ -3,20 +3,29 @@
 from __future__ import annotations
 
 import dataclasses
-import math
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-import torch
-
+# Torch-free on purpose: the CLI builds its parser from this module, and ``actor-attn --help`` or a
+# bad flag should answer without importing torch.
+from .._checks import MAX_EPISODES, check_finite, check_int, check_positive, check_seed
 from ..variants import VARIANTS
 
 TASK = "simple_spread"
 
+_PRECISION_NAMES = ("float32", "bfloat16")
 
-_PRECISIONS = {"float32": None, "bfloat16": torch.bfloat16}  # -> autocast dtype (None: no autocast)
+
+def __getattr__(name: str):
+    # ``_PRECISIONS`` (precision -> autocast dtype, None: no autocast) is built on first use, so
+    # that importing the config does not import torch.
+    if name == "_PRECISIONS":
+        import torch
+
+        return {"float32": None, "bfloat16": torch.bfloat16}
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
 
 
 def _f(default, help: str):
@@ -35,7 +44,7 @@ class TrainConfig:
     ``--learn-alpha false --alpha 0.01 --actor-loss-form sample`` is MAAC's exact setting.
     """
 
-    variant: str = _f("ac-head", "model variant: ac-head, c-head, a-head, no-head, mlp-share, head-share, mlp-head-share")
+    variant: str = _f("ac-head", "model variant: " + ", ".join(VARIANTS))
     seed: int = _f(0, "seed of torch, numpy, python and the envs")
     episodes: int = _f(100_000, "training budget in episodes (the paper: 100,000)")
     n_agents: int = _f(3, "agents (and landmarks) in simple_spread")
@@ -76,66 +85,83 @@ class TrainConfig:
     progress: bool = _f(True, "show a tqdm progress bar")
 
     def validate(self) -> TrainConfig:
-        """Raise ``ValueError`` on impossible settings; called before anything is written."""
+        """Raise ``ValueError`` on impossible settings; called before anything is written.
+
+        Every problem is reported at once, one per line, so that a command line can be fixed in
+        one go (a cross-field check such as the batch budget runs only on valid fields, so it
+        cannot hide a more specific problem).
+
+        Example:
+            >>> TrainConfig(episodes=40, n_heads=3, precision="float16").validate()
+            Traceback (most recent call last):
+            ...
+            ValueError: 3 invalid settings:
+              - precision must be one of float32, bfloat16, got 'float16'
+              - hidden=128 must be divisible by n_heads=3
+              - batch_size=1024 exceeds the whole budget of 1000 joint steps: no update would ever run
+        """
+        problems: list[str] = []
+
+        def check(fn, *args, **kwargs):
+            try:
+                return fn(*args, **kwargs)
+            except ValueError as err:  # ArgumentTypeError is one too
+                problems.append(str(err))
+                return None
+
         if self.variant not in VARIANTS:
-            raise ValueError(f"unknown variant {self.variant!r}; expected one of {', '.join(VARIANTS)}")
-        ints = {
-            "episodes": self.episodes, "n_agents": self.n_agents, "max_cycles": self.max_cycles,
-            "hidden": self.hidden, "n_heads": self.n_heads, "buffer_size": self.buffer_size,
-            "batch_size": self.batch_size, "steps_per_update": self.steps_per_update,
-            "updates_per_round": self.updates_per_round, "eval_episodes": self.eval_episodes,
-            "checkpoint_every": self.checkpoint_every, "log_every": self.log_every, "threads": self.threads,
-            "num_envs": self.num_envs,
-        }
-        for name, value in ints.items():
-            if not isinstance(value, int) or isinstance(value, bool) or value < 1:
-                raise ValueError(f"{name} must be a positive int, got {value!r}")
-        for name in ("eval_every", "image_every", "seed", "eval_seed"):
-            value = getattr(self, name)
-            if not isinstance(value, int) or isinstance(value, bool) or value < 0:
-                raise ValueError(f"{name} must be an int >= 0, got {value!r}")
-        if not 2 <= self.n_agents <= 10:
-            raise ValueError(f"n_agents must be in [2, 10], got {self.n_agents}")
-        if self.batch_size > self.buffer_size:
-            raise ValueError(f"batch_size={self.batch_size} is larger than buffer_size={self.buffer_size}")
-        if self.batch_size > self.episodes * self.max_cycles:
-            raise ValueError(
+            problems.append(f"unknown variant {self.variant!r}; expected one of {', '.join(VARIANTS)}")
+        v = {name: check(check_int, getattr(self, name), name, 1) for name in (
+            "max_cycles", "hidden", "n_heads", "buffer_size", "batch_size", "steps_per_update",
+            "updates_per_round", "eval_episodes", "checkpoint_every", "log_every", "threads", "num_envs",
+        )}
+        v["episodes"] = check(check_int, self.episodes, "episodes", 1, MAX_EPISODES,
+                              why="more would take decades")
+        # 2..10: the agent counts the simple_spread env factory accepts.
+        v["n_agents"] = check(check_int, self.n_agents, "n_agents", 2, 10)
+        for name in ("eval_every", "image_every"):
+            check(check_int, getattr(self, name), name, 0)
+        for name in ("seed", "eval_seed"):
+            check(check_seed, getattr(self, name), name)
+        for name in ("lr_actor", "lr_critic", "tau", "alpha", "lr_alpha", "actor_grad_clip"):
+            v[name] = check(check_positive, getattr(self, name), name)
+        for name in ("gamma", "local_ratio", "critic_weight_decay", "target_entropy"):
+            v[name] = check(check_finite, getattr(self, name), name)
+        if v["tau"] is not None and v["tau"] > 1:
+            problems.append(f"tau must be in (0, 1], got {self.tau}")
+        if v["gamma"] is not None and not 0 < v["gamma"] <= 1:
+            problems.append(f"gamma must be in (0, 1], got {self.gamma}")
+        if v["local_ratio"] is not None and not 0 <= v["local_ratio"] <= 1:
+            problems.append(f"local_ratio must be in [0, 1], got {self.local_ratio}")
+        if v["critic_weight_decay"] is not None and v["critic_weight_decay"] < 0:
+            problems.append(f"critic_weight_decay must be >= 0, got {self.critic_weight_decay}")
+        if self.critic_grad_clip is not None:
+            check(check_positive, self.critic_grad_clip, "critic_grad_clip (or None)")
+        if self.num_qvalue_nets not in (1, 2) or isinstance(self.num_qvalue_nets, bool):
+            problems.append(f"num_qvalue_nets must be 1 or 2, got {self.num_qvalue_nets!r}")
+        if self.actor_loss_form not in ("sample", "expectation"):
+            problems.append(f"actor_loss_form must be 'sample' or 'expectation', got {self.actor_loss_form!r}")
+        for name in ("learn_alpha", "normalize_rewards", "progress"):
+            if not isinstance(getattr(self, name), bool):
+                problems.append(f"{name} must be a bool, got {getattr(self, name)!r}")
+        if self.precision not in _PRECISION_NAMES:
+            problems.append(f"precision must be one of {', '.join(_PRECISION_NAMES)}, got {self.precision!r}")
+        if self.run_dir is not None and not isinstance(self.run_dir, str):
+            problems.append(f"run_dir must be a str or None, got {type(self.run_dir).__name__}")
+        # Cross-field checks, on valid fields only.
+        if v["hidden"] and v["n_heads"] and v["hidden"] % v["n_heads"]:
+            problems.append(f"hidden={self.hidden} must be divisible by n_heads={self.n_heads}")
+        if v["batch_size"] and v["buffer_size"] and v["batch_size"] > v["buffer_size"]:
+            problems.append(f"batch_size={self.batch_size} is larger than buffer_size={self.buffer_size}")
+        if v["batch_size"] and v["episodes"] and v["max_cycles"] and v["batch_size"] > v["episodes"] * v["max_cycles"]:
+            problems.append(
                 f"batch_size={self.batch_size} exceeds the whole budget of {self.episodes * self.max_cycles} "
                 "joint steps: no update would ever run"
             )
-        for name in ("lr_actor", "lr_critic", "tau", "alpha", "lr_alpha", "actor_grad_clip", "gamma",
-                     "local_ratio", "critic_weight_decay", "target_entropy"):
-            value = getattr(self, name)
-            if not (isinstance(value, (int, float)) and not isinstance(value, bool) and math.isfinite(value)):
-                raise ValueError(f"{name} must be a finite number, got {value!r}")
-        for name in ("lr_actor", "lr_critic", "tau", "alpha", "lr_alpha", "actor_grad_clip"):
-            value = getattr(self, name)
-            if not value > 0:
-                raise ValueError(f"{name} must be a positive number, got {value!r}")
-        if self.tau > 1:
-            raise ValueError(f"tau must be in (0, 1], got {self.tau}")
-        if not 0 < self.gamma <= 1:
-            raise ValueError(f"gamma must be in (0, 1], got {self.gamma}")
-        if not 0 <= self.local_ratio <= 1:
-            raise ValueError(f"local_ratio must be in [0, 1], got {self.local_ratio}")
-        if self.critic_weight_decay < 0:
-            raise ValueError(f"critic_weight_decay must be >= 0, got {self.critic_weight_decay}")
-        if self.critic_grad_clip is not None and not (
-            isinstance(self.critic_grad_clip, (int, float)) and not isinstance(self.critic_grad_clip, bool)
-            and math.isfinite(self.critic_grad_clip) and self.critic_grad_clip > 0
-        ):
-            raise ValueError(f"critic_grad_clip must be > 0 or None, got {self.critic_grad_clip}")
-        if self.num_qvalue_nets not in (1, 2):
-            raise ValueError(f"num_qvalue_nets must be 1 or 2, got {self.num_qvalue_nets}")
-        if self.actor_loss_form not in ("sample", "expectation"):
-            raise ValueError(f"actor_loss_form must be 'sample' or 'expectation', got {self.actor_loss_form!r}")
-        for name in ("learn_alpha", "normalize_rewards", "progress"):
-            if not isinstance(getattr(self, name), bool):
-                raise ValueError(f"{name} must be a bool, got {getattr(self, name)!r}")
-        if self.precision not in _PRECISIONS:
-            raise ValueError(f"precision must be one of {', '.join(_PRECISIONS)}, got {self.precision!r}")
-        if self.hidden % self.n_heads:
-            raise ValueError(f"hidden={self.hidden} must be divisible by n_heads={self.n_heads}")
+        if len(problems) == 1:
+            raise ValueError(problems[0])
+        if problems:
+            raise ValueError(f"{len(problems)} invalid settings:\n" + "\n".join(f"  - {p}" for p in problems))
         return self
 
     def to_dict(self) -> dict[str, Any]:
