@@ -238,3 +238,78 @@ def test_make_policy_needs_a_multi_agent_env():
 def test_make_policy_unknown_group(env):
     with pytest.raises(ValueError, match="unknown group 'robots'"):
         make_policy(env, group="robots")
+
+
+# -- non-finite observations -----------------------------------------------------------------------
+
+
+def _with(value, *where, shape=(4, N, OBS)):
+    x = torch.randn(*shape)
+    for index in where:
+        x[index] = value
+    return x
+
+
+@pytest.mark.parametrize("value", [float("nan"), float("inf"), float("-inf")])
+def test_actor_rejects_non_finite_observation_naming_the_agent(value):
+    net = ActorAttentionNet(N, OBS, A, hidden=8)
+    with pytest.raises(ValueError, match=r"^observation of agent 1 is not finite \(NaN or inf in 1 of 216 values\)$"):
+        net(_with(value, (2, 1, 5)))
+    with pytest.raises(ValueError, match=r"observation of agents 0, 2 is not finite"):
+        net(_with(value, (0, 0, 0), (3, 2, 17)))
+    with pytest.raises(ValueError, match="observation of agent 0 is not finite"):
+        ActorAttention(N, OBS, A, hidden=8)(_obs_td(_with(value, (1, 0, 3))))
+
+
+def test_deterministic_policy_rejects_nan_observation(env):
+    # Before the check: arg-max of NaN logits is action 0 for every agent, with NaN attention.
+    from torchrl.envs.utils import ExplorationType, set_exploration_type
+
+    policy = make_policy(env, "ac-head", hidden=8)
+    td = env.reset()
+    td["agent", "observation"][1, 4] = float("nan")
+    with set_exploration_type(ExplorationType.DETERMINISTIC), pytest.raises(
+        ValueError, match="observation of agent 1 is not finite"
+    ):
+        policy(td)
+
+
+@pytest.mark.parametrize("kind", list(CRITICS))
+def test_critics_reject_non_finite_observation(kind):
+    with pytest.raises(ValueError, match="observation of agent 2 is not finite"):
+        CRITICS[kind]()(_critic_td(obs=_with(float("inf"), (0, 2, 1))))
+
+
+def test_finite_values_whose_sum_overflows_are_accepted():
+    # The check's fast path sums the observation; an overflowing sum must fall back, not fail.
+    big = torch.full((4, N, OBS), 3e38)
+    logits, _ = ActorAttentionNet(N, OBS, A, hidden=8)(big)
+    assert logits.shape == (4, N, A)
+    from torchrl_actor_attn._validation import check_agent_features
+
+    check_agent_features(torch.full((4, N, OBS), 6e4, dtype=torch.float16), "observation", N, OBS)
+
+
+def test_masked_input_others_must_be_finite_off_the_diagonal():
+    net = ActorAttentionNet(N, OBS, A, hidden=8)
+    obs = torch.randn(4, N, OBS)
+    others = obs.unsqueeze(-3).expand(4, N, N, OBS).clone()
+    others[:, 1, 1] = float("nan")  # agent 1's own slot: ignored (replaced by its observation)
+    assert torch.isfinite(net(obs, others)[0]).all()
+    others[2, 2, 0, 3] = float("inf")  # what agent 2's head sees of agent 0
+    with pytest.raises(ValueError, match="others seen by the attention head of agent 2 is not finite"):
+        net(obs, others)
+
+
+@pytest.mark.parametrize("num_qvalue_nets", [1, 2])
+@pytest.mark.parametrize("key", [("agent", "observation"), ("next", "agent", "observation")])
+def test_loss_rejects_non_finite_observations_also_under_vmap(make_actor, make_batch, num_qvalue_nets, key):
+    # With 2 Q-nets DiscreteSACLoss runs the critic under torch.vmap: the check must not break it.
+    loss = MAACLoss(make_actor(N, OBS, A, hidden=8), AttentionCritic(N, OBS, A, hidden=8, n_heads=2),
+                    num_qvalue_nets=num_qvalue_nets)
+    data = make_batch((6,))
+    out = loss(data)
+    assert all(torch.isfinite(v).all() for k, v in out.items() if k.startswith("loss_"))
+    data[key][3, 1, 0] = float("nan")
+    with pytest.raises(ValueError, match="observation of agent 1 is not finite"):
+        loss(data)

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import argparse
 import importlib.util
 import json
 import os
@@ -20,6 +21,7 @@ from torchrl_actor_attn.cli import build_parser, main
 from torchrl_actor_attn.evaluation import evaluate
 from torchrl_actor_attn.training import TrainConfig, load_policy
 from torchrl_actor_attn.training.monitoring import IMAGE_TAGS, SCALAR_TAGS
+from torchrl_actor_attn.variants import VARIANTS
 
 REPO = Path(__file__).resolve().parents[1]
 SMALL = ["--batch-size", "64", "--hidden", "16", "--eval-episodes", "1", "--progress", "false"]
@@ -266,3 +268,143 @@ def test_readme_tags_table_is_current():
     if not readme.is_file() or "<!-- tags:start -->" not in readme.read_text():
         return  # README has no tags block (yet): the generator is covered by the tests above
     assert _tags_script().main(["--check", str(readme)]) == 0
+
+
+# -- fast answers, clean errors, checks before work ------------------------------------------------
+
+
+def _run_python(code: str) -> subprocess.CompletedProcess:
+    env = {**os.environ, "PYTHONPATH": os.pathsep.join([str(REPO), os.environ.get("PYTHONPATH", "")])}
+    return subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120, env=env, cwd=REPO)
+
+
+def test_importing_the_cli_does_not_import_torch():
+    result = _run_python(
+        "import sys, torchrl_actor_attn.cli\n"
+        "print(sorted(m for m in sys.modules if m.split('.')[0] in ('torch', 'torchrl', 'tensordict')))"
+    )
+    assert result.returncode == 0, result.stderr
+    assert result.stdout.strip() == "[]"
+
+
+def test_bad_train_settings_are_reported_without_importing_torch():
+    result = _run_python(
+        "import sys\nfrom torchrl_actor_attn.cli import main\n"
+        "rc = main(['train', '--episodes', '0', '--run-dir', '/proc/nope'])\n"
+        "print(rc, 'torch' in sys.modules)"
+    )
+    assert result.stdout.split() == ["2", "False"], result.stderr
+    assert "episodes must be an int in [1, 1000000000]" in result.stderr
+
+
+def test_help_describes_every_subcommand(capsys):
+    with pytest.raises(SystemExit) as exc:
+        main(["--help"])
+    assert exc.value.code == 0
+    text = capsys.readouterr().out
+    parser = build_parser()
+    names = next(a for a in parser._actions if isinstance(a, argparse._SubParsersAction)).choices
+    assert set(names) == {"train", "eval", "explain", "scenes", "faithfulness"}
+    for name in names:  # one described line per subcommand in the description (not only argparse's list)
+        assert re.search(rf"^  {name} {{2,}}\S", text, re.M), name
+
+
+def test_variant_help_lists_every_variant(capsys):
+    with pytest.raises(SystemExit):
+        main(["train", "--help"])
+    text = re.sub(r"-\s+", "-", " ".join(capsys.readouterr().out.split()))  # undo argparse's line wrap
+    assert f"model variant: {', '.join(VARIANTS)} (default: ac-head)" in text
+
+
+def test_real_bugs_keep_their_traceback(monkeypatch, tmp_path, capsys):
+    import torchrl_actor_attn.cli as cli
+
+    def bug(args):
+        raise TypeError("unsupported operand")  # a bug, not bad input
+
+    monkeypatch.setattr(cli, "_eval", bug)
+    with pytest.raises(TypeError, match="unsupported operand"):
+        main(["eval", "x.pt"])
+
+    def no_filename(args):
+        raise OSError("device not ready")
+
+    monkeypatch.setattr(cli, "_eval", no_filename)
+    with pytest.raises(OSError, match="device not ready"):
+        main(["eval", "x.pt"])
+
+    def unreadable(args):
+        open(tmp_path / "missing" / "file.txt")  # an OSError about a path: a clean message
+
+    monkeypatch.setattr(cli, "_eval", unreadable)
+    assert main(["eval", "x.pt"]) == 2
+    assert "actor-attn eval: error:" in capsys.readouterr().err
+
+
+@pytest.mark.parametrize("argv", [
+    ["eval", "CK", "--out", "/proc/x.json"],
+    ["eval", "CK", "--seed", "-1"],
+    ["explain", "CK", "--out", "/proc/explain"],
+    ["scenes", "CK", "--out", "/proc/scenes"],
+    ["faithfulness", "CK", "--out", "/proc/f.json"],
+    ["faithfulness", "CK", "--random-seed", "-1"],
+])
+def test_arguments_and_output_paths_are_checked_before_any_work(run_dir, monkeypatch, capsys, argv):
+    import torchrl_actor_attn.checkpoint as checkpoint
+    import torchrl_actor_attn.evaluation as evaluation
+
+    def must_not_run(*args, **kwargs):
+        raise AssertionError("work started before the arguments were checked")
+
+    monkeypatch.setattr(checkpoint, "load_policy", must_not_run)
+    monkeypatch.setattr(evaluation, "evaluate", must_not_run)
+    argv = [str(run_dir / "last.pt") if a == "CK" else a for a in argv]
+    assert main(argv) == 2
+    captured = capsys.readouterr()
+    assert captured.out == "" and "Traceback" not in captured.err
+    assert re.search(r"error: --(out|seed|random-seed) ", captured.err), captured.err
+
+
+@pytest.mark.parametrize("make_run_dir, message", [
+    (lambda tmp: "/proc/nope", "--run-dir '/proc/nope': cannot create it: '/proc' is not writable"),
+    (lambda tmp: (tmp / "AFILE").write_text("x") and tmp / "AFILE", "is a file; expected a folder"),
+])
+def test_unusable_run_dir_is_refused_before_training(tmp_path, monkeypatch, capsys, make_run_dir, message):
+    import torchrl_actor_attn.training.trainer as trainer
+
+    monkeypatch.setattr(trainer.Trainer, "__init__", lambda *a, **k: pytest.fail("Trainer built"))
+    run = make_run_dir(tmp_path)
+    before = sorted(tmp_path.rglob("*"))
+    assert main(["train", "--episodes", "8", "--batch-size", "64", "--run-dir", str(run)]) == 2
+    assert message in capsys.readouterr().err
+    assert sorted(tmp_path.rglob("*")) == before
+
+
+def test_every_config_problem_is_reported_at_once(capsys):
+    argv = ["train", "--episodes", "40", "--n-heads", "3", "--precision", "float16", "--local-ratio", "2"]
+    assert main(argv) == 2
+    err = capsys.readouterr().err
+    assert err.splitlines() == [
+        "actor-attn train: error: 4 invalid settings:",
+        "  - local_ratio must be in [0, 1], got 2.0",
+        "  - precision must be one of float32, bfloat16, got 'float16'",
+        "  - hidden=128 must be divisible by n_heads=3",
+        "  - batch_size=1024 exceeds the whole budget of 1000 joint steps: no update would ever run",
+    ]
+
+
+@pytest.mark.parametrize("flags, message", [
+    (["--episodes", "99999999999999999999"], "episodes must be an int in [1, 1000000000]"),
+    (["--seed", str(2**70)], "seed must be an int in [0, 4294967295] (numpy's seed range)"),
+    (["--eval-seed", "-1"], "eval_seed must be an int in [0, 4294967295]"),
+])
+def test_out_of_range_budget_and_seeds(tmp_path, capsys, flags, message):
+    assert main(["train", "--run-dir", str(tmp_path / "run"), *flags]) == 2
+    assert message in capsys.readouterr().err
+    assert not (tmp_path / "run").exists()
+
+
+def test_largest_seed_is_usable(run_dir, tmp_path):
+    out = tmp_path / "e.json"
+    assert main(["eval", str(run_dir / "last.pt"), "--episodes", "1", "--seed", str(2**32 - 1), "--out", str(out)]) == 0
+    assert json.loads(out.read_text())["seed"] == 2**32 - 1
