@@ -1,0 +1,332 @@
+"""One table of bad inputs for every ``actor-attn`` subcommand and the public constructors/functions.
+
+Each row: the input -> the exit code (CLI) or exception type (library) -> a regex that the message
+must match, naming the problem. Every row also checks that nothing was written or changed: the
+folder it runs in (which holds the checkpoint the CLI rows use) is snapshotted before and after.
+CLI rows run in-process through :func:`torchrl_actor_attn.cli.main` (fast); two also run as a
+subprocess, as a user would.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import os
+import re
+import subprocess
+import sys
+from collections.abc import Callable
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import pytest
+import torch
+from tensordict import TensorDict
+
+from torchrl_actor_attn import (
+    ActorAttentionNet,
+    AttentionCritic,
+    AttentionCriticNet,
+    MAACLoss,
+    ObservationLayout,
+    evaluate,
+    make_critic,
+    make_policy,
+    make_simple_spread_env,
+)
+from torchrl_actor_attn._validation import ArgumentTypeError
+from torchrl_actor_attn.checkpoint import CheckpointError, load_policy
+from torchrl_actor_attn.cli import main
+from torchrl_actor_attn.explain import explain_episode, parse_steps
+from torchrl_actor_attn.scripted import (
+    AssignmentPolicy,
+    NearestLandmarkPolicy,
+    NoOpPolicy,
+    RandomPolicy,
+    TargetAgentPolicy,
+)
+from torchrl_actor_attn.training import TrainConfig
+
+pytestmark = pytest.mark.filterwarnings("ignore::UserWarning")
+
+REPO = Path(__file__).resolve().parents[1]
+CK = "run/last.pt"  # relative to the folder every row runs in
+
+
+@pytest.fixture(scope="module")
+def root(tmp_path_factory) -> Path:
+    """The folder every row runs in: a tiny trained run, a plain file and a corrupt checkpoint."""
+    root = tmp_path_factory.mktemp("bad_input")
+    argv = ["train", "--episodes", "4", "--batch-size", "32", "--hidden", "8", "--n-heads", "2",
+            "--eval-every", "0", "--progress", "false", "--run-dir", str(root / "run")]
+    assert main(argv) == 0
+    (root / "AFILE").write_text("not a folder")
+    (root / "junk.pt").write_bytes(b"\x00 not a checkpoint" * 8)
+    return root
+
+
+def _snapshot(root: Path) -> dict[str, Any]:
+    """Every file (size, mtime, content hash) and folder under ``root``."""
+    out = {}
+    for path in sorted(root.rglob("*")):
+        rel = str(path.relative_to(root))
+        if path.is_dir():
+            out[rel] = "dir"
+        else:
+            st = path.stat()
+            out[rel] = (st.st_size, st.st_mtime_ns, hashlib.sha1(path.read_bytes()).hexdigest())
+    return out
+
+
+# -- the CLI ---------------------------------------------------------------------------------------
+
+
+@dataclass
+class Cli:
+    argv: list[str]
+    code: int
+    message: str  # regex searched in stderr
+
+
+CLI_CASES = {
+    # train
+    "train episodes 0": Cli(["train", "--episodes", "0"], 2, r"episodes must be an int in \[1, 1000000000\].*got 0"),
+    "train episodes 10^20": Cli(["train", "--episodes", "99999999999999999999"], 2,
+                                r"episodes must be an int in \[1, 1000000000\]"),
+    "train seed 2^70": Cli(["train", "--seed", str(2**70)], 2, r"seed must be an int in \[0, 4294967295\]"),
+    "train several problems": Cli(
+        ["train", "--episodes", "40", "--n-heads", "3", "--precision", "float16", "--local-ratio", "2"], 2,
+        r"4 invalid settings:\n  - local_ratio must be in \[0, 1\].*\n  - precision must be one of float32, "
+        r"bfloat16, got 'float16'\n  - hidden=128 must be divisible by n_heads=3\n  - batch_size=1024 exceeds"),
+    "train unknown variant": Cli(["train", "--variant", "d-head"], 2, r"unknown variant 'd-head'; expected one of ac-head"),
+    "train gamma nan": Cli(["train", "--gamma", "nan"], 2, r"gamma must be a finite number, got nan"),
+    "train critic clip": Cli(["train", "--critic-grad-clip", "-1"], 2, r"critic_grad_clip .*must be a finite number > 0"),
+    "train batch > buffer": Cli(["train", "--batch-size", "2000", "--buffer-size", "1000"], 2,
+                                r"batch_size=2000 is larger than buffer_size=1000"),
+    "train run-dir in /proc": Cli(["train", "--episodes", "8", "--batch-size", "64", "--run-dir", "/proc/nope"], 2,
+                                  r"--run-dir '/proc/nope': cannot create it: '/proc' is not writable"),
+    "train run-dir a file": Cli(["train", "--episodes", "8", "--batch-size", "64", "--run-dir", "AFILE"], 2,
+                                r"--run-dir 'AFILE' is a file; expected a folder"),
+    "train run-dir below a file": Cli(["train", "--episodes", "8", "--batch-size", "64", "--run-dir", "AFILE/r"], 2,
+                                      r"--run-dir 'AFILE/r': cannot create it: 'AFILE' is a file"),
+    "train resume not a run": Cli(["train", "--resume", "nowhere"], 2, r"'nowhere' is not a run folder"),
+    "train resume changes model": Cli(["train", "--resume", "run", "--hidden", "16"], 2,
+                                      r"cannot change \['hidden'\] when resuming"),
+    "train unparsable int": Cli(["train", "--episodes", "many"], 2, r"--episodes: invalid int value: 'many'"),
+    "train bad bool": Cli(["train", "--progress", "maybe"], 2, r"--progress: expected true/false, got 'maybe'"),
+    # eval
+    "eval seed -1": Cli(["eval", CK, "--seed", "-1"], 2, r"--seed must be an int in \[0, 4294967295\].*got -1"),
+    "eval episodes 0": Cli(["eval", CK, "--episodes", "0"], 2, r"--episodes must be an int in \[1, "),
+    "eval out in /proc": Cli(["eval", CK, "--out", "/proc/x.json"], 2, r"--out '/proc/x.json': cannot write it"),
+    "eval out a folder": Cli(["eval", CK, "--out", "run"], 2, r"--out 'run' is a folder; expected a file path"),
+    "eval out below a file": Cli(["eval", CK, "--out", "AFILE/x.json"], 2, r"'AFILE' is a file"),
+    "eval missing checkpoint": Cli(["eval", "missing.pt"], 2, r"checkpoint 'missing.pt' does not exist"),
+    "eval corrupt checkpoint": Cli(["eval", "junk.pt"], 2, r"junk\.pt"),
+    "eval no checkpoint arg": Cli(["eval"], 2, r"the following arguments are required: checkpoint"),
+    # explain
+    "explain seed -1": Cli(["explain", CK, "--seed", "-1"], 2, r"--seed must be an int in \[0, 4294967295\]"),
+    "explain bad step": Cli(["explain", CK, "--steps", "abc"], 2, r"bad step 'abc': expected an int >= 1"),
+    "explain bad range": Cli(["explain", CK, "--steps", "4-1"], 2, r"bad step range '4-1': expected a-b"),
+    "explain step past the end": Cli(["explain", CK, "--steps", "30", "--out", "ex"], 2,
+                                     r"steps must be ints in \[1, 25\]"),
+    "explain out a file": Cli(["explain", CK, "--out", "AFILE"], 2, r"--out 'AFILE' is a file; expected a folder"),
+    "explain missing checkpoint": Cli(["explain", "missing.pt", "--out", "ex"], 2, r"'missing.pt' does not exist"),
+    # scenes
+    "scenes top 0": Cli(["scenes", CK, "--top", "0"], 2, r"--top must be an int >= 1, got 0"),
+    "scenes at-radius 0": Cli(["scenes", CK, "--at-radius", "0"], 2, r"--at-radius must be a finite number > 0"),
+    "scenes episodes 0": Cli(["scenes", CK, "--episodes", "0"], 2, r"--episodes must be an int in \[1, "),
+    "scenes seed -5": Cli(["scenes", CK, "--seed", "-5"], 2, r"--seed must be an int in \[0, "),
+    "scenes out in /proc": Cli(["scenes", CK, "--out", "/proc/s"], 2, r"--out '/proc/s': cannot create it"),
+    # faithfulness
+    "faithfulness states 0": Cli(["faithfulness", CK, "--states", "0"], 2, r"--states must be an int >= 1, got 0"),
+    "faithfulness random-seed": Cli(["faithfulness", CK, "--random-seed", "-1"], 2, r"--random-seed must be an int in"),
+    "faithfulness out in /proc": Cli(["faithfulness", CK, "--out", "/proc/f.json"], 2, r"--out '/proc/f.json': cannot"),
+    "faithfulness baseline": Cli(["faithfulness", CK, "--baseline", "median"], 2,
+                                 r"--baseline: invalid choice: 'median'"),
+    # no subcommand
+    "no subcommand": Cli([], 2, r"the following arguments are required: command"),
+}
+
+
+@pytest.mark.parametrize("case", CLI_CASES.values(), ids=CLI_CASES.keys())
+def test_cli_bad_input(root, monkeypatch, capsys, case: Cli):
+    monkeypatch.chdir(root)  # relative paths and the default output folders land in root
+    before = _snapshot(root)
+    try:
+        code = main(case.argv)
+    except SystemExit as exc:  # argparse's own errors
+        code = exc.code
+    captured = capsys.readouterr()
+    assert code == case.code
+    assert re.search(case.message, captured.err), captured.err
+    assert "Traceback" not in captured.err and captured.out == ""
+    assert _snapshot(root) == before
+
+
+@pytest.mark.parametrize("argv, message", [
+    (["eval", CK, "--seed", "-1"], r"^actor-attn eval: error: --seed must be an int in \[0, 4294967295\]"),
+    (["train", "--episodes", "40", "--n-heads", "3"], r"^actor-attn train: error: 2 invalid settings:\n"),
+], ids=["eval seed -1", "train two problems"])
+def test_cli_bad_input_as_a_command(root, argv, message):
+    env = {**os.environ, "PYTHONPATH": os.pathsep.join([str(REPO), os.environ.get("PYTHONPATH", "")])}
+    before = _snapshot(root)
+    result = subprocess.run([sys.executable, "-m", "torchrl_actor_attn.cli", *argv], cwd=root, env=env,
+                            capture_output=True, text=True, timeout=120)
+    assert result.returncode == 2
+    assert re.search(message, result.stderr) and "Traceback" not in result.stderr, result.stderr
+    assert result.stdout == ""
+    assert _snapshot(root) == before
+
+
+# -- the library -----------------------------------------------------------------------------------
+
+
+@pytest.fixture(scope="module")
+def ctx(root):
+    """What the library rows call into: an env, a small policy and critic, a loss, a batch."""
+    env = make_simple_spread_env(seed=0)
+    policy = make_policy(env, "ac-head", hidden=8)
+    critic = AttentionCritic(3, 18, 5, hidden=8, n_heads=2)
+    obs = torch.randn(6, 3, 18)
+    batch = TensorDict({
+        ("agent", "observation"): obs,
+        ("agent", "action"): torch.randint(5, (6, 3)),
+        ("next", "agent", "observation"): obs.clone(),
+        ("next", "agent", "reward"): torch.randn(6, 3, 1),
+        ("next", "agent", "done"): torch.zeros(6, 3, 1, dtype=torch.bool),
+        ("next", "agent", "terminated"): torch.zeros(6, 3, 1, dtype=torch.bool),
+        ("next", "agent", "truncated"): torch.zeros(6, 3, 1, dtype=torch.bool),
+    }, [6])
+    return {"env": env, "policy": policy, "critic": critic, "batch": batch, "root": root,
+            "loss": MAACLoss(make_policy(env, "ac-head", hidden=8), critic)}
+
+
+def _nan_at(agent: int, shape=(4, 3, 18)) -> torch.Tensor:
+    x = torch.randn(*shape)
+    x[..., agent, 0] = float("nan")
+    return x
+
+
+def _without(batch: TensorDict, key) -> TensorDict:
+    batch = batch.clone()
+    del batch[key]
+    return batch
+
+
+def _with_nan_next(batch: TensorDict) -> TensorDict:
+    batch = batch.clone()
+    batch["next", "agent", "observation"][2, 1, 4] = float("inf")
+    return batch
+
+
+@dataclass
+class Lib:
+    call: Callable[[dict], Any]
+    error: type[BaseException]
+    message: str  # regex matched against str(exception)
+
+
+LIB_CASES = {
+    # envs
+    "env one agent": Lib(lambda c: make_simple_spread_env(n_agents=1), ValueError,
+                         r"n_agents must be an int in \[2, 10\].*got 1"),
+    "env max_cycles 0": Lib(lambda c: make_simple_spread_env(max_cycles=0), ValueError, r"max_cycles must be an int >= 1"),
+    "env local_ratio 2": Lib(lambda c: make_simple_spread_env(local_ratio=2), ValueError, r"local_ratio must be in \[0, 1\]"),
+    "env seed -1": Lib(lambda c: make_simple_spread_env(seed=-1), ValueError, r"seed must be an int >= 0, got -1"),
+    "env n_agents str": Lib(lambda c: make_simple_spread_env(n_agents="3"), ArgumentTypeError,
+                            r"n_agents must be an int .*got '3' \(str\)"),
+    "layout n_agents 0": Lib(lambda c: ObservationLayout(0), ValueError, r"n_agents must be an int >= 1, got 0"),
+    "layout dim_c float": Lib(lambda c: ObservationLayout(3, dim_c=2.0), ArgumentTypeError,
+                              r"dim_c must be an int >= 0, got 2\.0 \(float\)"),
+    # modules
+    "make_policy variant": Lib(lambda c: make_policy(c["env"], "maac"), ValueError, r"unknown variant 'maac'"),
+    "make_policy no env": Lib(lambda c: make_policy(object()), TypeError, r"group_map"),
+    "make_policy unknown group": Lib(lambda c: make_policy(c["env"], group="robots"), ValueError,
+                                     r"unknown group 'robots'"),
+    "make_critic heads": Lib(lambda c: make_critic(c["env"], "ac-head", hidden=10, n_heads=4), ValueError,
+                             r"hidden=10 is not divisible by n_heads=4"),
+    "actor n_agents 1": Lib(lambda c: ActorAttentionNet(1, 18, 5), ValueError, r"n_agents must be an int >= 2"),
+    "actor hidden 0": Lib(lambda c: ActorAttentionNet(3, 18, 5, hidden=0), ValueError, r"hidden must be an int >= 1, got 0"),
+    "actor share without head": Lib(lambda c: ActorAttentionNet(3, 18, 5, head=False, share_head=True), ValueError,
+                                    r"share_encoder/share_head need the attention head"),
+    "actor obs width": Lib(lambda c: ActorAttentionNet(3, 18, 5, hidden=8)(torch.randn(4, 3, 17)), ValueError,
+                           r"observation must have shape \[\*batch, n_agents=3, 18\], got \(4, 3, 17\)"),
+    "actor int obs": Lib(lambda c: ActorAttentionNet(3, 18, 5, hidden=8)(torch.ones(4, 3, 18, dtype=torch.long)),
+                         TypeError, r"observation must be a floating-point tensor, got dtype torch.int64"),
+    "actor nan obs": Lib(lambda c: ActorAttentionNet(3, 18, 5, hidden=8)(_nan_at(1)), ValueError,
+                         r"^observation of agent 1 is not finite"),
+    "actor others shape": Lib(lambda c: ActorAttentionNet(3, 18, 5, hidden=8)(torch.randn(4, 3, 18), torch.randn(4, 3, 18)),
+                              ValueError, r"others must have shape \[\*batch, n_agents, n_agents, obs_dim\]"),
+    "policy nan obs": Lib(lambda c: c["policy"](TensorDict({("agent", "observation"): _nan_at(2, (3, 18))}, [])),
+                          ValueError, r"observation of agent 2 is not finite"),
+    "critic heads": Lib(lambda c: AttentionCriticNet(3, 18, 5, hidden=10, n_heads=4), ValueError,
+                        r"hidden=10 is not divisible by n_heads=4"),
+    "critic action range": Lib(lambda c: AttentionCriticNet(3, 18, 5, hidden=8, n_heads=2)(
+        torch.randn(4, 3, 18), torch.full((4, 3), 5)), ValueError, r"action holds indices outside \[0, 5\)"),
+    "critic float action": Lib(lambda c: AttentionCriticNet(3, 18, 5, hidden=8, n_heads=2)(
+        torch.randn(4, 3, 18), torch.rand(4, 3)), TypeError, r"action must hold integer action indices"),
+    "critic inf obs": Lib(lambda c: AttentionCriticNet(3, 18, 5, hidden=8, n_heads=2)(
+        _nan_at(0), torch.zeros(4, 3, dtype=torch.long)), ValueError, r"observation of agent 0 is not finite"),
+    # objectives
+    "loss q nets 3": Lib(lambda c: MAACLoss(c["policy"], c["critic"], num_qvalue_nets=3), ValueError,
+                         r"num_qvalue_nets must be 1 or 2, got 3"),
+    "loss actor form": Lib(lambda c: MAACLoss(c["policy"], c["critic"], actor_loss_form="mean"), ValueError,
+                           r"actor_loss_form must be one of .*got 'mean'"),
+    "loss missing reward": Lib(lambda c: c["loss"](_without(c["batch"], ("next", "agent", "reward"))), ValueError,
+                               r"\('next', 'agent', 'reward'\)"),
+    "loss inf next obs": Lib(lambda c: c["loss"](_with_nan_next(c["batch"])), ValueError,
+                             r"observation of agent 1 is not finite"),
+    # training config
+    "config episodes 0": Lib(lambda c: TrainConfig(episodes=0).validate(), ValueError, r"^episodes must be an int in \[1, "),
+    "config seed 2^70": Lib(lambda c: TrainConfig(seed=2**70).validate(), ValueError,
+                            r"^seed must be an int in \[0, 4294967295\]"),
+    "config two problems": Lib(lambda c: TrainConfig(variant="x", n_heads=3).validate(), ValueError,
+                               r"^2 invalid settings:\n  - unknown variant 'x'.*\n  - hidden=128 must be divisible"),
+    "config str episodes": Lib(lambda c: TrainConfig(episodes="10").validate(), ValueError,
+                               r"^episodes must be an int .*got '10' \(str\)"),
+    # evaluation and explanation
+    "evaluate episodes 0": Lib(lambda c: evaluate(c["policy"], c["env"], episodes=0), ValueError,
+                               r"episodes must be an int >= 1, got 0"),
+    "evaluate seed -1": Lib(lambda c: evaluate(c["policy"], c["env"], episodes=1, seed=-1), ValueError,
+                            r"seed must be an int in \[0, 4294967295\].*got -1"),
+    "evaluate not callable": Lib(lambda c: evaluate(object()), TypeError, r"policy must be callable"),
+    "explain seed -1": Lib(lambda c: explain_episode(c["policy"], c["env"], seed=-1), ValueError,
+                           r"seed must be an int >= 0, got -1"),
+    "explain not a policy": Lib(lambda c: explain_episode(None, c["env"]), TypeError,
+                                r"policy must be a callable TensorDict module"),
+    "parse_steps word": Lib(lambda c: parse_steps("abc"), ValueError, r"^bad step 'abc': expected an int >= 1$"),
+    # scripted policies
+    "random n_actions 0": Lib(lambda c: RandomPolicy(n_actions=0), ValueError, r"n_actions must be a positive int"),
+    "nearest dt 0": Lib(lambda c: NearestLandmarkPolicy(dt=0), ValueError, r"dt must be a finite number > 0"),
+    "assignment brute force": Lib(lambda c: AssignmentPolicy(brute_force_max=0), ValueError,
+                                  r"brute_force_max must be a positive int"),
+    "noop wrong obs": Lib(lambda c: NoOpPolicy()(TensorDict({("agent", "observation"): torch.ones(3, 18, dtype=torch.long)}, [])),
+                          TypeError, r"NoOpPolicy: observation must be floating point"),
+    "target agent -1": Lib(lambda c: TargetAgentPolicy(c["policy"], NoOpPolicy(), target_agent=-1), ValueError,
+                           r"target_agent must be a non-negative int"),
+    # checkpoints
+    "load_policy missing": Lib(lambda c: load_policy(c["root"] / "missing.pt"), CheckpointError, r"does not exist"),
+    "load_policy junk": Lib(lambda c: load_policy(c["root"] / "junk.pt"), CheckpointError, r"junk\.pt"),
+}
+
+
+@pytest.mark.parametrize("case", LIB_CASES.values(), ids=LIB_CASES.keys())
+def test_library_bad_input(ctx, monkeypatch, case: Lib):
+    root = ctx["root"]
+    monkeypatch.chdir(root)
+    before = _snapshot(root)
+    with pytest.raises(case.error, match=case.message):
+        case.call(ctx)
+    assert _snapshot(root) == before
+
+
+def test_the_table_covers_every_subcommand_and_is_large():
+    commands = {case.argv[0] for case in CLI_CASES.values() if case.argv}
+    assert commands == {"train", "eval", "explain", "scenes", "faithfulness"}
+    assert len(CLI_CASES) + len(LIB_CASES) >= 40
+
+
+def test_readme_states_the_size_of_the_table():
+    text = " ".join((REPO / "README.md").read_text().split())
+    total = len(CLI_CASES) + len(LIB_CASES)
+    assert f"a table of {total} bad inputs ({len(CLI_CASES)} for the five subcommands, {len(LIB_CASES)} for" in text
