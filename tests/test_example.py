@@ -75,7 +75,7 @@ def test_example_checkpoint_loads_with_load_policy(example_run):
 
 
 @pytest.mark.parametrize(("args", "message"), [
-    (["--episodes", "0"], "episodes must be a positive int, got 0"),
+    (["--episodes", "0"], "episodes must be an int in [1, 1000000000] (more would take decades), got 0"),
     (["--variant", "d-head"], "unknown variant 'd-head'"),
     (["--gamma", "1.5"], "gamma must be in (0, 1]"),
     (["--episodes", "many"], "argument --episodes: invalid int value: 'many'"),

@@ -10,7 +10,14 @@ from typing import Any
 
 # Torch-free on purpose: the CLI builds its parser from this module, and ``actor-attn --help`` or a
 # bad flag should answer without importing torch.
-from .._checks import MAX_EPISODES, check_finite, check_int, check_positive, check_seed
+from .._checks import (
+    MAX_EPISODES,
+    ArgumentTypeError,
+    check_finite,
+    check_int,
+    check_positive,
+    check_seed,
+)
 from ..objectives.recipe import ACTOR_LOSS_FORM, ALPHA_INIT, FIXED_ALPHA, TARGET_ENTROPY
 from ..variants import VARIANTS
 
@@ -105,12 +112,15 @@ class TrainConfig:
               - batch_size=1024 exceeds the whole budget of 1000 joint steps: no update would ever run
         """
         problems: list[str] = []
+        type_errors: list[ArgumentTypeError] = []  # a lone wrong type keeps its TypeError side
 
         def check(fn, *args, **kwargs):
             try:
                 return fn(*args, **kwargs)
             except ValueError as err:  # ArgumentTypeError is one too
                 problems.append(str(err))
+                if isinstance(err, ArgumentTypeError):
+                    type_errors.append(err)
                 return None
 
         if self.variant not in VARIANTS:
@@ -164,7 +174,7 @@ class TrainConfig:
             )
         check(check_positive, self.checkpoint_minutes, "checkpoint_minutes")
         if len(problems) == 1:
-            raise ValueError(problems[0])
+            raise type_errors[0] if type_errors else ValueError(problems[0])
         if problems:
             raise ValueError(f"{len(problems)} invalid settings:\n" + "\n".join(f"  - {p}" for p in problems))
         return self
