@@ -15,6 +15,7 @@ import torch
 from tensordict import TensorDictBase
 from torchrl.collectors import Collector
 from torchrl.data import LazyTensorStorage, TensorDictReplayBuffer
+from torchrl.envs import RewardSum, TransformedEnv
 from torchrl.envs.utils import ExplorationType
 
 from ..checkpoint import (
@@ -330,16 +331,16 @@ class Trainer:
         env_seed = cfg.seed + self.episodes  # without saved env RNG states: fresh episodes
         frames_per_batch = max(1, round(cfg.steps_per_update / n_envs)) * n_envs
         collector = Collector(
-            lambda: make_simple_spread_env(
+            lambda: _with_episode_returns(make_simple_spread_env(
                 n_agents=cfg.n_agents, max_cycles=cfg.max_cycles, local_ratio=cfg.local_ratio, seed=env_seed,
                 num_envs=n_envs if n_envs > 1 else None,
-            ),
+            )),
             self.policy,
             frames_per_batch=frames_per_batch,
             total_frames=_round_up(remaining, frames_per_batch),
             exploration_type=ExplorationType.RANDOM,
         )
-        sub_envs = _sub_envs(collector.env)
+        sub_envs = _sub_envs(collector.env.base_env)
         if self._env_rng is not None:
             # Redraw the spawns the uninterrupted run's envs drew at the checkpoint's boundary.
             for env, state in zip(sub_envs, self._env_rng, strict=True):
@@ -353,7 +354,6 @@ class Trainer:
         keys = [(self.group, "observation"), (self.group, "action"), ("next", self.group, "observation"),
                 ("next", self.group, "reward"), ("next", self.group, "done"), ("next", self.group, "terminated")]
         progress = _progress(cfg, self.episodes)
-        episode_return = torch.zeros(n_envs, cfg.n_agents)
         start = round_start = time.perf_counter()
         last_save = time.monotonic()
         frames_at_start, updates_at_start = self.frames, self.updates
@@ -378,13 +378,10 @@ class Trainer:
                 reward = data.get(("next", self.group, "reward"))[..., 0]  # [E, T, N]
                 self.reward_norm.update(reward.reshape(-1, cfg.n_agents, 1))
                 done = data.get(("next", "done")).reshape(n_envs, steps)
-                new_episodes = 0
-                for t in range(steps):  # episode bookkeeping only: cheap, steps_per_update / E rows
-                    episode_return += reward[:, t]
-                    if done[:, t].any():
-                        finished_returns.extend(episode_return[done[:, t]].clone())
-                        episode_return[done[:, t]] = 0.0
-                        new_episodes += int(done[:, t].sum())
+                # RewardSum's running return at each episode's last step, in time order.
+                episode_returns = data.get(("next", self.group, "episode_reward"))[..., 0]  # [E, T, N]
+                finished_returns.extend(episode_returns.transpose(0, 1)[done.T].unbind(0))
+                new_episodes = int(done.sum())
                 self.frames += steps * n_envs
                 self.episodes += new_episodes
                 losses = None
@@ -494,6 +491,12 @@ class Trainer:
             "best_eval_paper_mean_reward": self.best_eval if self.history else None,
             "last_eval": self.history[-1] if self.history else None,
         }
+
+
+def _with_episode_returns(env):
+    """``env`` with TorchRL's :class:`RewardSum`: each agent's running episode return, for the curves."""
+    return TransformedEnv(env, RewardSum(in_keys=[env.reward_key], out_keys=[(env.group, "episode_reward")],
+                                         reset_keys=[(env.group, "_reset")]))
 
 
 def _sub_envs(env) -> list:
