@@ -26,7 +26,7 @@ from tensordict import TensorDictBase
 from torchrl.envs import EnvBase
 from torchrl.envs.utils import ExplorationType, set_exploration_type, step_mdp
 
-from ._validation import check_int
+from ._validation import check_int, check_seed
 from .envs.utils import env_max_cycles
 
 __all__ = ["episode_action_key", "play_episode"]
@@ -114,7 +114,7 @@ def play_episode(
     """
     if not callable(policy):
         raise TypeError(f"policy must be callable (a TensorDict module), got {type(policy).__name__}")
-    seed = check_int(seed, "seed", 0)
+    seed = check_seed(seed)
     for name, flag in (("deterministic", deterministic), ("seed_torch", seed_torch)):
         if not isinstance(flag, bool):
             raise TypeError(f"{name} must be a bool, got {flag!r}")

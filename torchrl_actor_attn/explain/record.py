@@ -19,7 +19,7 @@ from typing import Any
 import numpy as np
 import torch
 
-from .._validation import check_int
+from .._validation import check_seed
 from ..envs.utils import env_group, env_world
 from ..episodes import play_episode
 
@@ -210,7 +210,7 @@ def explain_episode(
     """
     if not callable(policy):
         raise TypeError(f"policy must be a callable TensorDict module, got {type(policy).__name__}")
-    seed = check_int(seed, "seed", 0)
+    seed = check_seed(seed)
     world = env_world(env)
     group = env_group(env)
     att_key, action_key = (group, "actor_attention"), (group, "action")

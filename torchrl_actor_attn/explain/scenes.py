@@ -8,7 +8,7 @@ from typing import Any
 
 import numpy as np
 
-from .._validation import check_int, check_positive
+from .._validation import check_int, check_positive, check_seed
 from .draw import _color_name, _targets
 from .record import ExplanationEpisode, explain_episode
 
@@ -140,7 +140,7 @@ def find_cooperative_scenes(
         True
     """
     episodes = check_int(episodes, "episodes", 1)
-    seed = check_int(seed, "seed", 0)
+    seed = check_seed(seed)
     if top is not None:
         top = check_int(top, "top", 1)
     found: list[CooperativeScene] = []
