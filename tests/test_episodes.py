@@ -111,7 +111,7 @@ def test_play_episode_bad_input(setup):
         play_episode(policy, "simple_spread", 0)
     with pytest.raises(TypeError, match="seed must be an int"):
         play_episode(policy, env, 1.5)
-    with pytest.raises(ValueError, match="seed must be an int >= 0"):
+    with pytest.raises(ValueError, match=r"seed must be an int in \[0, "):
         play_episode(policy, env, -1)
     with pytest.raises(ValueError, match="max_steps must be an int >= 1"):
         play_episode(policy, env, 0, max_steps=0)

@@ -6,7 +6,7 @@ import numbers
 
 import torch
 
-from .._validation import check_int
+from .._validation import check_int, check_seed
 from .batched import BatchedSimpleSpreadEnv
 from .simple_spread import MAX_AGENTS, MIN_AGENTS, SimpleSpreadEnv
 
@@ -62,7 +62,7 @@ def make_simple_spread_env(
     if not 0.0 <= float(local_ratio) <= 1.0:
         raise ValueError(f"local_ratio must be in [0, 1], got {local_ratio}")
     if seed is not None:
-        seed = check_int(seed, "seed", 0)
+        seed = check_seed(seed)
     if not isinstance(render, bool):
         raise TypeError(f"render must be a bool, got {type(render).__name__}")
     if num_envs is not None:
