@@ -11,7 +11,9 @@ subcommands:
   scenes        find cooperative scenes (the Table III criterion) in seeded episodes and draw the
                 best --top ones, with a scenes.json report, into the --out folder
   faithfulness  does masking the most-attended agent change the policy more than masking the
-                least-attended one? (JSON, against a re-initialised actor as a sanity check)
+                least-attended one? does the attention rank the others as their leave-one-out
+                effect does (top-1, Kendall tau)? deletion curves (JSON + PNG), against a
+                re-initialised actor and random attention
 
 Bad arguments and unusable files exit with status 2 and one "actor-attn <command>: error:" line
 naming the problem, before any work is done or anything is written.
@@ -245,23 +247,57 @@ def _faithfulness(args: argparse.Namespace) -> int:
     check_int(args.states, "--states", 1)
     check_seed(args.seed, "--seed")
     check_seed(args.random_seed, "--random-seed")
+    check_int(args.draws, "--draws", 1)
     out = check_output_file(args.out or Path(args.checkpoint).with_suffix(".faithfulness.json"), "--out")
+    if out.suffix.lower() == ".png":
+        raise ValueError(f"--out {str(out)!r}: the deletion-curve plot goes to the same name with .png; "
+                         "give the JSON file another suffix")
+    plot = check_output_file(out.with_suffix(".png"), "--out (its .png plot)")
 
     from .checkpoint import atomic_write_text, load_policy
-    from .explain import faithfulness, reinitialized_actor, sample_states
+    from .envs.utils import env_max_cycles
+    from .explain import (
+        deletion_curve,
+        faithfulness,
+        plot_deletion_curves,
+        rank_agreement,
+        reinitialized_actor,
+        sample_states,
+    )
 
     policy, env, config = load_policy(args.checkpoint)
     states = sample_states(policy, env, args.states, args.seed)
-    trained = faithfulness(policy, states=states, baseline=args.baseline)
-    random = faithfulness(reinitialized_actor(policy, args.random_seed), states=states, baseline=args.baseline)
+    fresh = reinitialized_actor(policy, args.random_seed)
+    # States come episode by episode: the CIs resample whole episodes (correlated steps).
+    common = {"states": states, "baseline": args.baseline}
+    extra = {"draws": args.draws, "random_seed": args.random_seed, "block": env_max_cycles(env) or 1}
+    trained = faithfulness(policy, **common)
+    random = faithfulness(fresh, **common)
+    ranks = {"trained": rank_agreement(policy, **common, **extra),
+             "random_actor": rank_agreement(fresh, **common, **extra)}
+    deletion = {"trained": deletion_curve(policy, **common, **extra),
+                "random_actor": deletion_curve(fresh, **common, **extra)}
+    plot_deletion_curves({f"trained ({config.variant})": deletion["trained"],
+                          "re-initialised actor": deletion["random_actor"]}, plot)
     report = {
         "checkpoint": str(args.checkpoint), "variant": config.variant, "command": _command(args),
         "states": args.states, "seed": args.seed, "baseline": args.baseline, "random_seed": args.random_seed,
+        "draws": args.draws,
         "method": "per (state, agent i): KL(pi_i(.|s) || pi_i(.|s with s_j replaced by the baseline in agent i's "
                   "attention input only)) for j = most- and least-attended other agent; states from "
                   "deterministic episodes of the trained policy (seeds seed, seed+1, ...)",
         "trained": trained,
         "random_actor": random,
+        "rank_agreement_method": "per (state, agent i): importance of each other agent j = the KL above with j alone "
+                                 "masked (leave-one-out); top-1 agreement (most-attended j is the most important; "
+                                 "1/k on k-way ties) and Kendall's tau-b between attention and importance over j != i; "
+                                 "mean over agents, then states, 95% bootstrap CI over episodes; random_attention: "
+                                 "the same importances against Dirichlet(1) attention rows (draws per pair)",
+        "rank_agreement": ranks,
+        "deletion_method": "per (state, agent i): the other agents masked cumulatively in agent i's attention input, "
+                           "most-attended first vs random orders (draws per pair); mean KL after each deletion; "
+                           "area between the curves over the deleted fraction, divided by the KL with all masked",
+        "deletion": {**deletion, "plot": plot.name},
     }
     atomic_write_text(out, json.dumps(report, indent=2))
     for name, r in (("trained", trained), ("random actor", random)):
@@ -269,7 +305,14 @@ def _faithfulness(args: argparse.Namespace) -> int:
               f"{r['fraction_most_greater']:.3f} of {r['pairs']} (state, agent) pairs; mean KL most "
               f"{r['mean_kl_most']:.4g}, least {r['mean_kl_least']:.4g} (ratio {r['ratio_of_means']:.3g}, "
               f"median per-pair ratio {r['median_ratio']:.3g})")
-    print(f"written: {out}")
+    for name, key in (("trained", "trained"), ("random actor", "random_actor")):
+        r, dc = ranks[key], deletion[key]
+        lo, hi = r["top1"]["ci95"]
+        print(f"{name}: top-1 agreement of attention with leave-one-out importance {r['top1']['mean']:.3f} "
+              f"[{lo:.3f}, {hi:.3f}] (chance {r['chance_top1']:.3f}; random attention "
+              f"{r['random_attention']['top1']['mean']:.3f}), Kendall tau {r['kendall_tau']['mean']:.3f}; "
+              f"deletion area between curves {dc['area_between']:.3f}")
+    print(f"written: {out}, {plot}")
     return 0
 
 
@@ -314,8 +357,12 @@ def build_parser() -> argparse.ArgumentParser:
     fa.add_argument("--states", type=int, default=500, help="states sampled from the policy's seeded episodes")
     fa.add_argument("--seed", type=int, default=0, help="first episode seed")
     fa.add_argument("--baseline", choices=["mean", "zeros"], default="mean", help="neutral observation of a masked agent")
-    fa.add_argument("--random-seed", type=int, default=0, help="seed of the re-initialised actor (sanity check)")
-    fa.add_argument("--out", default=None, help="JSON output path (default: beside the checkpoint)")
+    fa.add_argument("--random-seed", type=int, default=0,
+                    help="seed of the re-initialised actor (sanity check) and of the random attention rows/orders")
+    fa.add_argument("--draws", type=int, default=20,
+                    help="random attention rows and random deletion orders per (state, agent)")
+    fa.add_argument("--out", default=None,
+                    help="JSON output path (default: beside the checkpoint); the deletion-curve PNG goes beside it")
     fa.set_defaults(func=_faithfulness)
     return parser
 

@@ -20,7 +20,10 @@ What this module gives:
   uint8 array (tag ``explain/scene``).
 * :func:`faithfulness` checks that the attention is faithful to the policy: masking the input of
   the most-attended other agent must change the action distribution more than masking the
-  least-attended one.
+  least-attended one; :func:`rank_agreement` ranks every other agent by its leave-one-out effect
+  on the action and compares that ranking with the attention (top-1 agreement, Kendall's tau), and
+  :func:`deletion_curve` masks the others one by one, most-attended first vs at random
+  (:func:`plot_deletion_curves` draws both curves).
 
 **Coordinates.** Everything is drawn by matplotlib (Agg canvas, no display needed) in *fixed world
 coordinates* read from the mpe2 world (``world.agents[i].state.p_pos``, ``world.landmarks[k]
@@ -52,7 +55,16 @@ from .draw import (
     scene_image,
     write_explanation,
 )
-from .faithfulness import actor_net, faithfulness, reinitialized_actor, sample_states
+from .faithfulness import (
+    actor_net,
+    deletion_curve,
+    faithfulness,
+    leave_one_out_importance,
+    plot_deletion_curves,
+    rank_agreement,
+    reinitialized_actor,
+    sample_states,
+)
 from .record import ExplanationEpisode, explain_episode
 from .scenes import CooperativeScene, cooperative_scenes, find_cooperative_scenes
 
@@ -66,13 +78,17 @@ __all__ = [
     "Panel",
     "actor_net",
     "cooperative_scenes",
+    "deletion_curve",
     "draw_attention_grid",
     "explain_episode",
     "faithfulness",
     "find_cooperative_scenes",
+    "leave_one_out_importance",
     "load_critic",
     "parse_steps",
     "plot_attention_over_time",
+    "plot_deletion_curves",
+    "rank_agreement",
     "reinitialized_actor",
     "sample_states",
     "save_attention_gif",

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import contextlib
 import math
 import numbers
 from typing import Any
@@ -87,6 +88,123 @@ def _kl(logits_p: torch.Tensor, logits_q: torch.Tensor) -> torch.Tensor:
     return (logp.exp() * (logp - logq)).sum(-1).clamp_min(0.0)
 
 
+def _prepare(policy, env, states, seed, baseline, what: str):
+    """The actor net, the observations ``[S, N, obs_dim]`` and the neutral value ``[N, obs_dim]``."""
+    net = actor_net(policy)
+    n, d = net.n_agents, net.obs_dim
+    if n < 3:
+        raise ValueError(f"{what}: needs >= 3 agents, got {n}")
+    if isinstance(states, torch.Tensor):
+        obs = states.detach().to(torch.float32)
+        if obs.dim() != 3 or obs.shape[1:] != (n, d) or obs.shape[0] < 1:
+            raise ValueError(f"states must be [S >= 1, n_agents={n}, obs_dim={d}], got {list(obs.shape)}")
+    elif isinstance(states, numbers.Integral) and not isinstance(states, bool):
+        if env is None:
+            raise ValueError("pass env= to sample states (or pass the states as a tensor)")
+        if isinstance(policy, ActorAttentionNet):
+            raise TypeError("sampling states needs the TensorDict policy, not its net: pass states as a tensor")
+        obs = sample_states(policy, env, int(states), seed)
+    else:
+        raise TypeError(f"states must be an int or a tensor [S, N, obs_dim], got {type(states).__name__}")
+    if isinstance(baseline, str):
+        if baseline == "mean":
+            base = obs.mean(0)
+        elif baseline == "zeros":
+            base = torch.zeros(n, d)
+        else:
+            raise ValueError(f"baseline must be 'mean', 'zeros' or a tensor [N, obs_dim], got {baseline!r}")
+    elif isinstance(baseline, torch.Tensor):
+        if baseline.shape != (n, d):
+            raise ValueError(f"baseline tensor must be [n_agents={n}, obs_dim={d}], got {list(baseline.shape)}")
+        base = baseline.to(torch.float32)
+    else:
+        raise TypeError(f"baseline must be a str or a tensor, got {type(baseline).__name__}")
+    return net, obs, base
+
+
+@contextlib.contextmanager
+def _eval_mode(net: torch.nn.Module):
+    was_training = net.training
+    net.eval()
+    try:
+        yield
+    finally:
+        net.train(was_training)
+
+
+def _masked_kl(net, obs: torch.Tensor, base: torch.Tensor, logits: torch.Tensor, mask: torch.Tensor) -> torch.Tensor:
+    """``KL(pi_i(.|s) || pi_i(.|masked))`` ``[K, S, N]`` for masks ``[K, S, N(i), N(j)]``, one batched pass.
+
+    ``mask[k, s, i, j]`` replaces ``s_j`` by ``base[j]`` in agent ``i``'s attention input only (the
+    ``others`` argument of :meth:`ActorAttentionNet.forward`; the diagonal is ignored there).
+    """
+    k, (s, n, d) = mask.shape[0], obs.shape
+    seen = torch.where(mask.unsqueeze(-1), base, obs.unsqueeze(1))  # [K, S, N(i), N(j), D]
+    masked_logits, _ = net(obs.expand(k, s, n, d).reshape(k * s, n, d), seen.reshape(k * s, n, n, d))
+    return _kl(logits, masked_logits.reshape(k, s, n, -1))
+
+
+def _mean_ci(values: torch.Tensor, block: int, *, resamples: int = 2000, seed: int = 0) -> dict[str, Any]:
+    """Mean of per-state ``values [S]`` and a 95% percentile-bootstrap CI over blocks of ``block`` states.
+
+    Consecutive states of one episode are correlated, so whole blocks (episodes) are resampled;
+    ``block=1`` treats the states as independent.
+    """
+    x = values.double()
+    sums = torch.stack([c.sum() for c in x.split(block)])
+    sizes = torch.tensor([float(len(c)) for c in x.split(block)], dtype=torch.float64)
+    mean = float(x.mean())
+    if len(sums) < 2:
+        return {"mean": mean, "ci95": [mean, mean], "blocks": len(sums)}
+    g = torch.Generator().manual_seed(seed)
+    pick = torch.randint(len(sums), (resamples, len(sums)), generator=g)
+    boot = sums[pick].sum(-1) / sizes[pick].sum(-1)
+    lo, hi = torch.quantile(boot, torch.tensor([0.025, 0.975], dtype=torch.float64)).tolist()
+    return {"mean": mean, "ci95": [lo, hi], "blocks": len(sums)}
+
+
+def _sign(x: torch.Tensor, tol: float) -> torch.Tensor:
+    return torch.where(x.abs() <= tol, torch.zeros_like(x), x.sign())
+
+
+def _kendall_tau(att: torch.Tensor, importance: torch.Tensor, tie_tol: float) -> tuple[torch.Tensor, torch.Tensor]:
+    """Kendall's tau-b over ``j != i`` between two ``[*B, N(i), N(j)]`` scores; 0 where either is constant.
+
+    Returns ``(tau [*B, N], undefined [*B, N])``: ``undefined`` marks rows where a ranking is all ties.
+    """
+    n = att.shape[-1]
+    idx = torch.arange(n)
+    # Pairs (j, k) with j < k, both != i: [N(i), N(j), N(k)].
+    valid = (idx[:, None, None] != idx[None, :, None]) & (idx[:, None, None] != idx[None, None, :]) \
+        & (idx[None, :, None] < idx[None, None, :])
+    da = _sign(att.unsqueeze(-1) - att.unsqueeze(-2), 0.0) * valid
+    di = _sign(importance.unsqueeze(-1) - importance.unsqueeze(-2), tie_tol) * valid
+    num = (da * di).sum((-1, -2))
+    untied = (da != 0).sum((-1, -2)) * (di != 0).sum((-1, -2))
+    undefined = untied == 0
+    tau = torch.where(undefined, torch.zeros_like(num), num / untied.clamp_min(1).to(num.dtype).sqrt())
+    return tau, undefined
+
+
+def _top1(att: torch.Tensor, importance: torch.Tensor, tie_tol: float) -> torch.Tensor:
+    """1 where the most-attended other agent is the most important one; ``1/k`` if ``k`` tie for the top."""
+    n = att.shape[-1]
+    eye = torch.eye(n, dtype=torch.bool)
+    most = att.masked_fill(eye, -math.inf).argmax(-1, keepdim=True)
+    imp = importance.masked_fill(eye, -math.inf)
+    is_max = (imp >= imp.amax(-1, keepdim=True) - tie_tol) & ~eye
+    shape = torch.broadcast_shapes(att.shape, importance.shape)
+    most, is_max = most.expand(*shape[:-1], 1), is_max.expand(shape)
+    return is_max.gather(-1, most).squeeze(-1).double() / is_max.sum(-1).double()
+
+
+def _random_rows(shape, n: int, generator: torch.Generator) -> torch.Tensor:
+    """Random attention rows ``[*shape, N, N]``: uniform on the simplex over ``j != i`` (Dirichlet(1))."""
+    e = -torch.rand(*shape, n, n, generator=generator).clamp_min(1e-12).log()  # Exp(1) draws
+    e = e.masked_fill(torch.eye(n, dtype=torch.bool), 0.0)
+    return e / e.sum(-1, keepdim=True)
+
+
 @torch.no_grad()
 def faithfulness(
     policy,
@@ -135,51 +253,17 @@ def faithfulness(
         >>> r["pairs"], 0.0 <= r["fraction_most_greater"] <= 1.0
         (96, True)
     """
-    net = actor_net(policy)
-    n, d = net.n_agents, net.obs_dim
-    if n < 3:
-        raise ValueError(f"faithfulness compares the most- and least-attended agents: needs >= 3 agents, got {n}")
-    if isinstance(states, torch.Tensor):
-        obs = states.detach().to(torch.float32)
-        if obs.dim() != 3 or obs.shape[1:] != (n, d) or obs.shape[0] < 1:
-            raise ValueError(f"states must be [S >= 1, n_agents={n}, obs_dim={d}], got {list(obs.shape)}")
-    elif isinstance(states, numbers.Integral) and not isinstance(states, bool):
-        if env is None:
-            raise ValueError("pass env= to sample states (or pass the states as a tensor)")
-        if isinstance(policy, ActorAttentionNet):
-            raise TypeError("sampling states needs the TensorDict policy, not its net: pass states as a tensor")
-        obs = sample_states(policy, env, int(states), seed)
-    else:
-        raise TypeError(f"states must be an int or a tensor [S, N, obs_dim], got {type(states).__name__}")
-    if isinstance(baseline, str):
-        if baseline == "mean":
-            base = obs.mean(0)
-        elif baseline == "zeros":
-            base = torch.zeros(n, d)
-        else:
-            raise ValueError(f"baseline must be 'mean', 'zeros' or a tensor [N, obs_dim], got {baseline!r}")
-    elif isinstance(baseline, torch.Tensor):
-        if baseline.shape != (n, d):
-            raise ValueError(f"baseline tensor must be [n_agents={n}, obs_dim={d}], got {list(baseline.shape)}")
-        base = baseline.to(torch.float32)
-    else:
-        raise TypeError(f"baseline must be a str or a tensor, got {type(baseline).__name__}")
-    was_training = net.training
-    net.eval()
-    try:
+    net, obs, base = _prepare(policy, env, states, seed, baseline,
+                              "faithfulness compares the most- and least-attended agents")
+    n = net.n_agents
+    with _eval_mode(net):
         logits, att = net(obs)
         eye = torch.eye(n, dtype=torch.bool)
         most = att.masked_fill(eye, -1.0).argmax(-1)  # [S, N]
         least = att.masked_fill(eye, 2.0).argmin(-1)
-        obs_all = obs.unsqueeze(1).expand(-1, n, n, d)  # [S, N(i), N(j), D]: s_j as i sees it
-        base_all = base.expand(obs.shape[0], n, n, d)
-        kls = []
-        for who in (most, least):
-            mask = torch.nn.functional.one_hot(who, n).bool().unsqueeze(-1)  # [S, N(i), N(j), 1]
-            masked_logits, _ = net(obs, torch.where(mask, base_all, obs_all))
-            kls.append(_kl(logits, masked_logits))
-    finally:
-        net.train(was_training)
+        # Both masks in one batched pass: [2, S, N(i), N(j)], True where i's head sees the baseline.
+        masks = torch.nn.functional.one_hot(torch.stack([most, least]), n).bool()
+        kls = _masked_kl(net, obs, base, logits, masks)
     kl_most, kl_least = kls
     diff = kl_most - kl_least
     ties = diff.abs() <= tie_tol
@@ -206,3 +290,260 @@ def faithfulness(
     }
 
 
+
+# -------------------------------------------------------------------- rank agreement and deletion
+
+
+def _random_seed(random_seed) -> torch.Generator:
+    return torch.Generator().manual_seed(check_int(random_seed, "random_seed", 0))
+
+
+@torch.no_grad()
+def leave_one_out_importance(
+    policy, env=None, states: int | torch.Tensor = 500, seed: int = 0, *, baseline: str | torch.Tensor = "mean",
+) -> tuple[torch.Tensor, torch.Tensor]:
+    """How much each other agent matters to each agent's action, by leaving it out of the head.
+
+    ``importance[s, i, j] = KL(pi_i(.|s) || pi_i(.|s with s_j replaced by the baseline in agent
+    i's attention input only))``, the masking of :func:`faithfulness` applied to every ``j != i``
+    (diagonal 0). Returned with the actor-attention ``att[s, i, j]`` of the same states.
+
+    Args:
+        policy, env, states, seed, baseline: as in :func:`faithfulness`.
+
+    Returns:
+        ``(importance, attention)``, both ``[S, N, N]``.
+
+    Example:
+        >>> net = ActorAttentionNet(4, 10, 5, hidden=8)
+        >>> imp, att = leave_one_out_importance(net, states=torch.randn(6, 4, 10))
+        >>> imp.shape, bool((imp.diagonal(dim1=-2, dim2=-1) == 0).all()), bool((imp >= 0).all())
+        (torch.Size([6, 4, 4]), True, True)
+    """
+    net, obs, base = _prepare(policy, env, states, seed, baseline, "leave-one-out importance ranks the other agents")
+    return _loo(net, obs, base)
+
+
+def _loo(net, obs, base):
+    n = net.n_agents
+    with _eval_mode(net):
+        logits, att = net(obs)
+        # Mask k leaves agent k out of every other agent's head: [N(k), S, N(i), N(j)] = (j == k).
+        masks = torch.eye(n, dtype=torch.bool)[:, None, None, :].expand(n, obs.shape[0], n, n)
+        kl = _masked_kl(net, obs, base, logits, masks)  # [N(k), S, N(i)]
+    importance = kl.permute(1, 2, 0).masked_fill(torch.eye(n, dtype=torch.bool), 0.0)
+    return importance, att
+
+
+@torch.no_grad()
+def rank_agreement(
+    policy,
+    env=None,
+    states: int | torch.Tensor = 500,
+    seed: int = 0,
+    *,
+    baseline: str | torch.Tensor = "mean",
+    draws: int = 20,
+    random_seed: int = 0,
+    block: int = 1,
+    tie_tol: float = 1e-10,
+) -> dict[str, Any]:
+    """Does the actor-attention rank the other agents as the policy's dependence on them does?
+
+    Per (state, target agent ``i``), the importance of every other agent ``j`` is its leave-one-out
+    KL (:func:`leave_one_out_importance`, the masking of :func:`faithfulness` with the same
+    ``baseline``). Compared with the attention row ``att_i.`` over ``j != i``:
+
+    * **top-1 agreement**: 1 if the most-attended agent is the most important one (``1/k`` when
+      ``k`` agents tie for the top importance, so an actor whose action ignores the others scores
+      exactly chance, ``1/(N-1)``);
+    * **Kendall's tau-b** between attention and importance (ties within ``tie_tol`` in the
+      importance count as ties; a row where either ranking is all ties has tau 0 and is counted in
+      ``undefined_tau``).
+
+    **Number of agents.** Works for any ``N >= 3``. With ``N = 3`` each target has two others, so
+    tau is ``-1`` or ``1`` (``2·top1 - 1``) and top-1 agreement is the informative number; with
+    more agents tau also scores the order of the rest.
+
+    **Controls.** ``random_attention``: the same importances compared with random attention rows
+    (``draws`` Dirichlet(1) draws per (state, agent), i.e. a uniformly random ranking; averaged per
+    pair); its expectation is ``1/(N-1)`` for top-1 and 0 for tau. Run this function on
+    :func:`reinitialized_actor` for the re-initialised-actor control.
+
+    **CI.** Values are averaged over agents per state, then over states; the 95% CI is a percentile
+    bootstrap over blocks of ``block`` consecutive states (pass the episode length when the states
+    come from :func:`sample_states`: steps of one episode are correlated).
+
+    Args:
+        policy, env, states, seed, baseline: as in :func:`faithfulness`.
+        draws: random attention draws per (state, agent).
+        random_seed: seed of the random draws (the bootstrap's resampling has its own fixed seed).
+        block: states per bootstrap block (>= 1).
+        tie_tol: importance differences within it are ties.
+
+    Returns:
+        a dict with ``top1`` and ``kendall_tau`` (each ``{"mean", "ci95", "blocks"}``),
+        ``chance_top1``, ``undefined_tau``, ``top1_per_agent``, ``mean_importance_by_attention_rank``
+        (mean leave-one-out KL of the most-, second-most-, ... attended other agent) and
+        ``random_attention`` (``top1``, ``kendall_tau``).
+
+    Example:
+        >>> net = ActorAttentionNet(4, 10, 5, hidden=8)
+        >>> r = rank_agreement(net, states=torch.randn(16, 4, 10), draws=4)
+        >>> r["pairs"], r["chance_top1"], -1.0 <= r["kendall_tau"]["mean"] <= 1.0
+        (64, 0.3333333333333333, True)
+    """
+    draws = check_int(draws, "draws", 1)
+    block = check_int(block, "block", 1)
+    g = _random_seed(random_seed)
+    net, obs, base = _prepare(policy, env, states, seed, baseline, "rank agreement ranks the other agents")
+    n = net.n_agents
+    imp, att = _loo(net, obs, base)
+    top1 = _top1(att, imp, tie_tol)  # [S, N]
+    tau, undefined = _kendall_tau(att, imp, tie_tol)
+    rand_att = _random_rows((draws, obs.shape[0]), n, g)
+    rand_top1 = _top1(rand_att, imp, tie_tol).mean(0)
+    rand_tau = _kendall_tau(rand_att, imp, tie_tol)[0].mean(0)
+    # Importance of the r-th most-attended other agent (self sorted last by its -1 attention).
+    order = att.masked_fill(torch.eye(n, dtype=torch.bool), -1.0).argsort(-1, descending=True)[..., : n - 1]
+    by_rank = imp.gather(-1, order).mean((0, 1))
+    return {
+        "states": int(obs.shape[0]),
+        "pairs": int(top1.numel()),
+        "n_agents": n,
+        "baseline": baseline if isinstance(baseline, str) else "tensor",
+        "draws": draws,
+        "block": block,
+        "chance_top1": 1.0 / (n - 1),
+        "top1": _mean_ci(top1.mean(-1), block),
+        "kendall_tau": _mean_ci(tau.mean(-1), block),
+        "undefined_tau": int(undefined.sum()),
+        "top1_per_agent": [float(x) for x in top1.mean(0)],
+        "mean_importance_by_attention_rank": [float(x) for x in by_rank],
+        "random_attention": {"top1": _mean_ci(rand_top1.mean(-1), block),
+                             "kendall_tau": _mean_ci(rand_tau.mean(-1), block)},
+    }
+
+
+@torch.no_grad()
+def deletion_curve(
+    policy,
+    env=None,
+    states: int | torch.Tensor = 500,
+    seed: int = 0,
+    *,
+    baseline: str | torch.Tensor = "mean",
+    draws: int = 20,
+    random_seed: int = 0,
+    block: int = 1,
+) -> dict[str, Any]:
+    """The policy change as the other agents are masked one by one, most-attended first vs at random.
+
+    Per (state, target agent ``i``): the other agents are masked *cumulatively* in agent ``i``'s
+    attention input (the masking of :func:`faithfulness`), in decreasing order of ``att_ij``, and,
+    as the control, in ``draws`` uniformly random orders; after each deletion
+    ``KL(pi_i(.|s) || pi_i(.|masked))`` is measured. Both curves start at 0 (nothing masked) and end
+    at the same value (all ``N - 1`` others masked). A faithful attention puts the agents the
+    action depends on first, so its curve rises faster.
+
+    ``area_between`` is the area between the two mean curves over the deleted fraction
+    ``k / (N - 1)`` (trapezoid rule), divided by the mean KL with all others masked: 0 = attention
+    order no better than random, positive = better. With ``N = 3`` only the first deletion
+    differs, and the area is half the gap there (in those units).
+
+    Args:
+        policy, env, states, seed, baseline: as in :func:`faithfulness`.
+        draws: random orders per (state, agent).
+        random_seed: seed of the random orders.
+        block: states per bootstrap block of the area's 95% CI (see :func:`rank_agreement`).
+
+    Returns:
+        a dict with ``deleted`` (``0 .. N-1``), ``kl_attention_order`` and ``kl_random_order`` (mean
+        KL after each number of deletions), ``kl_all_masked``, ``area_between`` and ``area_ci95``.
+
+    Example:
+        >>> net = ActorAttentionNet(4, 10, 5, hidden=8)
+        >>> r = deletion_curve(net, states=torch.randn(16, 4, 10), draws=3)
+        >>> r["deleted"], r["kl_attention_order"][0], len(r["kl_random_order"])
+        ([0, 1, 2, 3], 0.0, 4)
+    """
+    draws = check_int(draws, "draws", 1)
+    block = check_int(block, "block", 1)
+    g = _random_seed(random_seed)
+    net, obs, base = _prepare(policy, env, states, seed, baseline, "the deletion curve orders the other agents")
+    n, s = net.n_agents, obs.shape[0]
+    eye = torch.eye(n, dtype=torch.bool)
+    k = torch.arange(1, n).view(-1, 1, 1, 1)  # deletions 1 .. N-1
+    with _eval_mode(net):
+        logits, att = net(obs)
+        # rank[s, i, j]: position of j in i's deletion order; i itself is last (never masked).
+        rank = att.masked_fill(eye, -math.inf).argsort(-1, descending=True).argsort(-1)
+        kl_att = _masked_kl(net, obs, base, logits, rank < k)  # [N-1, S, N]
+        kl_rand = torch.zeros_like(kl_att)
+        for _ in range(draws):  # a loop over random orders, not agents: bounds the batch's memory
+            rank_r = torch.rand(s, n, n, generator=g).masked_fill(eye, math.inf).argsort(-1).argsort(-1)
+            kl_rand += _masked_kl(net, obs, base, logits, rank_r < k)
+        kl_rand /= draws
+    zero = kl_att.new_zeros(1, s, n)
+    diff = torch.cat([zero, kl_att - kl_rand])  # [N, S, N(i)]
+    # Trapezoid over x = k / (N - 1), per pair; normalised by the mean KL with everyone masked.
+    area_pair = ((diff[1:] + diff[:-1]) / 2).sum(0) / (n - 1)
+    kl_all = float(torch.cat([kl_att[-1], kl_rand[-1]]).mean())
+    area_state = area_pair.mean(-1) / kl_all if kl_all > 0 else torch.zeros(s)
+    area = _mean_ci(area_state, block)
+    return {
+        "states": s,
+        "pairs": s * n,
+        "n_agents": n,
+        "baseline": baseline if isinstance(baseline, str) else "tensor",
+        "draws": draws,
+        "block": block,
+        "deleted": list(range(n)),
+        "kl_attention_order": [0.0] + [float(x) for x in kl_att.mean((1, 2))],
+        "kl_random_order": [0.0] + [float(x) for x in kl_rand.mean((1, 2))],
+        "kl_all_masked": kl_all,
+        "area_between": area["mean"],
+        "area_ci95": area["ci95"],
+    }
+
+
+def plot_deletion_curves(curves: dict[str, dict[str, Any]], path, *, dpi: int = 100):
+    """PNG of deletion curves (:func:`deletion_curve` results), one panel per actor, written atomically.
+
+    Each panel: mean KL after each number of masked agents, attention order vs random order, the
+    area between them shaded and its normalised value in the title.
+
+    Args:
+        curves: panel title -> a :func:`deletion_curve` result.
+        path: the PNG file.
+        dpi: resolution.
+
+    Returns:
+        the path written.
+
+    Example:
+        >>> import tempfile, pathlib
+        >>> net = ActorAttentionNet(3, 6, 5, hidden=8)
+        >>> r = deletion_curve(net, states=torch.randn(8, 3, 6), draws=2)
+        >>> plot_deletion_curves({"untrained": r}, pathlib.Path(tempfile.mkdtemp()) / "d.png").suffix
+        '.png'
+    """
+    from .draw import _figure, _render, _save_png
+
+    if not isinstance(curves, dict) or not curves:
+        raise ValueError("curves must be a non-empty dict of panel title -> deletion_curve result")
+    fig = _figure(4.2 * len(curves), 3.4, check_int(dpi, "dpi", 10))
+    axes = fig.subplots(1, len(curves), squeeze=False)[0]
+    for ax, (title, r) in zip(axes, curves.items(), strict=True):
+        x, a, b = r["deleted"], r["kl_attention_order"], r["kl_random_order"]
+        ax.plot(x, a, "o-", color="tab:red", label="most-attended first")
+        ax.plot(x, b, "s--", color="tab:gray", label=f"random order (mean of {r['draws']})")
+        ax.fill_between(x, a, b, color="tab:red", alpha=0.15)
+        ax.set_title(f"{title}\narea between (normalised) {r['area_between']:.3f}", fontsize=9)
+        ax.set_xlabel("other agents masked in the target's attention input")
+        ax.set_ylabel("mean KL(pi || pi masked)")
+        ax.set_xticks(x)
+        ax.ticklabel_format(axis="y", style="sci", scilimits=(-3, 3))
+        ax.legend(fontsize=7, loc="upper left")
+    fig.tight_layout()
+    return _save_png(_render(fig), path)
