@@ -1,0 +1,247 @@
+"""Rank agreement and deletion curves of the actor-attention, on hand-built actors whose truth is known.
+
+Three kinds of actor, for N = 3, 4 and 5:
+
+* *faithful*: an :class:`ActorAttentionNet` with hand-set weights whose attention ranks the other
+  agents by fixed, well-separated scores and whose action depends only on ``x_i = sum_j att_ij
+  v_j`` (the attention output) -> top-1 = 1, tau = 1, deletion in attention order beats random;
+* *ignoring*: the same net with ``x_i`` disconnected from the logits -> every importance is 0,
+  top-1 = chance, tau = 0 (undefined), no area between the deletion curves;
+* *contrary*: a small :class:`ActorAttentionNet` subclass whose action depends only on the
+  *least*-attended agent -> top-1 = 0, tau < 0, negative area.
+"""
+
+from __future__ import annotations
+
+import math
+
+import pytest
+import torch
+from PIL import Image
+
+from torchrl_actor_attn import ActorAttentionNet
+from torchrl_actor_attn import explain as E
+
+
+def _order(n: int, seed: int = 0) -> torch.Tensor:
+    """``order[i]``: agent i's other agents from most to least attended (a seeded permutation)."""
+    g = torch.Generator().manual_seed(seed)
+    rows = []
+    for i in range(n):
+        others = torch.tensor([j for j in range(n) if j != i])
+        rows.append(others[torch.randperm(n - 1, generator=g)])
+    return torch.stack(rows)
+
+
+def _scores(n: int, order: torch.Tensor, gap: float = 2.0) -> torch.Tensor:
+    """Attention logits ``[N(i), N(j)]``: ``gap * (N - 2 - r)`` for the r-th most-attended agent."""
+    s = torch.zeros(n, n)
+    for i in range(n):
+        for r, j in enumerate(order[i].tolist()):
+            s[i, j] = gap * (n - 2 - r)
+    return s
+
+
+def _hand_net(n: int, order: torch.Tensor, x_matters: bool = True) -> ActorAttentionNet:
+    """Observations ``[one-hot identity (N), signal]``; keys from the identity, values from the signal.
+
+    ``q_i . k_j / sqrt(d)`` is the score of ``j`` in ``i``'s order, so the attention is fixed per
+    (i, j) and a masked agent (identity kept by the baseline, signal set to 0) keeps its attention:
+    masking ``j`` lowers ``x_i`` by ``att_ij * signal_j`` with ``signal in [1, 1.5]`` while
+    consecutive attention weights differ by ``e^2``: importance order = attention order.
+    """
+    d, h, a = n + 1, n + 2, 5
+    net = ActorAttentionNet(n, d, a, hidden=h, attend_dim=h)
+    scores = _scores(n, order) * math.sqrt(h)
+    with torch.no_grad():
+        for p in net.parameters():
+            p.zero_()
+        for k in range(d):
+            net.encoder.weight[:, k, k] = 1.0  # e = [identity, signal, 0]
+        for i in range(n):
+            net.query.weight[i, i, :n] = scores[i]  # q_i . identity_j = score_ij * sqrt(d)
+        for k in range(n):
+            net.key.weight[:, k, k] = 1.0
+        net.value.weight[:, n, 0] = 1.0  # v_j = [signal_j, 0, ...]
+        first, last = net.policy.layers
+        if x_matters:
+            first.weight[:, h, 0] = 1.0  # hidden unit = x_i[0]
+        last.weight[:, 0, 0], last.weight[:, 0, 1] = 2.0, -2.0
+    return net
+
+
+def _states(n: int, s: int = 64, seed: int = 0) -> torch.Tensor:
+    g = torch.Generator().manual_seed(seed)
+    obs = torch.zeros(s, n, n + 1)
+    obs[:, :, :n] = torch.eye(n)
+    obs[:, :, n] = 1.0 + 0.5 * torch.rand(s, n, generator=g)
+    return obs
+
+
+def _baseline(n: int) -> torch.Tensor:
+    base = torch.zeros(n, n + 1)
+    base[:, :n] = torch.eye(n)  # keep the identity (hence the attention), zero the signal
+    return base
+
+
+class _ContraryNet(ActorAttentionNet):
+    """Attention fixed by ``scores``; the action reads only the signal of i's *least*-attended agent."""
+
+    def __init__(self, n: int, order: torch.Tensor):
+        super().__init__(n, 2, 5, hidden=4)
+        self.register_buffer("scores", _scores(n, order).masked_fill(torch.eye(n, dtype=torch.bool), -math.inf))
+        self.register_buffer("least", order[:, -1])
+
+    def _compute(self, observation, others):
+        n = self.n_agents
+        seen = observation.unsqueeze(-3).expand(*observation.shape[:-2], n, n, observation.shape[-1]) \
+            if others is None else others  # seen[..., i, j, :]: what i's head sees of j
+        att = torch.softmax(self.scores, -1).expand(*observation.shape[:-2], n, n)
+        x = seen[..., torch.arange(n), self.least, 0]  # [*B, N]
+        zero = torch.zeros_like(x)
+        return torch.stack([2 * x, -2 * x, zero, zero, zero], -1), att
+
+
+def _contrary_states(n: int, s: int = 64) -> torch.Tensor:
+    g = torch.Generator().manual_seed(1)
+    return torch.cat([1.0 + 0.5 * torch.rand(s, n, 1, generator=g), torch.zeros(s, n, 1)], -1)
+
+
+# -- rank agreement --------------------------------------------------------------------------------
+
+
+@pytest.mark.parametrize("n", [3, 4, 5])
+def test_hand_built_net_attends_as_designed(n):
+    order = _order(n)
+    net, obs = _hand_net(n, order), _states(n)
+    with torch.no_grad():
+        att = net(obs)[1]
+    ranked = att.argsort(-1, descending=True)[..., : n - 1]
+    assert torch.equal(ranked, order.expand_as(ranked))  # every state, every target
+    assert float(att.gather(-1, order[:, :1].expand(len(obs), n, 1)).min()) > 0.85
+
+
+@pytest.mark.parametrize("n", [3, 4, 5])
+def test_rank_agreement_of_an_actor_whose_attention_drives_the_policy(n):
+    order = _order(n)
+    r = E.rank_agreement(_hand_net(n, order), states=_states(n), baseline=_baseline(n), draws=50)
+    assert r["top1"]["mean"] == 1.0 and r["top1"]["ci95"] == [1.0, 1.0]
+    assert r["kendall_tau"]["mean"] == pytest.approx(1.0)
+    assert r["undefined_tau"] == 0 and r["pairs"] == 64 * n and r["n_agents"] == n
+    assert r["chance_top1"] == pytest.approx(1 / (n - 1))
+    # The random-attention control on the same importances sits at chance.
+    assert r["random_attention"]["top1"]["mean"] == pytest.approx(1 / (n - 1), abs=0.06)
+    assert r["random_attention"]["kendall_tau"]["mean"] == pytest.approx(0.0, abs=0.08)
+    by_rank = r["mean_importance_by_attention_rank"]
+    assert len(by_rank) == n - 1 and all(a > b for a, b in zip(by_rank, by_rank[1:], strict=False))
+
+
+@pytest.mark.parametrize("n", [3, 4, 5])
+def test_rank_agreement_of_an_actor_that_ignores_its_attention(n):
+    net = _hand_net(n, _order(n), x_matters=False)
+    imp, _ = E.leave_one_out_importance(net, states=_states(n), baseline=_baseline(n))
+    assert float(imp.abs().max()) == 0.0
+    r = E.rank_agreement(net, states=_states(n), baseline=_baseline(n))
+    assert r["top1"]["mean"] == pytest.approx(1 / (n - 1))  # exactly chance: all tie for the top
+    assert r["kendall_tau"]["mean"] == 0.0 and r["undefined_tau"] == r["pairs"]
+
+
+@pytest.mark.parametrize("n", [3, 4, 5])
+def test_rank_agreement_of_an_actor_that_acts_on_its_least_attended_agent(n):
+    order = _order(n, seed=2)
+    r = E.rank_agreement(_ContraryNet(n, order), states=_contrary_states(n), baseline="zeros")
+    assert r["top1"]["mean"] == 0.0
+    # Only the least-attended agent matters: every untied pair is discordant.
+    untied = n - 2  # pairs (least, other) among the N-1 others
+    expected = -untied / math.sqrt(math.comb(n - 1, 2) * untied)
+    assert r["kendall_tau"]["mean"] == pytest.approx(expected)
+    assert r["mean_importance_by_attention_rank"][-1] > 0 and max(r["mean_importance_by_attention_rank"][:-1]) == 0
+
+
+def test_with_three_agents_top1_is_the_most_vs_least_comparison_and_tau_follows():
+    net, obs = ActorAttentionNet(3, 6, 5, hidden=8), torch.randn(40, 3, 6)
+    r = E.rank_agreement(net, states=obs)
+    f = E.faithfulness(net, states=obs)
+    assert r["top1"]["mean"] == pytest.approx(f["fraction_most_greater"])
+    assert r["kendall_tau"]["mean"] == pytest.approx(2 * r["top1"]["mean"] - 1, abs=1e-6)
+
+
+def test_leave_one_out_uses_the_faithfulness_masking():
+    """Importance of the most-attended agent = faithfulness's KL_most, for both baselines."""
+    net, obs = ActorAttentionNet(4, 6, 5, hidden=8), torch.randn(30, 4, 6)
+    for baseline in ("mean", "zeros"):
+        imp, att = E.leave_one_out_importance(net, states=obs, baseline=baseline)
+        most = att.masked_fill(torch.eye(4, dtype=torch.bool), -1).argmax(-1, keepdim=True)
+        f = E.faithfulness(net, states=obs, baseline=baseline)
+        assert float(imp.gather(-1, most).mean()) == pytest.approx(f["mean_kl_most"], rel=1e-4)
+    imp_mean = E.leave_one_out_importance(net, states=obs)[0]
+    assert not torch.allclose(imp_mean, imp)  # the baseline matters
+
+
+def test_confidence_interval_resamples_episode_blocks():
+    net, obs = ActorAttentionNet(3, 6, 5, hidden=8), torch.randn(40, 3, 6)
+    per_state = E.rank_agreement(net, states=obs, block=1)
+    per_block = E.rank_agreement(net, states=obs, block=10)
+    one = E.rank_agreement(net, states=obs, block=40)
+    assert per_state["top1"]["mean"] == per_block["top1"]["mean"] == one["top1"]["mean"]
+    assert per_state["top1"]["blocks"] == 40 and per_block["top1"]["blocks"] == 4
+    lo, hi = per_state["top1"]["ci95"]
+    assert lo <= per_state["top1"]["mean"] <= hi and lo < hi
+    assert one["top1"]["ci95"] == [one["top1"]["mean"]] * 2
+
+
+def test_random_controls_are_seeded():
+    net, obs = ActorAttentionNet(4, 6, 5, hidden=8), torch.randn(20, 4, 6)
+    a, b = (E.rank_agreement(net, states=obs, random_seed=3) for _ in range(2))
+    c = E.rank_agreement(net, states=obs, random_seed=4)
+    assert a == b and a["random_attention"] != c["random_attention"]
+    assert a["top1"] == c["top1"]  # the actor's own numbers do not depend on the seed
+
+
+# -- deletion curves -------------------------------------------------------------------------------
+
+
+@pytest.mark.parametrize("n", [3, 4, 5])
+def test_deletion_curve_of_an_actor_whose_attention_drives_the_policy(n):
+    r = E.deletion_curve(_hand_net(n, _order(n)), states=_states(n), baseline=_baseline(n), draws=10)
+    att, rnd = r["kl_attention_order"], r["kl_random_order"]
+    assert r["deleted"] == list(range(n)) and att[0] == rnd[0] == 0.0
+    assert att[-1] == pytest.approx(rnd[-1], rel=1e-5) and r["kl_all_masked"] == pytest.approx(att[-1], rel=1e-5)
+    assert all(a > b for a, b in zip(att[1:-1], rnd[1:-1], strict=True))  # attention order destroys faster
+    assert all(b > a for a, b in zip(att, att[1:], strict=False))  # monotone: every deletion lowers x_i
+    assert r["area_between"] > 0.1 and r["area_ci95"][0] > 0
+
+
+@pytest.mark.parametrize("n", [3, 5])
+def test_deletion_curve_of_actors_that_ignore_or_contradict_their_attention(n):
+    flat = E.deletion_curve(_hand_net(n, _order(n), x_matters=False), states=_states(n), baseline=_baseline(n))
+    assert flat["kl_attention_order"] == [0.0] * n and flat["area_between"] == 0.0
+    contrary = E.deletion_curve(_ContraryNet(n, _order(n)), states=_contrary_states(n), baseline="zeros")
+    # The agent that matters is deleted last in attention order: that curve stays at 0 until the end.
+    assert contrary["kl_attention_order"][1:-1] == [0.0] * (n - 2)
+    assert contrary["area_between"] < -0.1
+
+
+def test_deletion_plot(tmp_path):
+    n = 4
+    good = E.deletion_curve(_hand_net(n, _order(n)), states=_states(n), baseline=_baseline(n), draws=3)
+    bad = E.deletion_curve(_ContraryNet(n, _order(n)), states=_contrary_states(n), baseline="zeros", draws=3)
+    path = E.plot_deletion_curves({"faithful": good, "contrary": bad}, tmp_path / "d.png", dpi=50)
+    with Image.open(path) as im:
+        assert im.format == "PNG" and im.size[0] > im.size[1]  # two panels side by side
+    assert not list(tmp_path.glob("*.tmp*"))
+
+
+def test_rank_and_deletion_bad_input():
+    net = ActorAttentionNet(4, 6, 5, hidden=8)
+    obs = torch.randn(5, 4, 6)
+    with pytest.raises(ValueError, match=">= 3 agents"):
+        E.rank_agreement(ActorAttentionNet(2, 6, 5, hidden=8), states=torch.randn(3, 2, 6))
+    with pytest.raises(ValueError, match="draws must be an int >= 1"):
+        E.rank_agreement(net, states=obs, draws=0)
+    with pytest.raises(ValueError, match="block must be an int >= 1"):
+        E.deletion_curve(net, states=obs, block=0)
+    with pytest.raises(ValueError, match="baseline"):
+        E.deletion_curve(net, states=obs, baseline="median")
+    with pytest.raises(ValueError, match="non-empty dict"):
+        E.plot_deletion_curves({}, "x.png")
