@@ -142,18 +142,43 @@ def scaling_table(d: dict) -> str:
     return "\n".join(rows) + "\n"
 
 
+def _ci(r: dict | None, digits: int = 3) -> str:
+    """``mean [lo, hi]`` of a ``{"mean", "ci95"}`` entry, or a dash where the file has none."""
+    if not r:
+        return "–"
+    mean, lo, hi = (round(x, digits) + 0.0 for x in (r["mean"], *r["ci95"]))  # + 0.0: no "-0.000"
+    return f"{mean:.{digits}f} [{lo:.{digits}f}, {hi:.{digits}f}]"
+
+
 def faithfulness_table() -> str:
     files = sorted((RESULTS / "explain").glob("faithfulness*.json")) if (RESULTS / "explain").is_dir() else []
     if not files:
         return "_(no results/explain/faithfulness*.json yet)_\n"
-    rows = ["| actor | neutral value | states | P(KL_most > KL_least) | mean KL most / least | median ratio | command |",
-            "| --- | --- | --- | --- | --- | --- | --- |"]
-    for path in files:
-        d = json.loads(path.read_text())
-        for key, label in (("trained", f"trained ({d['variant']})"), ("random_actor", "re-initialised")):
-            r = d[key]
+    reports = sorted((json.loads(path.read_text()) for path in files),
+                     key=lambda d: (d["checkpoint"], d["baseline"] != "mean", d["baseline"]))
+    rows = ["| actor | neutral value | states | P(KL_most > KL_least) | mean KL most / least | median ratio | "
+            "top-1 agreement [95% CI] | Kendall τ [95% CI] | deletion area [95% CI] | command |",
+            "| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |"]
+    for d in reports:
+        run = Path(d["checkpoint"]).parent.name
+        ranks, deletion = d.get("rank_agreement", {}), d.get("deletion", {})
+        for key, label in (("trained", f"trained `{run}`"), ("random_actor", "re-initialised")):
+            r, ra, dc = d[key], ranks.get(key, {}), deletion.get(key)
+            area = {"mean": dc["area_between"], "ci95": dc["area_ci95"]} if dc else None
             rows.append(f"| {label} | {r['baseline']} | {r['states']} | {r['fraction_most_greater']:.3f} | "
-                        f"{r['mean_kl_most']:.2e} / {r['mean_kl_least']:.2e} | {r['median_ratio']:.2f} | `{d['command']}` |")
+                        f"{r['mean_kl_most']:.2e} / {r['mean_kl_least']:.2e} | {r['median_ratio']:.2f} | "
+                        f"{_ci(ra.get('top1'))} | {_ci(ra.get('kendall_tau'))} | {_ci(area)} | `{d['command']}` |")
+        control = ranks.get("trained", {}).get("random_attention")
+        if control:
+            rows.append(f"| random attention (vs the trained importances) | {d['baseline']} | {d['states']} | – | – | – | "
+                        f"{_ci(control['top1'])} | {_ci(control['kendall_tau'])} | – | `{d['command']}` |")
+    rows.append("")
+    rows.append("Top-1 agreement: the most-attended other agent is the one whose leave-one-out masking changes the "
+                "action distribution most (chance 0.5 with N = 3, where τ = 2·top-1 − 1 and top-1 equals "
+                "P(KL_most > KL_least)). Deletion area: area between the mean KL curves of deleting the others "
+                "most-attended first vs in random order, over the deleted fraction, in units of the KL with all "
+                "others masked (0 = no better than random). CIs: bootstrap over episodes (20 of 25 steps). "
+                "Deletion curves: the `.png` beside each JSON in `results/explain/`.")
     return "\n".join(rows) + "\n"
 
 

@@ -37,7 +37,13 @@ from torchrl_actor_attn import (
 from torchrl_actor_attn._validation import ArgumentTypeError
 from torchrl_actor_attn.checkpoint import CheckpointError, load_policy
 from torchrl_actor_attn.cli import main
-from torchrl_actor_attn.explain import explain_episode, parse_steps
+from torchrl_actor_attn.explain import (
+    deletion_curve,
+    explain_episode,
+    parse_steps,
+    plot_deletion_curves,
+    rank_agreement,
+)
 from torchrl_actor_attn.scripted import (
     AssignmentPolicy,
     NearestLandmarkPolicy,
@@ -143,6 +149,9 @@ CLI_CASES = {
     "faithfulness out in /proc": Cli(["faithfulness", CK, "--out", "/proc/f.json"], 2, r"--out '/proc/f.json': cannot"),
     "faithfulness baseline": Cli(["faithfulness", CK, "--baseline", "median"], 2,
                                  r"--baseline: invalid choice: 'median'"),
+    "faithfulness draws 0": Cli(["faithfulness", CK, "--draws", "0"], 2, r"--draws must be an int >= 1, got 0"),
+    "faithfulness out a png": Cli(["faithfulness", CK, "--out", "f.png"], 2,
+                                  r"--out 'f.png': the deletion-curve plot goes to the same name with .png"),
     # no subcommand
     "no subcommand": Cli([], 2, r"the following arguments are required: command"),
 }
@@ -295,6 +304,15 @@ LIB_CASES = {
     "explain not a policy": Lib(lambda c: explain_episode(None, c["env"]), TypeError,
                                 r"policy must be a callable TensorDict module"),
     "parse_steps word": Lib(lambda c: parse_steps("abc"), ValueError, r"^bad step 'abc': expected an int >= 1$"),
+    "rank_agreement draws 0": Lib(lambda c: rank_agreement(c["policy"], states=torch.randn(4, 3, 18), draws=0),
+                                  ValueError, r"^draws must be an int >= 1, got 0"),
+    "rank_agreement two agents": Lib(lambda c: rank_agreement(ActorAttentionNet(2, 12, 5, hidden=8),
+                                                              states=torch.randn(4, 2, 12)),
+                                     ValueError, r"rank agreement ranks the other agents: needs >= 3 agents, got 2"),
+    "deletion_curve block 0": Lib(lambda c: deletion_curve(c["policy"], states=torch.randn(4, 3, 18), block=0),
+                                  ValueError, r"^block must be an int >= 1, got 0"),
+    "plot_deletion_curves empty": Lib(lambda c: plot_deletion_curves({}, c["root"] / "d.png"), ValueError,
+                                      r"curves must be a non-empty dict"),
     # scripted policies
     "random n_actions 0": Lib(lambda c: RandomPolicy(n_actions=0), ValueError, r"n_actions must be a positive int"),
     "nearest dt 0": Lib(lambda c: NearestLandmarkPolicy(dt=0), ValueError, r"dt must be a finite number > 0"),

@@ -399,6 +399,14 @@ def test_cli_explain_scenes_and_faithfulness(checkpoint, tmp_path, capsys):
     report = json.loads(out.read_text())
     assert report["trained"]["states"] == 12 and "fraction_most_greater" in report["random_actor"]
     assert "random actor:" in capsys.readouterr().out
+    ranks, deletion = report["rank_agreement"], report["deletion"]
+    assert set(ranks) == {"trained", "random_actor"} and ranks["trained"]["block"] == 6  # episode length
+    assert 0.0 <= ranks["trained"]["top1"]["mean"] <= 1.0 and "random_attention" in ranks["trained"]
+    assert deletion["plot"] == "f.png" and len(deletion["trained"]["kl_random_order"]) == 3
+    with Image.open(tmp_path / "f.png") as im:
+        assert im.format == "PNG"
+    assert main(["faithfulness", str(path), "--states", "4", "--out", str(tmp_path / "f.png")]) == 2
+    assert "give the JSON file another suffix" in capsys.readouterr().err
 
     assert main(["explain", str(path), "--steps", "0-2", "--out", str(tmp_path / "bad")]) == 2
     assert main(["explain", str(path), "--steps", "1-9", "--out", str(tmp_path / "bad")]) == 2
