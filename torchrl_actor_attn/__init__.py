@@ -37,6 +37,9 @@ _EXPORTS = {
     "evaluate": "evaluation",
     "EvaluationResult": "evaluation",
     "play_episode": "episodes",
+    "load_pretrained": "pretrained",
+    "available_pretrained": "pretrained",
+    "pretrained_info": "pretrained",
 }
 
 __all__ = sorted(_EXPORTS)
