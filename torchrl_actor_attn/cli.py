@@ -13,10 +13,16 @@ subcommands:
   faithfulness  does masking the most-attended agent change the policy more than masking the
                 least-attended one? (JSON, against a re-initialised actor as a sanity check)
 
+eval, explain, scenes and faithfulness take the policy from CHECKPOINT (a run's best.pt or
+last.pt) or, with no training at all, from --pretrained NAME: a trained policy shipped with the
+package (ac-head, c-head; its provenance in torchrl_actor_attn/pretrained/NAME.json). Default
+output files of a pretrained policy go to the working directory.
+
 Bad arguments and unusable files exit with status 2 and one "actor-attn <command>: error:" line
 naming the problem, before any work is done or anything is written.
 
 example:
+  actor-attn explain --pretrained ac-head --seed 3 --out explain
   actor-attn train --variant ac-head --episodes 20000 --run-dir runs/ac
   actor-attn eval runs/ac/best.pt --episodes 100
   actor-attn explain runs/ac/best.pt --seed 3 --out explain
@@ -43,6 +49,7 @@ from ._checks import (
     check_positive,
     check_seed,
 )
+from .pretrained import available_pretrained, check_pretrained_name
 from .training.config import TrainConfig
 
 
@@ -125,17 +132,96 @@ def _train(args: argparse.Namespace) -> int:
     return 0
 
 
+# -- the policy of eval/explain/scenes/faithfulness: CHECKPOINT or --pretrained NAME ----------
+
+
+def add_policy_arguments(parser: argparse.ArgumentParser) -> None:
+    """Add the policy source of a subcommand: positional CHECKPOINT or ``--pretrained NAME`` (exactly one)."""
+    names = ", ".join(available_pretrained())
+    parser.add_argument("checkpoint", nargs="?", default=None,
+                        help="a training checkpoint (RUN_DIR/best.pt or last.pt); or use --pretrained")
+    parser.add_argument("--pretrained", metavar="NAME", default=None,
+                        help=f"a trained policy shipped with the package instead of CHECKPOINT ({names}); "
+                             "default outputs go to the working directory")
+
+
+def check_policy_source(args: argparse.Namespace) -> None:
+    """Exactly one of CHECKPOINT and ``--pretrained NAME``, NAME a shipped model (torch-free, before any work)."""
+    if args.checkpoint is None and args.pretrained is None:
+        raise ValueError("the following arguments are required: checkpoint (or --pretrained NAME, one of "
+                         f"{', '.join(available_pretrained())})")
+    if args.checkpoint is not None and args.pretrained is not None:
+        raise ValueError(f"give CHECKPOINT or --pretrained NAME, not both (got {args.checkpoint!r} and "
+                         f"--pretrained {args.pretrained!r})")
+    if args.pretrained is not None:
+        check_pretrained_name(args.pretrained)
+
+
+def default_policy_output(args: argparse.Namespace, suffix: str) -> Path:
+    """A default output file: beside CHECKPOINT, or ``NAME<suffix>`` in the working directory for a
+    pretrained policy (never inside the installed package).
+
+    Example:
+        >>> ns = argparse.Namespace
+        >>> default_policy_output(ns(checkpoint="runs/a/best.pt", pretrained=None), ".eval.json").as_posix()
+        'runs/a/best.eval.json'
+        >>> default_policy_output(ns(checkpoint=None, pretrained="ac-head"), ".eval.json").as_posix()
+        'ac-head.eval.json'
+    """
+    if args.pretrained is not None:
+        return Path(f"{args.pretrained}{suffix}")
+    return Path(args.checkpoint).with_suffix(suffix)
+
+
+def load_policy_from_args(args: argparse.Namespace):
+    """The policy a subcommand runs: ``(policy, env, config, source)`` from CHECKPOINT or ``--pretrained``.
+
+    ``source`` is what the reports record: ``{"checkpoint": PATH}`` or
+    ``{"checkpoint": None, "pretrained": NAME}``. Wire a new subcommand with
+    :func:`add_policy_arguments` and this function.
+    """
+    check_policy_source(args)
+    if args.pretrained is not None:
+        from .pretrained import load_pretrained
+
+        policy, env, config = load_pretrained(args.pretrained)
+        return policy, env, config, {"checkpoint": None, "pretrained": args.pretrained}
+    from .checkpoint import CheckpointError, load_policy
+
+    if not Path(args.checkpoint).exists() and args.checkpoint in available_pretrained():
+        raise CheckpointError(f"checkpoint {args.checkpoint!r} does not exist; for the shipped model of that "
+                              f"name use --pretrained {args.checkpoint}")
+    policy, env, config = load_policy(args.checkpoint)
+    return policy, env, config, {"checkpoint": str(args.checkpoint)}
+
+
+def load_critic_from_args(args: argparse.Namespace, env):
+    """The trained critic of CHECKPOINT (``None`` without a critic head); ``None`` for ``--pretrained``,
+    whose exports hold no critic."""
+    if args.pretrained is not None:
+        return None
+    from .checkpoint import load_critic
+
+    return load_critic(args.checkpoint, env)
+
+
+def _no_critic_note(args: argparse.Namespace) -> None:
+    if args.pretrained is not None:
+        print(f"note: pretrained {args.pretrained!r} ships no critic; the critic's attention is not recorded")
+
+
 def _eval(args: argparse.Namespace) -> int:
+    check_policy_source(args)
     episodes = check_int(args.episodes, "--episodes", 1, MAX_EPISODES)
     seed = check_seed(args.seed, "--seed")
-    out = check_output_file(args.out or Path(args.checkpoint).with_suffix(".eval.json"), "--out")
+    out = check_output_file(args.out or default_policy_output(args, ".eval.json"), "--out")
 
-    from .checkpoint import atomic_write_text, load_policy
+    from .checkpoint import atomic_write_text
     from .evaluation import evaluate
 
-    policy, env, config = load_policy(args.checkpoint)
+    policy, env, config, source = load_policy_from_args(args)
     result = evaluate(policy, env=env, episodes=episodes, seed=seed, deterministic=not args.sample)
-    report = {"checkpoint": str(args.checkpoint), "variant": config.variant,
+    report = {**source, "variant": config.variant,
               "command": _command(args), **result.to_dict()}
     atomic_write_text(out, json.dumps(report, indent=2))
     print(f"{config.variant}: paper_mean_reward {result.paper_mean_reward:.3f} "
@@ -177,17 +263,19 @@ def _command(args: argparse.Namespace) -> str:
 
 
 def _explain(args: argparse.Namespace) -> int:
+    check_policy_source(args)
     seed = check_seed(args.seed, "--seed")
     out = check_output_dir(args.out, "--out")
 
-    from .checkpoint import load_policy
-    from .explain import explain_episode, load_critic, parse_steps, write_explanation
+    from .explain import explain_episode, parse_steps, write_explanation
 
     steps = parse_steps(args.steps)
-    policy, env, config = load_policy(args.checkpoint)
-    critic = None if args.no_critic else load_critic(args.checkpoint, env)
+    policy, env, config, source = load_policy_from_args(args)
+    critic = None if args.no_critic else load_critic_from_args(args, env)
+    if not args.no_critic:
+        _no_critic_note(args)
     episode = explain_episode(policy, env, seed, steps, critic=critic)
-    meta = {"checkpoint": str(args.checkpoint), "variant": config.variant, "command": _command(args)}
+    meta = {**source, "variant": config.variant, "command": _command(args)}
     files = write_explanation(episode, out, f"seed{seed}", gif=not args.no_gif, meta=meta,
                               title=f"{config.variant}, seed {seed}: actor-attention")
     for kind, path in files.items():
@@ -196,24 +284,25 @@ def _explain(args: argparse.Namespace) -> int:
 
 
 def _scenes(args: argparse.Namespace) -> int:
+    check_policy_source(args)
     check_int(args.episodes, "--episodes", 1, MAX_EPISODES)
     check_seed(args.seed, "--seed")
     check_int(args.top, "--top", 1)
     check_positive(args.at_radius, "--at-radius")
     out = check_output_dir(args.out, "--out")
 
-    from .checkpoint import atomic_write_text, load_policy
+    from .checkpoint import atomic_write_text
     from .explain import (
         explain_episode,
         find_cooperative_scenes,
-        load_critic,
         parse_steps,
         write_explanation,
     )
 
     steps = parse_steps(args.steps)
-    policy, env, config = load_policy(args.checkpoint)
-    critic = load_critic(args.checkpoint, env)
+    policy, env, config, source = load_policy_from_args(args)
+    critic = load_critic_from_args(args, env)
+    _no_critic_note(args)
     every = find_cooperative_scenes(policy, env, args.episodes, args.seed, at_radius=args.at_radius,
                                     one_per_episode=False)
     best: dict[int, object] = {}
@@ -221,7 +310,7 @@ def _scenes(args: argparse.Namespace) -> int:
         best.setdefault(scene.seed, scene)
     ranked = sorted(best.values(), key=lambda s: s.score)[: args.top]
     report = {
-        "checkpoint": str(args.checkpoint), "variant": config.variant, "command": _command(args),
+        **source, "variant": config.variant, "command": _command(args),
         "episodes": args.episodes, "seed": args.seed, "at_radius": args.at_radius,
         "criterion": "target ends within at_radius of a landmark other than its nearest at the start; "
                      "another agent ends within at_radius of that nearest one (deterministic policy, all agents learned)",
@@ -242,20 +331,21 @@ def _scenes(args: argparse.Namespace) -> int:
 
 
 def _faithfulness(args: argparse.Namespace) -> int:
+    check_policy_source(args)
     check_int(args.states, "--states", 1)
     check_seed(args.seed, "--seed")
     check_seed(args.random_seed, "--random-seed")
-    out = check_output_file(args.out or Path(args.checkpoint).with_suffix(".faithfulness.json"), "--out")
+    out = check_output_file(args.out or default_policy_output(args, ".faithfulness.json"), "--out")
 
-    from .checkpoint import atomic_write_text, load_policy
+    from .checkpoint import atomic_write_text
     from .explain import faithfulness, reinitialized_actor, sample_states
 
-    policy, env, config = load_policy(args.checkpoint)
+    policy, env, config, source = load_policy_from_args(args)
     states = sample_states(policy, env, args.states, args.seed)
     trained = faithfulness(policy, states=states, baseline=args.baseline)
     random = faithfulness(reinitialized_actor(policy, args.random_seed), states=states, baseline=args.baseline)
     report = {
-        "checkpoint": str(args.checkpoint), "variant": config.variant, "command": _command(args),
+        **source, "variant": config.variant, "command": _command(args),
         "states": args.states, "seed": args.seed, "baseline": args.baseline, "random_seed": args.random_seed,
         "method": "per (state, agent i): KL(pi_i(.|s) || pi_i(.|s with s_j replaced by the baseline in agent i's "
                   "attention input only)) for j = most- and least-attended other agent; states from "
@@ -285,15 +375,15 @@ def build_parser() -> argparse.ArgumentParser:
     train.add_argument("--overwrite", action="store_true",
                        help="replace the run already in --run-dir (its config, checkpoints, logs, buffer chunks)")
     train.set_defaults(func=_train)
-    ev = sub.add_parser("eval", help="evaluate a checkpoint (writes JSON beside it or to --out)")
-    ev.add_argument("checkpoint")
+    ev = sub.add_parser("eval", help="evaluate a checkpoint or --pretrained NAME (writes JSON beside it or to --out)")
+    add_policy_arguments(ev)
     ev.add_argument("--episodes", type=int, default=100)
     ev.add_argument("--seed", type=int, default=0)
     ev.add_argument("--sample", action="store_true", help="sample actions instead of the arg-max")
-    ev.add_argument("--out", default=None, help="JSON output path")
+    ev.add_argument("--out", default=None, help="JSON output path (default: beside the checkpoint, or NAME.eval.json)")
     ev.set_defaults(func=_eval)
     ex = sub.add_parser("explain", help="Fig. 4 of one seeded episode: PNG grid, GIF, attention-over-time plot")
-    ex.add_argument("checkpoint")
+    add_policy_arguments(ex)
     ex.add_argument("--seed", type=int, default=0, help="reset seed of the episode")
     ex.add_argument("--steps", default="1-4", help="steps (columns) of the grid, e.g. 1-4 or 1,5,9")
     ex.add_argument("--out", default="explain", help="output folder")
@@ -301,7 +391,7 @@ def build_parser() -> argparse.ArgumentParser:
     ex.add_argument("--no-gif", action="store_true", help="skip the GIF")
     ex.set_defaults(func=_explain)
     sc = sub.add_parser("scenes", help="find and draw cooperative scenes (Table III criterion) in seeded episodes")
-    sc.add_argument("checkpoint")
+    add_policy_arguments(sc)
     sc.add_argument("--episodes", type=int, default=200, help="episodes to scan (seeds seed .. seed+episodes-1)")
     sc.add_argument("--seed", type=int, default=0, help="first reset seed")
     sc.add_argument("--top", type=int, default=3, help="scenes to draw")
@@ -310,12 +400,12 @@ def build_parser() -> argparse.ArgumentParser:
     sc.add_argument("--out", default="scenes", help="output folder")
     sc.set_defaults(func=_scenes)
     fa = sub.add_parser("faithfulness", help="does masking the most-attended agent change the policy more? (JSON)")
-    fa.add_argument("checkpoint")
+    add_policy_arguments(fa)
     fa.add_argument("--states", type=int, default=500, help="states sampled from the policy's seeded episodes")
     fa.add_argument("--seed", type=int, default=0, help="first episode seed")
     fa.add_argument("--baseline", choices=["mean", "zeros"], default="mean", help="neutral observation of a masked agent")
     fa.add_argument("--random-seed", type=int, default=0, help="seed of the re-initialised actor (sanity check)")
-    fa.add_argument("--out", default=None, help="JSON output path (default: beside the checkpoint)")
+    fa.add_argument("--out", default=None, help="JSON output path (default: beside the checkpoint, or NAME.faithfulness.json)")
     fa.set_defaults(func=_faithfulness)
     return parser
 
