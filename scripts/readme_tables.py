@@ -6,7 +6,9 @@ Usage::
     python scripts/readme_tables.py --check README.md   # exit 1 if a block is out of date
 
 Blocks are delimited by ``<!-- NAME:start -->`` / ``<!-- NAME:end -->`` lines; NAME is one of
-``tags``, ``results:reference``, ``results:learning``, ``bench``. Nothing in them is typed by hand.
+``tags``, ``results:reference``, ``results:learning``, ``results:faithfulness``, ``bench``,
+``pretrained`` (from the provenance files ``torchrl_actor_attn/pretrained/*.json``). Nothing in them
+is typed by hand.
 """
 
 from __future__ import annotations
@@ -20,6 +22,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 from tags_table import tags_table  # noqa: E402
 
 RESULTS = Path("results")
+PRETRAINED = Path("torchrl_actor_attn") / "pretrained"
 
 
 def _fmt(x, digits=3):
@@ -174,6 +177,27 @@ def training_table(d: dict) -> str:
     return "\n".join(rows) + "\n"
 
 
+def pretrained_table() -> str:
+    files = sorted(PRETRAINED.glob("*.json")) if PRETRAINED.is_dir() else []
+    if not files:
+        return "_(no pretrained models shipped yet)_\n"
+    rows = ["| `--pretrained` | variant | training episodes (best.pt at) | paper_mean_reward, 100 episodes | 95% CI | "
+            "collision episodes | final coverage | export | source (commit) | note |",
+            "| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |"]
+    commands = []
+    for path in files:
+        d = json.loads(path.read_text())
+        ev, tr, src, ex = d["evaluation"], d["training"], d["source"], d["export"]
+        lo, hi = ev["paper_mean_reward_ci95"]
+        rows.append(f"| `{d['name']}` | {d['variant']} | {tr['episodes']} ({tr['best_checkpoint_at_episode']}) | "
+                    f"**{_fmt(ev['paper_mean_reward'])}** | [{_fmt(lo)}, {_fmt(hi)}] | {ev['collision_episodes']} | "
+                    f"{_fmt(ev['final_coverage'], 2)} | {ex['bytes'] / 1000:.0f} kB, {ex['parameters']} float32 | "
+                    f"`{src['run']}` ({src['commit'][:10]}) | {d['note'] or ''} |")
+        commands.append(f"- `{d['name']}`: trained with `{' && '.join(tr['commands'])}`; evaluated with "
+                        f"`{ev['command']}` (seed {ev['seed']}, deterministic); exported with `{ex['command']}`.")
+    return "\n".join(rows + [""] + commands) + "\n"
+
+
 BENCHES = {"bench_collection": collection_table, "bench_update": update_table, "bench_scaling": scaling_table,
            "bench_training": training_table}
 
@@ -191,7 +215,7 @@ def bench_block() -> str:
     return "\n".join(parts) if parts else "_(no results/bench_*.json yet)_\n"
 
 
-BLOCKS = {"tags": tags_table, "results:faithfulness": faithfulness_table, "results:reference": reference_table, "results:learning": learning_table,
+BLOCKS = {"tags": tags_table, "pretrained": pretrained_table, "results:faithfulness": faithfulness_table, "results:reference": reference_table, "results:learning": learning_table,
           "bench": bench_block}
 
 

@@ -38,6 +38,7 @@ from torchrl_actor_attn._validation import ArgumentTypeError
 from torchrl_actor_attn.checkpoint import CheckpointError, load_policy
 from torchrl_actor_attn.cli import main
 from torchrl_actor_attn.explain import explain_episode, parse_steps
+from torchrl_actor_attn.pretrained import load_export, load_pretrained
 from torchrl_actor_attn.scripted import (
     AssignmentPolicy,
     NearestLandmarkPolicy,
@@ -123,6 +124,15 @@ CLI_CASES = {
     "eval missing checkpoint": Cli(["eval", "missing.pt"], 2, r"checkpoint 'missing.pt' does not exist"),
     "eval corrupt checkpoint": Cli(["eval", "junk.pt"], 2, r"junk\.pt"),
     "eval no checkpoint arg": Cli(["eval"], 2, r"the following arguments are required: checkpoint"),
+    "eval checkpoint and pretrained": Cli(["eval", CK, "--pretrained", "ac-head"], 2,
+                                          r"give CHECKPOINT or --pretrained NAME, not both \(got 'run/last.pt'"),
+    "eval unknown pretrained": Cli(["eval", "--pretrained", "d-head"], 2,
+                                   r"unknown pretrained model 'd-head'; available: ac-head, c-head"),
+    "eval pretrained name as checkpoint": Cli(["eval", "ac-head"], 2,
+                                              r"checkpoint 'ac-head' does not exist; .*use --pretrained ac-head"),
+    "eval pretrained seed -1": Cli(["eval", "--pretrained", "ac-head", "--seed", "-1"], 2, r"--seed must be an int in"),
+    "eval pretrained out a folder": Cli(["eval", "--pretrained", "ac-head", "--out", "run"], 2,
+                                        r"--out 'run' is a folder; expected a file path"),
     # explain
     "explain seed -1": Cli(["explain", CK, "--seed", "-1"], 2, r"--seed must be an int in \[0, 4294967295\]"),
     "explain bad step": Cli(["explain", CK, "--steps", "abc"], 2, r"bad step 'abc': expected an int >= 1"),
@@ -131,18 +141,30 @@ CLI_CASES = {
                                      r"steps must be ints in \[1, 25\]"),
     "explain out a file": Cli(["explain", CK, "--out", "AFILE"], 2, r"--out 'AFILE' is a file; expected a folder"),
     "explain missing checkpoint": Cli(["explain", "missing.pt", "--out", "ex"], 2, r"'missing.pt' does not exist"),
+    "explain neither": Cli(["explain", "--out", "ex"], 2, r"required: checkpoint \(or --pretrained NAME, one of ac-head"),
+    "explain unknown pretrained": Cli(["explain", "--pretrained", "maac", "--out", "ex"], 2,
+                                      r"unknown pretrained model 'maac'"),
+    "explain pretrained without actor head": Cli(["explain", "--pretrained", "c-head", "--out", "ex"], 2,
+                                                 r"explanations need a variant with an actor head"),
     # scenes
     "scenes top 0": Cli(["scenes", CK, "--top", "0"], 2, r"--top must be an int >= 1, got 0"),
     "scenes at-radius 0": Cli(["scenes", CK, "--at-radius", "0"], 2, r"--at-radius must be a finite number > 0"),
     "scenes episodes 0": Cli(["scenes", CK, "--episodes", "0"], 2, r"--episodes must be an int in \[1, "),
     "scenes seed -5": Cli(["scenes", CK, "--seed", "-5"], 2, r"--seed must be an int in \[0, "),
     "scenes out in /proc": Cli(["scenes", CK, "--out", "/proc/s"], 2, r"--out '/proc/s': cannot create it"),
+    "scenes both": Cli(["scenes", "junk.pt", "--pretrained", "ac-head"], 2, r"not both \(got 'junk.pt' and --pretrained"),
+    "scenes pretrained top 0": Cli(["scenes", "--pretrained", "ac-head", "--top", "0"], 2, r"--top must be an int >= 1"),
     # faithfulness
     "faithfulness states 0": Cli(["faithfulness", CK, "--states", "0"], 2, r"--states must be an int >= 1, got 0"),
     "faithfulness random-seed": Cli(["faithfulness", CK, "--random-seed", "-1"], 2, r"--random-seed must be an int in"),
     "faithfulness out in /proc": Cli(["faithfulness", CK, "--out", "/proc/f.json"], 2, r"--out '/proc/f.json': cannot"),
     "faithfulness baseline": Cli(["faithfulness", CK, "--baseline", "median"], 2,
                                  r"--baseline: invalid choice: 'median'"),
+    "faithfulness neither": Cli(["faithfulness"], 2, r"the following arguments are required: checkpoint"),
+    "faithfulness unknown pretrained": Cli(["faithfulness", "--pretrained", "C-HEAD"], 2,
+                                           r"unknown pretrained model 'C-HEAD'; available: ac-head, c-head"),
+    "faithfulness pretrained out in /proc": Cli(["faithfulness", "--pretrained", "ac-head", "--out", "/proc/f.json"],
+                                                2, r"--out '/proc/f.json': cannot write it"),
     # no subcommand
     "no subcommand": Cli([], 2, r"the following arguments are required: command"),
 }
@@ -307,6 +329,19 @@ LIB_CASES = {
     # checkpoints
     "load_policy missing": Lib(lambda c: load_policy(c["root"] / "missing.pt"), CheckpointError, r"does not exist"),
     "load_policy junk": Lib(lambda c: load_policy(c["root"] / "junk.pt"), CheckpointError, r"junk\.pt"),
+    # pretrained models
+    "load_pretrained unknown": Lib(lambda c: load_pretrained("d-head"), ValueError,
+                                   r"^unknown pretrained model 'd-head'; available: ac-head, c-head$"),
+    "load_pretrained path": Lib(lambda c: load_pretrained("run/last.pt"), ValueError, r"unknown pretrained model 'run/last.pt'"),
+    "load_pretrained not a str": Lib(lambda c: load_pretrained(3), TypeError,
+                                     r"pretrained model name must be a str, got 3 \(int\)"),
+    "load_pretrained 4-agent env": Lib(lambda c: load_pretrained("ac-head", env=make_simple_spread_env(n_agents=4)),
+                                       ValueError, r"was trained with n_agents=3; the env has 4 agents"),
+    "load_pretrained not an env": Lib(lambda c: load_pretrained("ac-head", env=object()), TypeError, r"group_map"),
+    "load_export junk": Lib(lambda c: load_export(c["root"] / "junk.pt"), CheckpointError,
+                            r"junk\.pt' is corrupt or unsafe to load"),
+    "load_export a checkpoint": Lib(lambda c: load_export(c["root"] / CK), CheckpointError, r"is not a pretrained export"),
+    "load_export missing": Lib(lambda c: load_export(c["root"] / "missing.pt"), CheckpointError, r"missing\.pt' cannot be read"),
 }
 
 

@@ -311,3 +311,23 @@ def test_cli_policy_source_errors(tmp_path, monkeypatch, capsys, argv, message):
     err = capsys.readouterr().err
     assert re.search(message, err) and err.startswith(f"actor-attn {argv[0]}: error:"), err
     assert list(tmp_path.iterdir()) == []
+
+
+# -- the README ---------------------------------------------------------------------------------------
+
+
+def _pretrained_section() -> str:
+    readme = (REPO / "README.md").read_text()
+    return readme.split("### Pretrained models", 1)[1].split("\n## ", 1)[0]
+
+
+def test_readme_pretrained_section_has_the_generated_table_and_a_working_snippet():
+    section = _pretrained_section()
+    block = section.split("<!-- pretrained:start -->", 1)[1].split("<!-- pretrained:end -->", 1)[0]
+    for name in NAMES:  # the block's freshness is tests/test_readme.py's drift check
+        assert f"| `{name}` |" in block and f"{pretrained_info(name)['evaluation']['paper_mean_reward']:.3f}" in block
+    assert "actor-attn explain --pretrained ac-head" in section
+    snippet = re.search(r"```python\n(.*?)```", section, re.S).group(1)
+    ns: dict = {}
+    exec(compile(snippet, "README.md", "exec"), ns)  # its assert compares with the provenance
+    assert ns["td"]["agent", "actor_attention"].shape == (3, 3)

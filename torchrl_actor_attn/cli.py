@@ -272,14 +272,14 @@ def _explain(args: argparse.Namespace) -> int:
     steps = parse_steps(args.steps)
     policy, env, config, source = load_policy_from_args(args)
     critic = None if args.no_critic else load_critic_from_args(args, env)
-    if not args.no_critic:
-        _no_critic_note(args)
     episode = explain_episode(policy, env, seed, steps, critic=critic)
     meta = {**source, "variant": config.variant, "command": _command(args)}
     files = write_explanation(episode, out, f"seed{seed}", gif=not args.no_gif, meta=meta,
                               title=f"{config.variant}, seed {seed}: actor-attention")
     for kind, path in files.items():
         print(f"{kind}: {path}")
+    if not args.no_critic:
+        _no_critic_note(args)
     return 0
 
 
@@ -302,7 +302,6 @@ def _scenes(args: argparse.Namespace) -> int:
     steps = parse_steps(args.steps)
     policy, env, config, source = load_policy_from_args(args)
     critic = load_critic_from_args(args, env)
-    _no_critic_note(args)
     every = find_cooperative_scenes(policy, env, args.episodes, args.seed, at_radius=args.at_radius,
                                     one_per_episode=False)
     best: dict[int, object] = {}
@@ -327,6 +326,7 @@ def _scenes(args: argparse.Namespace) -> int:
         print(f"scene {rank} (score {scene.score:.3f}): {scene.describe()} -> {files['grid']}")
     atomic_write_text(out / "scenes.json", json.dumps(report, indent=2))
     print(f"{len(best)} of {args.episodes} episodes have a cooperative scene; written: {out / 'scenes.json'}")
+    _no_critic_note(args)
     return 0
 
 
