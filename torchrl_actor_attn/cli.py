@@ -12,6 +12,10 @@ subcommands:
                 best --top ones, with a scenes.json report, into the --out folder
   faithfulness  does masking the most-attended agent change the policy more than masking the
                 least-attended one? (JSON, against a re-initialised actor as a sanity check)
+  sweep         train a grid of variants x seeds into sweeps/NAME (one run folder each), --jobs at a
+                time locally or as Ray tasks; rerunning it resumes, skips finished runs
+  report        evaluate a sweep's best.pt/last.pt checkpoints; report.json, report.md, bar charts
+                with t confidence intervals over seeds, paired differences, learning curves
 
 Bad arguments and unusable files exit with status 2 and one "actor-attn <command>: error:" line
 naming the problem, before any work is done or anything is written.
@@ -20,6 +24,8 @@ example:
   actor-attn train --variant ac-head --episodes 20000 --run-dir runs/ac
   actor-attn eval runs/ac/best.pt --episodes 100
   actor-attn explain runs/ac/best.pt --seed 3 --out explain
+  actor-attn sweep --name t1 --variants ac-head c-head a-head no-head --seeds 0 1 2 --jobs 2
+  actor-attn report sweeps/t1
 """
 
 from __future__ import annotations
@@ -58,10 +64,12 @@ def _optional_float(text: str) -> float | None:
     return None if text.lower() == "none" else float(text)
 
 
-def _add_config_arguments(parser: argparse.ArgumentParser) -> None:
-    """One ``--flag`` per :class:`TrainConfig` field, documented by the field's help text."""
+def _add_config_arguments(parser: argparse.ArgumentParser, skip: tuple[str, ...] = ()) -> None:
+    """One ``--flag`` per :class:`TrainConfig` field (but ``skip``), documented by the field's help text."""
     hints = typing.get_type_hints(TrainConfig)
     for f in dataclasses.fields(TrainConfig):
+        if f.name in skip:
+            continue
         hint = hints[f.name]
         if hint is bool:
             kind = _bool
@@ -273,6 +281,48 @@ def _faithfulness(args: argparse.Namespace) -> int:
     return 0
 
 
+def _sweep(args: argparse.Namespace) -> int:
+    from .sweep import PER_RUN, Sweep, launch
+
+    shared = {f.name: getattr(args, f.name) for f in dataclasses.fields(TrainConfig)
+              if f.name not in PER_RUN and getattr(args, f.name, None) is not None}
+    sweep = Sweep(args.name, args.variants, args.seeds, shared, root=Path(args.root))
+    result = launch(sweep, jobs=args.jobs, launcher=args.launcher, ray_address=args.ray_address,
+                    progress=args.progress_bar, command=_command(args))
+    counts = {s: sum(v == s for v in result.before.values()) for s in ("finished", "partial", "missing")}
+    print(f"sweep {sweep.name}: {len(result.before)} runs ({counts['finished']} already finished, "
+          f"{counts['partial']} resumed, {counts['missing']} started), {result.jobs} at a time with "
+          f"{result.threads} thread(s) each, in {result.folder}")
+    for name, code in result.failed.items():
+        print(f"actor-attn sweep: error: run {name} failed (exit {code}); see {result.folder / name / 'train.log'}",
+              file=sys.stderr)
+    if result.failed:
+        return 1
+    print(f"all runs finished; next: actor-attn report {result.folder}")
+    return 0
+
+
+def _report(args: argparse.Namespace) -> int:
+    episodes = check_int(args.episodes, "--episodes", 1, MAX_EPISODES)
+    seed = check_seed(args.seed, "--seed")
+    sweep_dir = Path(args.sweep_dir)
+    if not (sweep_dir / "sweep.json").is_file():
+        raise ValueError(f"{str(sweep_dir)!r} is not a sweep folder (no sweep.json)")
+    out = check_output_dir(args.out or sweep_dir, "--out")
+
+    from .report import build_report, write_report
+
+    report = build_report(sweep_dir, episodes=episodes, seed=seed, command=_command(args),
+                          progress=args.progress_bar)
+    files = write_report(report, out)
+    pending = report["pending"]
+    print(f"{report['finished']} of {report['finished'] + len(pending)} runs evaluated"
+          + (f"; not finished: {', '.join(pending)}" if pending else ""))
+    for kind, path in files.items():
+        print(f"{kind}: {path}")
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
         prog="actor-attn", description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
@@ -317,6 +367,27 @@ def build_parser() -> argparse.ArgumentParser:
     fa.add_argument("--random-seed", type=int, default=0, help="seed of the re-initialised actor (sanity check)")
     fa.add_argument("--out", default=None, help="JSON output path (default: beside the checkpoint)")
     fa.set_defaults(func=_faithfulness)
+    sw = sub.add_parser("sweep", help="train variants x seeds into sweeps/NAME; rerun to resume (skips finished runs)")
+    sw.add_argument("--name", required=True, help="the sweep's folder under --root")
+    sw.add_argument("--variants", nargs="+", required=True, metavar="VARIANT", help="variants of the grid")
+    sw.add_argument("--seeds", nargs="+", type=int, required=True, metavar="SEED", help="training seeds of the grid")
+    sw.add_argument("--jobs", type=int, default=None,
+                    help="runs at a time (default: cores / --threads); each run gets cores / jobs threads")
+    sw.add_argument("--launcher", choices=["local", "ray"], default="local",
+                    help="local worker processes, or one Ray task per run (pip install 'torchrl-actor-attn[ray]')")
+    sw.add_argument("--ray-address", default=None,
+                    help="a running Ray cluster (host:port, auto); default: start a local one")
+    sw.add_argument("--root", default="sweeps", help="folder holding the sweeps")
+    sw.add_argument("--progress-bar", type=_bool, default=True, help="show the sweep's tqdm bar (runs done / total)")
+    _add_config_arguments(sw, skip=("variant", "seed", "run_dir", "progress"))
+    sw.set_defaults(func=_sweep)
+    rp = sub.add_parser("report", help="evaluate a sweep's checkpoints: report.json, report.md, PNGs")
+    rp.add_argument("sweep_dir")
+    rp.add_argument("--episodes", type=int, default=100, help="seeded evaluation episodes per checkpoint")
+    rp.add_argument("--seed", type=int, default=0, help="first episode seed (0: the reference controllers' episodes)")
+    rp.add_argument("--out", default=None, help="output folder (default: the sweep folder)")
+    rp.add_argument("--progress-bar", type=_bool, default=True, help="show a tqdm bar over checkpoints")
+    rp.set_defaults(func=_report)
     return parser
 
 

@@ -1,0 +1,407 @@
+"""The report of a sweep: every finished run evaluated, means over seeds with t intervals, paired differences.
+
+:func:`build_report` evaluates each finished run's ``best.pt`` and ``last.pt`` with
+:func:`~torchrl_actor_attn.evaluation.evaluate` on the same seeded episodes as the reference
+controllers (``seed`` 0, 100 episodes), caching each result beside its checkpoint
+(``best.eval.json``, reused while the checkpoint's hash, episodes and seed match).
+:func:`write_report` writes ``report.json``, ``report.md``, a bar chart per paper table and the
+learning curves (from each run's ``last.pt`` history of evaluations during training).
+
+Statistics are over seeds (one value per training run): the mean with a 95% t-interval
+(``mean +- t(0.975, n-1) * sd / sqrt(n)``), and for the paper's comparisons the per-seed paired
+difference with its t-interval. Nothing here needs scipy: :data:`T975` holds the quantiles.
+
+Importing this module does not import torch (``scripts/readme_tables.py`` renders the tables).
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import math
+from pathlib import Path
+from typing import Any
+
+_FORMAT = "torchrl_actor_attn.sweep_report.1"
+
+#: Two-sided 95% quantiles t(0.975, df) of Student's t for df = 1 .. 30.
+T975 = (12.706, 4.303, 3.182, 2.776, 2.571, 2.447, 2.365, 2.306, 2.262, 2.228,
+        2.201, 2.179, 2.160, 2.145, 2.131, 2.120, 2.110, 2.101, 2.093, 2.086,
+        2.080, 2.074, 2.069, 2.064, 2.060, 2.056, 2.052, 2.048, 2.045, 2.042)
+
+#: The paper's tables: (title, [(variant, label)]); Table II's "no-share" is ac-head.
+TABLES = {
+    "table_i": ("Table I: where the attention heads are", [
+        ("no-head", "no-head"), ("a-head", "a-head"), ("c-head", "c-head (MAAC)"), ("ac-head", "ac-head (ours)")]),
+    "table_ii": ("Table II: what the actor shares", [
+        ("ac-head", "no-share (= ac-head)"), ("mlp-share", "mlp-share"), ("head-share", "head-share"),
+        ("mlp-head-share", "mlp-head-share")]),
+}
+
+#: The paired differences the paper's claims rest on: (a, b, claim), difference a - b.
+DIFFERENCES = (
+    ("ac-head", "c-head", "the actor head, with the critic head"),
+    ("ac-head", "a-head", "the critic head, with the actor head"),
+    ("a-head", "no-head", "the actor head, without the critic head"),
+    ("mlp-share", "ac-head", "sharing the actor's encoder"),
+    ("head-share", "ac-head", "sharing the actor's attention head"),
+    ("mlp-head-share", "ac-head", "sharing both"),
+)
+
+METRICS = ("paper_mean_reward", "collision_episodes", "final_coverage")
+CHECKPOINTS = ("best", "last")
+
+
+def t_quantile(df: int) -> float:
+    """t(0.975, df); beyond the table, the normal quantile with its first Cornish-Fisher correction.
+
+    Example:
+        >>> t_quantile(1), t_quantile(30), round(t_quantile(120), 3)
+        (12.706, 2.042, 1.98)
+    """
+    if df < 1:
+        raise ValueError(f"df must be >= 1, got {df}")
+    if df <= len(T975):
+        return T975[df - 1]
+    z = 1.959964
+    return z + (z**3 + z) / (4 * df)
+
+
+def mean_ci(values: list[float]) -> dict[str, Any]:
+    """Mean, sample sd and 95% t-interval of ``values`` (``ci95`` is ``None`` for fewer than 2).
+
+    Example:
+        >>> r = mean_ci([1.0, 2.0, 3.0])
+        >>> r["n"], r["mean"], r["sd"], [round(x, 3) for x in r["ci95"]]
+        (3, 2.0, 1.0, [-0.484, 4.484])
+        >>> mean_ci([5.0])["ci95"] is None
+        True
+    """
+    n = len(values)
+    if n == 0:
+        return {"n": 0, "mean": None, "sd": None, "ci95": None}
+    mean = sum(values) / n
+    if n < 2:
+        return {"n": 1, "mean": mean, "sd": None, "ci95": None}
+    sd = math.sqrt(sum((x - mean) ** 2 for x in values) / (n - 1))
+    half = t_quantile(n - 1) * sd / math.sqrt(n)
+    return {"n": n, "mean": mean, "sd": sd, "ci95": [mean - half, mean + half]}
+
+
+def paired_difference(a: dict[int, float], b: dict[int, float]) -> dict[str, Any]:
+    """``a - b`` paired by seed (the seeds both have), with its t-interval.
+
+    Example:
+        >>> d = paired_difference({0: -1.6, 1: -1.7, 2: -1.5}, {0: -1.8, 1: -1.8, 2: -1.9, 3: -2.0})
+        >>> d["seeds"], round(d["mean"], 3), [round(x, 3) for x in d["ci95"]]
+        ([0, 1, 2], 0.233, [-0.146, 0.613])
+    """
+    seeds = sorted(set(a) & set(b))
+    per_seed = {s: a[s] - b[s] for s in seeds}
+    return {"seeds": seeds, "per_seed": {str(s): v for s, v in per_seed.items()}, **mean_ci(list(per_seed.values()))}
+
+
+# -- evaluation with a cache beside the checkpoint -------------------------------------------
+
+
+def _sha256(path: Path) -> str:
+    h = hashlib.sha256()
+    with open(path, "rb") as f:
+        for block in iter(lambda: f.read(1 << 20), b""):
+            h.update(block)
+    return h.hexdigest()
+
+
+def evaluate_checkpoint(checkpoint: str | Path, episodes: int = 100, seed: int = 0) -> dict[str, Any]:
+    """:func:`~torchrl_actor_attn.evaluation.evaluate` of a checkpoint's policy, cached beside it.
+
+    The result goes to ``<checkpoint stem>.eval.json`` (the file ``actor-attn eval`` writes) with
+    the checkpoint's SHA-256; it is reused when the hash, ``episodes`` and ``seed`` match (and the
+    evaluation was deterministic), and recomputed otherwise.
+    """
+    checkpoint = Path(checkpoint)
+    cache = checkpoint.with_suffix(".eval.json")
+    digest = _sha256(checkpoint)
+    if cache.is_file():
+        try:
+            old = json.loads(cache.read_text())
+            if (old.get("checkpoint_sha256"), old.get("episodes"), old.get("seed"), old.get("deterministic")) == (
+                    digest, episodes, seed, True):
+                return {**old, "cached": True}
+        except ValueError:  # unreadable: recompute
+            pass
+    from .checkpoint import atomic_write_text, load_policy
+    from .evaluation import evaluate
+
+    policy, env, config = load_policy(checkpoint)
+    result = evaluate(policy, env=env, episodes=episodes, seed=seed, deterministic=True)
+    record = {"checkpoint": checkpoint.as_posix(), "checkpoint_sha256": digest, "variant": config.variant,
+              "command": f"actor-attn report (evaluate {checkpoint.name}, {episodes} episodes from seed {seed})",
+              **result.to_dict()}
+    atomic_write_text(cache, json.dumps(record, indent=2))
+    return {**record, "cached": False}
+
+
+def _history(last: Path) -> list[dict[str, float]]:
+    """The evaluations during training that ``last.pt`` records (episodes, eval_paper_mean_reward)."""
+    from .checkpoint import load_checkpoint
+
+    return [{"episodes": int(h["episodes"]), "paper_mean_reward": float(h["eval_paper_mean_reward"])}
+            for h in load_checkpoint(last).get("history", []) if "eval_paper_mean_reward" in h]
+
+
+# -- the report ------------------------------------------------------------------------------
+
+
+def _repo_file(name: str) -> Path | None:
+    """``results/<name>`` under the working directory, else in the package's checkout."""
+    for base in (Path("results"), Path(__file__).resolve().parents[1] / "results"):
+        if (base / name).is_file():
+            return base / name
+    return None
+
+
+def paper_values() -> dict[str, dict[str, float]]:
+    """The paper's Tables I and II by variant (``results/paper_reference.json``'s ``by_variant``)."""
+    path = _repo_file("paper_reference.json")
+    return json.loads(path.read_text()).get("by_variant", {}) if path else {}
+
+
+def reference_values() -> dict[str, float]:
+    """The reference controllers' paper_mean_reward on the same 100 episodes (``results/reference_policies.json``)."""
+    path = _repo_file("reference_policies.json")
+    if path is None:
+        return {}
+    data = json.loads(path.read_text())["results"]
+    return {k.replace("_", " "): v["paper_mean_reward"] for k, v in data.items() if k in (
+        "random", "nearest_landmark", "assignment")}
+
+
+def build_report(sweep_dir: str | Path, episodes: int = 100, seed: int = 0, command: str | None = None,
+                 progress: bool = False) -> dict[str, Any]:
+    """Evaluate a sweep's finished runs and gather the statistics (see the module docstring)."""
+    from tqdm.auto import tqdm
+
+    from .sweep import MANIFEST, SweepRun, run_status
+
+    sweep_dir = Path(sweep_dir)
+    manifest = json.loads((sweep_dir / MANIFEST).read_text())
+    budget = manifest["config"]["episodes"]
+    runs = [SweepRun(r["variant"], int(r["seed"]), sweep_dir / r["dir"]) for r in manifest["runs"]]
+    finished = [r for r in runs if run_status(r, budget) == "finished" and (r.run_dir / "best.pt").is_file()]
+    pending = [r.name for r in runs if r not in finished]
+    values: dict[str, dict[str, dict[str, dict[int, float]]]] = {}
+    curves: dict[str, dict[str, list]] = {}
+    bar = tqdm(total=len(finished) * len(CHECKPOINTS), unit="ckpt", desc="evaluating", disable=not progress)
+    for run in finished:
+        per_ckpt = values.setdefault(run.variant, {c: {m: {} for m in METRICS} for c in CHECKPOINTS})
+        for ckpt in CHECKPOINTS:
+            result = evaluate_checkpoint(run.run_dir / f"{ckpt}.pt", episodes, seed)
+            for m in METRICS:
+                per_ckpt[ckpt][m][run.seed] = float(result[m])
+            bar.update(1)
+        curves.setdefault(run.variant, {})[str(run.seed)] = _history(run.run_dir / "last.pt")
+    bar.close()
+    paper = paper_values()
+    variants = {}
+    for variant in manifest["grid"]["variants"]:
+        if variant not in values:
+            continue
+        entry = {"seeds": sorted(values[variant]["best"]["paper_mean_reward"])}
+        for ckpt in CHECKPOINTS:
+            entry[ckpt] = {m: {"per_seed": {str(s): v for s, v in sorted(values[variant][ckpt][m].items())},
+                               **mean_ci(list(values[variant][ckpt][m].values()))} for m in METRICS}
+        entry["paper"] = {t: paper[t][variant] for t in ("table_i", "table_ii") if variant in paper.get(t, {})}
+        variants[variant] = entry
+    differences = []
+    for a, b, claim in DIFFERENCES:
+        if a in values and b in values:
+            d = paired_difference(values[a]["best"]["paper_mean_reward"], values[b]["best"]["paper_mean_reward"])
+            pa, pb = _paper_of(paper, a), _paper_of(paper, b)
+            differences.append({"a": a, "b": b, "claim": claim, **d,
+                                "paper": None if pa is None or pb is None else pa - pb})
+    return {
+        "format": _FORMAT,
+        "sweep": manifest["name"],
+        "command": command,
+        "grid": manifest["grid"],
+        "budget_episodes": budget,
+        "evaluation": {"episodes": episodes, "seed": seed, "deterministic": True,
+                       "note": "the same seeded episodes as results/reference_policies.json when seed is 0 "
+                               "and episodes 100; 'best' is best.pt, the paper's choice (the best evaluation "
+                               "during training), 'last' is last.pt"},
+        "statistics": "per variant: mean over seeds with a 95% t-interval (n - 1 degrees of freedom); "
+                      "differences: a - b per seed (paired), mean with a 95% t-interval",
+        "finished": len(finished),
+        "pending": pending,
+        "variants": variants,
+        "differences": differences,
+        "references": reference_values(),
+        "curves": curves,
+    }
+
+
+def _paper_of(paper: dict, variant: str) -> float | None:
+    for table in ("table_i", "table_ii"):
+        if variant in paper.get(table, {}):
+            return paper[table][variant]
+    return None
+
+
+def _present(key: str, rows: list, variants: dict) -> list:
+    """The table's rows the sweep has; Table II only with a sharing variant (ac-head alone is Table I's)."""
+    present = [(name, label) for name, label in rows if name in variants]
+    if key == "table_ii" and all(name == "ac-head" for name, _ in present):
+        return []
+    return present
+
+
+def _f(x, digits: int = 3) -> str:
+    return "–" if x is None else f"{x:.{digits}f}"
+
+
+def _ci(stat: dict, digits: int = 3) -> str:
+    return "–" if stat.get("ci95") is None else f"[{_f(stat['ci95'][0], digits)}, {_f(stat['ci95'][1], digits)}]"
+
+
+def markdown_tables(report: dict[str, Any]) -> str:
+    """Tables I and II, the paired differences and the per-seed values, as Markdown.
+
+    Example:
+        >>> r = {"sweep": "x", "budget_episodes": 8, "evaluation": {"episodes": 2, "seed": 0}, "pending": [],
+        ...      "variants": {}, "differences": [], "finished": 0}
+        >>> print(markdown_tables(r).splitlines()[0])
+        Sweep `x`: 0 finished runs of 8 episodes, evaluated on 2 seeded episodes from seed 0.
+    """
+    ev = report["evaluation"]
+    lines = [f"Sweep `{report['sweep']}`: {report['finished']} finished runs of {report['budget_episodes']} "
+             f"episodes, evaluated on {ev['episodes']} seeded episodes from seed {ev['seed']}."
+             + (f" Not finished: {', '.join(report['pending'])}." if report["pending"] else ""), ""]
+    v = report["variants"]
+    for key, (title, rows) in TABLES.items():
+        present = _present(key, rows, v)
+        if not present:
+            continue
+        lines += [f"**{title}** (best.pt, mean over seeds, 95% t-interval)", "",
+                  "| variant | seeds | paper_mean_reward | 95% CI | last.pt | collision episodes | final coverage | paper |",
+                  "| --- | --- | --- | --- | --- | --- | --- | --- |"]
+        for name, label in present:
+            best, last = v[name]["best"], v[name]["last"]
+            lines.append(f"| {label} | {best['paper_mean_reward']['n']} | **{_f(best['paper_mean_reward']['mean'])}** | "
+                         f"{_ci(best['paper_mean_reward'])} | {_f(last['paper_mean_reward']['mean'])} | "
+                         f"{_f(best['collision_episodes']['mean'], 1)} | {_f(best['final_coverage']['mean'], 2)} | "
+                         f"{_f(v[name]['paper'].get(key), 2)} |")
+        lines.append("")
+    if report["differences"]:
+        lines += ["**Paired differences** (best.pt paper_mean_reward, a - b per seed)", "",
+                  "| a - b | what it measures | seeds | mean | 95% CI | paper |", "| --- | --- | --- | --- | --- | --- |"]
+        for d in report["differences"]:
+            lines.append(f"| {d['a']} - {d['b']} | {d['claim']} | {d['n']} | {_f(d['mean'])} | {_ci(d)} | "
+                         f"{_f(d['paper'], 2)} |")
+        lines.append("")
+    if v:
+        lines += ["**Per seed** (best.pt paper_mean_reward)", "", "| variant | " + " | ".join(
+            f"seed {s}" for s in report["grid"]["seeds"]) + " |", "| --- |" + " --- |" * len(report["grid"]["seeds"])]
+        for name, entry in v.items():
+            per = entry["best"]["paper_mean_reward"]["per_seed"]
+            lines.append(f"| {name} | " + " | ".join(_f(per.get(str(s))) for s in report["grid"]["seeds"]) + " |")
+        lines.append("")
+    return "\n".join(lines)
+
+
+def write_report(report: dict[str, Any], out: str | Path) -> dict[str, Path]:
+    """Write ``report.json``, ``report.md`` and the PNGs into ``out``; returns the files by kind."""
+    from .checkpoint import atomic_write_text
+    out = Path(out)
+    files = {"json": atomic_write_text(out / "report.json", json.dumps(report, indent=2) + "\n")}
+    md = [f"# Sweep `{report['sweep']}`", "", f"Command: `{report['command']}`", "", report["statistics"] + ".", "",
+          markdown_tables(report)]
+    for key in TABLES:
+        path = _bar_chart(report, key, out / f"report_{key}.png")
+        if path is not None:
+            files[f"{key}_png"] = path
+            md += [f"![{key}]({path.name})", ""]
+    path = _curves(report, out / "report_curves.png")
+    if path is not None:
+        files["curves_png"] = path
+        md += ["![learning curves](report_curves.png)", ""]
+    files["md"] = atomic_write_text(out / "report.md", "\n".join(md))
+    return files
+
+
+def _save(fig, path: Path) -> Path:
+    import io
+
+    import matplotlib.pyplot as plt
+
+    from .checkpoint import atomic_write_bytes
+
+    buf = io.BytesIO()
+    fig.savefig(buf, format="png")
+    plt.close(fig)
+    return atomic_write_bytes(path, lambda f: f.write(buf.getvalue()))
+
+
+def _pyplot():
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    return plt
+
+
+def _bar_chart(report: dict[str, Any], key: str, path: Path) -> Path | None:
+    """Means with t-intervals, each seed as a dot, the paper's value as a cross, the controllers as lines."""
+    title, rows = TABLES[key]
+    v = report["variants"]
+    present = _present(key, rows, v)
+    if not present:
+        return None
+    plt = _pyplot()
+    fig, ax = plt.subplots(figsize=(7, 4), dpi=110)
+    for i, (name, _label) in enumerate(present):
+        stat = v[name]["best"]["paper_mean_reward"]
+        err = None if stat["ci95"] is None else [[stat["mean"] - stat["ci95"][0]], [stat["ci95"][1] - stat["mean"]]]
+        ax.bar(i, stat["mean"], yerr=err, capsize=4, color="tab:blue", alpha=0.6)
+        seeds = list(stat["per_seed"].values())
+        ax.plot([i] * len(seeds), seeds, "o", color="tab:blue", ms=3)
+        if key in v[name]["paper"]:
+            ax.plot(i, v[name]["paper"][key], "x", color="k", ms=8, label="paper" if i == 0 else None)
+    for (name, value), color in zip(report["references"].items(), ("tab:red", "tab:green", "tab:purple")):
+        ax.axhline(value, ls="--", lw=0.8, color=color, label=f"{name} ({value:.2f})")
+    ax.set_xticks(range(len(present)), [label for _, label in present], fontsize=8)
+    ax.set_ylabel("paper_mean_reward (best.pt)")
+    ax.set_title(f"{title}: mean over seeds, 95% t-interval", fontsize=9)
+    ax.legend(fontsize=7, loc="lower right")
+    ax.grid(alpha=0.3, axis="y")
+    fig.tight_layout()
+    return _save(fig, path)
+
+
+def _curves(report: dict[str, Any], path: Path) -> Path | None:
+    """Evaluation during training per variant: the mean over seeds and the band from min to max."""
+    curves = {k: c for k, c in report["curves"].items() if any(c.values())}
+    if not curves:
+        return None
+    plt = _pyplot()
+    fig, ax = plt.subplots(figsize=(7, 4), dpi=110)
+    for variant, per_seed in curves.items():
+        # Seeds share the evaluation schedule; keep the points every seed has.
+        common = sorted(set.intersection(*({h["episodes"] for h in hist} for hist in per_seed.values())))
+        if not common:
+            continue
+        table = [[next(h["paper_mean_reward"] for h in hist if h["episodes"] == e) for hist in per_seed.values()]
+                 for e in common]
+        mean = [sum(row) / len(row) for row in table]
+        line, = ax.plot(common, mean, label=f"{variant} ({len(per_seed)} seeds)")
+        ax.fill_between(common, [min(r) for r in table], [max(r) for r in table], color=line.get_color(), alpha=0.2)
+    for (name, value), color in zip(report["references"].items(), ("tab:red", "tab:green", "tab:purple")):
+        ax.axhline(value, ls="--", lw=0.8, color=color, label=f"{name} ({value:.2f})")
+    ax.set_xlabel("training episodes")
+    ax.set_ylabel("eval paper_mean_reward during training")
+    ax.set_title("learning curves: mean over seeds, band = min..max", fontsize=9)
+    ax.legend(fontsize=7, loc="lower right")
+    ax.grid(alpha=0.3)
+    fig.tight_layout()
+    return _save(fig, path)

@@ -1,0 +1,504 @@
+"""A grid of training runs (variants x seeds) in one folder, launched locally or on Ray; idempotent and crash-safe.
+
+``actor-attn sweep --name NAME --variants ac-head c-head --seeds 0 1 2 [train flags]`` makes
+``sweeps/NAME/`` with a manifest (``sweep.json``: the grid, the shared flags, the resolved config,
+the package version and git commit) and one ordinary run folder per (variant, seed), named
+``<variant>__s<seed>``. Each is trained by ``actor-attn train`` in its own process, so each can
+also be resumed by hand (``actor-attn train --resume sweeps/NAME/ac-head__s0``).
+
+Running the same command again skips the finished runs (``summary.json`` at the budget), resumes
+the others from their ``last.pt`` (exactly, see the Trainer) and starts the missing ones: a sweep
+killed at any moment loses at most one checkpoint interval per run. Another grid or other shared
+flags under an existing NAME are refused (:func:`check_manifest`).
+
+This module is torch-free: the launching process only schedules; the workers import torch.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import os
+import re
+import shlex
+import subprocess
+import sys
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+from ._checks import check_int, check_output_dir, check_seed
+from .training.config import TrainConfig
+from .variants import VARIANTS
+
+MANIFEST = "sweep.json"
+LOG = "train.log"  # each run's stdout and stderr, appended by every launch
+LOCK = ".sweep.lock"  # held by the process training the run (a second one waits, then gives up)
+LAUNCHERS = ("local", "ray")
+_FORMAT = "torchrl_actor_attn.sweep.1"
+# Set per run by the sweep, never shared.
+PER_RUN = ("variant", "seed", "run_dir")
+# Per-launch knobs: a rerun may change them (as ``train --resume`` may), so they are no part of
+# the sweep's identity.
+RUNTIME = ("threads", "progress")
+_NAME = re.compile(r"[A-Za-z0-9][A-Za-z0-9._-]*")
+
+
+def available_cores() -> int:
+    """CPU cores this process may run on (its affinity mask where the OS has one)."""
+    try:
+        return len(os.sched_getaffinity(0))
+    except AttributeError:  # not Linux
+        return os.cpu_count() or 1
+
+
+def run_name(variant: str, seed: int) -> str:
+    """The run folder's name inside the sweep folder.
+
+    Example:
+        >>> run_name("ac-head", 3)
+        'ac-head__s3'
+    """
+    return f"{variant}__s{seed}"
+
+
+@dataclass(frozen=True)
+class SweepRun:
+    """One (variant, seed) of a sweep and its run folder."""
+
+    variant: str
+    seed: int
+    run_dir: Path
+
+    @property
+    def name(self) -> str:
+        return self.run_dir.name
+
+
+@dataclass
+class Sweep:
+    """A named grid of runs: every variant with every seed, sharing the ``shared`` train settings.
+
+    Args:
+        name: the sweep's folder name under ``root`` (letters, digits, ``.``, ``_``, ``-``).
+        variants: variant names (see :data:`~torchrl_actor_attn.variants.VARIANTS`).
+        seeds: training seeds.
+        shared: :class:`~torchrl_actor_attn.training.TrainConfig` settings applied to every run
+            (not ``variant``, ``seed``, ``run_dir``: the sweep sets them per run).
+        root: the folder holding sweeps.
+
+    Example:
+        >>> s = Sweep("demo", ["ac-head", "c-head"], [0, 1], {"episodes": 200}).validate()
+        >>> [r.name for r in s.runs()]
+        ['ac-head__s0', 'ac-head__s1', 'c-head__s0', 'c-head__s1']
+        >>> Sweep("demo", ["ac-head", "d-head"], [0]).validate()
+        Traceback (most recent call last):
+        ...
+        ValueError: unknown variant 'd-head' in --variants; expected one of ac-head, c-head, a-head, no-head, mlp-share, head-share, mlp-head-share
+    """
+
+    name: str
+    variants: list[str]
+    seeds: list[int]
+    shared: dict[str, Any] = field(default_factory=dict)
+    root: Path = Path("sweeps")
+
+    def validate(self) -> Sweep:
+        """Raise ``ValueError`` on a bad name, an empty or bad grid, or bad shared settings."""
+        if not isinstance(self.name, str) or not _NAME.fullmatch(self.name):
+            raise ValueError(f"--name must be a folder name of letters, digits, '.', '_', '-' "
+                             f"(not starting with '.', '_' or '-'), got {self.name!r}")
+        self.variants, self.seeds = list(self.variants), list(self.seeds)
+        if not self.variants or not self.seeds:
+            raise ValueError(f"empty grid: {len(self.variants)} variants x {len(self.seeds)} seeds; give at "
+                             "least one of each (--variants ac-head c-head --seeds 0 1 2)")
+        for v in self.variants:
+            if v not in VARIANTS:
+                raise ValueError(f"unknown variant {v!r} in --variants; expected one of {', '.join(VARIANTS)}")
+        for s in self.seeds:
+            check_seed(s, "--seeds")
+        for what, values in (("--variants", self.variants), ("--seeds", self.seeds)):
+            repeated = sorted({str(x) for x in values if values.count(x) > 1})
+            if repeated:
+                raise ValueError(f"{what} lists {', '.join(repeated)} more than once")
+        fields = {f.name for f in dataclasses.fields(TrainConfig)}
+        unknown = sorted(set(self.shared) - fields)
+        if unknown:
+            raise ValueError(f"unknown train settings {unknown}")
+        per_run = sorted(set(self.shared) & set(PER_RUN))
+        if per_run:
+            raise ValueError(f"the sweep sets {per_run} per run; use --variants/--seeds (and --name for the folder)")
+        # Settings that hold for every run; the variant and seed are the grid's own and valid.
+        TrainConfig(**{**self.shared, "variant": self.variants[0], "seed": self.seeds[0]}).validate()
+        self.root = Path(self.root)
+        return self
+
+    @property
+    def folder(self) -> Path:
+        return self.root / self.name
+
+    def runs(self) -> list[SweepRun]:
+        """Every (variant, seed) with its run folder, variant-major."""
+        return [SweepRun(v, s, self.folder / run_name(v, s)) for v in self.variants for s in self.seeds]
+
+    def identity(self) -> dict[str, Any]:
+        """What a rerun under the same name must match: the grid and the resolved shared config."""
+        resolved = TrainConfig(**self.shared).to_dict()
+        config = {k: v for k, v in resolved.items() if k not in PER_RUN + RUNTIME}
+        return {"grid": {"variants": list(self.variants), "seeds": list(self.seeds)}, "config": config}
+
+    def train_argv(self, run: SweepRun, threads: int) -> list[str]:
+        """The ``actor-attn train`` arguments that start ``run``, or resume it if it has a config."""
+        runtime = ["--threads", str(threads), "--progress", "false"]
+        if (run.run_dir / "config.json").is_file():
+            return ["train", "--resume", str(run.run_dir), *runtime]
+        flags = [a for k, v in sorted(self.shared.items()) if k not in RUNTIME for a in _flag(k, v)]
+        return ["train", "--run-dir", str(run.run_dir), "--variant", run.variant, "--seed", str(run.seed),
+                *flags, *runtime]
+
+
+def _flag(name: str, value: Any) -> list[str]:
+    text = ("true" if value else "false") if isinstance(value, bool) else "none" if value is None else repr(value) \
+        if isinstance(value, float) else str(value)
+    return ["--" + name.replace("_", "-"), text]
+
+
+def check_manifest(sweep: Sweep) -> dict[str, Any] | None:
+    """The existing manifest of ``sweep``'s folder, after checking it has the same grid and config.
+
+    Returns ``None`` for a new sweep. Raises ``ValueError`` naming the differences otherwise: a
+    sweep is never silently mixed with another grid or other settings.
+    """
+    path = sweep.folder / MANIFEST
+    if not path.is_file():
+        if sweep.folder.is_dir() and any(sweep.folder.iterdir()):
+            raise ValueError(f"{str(sweep.folder)!r} exists and is not a sweep (no {MANIFEST}); choose another --name")
+        return None
+    try:
+        old = json.loads(path.read_text())
+        if old.get("format") != _FORMAT:
+            raise ValueError(f"format {old.get('format')!r}")
+    except ValueError as err:
+        raise ValueError(f"{str(path)!r} is not a sweep manifest ({_FORMAT}): {err}") from err
+    new = sweep.identity()
+    problems = []
+    for what in ("variants", "seeds"):
+        if sorted(map(str, old["grid"][what])) != sorted(map(str, new["grid"][what])):
+            problems.append(f"{what} {old['grid'][what]} (this command: {new['grid'][what]})")
+    keys = sorted(set(old["config"]) | set(new["config"]))
+    changed = [f"{k}={old['config'].get(k)!r} (this command: {new['config'].get(k)!r})" for k in keys
+               if old["config"].get(k) != new["config"].get(k)]
+    problems += changed
+    if problems:
+        raise ValueError(f"sweep {sweep.name!r} in {str(sweep.folder)!r} was made with other settings: "
+                         f"{'; '.join(problems)}. Rerun it with its own settings (see {MANIFEST}), or "
+                         "choose another --name")
+    return old
+
+
+def provenance() -> dict[str, Any]:
+    """The package version and the git commit of the code (``None`` outside a git checkout)."""
+    try:
+        from importlib.metadata import version
+
+        pkg = version("torchrl-actor-attn")
+    except Exception:  # not installed (run from a checkout via PYTHONPATH)
+        pkg = None
+    here = Path(__file__).resolve().parent
+    commit = dirty = None
+    try:
+        commit = subprocess.run(["git", "rev-parse", "HEAD"], cwd=here, capture_output=True, text=True,
+                                timeout=10, check=True).stdout.strip() or None
+        dirty = bool(subprocess.run(["git", "status", "--porcelain", "--", "."], cwd=here.parent,
+                                    capture_output=True, text=True, timeout=10, check=True).stdout.strip())
+    except (OSError, subprocess.SubprocessError):
+        pass
+    return {"package_version": pkg, "git_commit": commit, "git_dirty": dirty}
+
+
+def write_manifest(sweep: Sweep, old: dict[str, Any] | None, launch: dict[str, Any]) -> Path:
+    """Write (or extend with one more launch) the sweep's ``sweep.json``, atomically."""
+    from .checkpoint import atomic_write_text
+
+    info = {**provenance(), "time": time.strftime("%Y-%m-%dT%H:%M:%S%z"), **launch}
+    if old is None:
+        manifest = {
+            "format": _FORMAT, "name": sweep.name, **sweep.identity(),
+            "shared": {k: v for k, v in sorted(sweep.shared.items())},
+            "runs": [{"variant": r.variant, "seed": r.seed, "dir": r.name} for r in sweep.runs()],
+            "created": info, "launches": [],
+        }
+    else:
+        manifest = old
+    manifest["launches"].append(info)
+    return atomic_write_text(sweep.folder / MANIFEST, json.dumps(manifest, indent=2) + "\n")
+
+
+def run_status(run: SweepRun, episodes: int) -> str:
+    """``"finished"`` (``summary.json`` at the budget), ``"partial"`` (a config, maybe ``last.pt``) or ``"missing"``."""
+    summary = run.run_dir / "summary.json"
+    if summary.is_file():
+        try:
+            if json.loads(summary.read_text()).get("episodes", -1) >= episodes:
+                return "finished"
+        except ValueError:  # summary.json is written atomically; a bad one is not ours to trust
+            pass
+    return "partial" if (run.run_dir / "config.json").is_file() else "missing"
+
+
+@dataclass
+class SweepResult:
+    """What :func:`launch` did: each run's status before it, and the runs that failed (with their exit code)."""
+
+    folder: Path
+    before: dict[str, str]
+    failed: dict[str, int]
+    threads: int
+    jobs: int
+
+    @property
+    def ok(self) -> bool:
+        return not self.failed
+
+
+def launch(
+    sweep: Sweep,
+    *,
+    jobs: int | None = None,
+    launcher: str = "local",
+    ray_address: str | None = None,
+    progress: bool = True,
+    command: str | None = None,
+) -> SweepResult:
+    """Train every unfinished run of ``sweep``, ``jobs`` at a time; returns a :class:`SweepResult`.
+
+    Args:
+        sweep: the grid (validated here).
+        jobs: runs trained at the same time (default: the cores divided by the threads per run,
+            ``threads`` in the shared settings, else one thread per run and one run per core).
+        launcher: ``"local"``: worker processes on this machine; ``"ray"``: one Ray task per run
+            (``num_cpus`` = threads per run) on the cluster at ``ray_address`` or a local one.
+        ray_address: a running Ray cluster (``host:port``, ``auto``, ``ray://host:port``).
+        progress: show a tqdm bar of finished runs.
+        command: the command line, recorded in the manifest.
+
+    Every check (grid, settings, folder, manifest, Ray connection) runs before any run starts.
+    """
+    sweep.validate()
+    cores = available_cores()
+    if jobs is not None:
+        check_int(jobs, "--jobs", 1)
+    if launcher not in LAUNCHERS:
+        raise ValueError(f"launcher must be one of {', '.join(LAUNCHERS)}, got {launcher!r}")
+    if ray_address is not None and launcher != "ray":
+        raise ValueError("--ray-address needs --launcher ray")
+    threads = sweep.shared.get("threads")
+    if threads is None:
+        threads = max(1, cores // (jobs or cores))
+    jobs = jobs or max(1, cores // threads)
+    check_output_dir(sweep.folder, "the sweep folder (--root/--name)")
+    old = check_manifest(sweep)
+    ray = _connect_ray(ray_address, cores) if launcher == "ray" else None
+
+    runs = sweep.runs()
+    budget = TrainConfig(**sweep.shared).episodes
+    before = {r.name: run_status(r, budget) for r in runs}
+    sweep.folder.mkdir(parents=True, exist_ok=True)
+    write_manifest(sweep, old, {"command": command, "launcher": launcher, "jobs": jobs, "threads": threads,
+                                "ray_address": ray_address})
+    todo = [r for r in runs if before[r.name] != "finished"]
+    bar = _bar(len(runs), len(runs) - len(todo), sweep.name, progress)
+    try:
+        if ray is not None:
+            failed = _run_ray(ray, sweep, todo, jobs, threads, bar)
+        else:
+            failed = _run_local(sweep, todo, jobs, threads, bar)
+    finally:
+        bar.close()
+    return SweepResult(sweep.folder, before, failed, threads, jobs)
+
+
+def _bar(total: int, done: int, name: str, enabled: bool):
+    from tqdm.auto import tqdm
+
+    return tqdm(total=total, initial=done, unit="run", desc=f"sweep {name}", disable=not enabled,
+                dynamic_ncols=True)
+
+
+def _worker_command(sweep: Sweep, run: SweepRun, threads: int) -> list[str]:
+    return [sys.executable, "-m", "torchrl_actor_attn.sweep", str(run.run_dir), *sweep.train_argv(run, threads)]
+
+
+def _thread_env(threads: int) -> dict[str, str]:
+    # Keep OpenMP/MKL pools of a worker at its share of the cores, like torch.set_num_threads.
+    return {"OMP_NUM_THREADS": str(threads), "MKL_NUM_THREADS": str(threads)}
+
+
+def _start(cmd: list[str], log_path: Path, threads: int) -> subprocess.Popen:
+    log_path.parent.mkdir(parents=True, exist_ok=True)
+    with open(log_path, "a") as log:
+        log.write(f"# {time.strftime('%Y-%m-%d %H:%M:%S')} {shlex.join(cmd[3:])}\n")
+        log.flush()
+        return subprocess.Popen(cmd, stdout=log, stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL,
+                                env={**os.environ, **_thread_env(threads), "_ACTOR_ATTN_SWEEP_PARENT": str(os.getpid())})
+
+
+def _die_with_parent() -> None:
+    """In the worker: be killed when the launching process dies (even by kill -9).
+
+    Otherwise an orphaned worker would go on training while a rerun of the sweep resumes the same
+    run (the run lock would make the rerun's worker wait, but the orphan is still wasted work).
+    """
+    try:
+        import ctypes
+        import signal
+
+        ctypes.CDLL(None, use_errno=True).prctl(1, signal.SIGKILL)  # PR_SET_PDEATHSIG
+    except (OSError, AttributeError):  # not Linux: the run lock still prevents two trainers
+        return
+    if os.environ.get("_ACTOR_ATTN_SWEEP_PARENT") not in (None, str(os.getppid())):
+        os._exit(1)  # the launcher died before the line above took effect
+
+
+def _run_local(sweep: Sweep, todo: list[SweepRun], jobs: int, threads: int, bar) -> dict[str, int]:
+    pending, active, failed = list(todo), {}, {}
+    try:
+        while pending or active:
+            while pending and len(active) < jobs:
+                run = pending.pop(0)
+                active[run.name] = (run, _start(_worker_command(sweep, run, threads), run.run_dir / LOG, threads))
+            time.sleep(0.2)
+            for name, (_run, proc) in list(active.items()):
+                code = proc.poll()
+                if code is None:
+                    continue
+                del active[name]
+                if code != 0:
+                    failed[name] = code
+                    bar.set_postfix(failed=len(failed))
+                bar.update(1)
+    finally:
+        for _run, proc in active.values():  # interrupted (Ctrl-C): stop the workers; they resume later
+            proc.terminate()
+        for _run, proc in active.values():
+            proc.wait()
+    return failed
+
+
+# -- Ray ---------------------------------------------------------------------------------------
+
+
+def _connect_ray(address: str | None, cores: int):
+    """``ray``, connected to the cluster at ``address`` or to a new local one; clear errors otherwise."""
+    try:
+        import ray
+    except ImportError as err:
+        raise ValueError("--launcher ray needs Ray: pip install 'torchrl-actor-attn[ray]'") from err
+    if ray.is_initialized():  # a driver that already connected (a notebook, the tests)
+        return ray
+    if address is not None and address != "auto":
+        _check_reachable(address)
+    try:
+        if address is None:
+            ray.init(num_cpus=cores, include_dashboard=False, log_to_driver=False)
+        else:
+            ray.init(address=address, log_to_driver=False)
+    except (ConnectionError, RuntimeError, ValueError) as err:
+        raise ValueError(f"--ray-address {address!r}: cannot connect to a Ray cluster: "
+                         f"{str(err).splitlines()[0] if str(err) else type(err).__name__}") from err
+    return ray
+
+
+def _check_reachable(address: str, timeout: float = 5.0) -> None:
+    """Fail in seconds on an address nothing listens at (``ray.init`` would retry for a minute).
+
+    Example:
+        >>> _check_reachable("127.0.0.1:1")  # doctest: +ELLIPSIS
+        Traceback (most recent call last):
+        ...
+        ValueError: --ray-address '127.0.0.1:1': cannot reach a Ray cluster there (...)
+    """
+    import socket
+
+    hostport = address.split("://", 1)[-1]
+    host, sep, port = hostport.rpartition(":")
+    if not sep or not port.isdigit():
+        raise ValueError(f"--ray-address must be host:port, ray://host:port or auto, got {address!r}")
+    try:
+        socket.create_connection((host or "127.0.0.1", int(port)), timeout=timeout).close()
+    except OSError as err:
+        raise ValueError(f"--ray-address {address!r}: cannot reach a Ray cluster there "
+                         f"({err.strerror or type(err).__name__})") from err
+
+
+def _ray_train(cmd: list[str], log_path: str, cwd: str, env: dict[str, str]) -> int:
+    """One run as a Ray task: the same worker process as the local launcher, on the task's node.
+
+    ``cmd[0]`` (this machine's Python) is replaced by the node's own; the sweep folder must be on a
+    file system every node sees at the same path (see the README's SLURM/cluster notes).
+    """
+    cmd = [sys.executable, *cmd[1:]]
+    os.chdir(cwd)
+    proc = _start(cmd, Path(log_path), int(env["OMP_NUM_THREADS"]))
+    return proc.wait()
+
+
+def _run_ray(ray, sweep: Sweep, todo: list[SweepRun], jobs: int, threads: int, bar) -> dict[str, int]:
+    task = ray.remote(num_cpus=threads, max_retries=0)(_ray_train)
+    pending, active, failed = list(todo), {}, {}
+    cwd = os.getcwd()
+    try:
+        while pending or active:
+            while pending and len(active) < jobs:
+                run = pending.pop(0)
+                ref = task.remote(_worker_command(sweep, run, threads), str(run.run_dir / LOG), cwd,
+                                  _thread_env(threads))
+                active[ref] = run
+            done, _ = ray.wait(list(active), num_returns=1, timeout=1.0)
+            for ref in done:
+                run = active.pop(ref)
+                try:
+                    code = ray.get(ref)
+                except Exception:  # the task itself died (node lost): the run resumes on a rerun
+                    code = -1
+                if code != 0:
+                    failed[run.name] = code
+                    bar.set_postfix(failed=len(failed))
+                bar.update(1)
+    finally:
+        for ref in active:
+            ray.cancel(ref, force=True)
+    return failed
+
+
+# -- the worker process --------------------------------------------------------------------------
+
+
+def _worker(argv: list[str]) -> int:
+    """``python -m torchrl_actor_attn.sweep RUN_DIR train ...``: lock RUN_DIR, then ``actor-attn train ...``."""
+    import fcntl
+
+    _die_with_parent()
+    run_dir, train_argv = Path(argv[0]), argv[1:]
+    run_dir.mkdir(parents=True, exist_ok=True)
+    with open(run_dir / LOCK, "w") as lock:
+        deadline = time.monotonic() + 60
+        while True:
+            try:
+                fcntl.flock(lock, fcntl.LOCK_EX | fcntl.LOCK_NB)
+                break
+            except BlockingIOError:
+                if time.monotonic() > deadline:
+                    print(f"actor-attn sweep: error: another process trains {str(run_dir)!r} (it holds "
+                          f"{LOCK}); stop it or wait for it", file=sys.stderr)
+                    return 2
+                time.sleep(1)
+        # The lock is held; a crash or kill releases it with the file descriptor.
+        from .cli import main
+
+        return main(train_argv)
+
+
+if __name__ == "__main__":
+    sys.exit(_worker(sys.argv[1:]))
