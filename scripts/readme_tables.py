@@ -6,7 +6,8 @@ Usage::
     python scripts/readme_tables.py --check README.md   # exit 1 if a block is out of date
 
 Blocks are delimited by ``<!-- NAME:start -->`` / ``<!-- NAME:end -->`` lines; NAME is one of
-``tags``, ``results:reference``, ``results:learning``, ``bench``. Nothing in them is typed by hand.
+``tags``, ``results:reference``, ``results:learning``, ``results:tables``, ``bench``. Nothing in them is
+typed by hand.
 """
 
 from __future__ import annotations
@@ -191,7 +192,27 @@ def bench_block() -> str:
     return "\n".join(parts) if parts else "_(no results/bench_*.json yet)_\n"
 
 
-BLOCKS = {"tags": tags_table, "results:faithfulness": faithfulness_table, "results:reference": reference_table, "results:learning": learning_table,
+PAPER_SWEEP = ("actor-attn sweep --name paper --variants ac-head c-head a-head no-head mlp-share head-share "
+               "mlp-head-share --seeds 0 1 2 3 4 --num-envs 12 --precision bfloat16 --batch-size 256")
+
+
+def tables_block() -> str:
+    """Tables I and II from the committed sweep reports (``results/sweeps/<NAME>/report.json``)."""
+    reports = sorted((RESULTS / "sweeps").glob("*/report.json")) if (RESULTS / "sweeps").is_dir() else []
+    if not reports:
+        return ("_Not yet run._ The sweep behind these tables has not been run yet; the tables appear here once "
+                "`results/sweeps/<NAME>/report.json` is committed:\n\n"
+                f"```\n{PAPER_SWEEP}\nactor-attn report sweeps/paper --out results/sweeps/paper\n```\n")
+    from torchrl_actor_attn.report import markdown_tables
+
+    parts = []
+    for path in reports:
+        report = json.loads(path.read_text())
+        parts.append(f"From `{path.as_posix()}` (`{report.get('command')}`):\n\n{markdown_tables(report)}")
+    return "\n".join(parts)
+
+
+BLOCKS = {"tags": tags_table, "results:tables": tables_block, "results:faithfulness": faithfulness_table, "results:reference": reference_table, "results:learning": learning_table,
           "bench": bench_block}
 
 

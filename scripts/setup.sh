@@ -1,5 +1,6 @@
 #!/usr/bin/env bash
-# Create .venv and install the package with its test extras.
+# Create .venv and install the package with its test, bench and ray extras (ray: the sweep's Ray
+# launcher, tested for real in tests/test_sweep.py; plain ray core, ~250 MB, ~15 s to install).
 # torch is installed first from the CPU wheel (pip install torch==2.13.0); a bare `torch`
 # requirement on a machine without torch would pull a multi-GB CUDA build.
 set -euo pipefail
@@ -8,5 +9,5 @@ PY=${PYTHON:-python3}
 [ -x .venv/bin/python ] || "$PY" -m venv .venv
 .venv/bin/python -m pip install -q --upgrade pip
 .venv/bin/python -m pip install -q "torch==2.13.0"
-.venv/bin/python -m pip install -q -e ".[test,bench]"
+.venv/bin/python -m pip install -q -e ".[test,bench,ray]"
 echo "setup done: $(.venv/bin/python -c 'import torch, torchrl; print("torch", torch.__version__, "torchrl", torchrl.__version__)')"

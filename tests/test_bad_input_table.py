@@ -38,6 +38,7 @@ from torchrl_actor_attn._validation import ArgumentTypeError
 from torchrl_actor_attn.checkpoint import CheckpointError, load_policy
 from torchrl_actor_attn.cli import main
 from torchrl_actor_attn.explain import explain_episode, parse_steps
+from torchrl_actor_attn.report import t_quantile
 from torchrl_actor_attn.scripted import (
     AssignmentPolicy,
     NearestLandmarkPolicy,
@@ -45,6 +46,7 @@ from torchrl_actor_attn.scripted import (
     RandomPolicy,
     TargetAgentPolicy,
 )
+from torchrl_actor_attn.sweep import Sweep, launch, write_manifest
 from torchrl_actor_attn.training import TrainConfig
 
 pytestmark = pytest.mark.filterwarnings("ignore::UserWarning")
@@ -62,6 +64,9 @@ def root(tmp_path_factory) -> Path:
     assert main(argv) == 0
     (root / "AFILE").write_text("not a folder")
     (root / "junk.pt").write_bytes(b"\x00 not a checkpoint" * 8)
+    old = Sweep("old", ["ac-head"], [0], {"episodes": 4, "batch_size": 32}, root=root / "sweeps").validate()
+    old.folder.mkdir(parents=True)
+    write_manifest(old, None, {"command": "actor-attn sweep --name old ..."})
     return root
 
 
@@ -143,6 +148,36 @@ CLI_CASES = {
     "faithfulness out in /proc": Cli(["faithfulness", CK, "--out", "/proc/f.json"], 2, r"--out '/proc/f.json': cannot"),
     "faithfulness baseline": Cli(["faithfulness", CK, "--baseline", "median"], 2,
                                  r"--baseline: invalid choice: 'median'"),
+    # sweep
+    "sweep unknown variant": Cli(["sweep", "--name", "s", "--variants", "ac-head", "d-head", "--seeds", "0"], 2,
+                                 r"unknown variant 'd-head' in --variants; expected one of ac-head"),
+    "sweep empty grid": Cli(["sweep", "--name", "s", "--variants", "--seeds", "0"], 2,
+                            r"--variants: expected at least one argument"),
+    "sweep jobs 0": Cli(["sweep", "--name", "s", "--variants", "ac-head", "--seeds", "0", "--jobs", "0"], 2,
+                        r"--jobs must be an int >= 1, got 0"),
+    "sweep another grid": Cli(["sweep", "--name", "old", "--variants", "c-head", "--seeds", "0", "--episodes", "4",
+                               "--batch-size", "32"], 2,
+                              r"sweep 'old' in 'sweeps/old' was made with other settings: variants \['ac-head'\] "
+                              r"\(this command: \['c-head'\]\)"),
+    "sweep other flags": Cli(["sweep", "--name", "old", "--variants", "ac-head", "--seeds", "0", "--episodes", "8",
+                              "--batch-size", "32"], 2, r"episodes=4 \(this command: 8\)"),
+    "sweep unreachable ray": Cli(["sweep", "--name", "s", "--variants", "ac-head", "--seeds", "0", "--launcher", "ray",
+                                  "--ray-address", "127.0.0.1:1"], 2,
+                                 r"--ray-address '127.0.0.1:1': cannot reach a Ray cluster there"),
+    "sweep ray address, local": Cli(["sweep", "--name", "s", "--variants", "ac-head", "--seeds", "0",
+                                     "--ray-address", "auto"], 2, r"--ray-address needs --launcher ray"),
+    "sweep seed -1": Cli(["sweep", "--name", "s", "--variants", "ac-head", "--seeds", "0", "-1"], 2,
+                         r"--seeds must be an int in \[0, 4294967295\]"),
+    "sweep bad shared flag": Cli(["sweep", "--name", "s", "--variants", "ac-head", "--seeds", "0", "--gamma", "2"], 2,
+                                 r"gamma must be in \(0, 1\], got 2"),
+    "sweep bad name": Cli(["sweep", "--name", "../s", "--variants", "ac-head", "--seeds", "0"], 2,
+                          r"--name must be a folder name"),
+    "sweep root a file": Cli(["sweep", "--name", "s", "--variants", "ac-head", "--seeds", "0", "--root", "AFILE"], 2,
+                             r"cannot create it: 'AFILE' is a file"),
+    # report
+    "report not a sweep": Cli(["report", "run"], 2, r"'run' is not a sweep folder \(no sweep.json\)"),
+    "report episodes 0": Cli(["report", "sweeps/old", "--episodes", "0"], 2, r"--episodes must be an int in \[1, "),
+    "report out a file": Cli(["report", "sweeps/old", "--out", "AFILE"], 2, r"--out 'AFILE' is a file"),
     # no subcommand
     "no subcommand": Cli([], 2, r"the following arguments are required: command"),
 }
@@ -307,6 +342,17 @@ LIB_CASES = {
     # checkpoints
     "load_policy missing": Lib(lambda c: load_policy(c["root"] / "missing.pt"), CheckpointError, r"does not exist"),
     "load_policy junk": Lib(lambda c: load_policy(c["root"] / "junk.pt"), CheckpointError, r"junk\.pt"),
+    # sweeps and their reports
+    "sweep empty grid": Lib(lambda c: Sweep("s", [], [0]).validate(), ValueError, r"^empty grid: 0 variants x 1 seeds"),
+    "sweep repeated seed": Lib(lambda c: Sweep("s", ["ac-head"], [1, 1]).validate(), ValueError,
+                               r"--seeds lists 1 more than once"),
+    "sweep sets the seed": Lib(lambda c: Sweep("s", ["ac-head"], [0], {"seed": 2}).validate(), ValueError,
+                               r"the sweep sets \['seed'\] per run"),
+    "sweep jobs 0": Lib(lambda c: launch(Sweep("s", ["ac-head"], [0]), jobs=0), ValueError,
+                        r"--jobs must be an int >= 1, got 0"),
+    "sweep launcher": Lib(lambda c: launch(Sweep("s", ["ac-head"], [0]), launcher="slurm"), ValueError,
+                          r"launcher must be one of local, ray, got 'slurm'"),
+    "t quantile df 0": Lib(lambda c: t_quantile(0), ValueError, r"df must be >= 1, got 0"),
 }
 
 
@@ -322,11 +368,11 @@ def test_library_bad_input(ctx, monkeypatch, case: Lib):
 
 def test_the_table_covers_every_subcommand_and_is_large():
     commands = {case.argv[0] for case in CLI_CASES.values() if case.argv}
-    assert commands == {"train", "eval", "explain", "scenes", "faithfulness"}
+    assert commands == {"train", "eval", "explain", "scenes", "faithfulness", "sweep", "report"}
     assert len(CLI_CASES) + len(LIB_CASES) >= 40
 
 
 def test_readme_states_the_size_of_the_table():
     text = " ".join((REPO / "README.md").read_text().split())
     total = len(CLI_CASES) + len(LIB_CASES)
-    assert f"a table of {total} bad inputs ({len(CLI_CASES)} for the five subcommands, {len(LIB_CASES)} for" in text
+    assert f"a table of {total} bad inputs ({len(CLI_CASES)} for the seven subcommands, {len(LIB_CASES)} for" in text

@@ -391,14 +391,14 @@ def _run_local(sweep: Sweep, todo: list[SweepRun], jobs: int, threads: int, bar)
 
 def _connect_ray(address: str | None, cores: int):
     """``ray``, connected to the cluster at ``address`` or to a new local one; clear errors otherwise."""
+    if address is not None and address != "auto":
+        _check_reachable(address)
     try:
         import ray
     except ImportError as err:
         raise ValueError("--launcher ray needs Ray: pip install 'torchrl-actor-attn[ray]'") from err
     if ray.is_initialized():  # a driver that already connected (a notebook, the tests)
         return ray
-    if address is not None and address != "auto":
-        _check_reachable(address)
     try:
         if address is None:
             ray.init(num_cpus=cores, include_dashboard=False, log_to_driver=False)

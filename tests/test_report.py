@@ -1,0 +1,156 @@
+"""``actor-attn report``: t-intervals over seeds, paired differences, cached evaluations, files, README tables."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from torchrl_actor_attn.report import (
+    T975,
+    build_report,
+    evaluate_checkpoint,
+    markdown_tables,
+    mean_ci,
+    paired_difference,
+    t_quantile,
+    write_report,
+)
+from torchrl_actor_attn.sweep import Sweep, write_manifest
+
+REPO = Path(__file__).resolve().parents[1]
+TINY = {"episodes": 4, "batch_size": 32, "buffer_size": 1000, "hidden": 8, "n_heads": 2, "steps_per_update": 25,
+        "eval_every": 2, "eval_episodes": 1, "image_every": 0, "progress": False}
+
+
+def test_t_quantiles_match_known_values():
+    # Student's t 97.5% quantiles (any statistics table) and their limit, the normal 1.96.
+    assert len(T975) == 30 and T975[0] == 12.706 and T975[1] == 4.303 and T975[9] == 2.228
+    assert all(a > b for a, b in zip(T975, T975[1:]))
+    assert 1.96 < t_quantile(31) < T975[-1] and abs(t_quantile(10_000) - 1.96) < 1e-3
+    with pytest.raises(ValueError, match="df must be >= 1"):
+        t_quantile(0)
+
+
+def test_mean_ci_and_paired_difference_against_numpy():
+    x = [-1.7, -1.55, -1.9, -1.62]
+    r = mean_ci(x)
+    half = 3.182 * np.std(x, ddof=1) / 2
+    assert r["n"] == 4 and r["mean"] == pytest.approx(np.mean(x)) and r["sd"] == pytest.approx(np.std(x, ddof=1))
+    assert r["ci95"] == pytest.approx([np.mean(x) - half, np.mean(x) + half])
+    a, b = {0: -1.6, 1: -1.7, 2: -1.8}, {1: -1.9, 2: -1.85, 0: -2.0, 5: -3.0}
+    d = paired_difference(a, b)
+    diffs = [0.4, 0.2, 0.05]
+    assert d["seeds"] == [0, 1, 2] and d["per_seed"] == pytest.approx({"0": 0.4, "1": 0.2, "2": 0.05})
+    half = 4.303 * np.std(diffs, ddof=1) / np.sqrt(3)
+    assert d["ci95"] == pytest.approx([np.mean(diffs) - half, np.mean(diffs) + half])
+    # Pairing cancels a seed effect both variants share: b = a - 0.3 + a seed-dependent offset of 0.
+    shifted = paired_difference({s: v + 0.1 * s for s, v in a.items()}, {s: v - 0.3 + 0.1 * s for s, v in a.items()})
+    assert shifted["mean"] == pytest.approx(0.3) and shifted["ci95"] == pytest.approx([0.3, 0.3])
+    assert mean_ci([]) == {"n": 0, "mean": None, "sd": None, "ci95": None}
+
+
+@pytest.fixture(scope="module")
+def sweep_dir(tmp_path_factory) -> Path:
+    """A sweep of 2 variants x 2 seeds, trained for real (tiny), plus one run that never finished."""
+    from torchrl_actor_attn.training import TrainConfig, Trainer
+
+    root = tmp_path_factory.mktemp("report")
+    s = Sweep("rep", ["ac-head", "c-head", "a-head"], [0, 1], {k: v for k, v in TINY.items() if k != "progress"},
+              root=root).validate()
+    s.folder.mkdir(parents=True)
+    write_manifest(s, None, {"command": "actor-attn sweep ..."})
+    for run in s.runs():
+        if run.variant == "a-head" and run.seed == 1:
+            continue  # never started
+        Trainer(TrainConfig(**TINY, variant=run.variant, seed=run.seed, run_dir=str(run.run_dir))).run()
+    return s.folder
+
+
+@pytest.mark.filterwarnings("ignore::UserWarning")
+def test_report_evaluates_finished_runs_with_cached_results(sweep_dir, monkeypatch):
+    report = build_report(sweep_dir, episodes=2, seed=0, command="actor-attn report x")
+    assert report["finished"] == 5 and report["pending"] == ["a-head__s1"]
+    assert set(report["variants"]) == {"ac-head", "c-head", "a-head"}
+    ac = report["variants"]["ac-head"]
+    assert ac["seeds"] == [0, 1] and ac["paper"] == {"table_i": -1.66, "table_ii": -1.66}
+    # The per-seed values are evaluate()'s on the same seeded episodes: recomputed here directly.
+    from torchrl_actor_attn.checkpoint import load_policy
+    from torchrl_actor_attn.evaluation import evaluate
+
+    policy, env, _ = load_policy(sweep_dir / "ac-head__s1" / "best.pt")
+    direct = evaluate(policy, env=env, episodes=2, seed=0)
+    assert ac["best"]["paper_mean_reward"]["per_seed"]["1"] == direct.paper_mean_reward
+    assert ac["best"]["collision_episodes"]["per_seed"]["1"] == direct.collision_episodes
+    values = list(ac["best"]["paper_mean_reward"]["per_seed"].values())
+    assert ac["best"]["paper_mean_reward"]["ci95"] == pytest.approx(mean_ci(values)["ci95"])
+    assert report["variants"]["a-head"]["best"]["paper_mean_reward"]["ci95"] is None  # one seed
+    diffs = {(d["a"], d["b"]): d for d in report["differences"]}
+    assert set(diffs) == {("ac-head", "c-head"), ("ac-head", "a-head")}  # no-head, share variants absent
+    d = diffs[("ac-head", "c-head")]
+    c = report["variants"]["c-head"]["best"]["paper_mean_reward"]["per_seed"]
+    assert d["per_seed"] == pytest.approx({s: ac["best"]["paper_mean_reward"]["per_seed"][s] - c[s] for s in c})
+    assert d["paper"] == pytest.approx(-1.66 + 1.59)
+    assert diffs[("ac-head", "a-head")]["seeds"] == [0]
+    assert [len(h) for h in report["curves"]["ac-head"].values()] == [2, 2]  # evaluations at episodes 2 and 4
+    # Cached beside each checkpoint; a second report evaluates nothing.
+    cache = sweep_dir / "ac-head__s0" / "best.eval.json"
+    assert json.loads(cache.read_text())["episodes"] == 2
+    import torchrl_actor_attn.evaluation as evaluation
+
+    def no_evaluation(*args, **kwargs):
+        raise AssertionError("evaluated again despite a matching cache")
+
+    monkeypatch.setattr(evaluation, "evaluate", no_evaluation)
+    again = build_report(sweep_dir, episodes=2, seed=0)
+    assert again["variants"] == report["variants"]
+    # Another episode count does not match the cache: evaluated again.
+    with pytest.raises(AssertionError, match="evaluated again"):
+        evaluate_checkpoint(sweep_dir / "ac-head__s0" / "best.pt", episodes=3, seed=0)
+
+
+@pytest.mark.filterwarnings("ignore::UserWarning")
+def test_report_files_and_readme_block(sweep_dir, tmp_path, monkeypatch):
+    from torchrl_actor_attn.cli import main
+
+    assert main(["report", str(sweep_dir), "--episodes", "2", "--out", str(tmp_path / "out"),
+                 "--progress-bar", "false"]) == 0
+    out = tmp_path / "out"
+    report = json.loads((out / "report.json").read_text())
+    assert report["command"].startswith("actor-attn report ")
+    md = (out / "report.md").read_text()
+    assert "**Table I: where the attention heads are**" in md and "| ac-head - c-head |" in md
+    assert "Table II" not in md  # no sharing variant in this sweep
+    for name in ("report_table_i.png", "report_curves.png"):
+        assert (out / name).read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    assert not (out / "report_table_ii.png").exists()
+    # scripts/readme_tables.py renders the README's Tables I and II from results/sweeps/<NAME>/report.json.
+    (tmp_path / "results" / "sweeps" / "rep").mkdir(parents=True)
+    (tmp_path / "results" / "sweeps" / "rep" / "report.json").write_text(json.dumps(report))
+    readme = tmp_path / "README.md"
+    readme.write_text("x\n<!-- results:tables:start -->\nstale\n<!-- results:tables:end -->\n")
+    proc = subprocess.run([sys.executable, str(REPO / "scripts" / "readme_tables.py"), "--write", "README.md"],
+                          cwd=tmp_path, capture_output=True, text=True)
+    assert proc.returncode == 0, proc.stderr
+    text = readme.read_text()
+    assert markdown_tables(report) in text and "stale" not in text and "results/sweeps/rep/report.json" in text
+
+
+def test_readme_block_says_not_yet_run_without_a_report(tmp_path):
+    readme = tmp_path / "README.md"
+    readme.write_text("<!-- results:tables:start -->\n<!-- results:tables:end -->\n")
+    subprocess.run([sys.executable, str(REPO / "scripts" / "readme_tables.py"), "--write", "README.md"], cwd=tmp_path,
+                   check=True)
+    assert "Not yet run" in readme.read_text()
+
+
+def test_write_report_without_runs(tmp_path):
+    report = {"sweep": "e", "command": None, "statistics": "s", "budget_episodes": 4,
+              "evaluation": {"episodes": 2, "seed": 0}, "pending": ["ac-head__s0"], "variants": {},
+              "differences": [], "finished": 0, "references": {}, "curves": {}, "grid": {"seeds": [0]}}
+    files = write_report(report, tmp_path)
+    assert set(files) == {"json", "md"} and "Not finished: ac-head__s0." in files["md"].read_text()

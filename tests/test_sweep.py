@@ -1,0 +1,195 @@
+"""``actor-attn sweep``: the grid, the manifest's refusal of another grid, resume after kill -9, Ray."""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+
+from torchrl_actor_attn import sweep as sweep_mod
+from torchrl_actor_attn.sweep import MANIFEST, Sweep, check_manifest, launch, run_status, write_manifest
+
+REPO = Path(__file__).resolve().parents[1]
+# Tiny runs: one episode per round, a checkpoint every 2 episodes, a few updates.
+TINY = {"episodes": 12, "batch_size": 32, "buffer_size": 1000, "hidden": 8, "n_heads": 2, "steps_per_update": 25,
+        "checkpoint_every": 2, "eval_every": 6, "eval_episodes": 1, "image_every": 0}
+TINY_FLAGS = [a for k, v in TINY.items() for a in ("--" + k.replace("_", "-"), str(v))]
+
+
+def _env() -> dict[str, str]:
+    return {**os.environ, "PYTHONPATH": os.pathsep.join([str(REPO), os.environ.get("PYTHONPATH", "")])}
+
+
+def _hashes(folder: Path) -> dict[str, tuple[int, str]]:
+    return {str(p.relative_to(folder)): (p.stat().st_mtime_ns, hashlib.sha1(p.read_bytes()).hexdigest())
+            for p in sorted(folder.rglob("*")) if p.is_file()}
+
+
+def test_grid_runs_and_train_arguments(tmp_path):
+    s = Sweep("g", ["c-head", "ac-head"], [1, 0], {"episodes": 50, "learn_alpha": False, "alpha": 0.01},
+              root=tmp_path).validate()
+    assert [(r.variant, r.seed, r.name) for r in s.runs()] == [
+        ("c-head", 1, "c-head__s1"), ("c-head", 0, "c-head__s0"), ("ac-head", 1, "ac-head__s1"), ("ac-head", 0, "ac-head__s0")]
+    run = s.runs()[0]
+    argv = s.train_argv(run, threads=3)
+    assert argv[:7] == ["train", "--run-dir", str(run.run_dir), "--variant", "c-head", "--seed", "1"]
+    assert "--alpha" in argv and argv[argv.index("--alpha") + 1] == "0.01"
+    assert argv[argv.index("--learn-alpha") + 1] == "false" and argv[-4:] == ["--threads", "3", "--progress", "false"]
+    from torchrl_actor_attn.cli import build_parser  # the flags parse back to the same settings
+
+    parsed = build_parser().parse_args(argv)
+    assert (parsed.episodes, parsed.learn_alpha, parsed.alpha, parsed.threads) == (50, False, 0.01, 3)
+    run.run_dir.mkdir(parents=True)
+    (run.run_dir / "config.json").write_text("{}")  # a started run is resumed, with the runtime knobs only
+    assert s.train_argv(run, threads=2) == ["train", "--resume", str(run.run_dir), "--threads", "2", "--progress", "false"]
+    assert run_status(run, 50) == "partial" and run_status(s.runs()[1], 50) == "missing"
+    (run.run_dir / "summary.json").write_text(json.dumps({"episodes": 50}))
+    assert run_status(run, 50) == "finished" and run_status(run, 60) == "partial"
+
+
+@pytest.mark.parametrize("kwargs, message", [
+    ({"variants": []}, r"empty grid: 0 variants x 1 seeds"),
+    ({"seeds": []}, r"empty grid: 1 variants x 0 seeds"),
+    ({"variants": ["ac-head", "ac-head"]}, r"--variants lists ac-head more than once"),
+    ({"seeds": [0, -1]}, r"--seeds must be an int in \[0, 4294967295\]"),
+    ({"shared": {"seed": 3}}, r"the sweep sets \['seed'\] per run"),
+    ({"shared": {"episodes": 0}}, r"episodes must be an int in \[1, "),
+    ({"shared": {"lr": 1}}, r"unknown train settings \['lr'\]"),
+    ({"name": "../up"}, r"--name must be a folder name"),
+])
+def test_bad_grids_are_refused(tmp_path, kwargs, message):
+    args = {"name": "s", "variants": ["ac-head"], "seeds": [0], "shared": {}, **kwargs}
+    with pytest.raises(ValueError, match=message):
+        Sweep(args["name"], args["variants"], args["seeds"], args["shared"], root=tmp_path).validate()
+
+
+def test_manifest_refuses_another_grid_or_other_settings(tmp_path):
+    s = Sweep("m", ["ac-head", "c-head"], [0, 1], {"episodes": 400}, root=tmp_path).validate()
+    assert check_manifest(s) is None
+    s.folder.mkdir(parents=True)
+    write_manifest(s, None, {"command": "actor-attn sweep ..."})
+    manifest = json.loads((s.folder / MANIFEST).read_text())
+    assert manifest["grid"] == {"variants": ["ac-head", "c-head"], "seeds": [0, 1]}
+    assert manifest["shared"] == {"episodes": 400} and manifest["config"]["episodes"] == 400
+    assert "threads" not in manifest["config"] and "seed" not in manifest["config"]
+    assert set(manifest["created"]) >= {"package_version", "git_commit", "git_dirty", "time", "command"}
+    # The same grid (in any order, a default given explicitly, other threads): accepted.
+    same = Sweep("m", ["c-head", "ac-head"], [1, 0], {"episodes": 400, "hidden": 128, "threads": 2}, root=tmp_path)
+    assert check_manifest(same.validate())["name"] == "m"
+    with pytest.raises(ValueError, match=r"was made with other settings: seeds \[0, 1\] \(this command: \[0, 1, 2\]\)"):
+        check_manifest(Sweep("m", ["ac-head", "c-head"], [0, 1, 2], {"episodes": 400}, root=tmp_path).validate())
+    with pytest.raises(ValueError, match=r"episodes=400 \(this command: 800\)"):
+        check_manifest(Sweep("m", ["ac-head", "c-head"], [0, 1], {"episodes": 800}, root=tmp_path).validate())
+    (tmp_path / "other").mkdir()
+    (tmp_path / "other" / "x").write_text("")
+    with pytest.raises(ValueError, match=r"exists and is not a sweep"):
+        check_manifest(Sweep("other", ["ac-head"], [0], root=tmp_path).validate())
+
+
+def test_jobs_and_threads_split_the_cores(tmp_path, monkeypatch):
+    seen = []
+    monkeypatch.setattr(sweep_mod, "available_cores", lambda: 8)
+    monkeypatch.setattr(sweep_mod, "_run_local", lambda s, todo, jobs, threads, bar: seen.append((jobs, threads)) or {})
+    for i, (jobs, shared) in enumerate([(None, {}), (2, {}), (3, {}), (None, {"threads": 4})]):
+        result = launch(Sweep(f"j{i}", ["ac-head"], [0], {"episodes": 4, "batch_size": 32, **shared}, root=tmp_path),
+                        jobs=jobs, progress=False)
+        assert result.ok
+    assert seen == [(8, 1), (2, 4), (3, 2), (2, 4)]
+    with pytest.raises(ValueError, match=r"--jobs must be an int >= 1, got 0"):
+        launch(Sweep("j9", ["ac-head"], [0], root=tmp_path), jobs=0)
+    with pytest.raises(ValueError, match=r"--ray-address needs --launcher ray"):
+        launch(Sweep("j9", ["ac-head"], [0], root=tmp_path), ray_address="auto")
+    assert not (tmp_path / "j9").exists()
+
+
+def _sweep_command(root: Path, jobs: int) -> list[str]:
+    return [sys.executable, "-m", "torchrl_actor_attn.cli", "sweep", "--name", "k", "--variants", "ac-head", "c-head",
+            "--seeds", "0", "--jobs", str(jobs), "--progress-bar", "false", "--root", str(root), *TINY_FLAGS]
+
+
+@pytest.mark.filterwarnings("ignore::UserWarning")
+def test_sweep_killed_mid_run_resumes_and_leaves_finished_runs_untouched(tmp_path):
+    """kill -9 the sweep while its second run trains; the same command again finishes every run."""
+    cmd = _sweep_command(tmp_path, jobs=1)
+    first, second = tmp_path / "k" / "ac-head__s0", tmp_path / "k" / "c-head__s0"
+    proc = subprocess.Popen(cmd, cwd=tmp_path, env=_env(), stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
+    deadline = time.monotonic() + 240
+    while not (second / "last.pt").exists():  # the second run wrote a checkpoint: it is mid-run
+        assert proc.poll() is None, proc.stderr.read().decode()
+        assert time.monotonic() < deadline, "the sweep did not reach its second run"
+        time.sleep(0.02)
+    os.kill(proc.pid, signal.SIGKILL)
+    proc.wait()
+    assert (first / "summary.json").is_file() and not (second / "summary.json").exists()
+    finished = _hashes(first)
+    out = subprocess.run(cmd, cwd=tmp_path, env=_env(), capture_output=True, text=True, timeout=300)
+    assert out.returncode == 0, out.stderr
+    assert "2 runs (1 already finished, 1 resumed, 0 started)" in out.stdout
+    assert _hashes(first) == finished  # not even reopened
+    summary = json.loads((second / "summary.json").read_text())
+    assert summary["episodes"] == TINY["episodes"]
+    assert "--resume" in (second / "command.txt").read_text().splitlines()[-1]
+    assert len(json.loads((tmp_path / "k" / MANIFEST).read_text())["launches"]) == 2
+    # A third time: nothing to do, nothing touched.
+    every = _hashes(tmp_path / "k" / "c-head__s0")
+    out = subprocess.run(cmd, cwd=tmp_path, env=_env(), capture_output=True, text=True, timeout=300)
+    assert out.returncode == 0 and "2 already finished" in out.stdout, out.stderr
+    assert _hashes(tmp_path / "k" / "c-head__s0") == every
+
+
+@pytest.mark.slow
+@pytest.mark.filterwarnings("ignore::UserWarning")
+def test_a_killed_and_resumed_sweep_ends_bit_exact_with_an_uninterrupted_one(tmp_path):
+    import torch
+
+    from torchrl_actor_attn.checkpoint import load_checkpoint
+
+    straight, killed = tmp_path / "straight", tmp_path / "killed"
+    for root in (straight, killed):
+        root.mkdir()
+    subprocess.run(_sweep_command(straight, jobs=2), cwd=straight, env=_env(), check=True, timeout=600,
+                   capture_output=True)
+    proc = subprocess.Popen(_sweep_command(killed, jobs=2), cwd=killed, env=_env(), stdout=subprocess.DEVNULL,
+                            stderr=subprocess.DEVNULL)
+    while not all((killed / "k" / r / "last.pt").exists() for r in ("ac-head__s0", "c-head__s0")):
+        assert proc.poll() is None
+        time.sleep(0.02)
+    os.kill(proc.pid, signal.SIGKILL)
+    proc.wait()
+    subprocess.run(_sweep_command(killed, jobs=2), cwd=killed, env=_env(), check=True, timeout=600, capture_output=True)
+    for run in ("ac-head__s0", "c-head__s0"):
+        a = load_checkpoint(straight / "k" / run / "last.pt")
+        b = load_checkpoint(killed / "k" / run / "last.pt")
+        assert a["counters"] == b["counters"] and a["history"] == b["history"]
+        for key, value in a["loss"].items():
+            assert torch.equal(value, b["loss"][key]), (run, key)
+
+
+def test_ray_launcher_runs_a_two_run_sweep(tmp_path, monkeypatch):
+    ray = pytest.importorskip("ray", reason="Ray is not installed (pip install 'torchrl-actor-attn[ray]')")
+    monkeypatch.chdir(tmp_path)
+    monkeypatch.setenv("PYTHONPATH", _env()["PYTHONPATH"])  # the Ray workers' subprocesses import this checkout
+    ray.init(num_cpus=2, include_dashboard=False, log_to_driver=False)
+    try:
+        s = Sweep("r", ["ac-head", "no-head"], [0], {**TINY, "episodes": 4, "eval_every": 0})
+        result = launch(s, launcher="ray", jobs=2, progress=False, command="actor-attn sweep ...")
+    finally:
+        ray.shutdown()
+    assert result.ok and result.before == {"ac-head__s0": "missing", "no-head__s0": "missing"}
+    for run in s.runs():
+        assert run_status(run, 4) == "finished", (run.run_dir / "train.log").read_text()
+        assert json.loads((run.run_dir / "config.json").read_text())["variant"] == run.variant
+    assert json.loads((s.folder / MANIFEST).read_text())["launches"][0]["launcher"] == "ray"
+
+
+def test_unreachable_ray_address_fails_before_anything_starts(tmp_path):
+    with pytest.raises(ValueError, match=r"--ray-address '127.0.0.1:1': cannot reach a Ray cluster there"):
+        launch(Sweep("u", ["ac-head"], [0], root=tmp_path), launcher="ray", ray_address="127.0.0.1:1")
+    assert not (tmp_path / "u").exists()
