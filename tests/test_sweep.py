@@ -14,7 +14,14 @@ from pathlib import Path
 import pytest
 
 from torchrl_actor_attn import sweep as sweep_mod
-from torchrl_actor_attn.sweep import MANIFEST, Sweep, check_manifest, launch, run_status, write_manifest
+from torchrl_actor_attn.sweep import (
+    MANIFEST,
+    Sweep,
+    check_manifest,
+    launch,
+    run_status,
+    write_manifest,
+)
 
 REPO = Path(__file__).resolve().parents[1]
 # Tiny runs: one episode per round, a checkpoint every 2 episodes, a few updates.
@@ -114,6 +121,7 @@ def _sweep_command(root: Path, jobs: int) -> list[str]:
             "--seeds", "0", "--jobs", str(jobs), "--progress-bar", "false", "--root", str(root), *TINY_FLAGS]
 
 
+@pytest.mark.slow  # three sweep launches, five worker processes: ~40 s of CPU, over the default suite's budget
 @pytest.mark.filterwarnings("ignore::UserWarning")
 def test_sweep_killed_mid_run_resumes_and_leaves_finished_runs_untouched(tmp_path):
     """kill -9 the sweep while its second run trains; the same command again finishes every run."""
