@@ -105,7 +105,14 @@ def collection_table(d: dict) -> str:
         rows.append(f"| {n} | {r['raw']['steps_per_cpu_s']:.0f} | {ratio('stock_rollout')} | {ratio('lean_rollout')} | "
                     f"{ratio('collector_attention_stock')} | {ratio('collector_attention_lean')} | {batched} |"
                     + (f" {serial} |" if has_serial else ""))
-    return "\n".join(rows) + "\n\nRatios are joint steps per CPU-second against the raw mpe2 random-action loop measured in the same run.\n"
+    note = "Ratios are joint steps per CPU-second against the raw mpe2 random-action loop measured in the same run."
+    if has_serial:  # why the hand-written batched env is kept: its speed over TorchRL's SerialEnv
+        over = [r[f"collector_attention_batched_E{e}"]["ratio_to_raw_cpu"] / r[f"collector_attention_serial_E{e}"]["ratio_to_raw_cpu"]
+                for r in d["results"].values() for e in (4, 8, 16)
+                if f"collector_attention_batched_E{e}" in r and f"collector_attention_serial_E{e}" in r]
+        note += (f" `BatchedSimpleSpreadEnv` over `SerialEnv` of the same lean envs, same E and N: "
+                 f"{min(over):.2f}x to {max(over):.2f}x.")
+    return "\n".join(rows) + "\n\n" + note + "\n"
 
 
 def update_table(d: dict) -> str:
