@@ -37,6 +37,7 @@ _EXPORTS = {
     "evaluate": "evaluation",
     "EvaluationResult": "evaluation",
     "play_episode": "episodes",
+    "resolve_device": "training.components",
 }
 
 __all__ = sorted(_EXPORTS)

@@ -13,6 +13,7 @@ _EXPORTS = {
     "build_components": ".training.components",
     "clip_grad_norm_per_agent": ".training.components",
     "make_maac_updater": ".training.components",
+    "resolve_device": ".training.components",
     "TensorboardLogger": ".training.monitoring",
     "TrainingMonitor": ".training.monitoring",
     "TrainConfig": ".training.config",

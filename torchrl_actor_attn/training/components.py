@@ -15,7 +15,47 @@ from ..envs import make_simple_spread_env
 from ..modules.actor import make_policy
 from ..modules.critic import make_critic
 from ..objectives import MAACLoss
-from .config import _PRECISIONS, TrainConfig
+from .config import _PRECISIONS, TrainConfig, check_device_spec
+
+
+def resolve_device(device: str | torch.device = "auto") -> torch.device:
+    """The :class:`torch.device` of a ``--device`` value: ``"auto"`` (CUDA when present, else the
+    CPU), ``"cpu"``, ``"cuda"`` or ``"cuda:K"``, or a ``torch.device``.
+
+    A CUDA device always comes back with its index (``cuda`` -> ``cuda:0`` on the current device),
+    so that comparisons with a parameter's device (TorchRL's collector copies a policy whose
+    parameters are on "another" device) hold.
+
+    Raises:
+        ValueError: the string is none of the forms above, or names a CUDA device this machine
+            does not have (no CUDA at all, or an index past ``torch.cuda.device_count()``).
+        TypeError: ``device`` is neither a string nor a ``torch.device``.
+
+    Example:
+        >>> resolve_device("cpu")
+        device(type='cpu')
+        >>> resolve_device("auto") == (torch.device("cuda", 0) if torch.cuda.is_available() else torch.device("cpu"))
+        True
+    """
+    if isinstance(device, str):
+        check_device_spec(device)
+        if device == "auto":
+            # The one place the CPU is named: the fallback of "auto".
+            device = "cuda" if torch.cuda.is_available() else "cpu"
+        device = torch.device(device)
+    elif not isinstance(device, torch.device):
+        raise ArgumentTypeError(f"device must be a str or torch.device, got {type(device).__name__}")
+    if device.type == "cuda":
+        if not torch.cuda.is_available():
+            build = "a CPU-only build" if torch.version.cuda is None else f"built for CUDA {torch.version.cuda}"
+            raise ValueError(f"device {str(device)!r} asked for, but CUDA is not available here (torch "
+                             f"{torch.__version__}, {build}, or no GPU visible); use 'cpu' or 'auto'")
+        count = torch.cuda.device_count()
+        index = torch.cuda.current_device() if device.index is None else device.index
+        if index >= count:
+            raise ValueError(f"device {str(device)!r} does not exist: {count} CUDA device(s) visible")
+        device = torch.device("cuda", index)
+    return device
 
 
 class RewardNormalizer:
@@ -28,7 +68,8 @@ class RewardNormalizer:
         self.sum_sq = torch.zeros(n_agents, dtype=torch.float64)
 
     def update(self, reward: torch.Tensor) -> None:  # [*, N, 1]
-        r = reward.reshape(-1, reward.shape[-2]).double()
+        # The statistics stay where they were made (host, float64): rewards from any device add in.
+        r = reward.reshape(-1, reward.shape[-2]).to(self.sum.device, torch.float64)
         self.count += r.shape[0]
         self.sum += r.sum(0)
         self.sum_sq += (r**2).sum(0)
@@ -38,7 +79,8 @@ class RewardNormalizer:
             return reward
         mean = self.sum / self.count
         std = (self.sum_sq / self.count - mean**2).clamp_min(1e-12).sqrt()
-        return ((reward - mean.float().unsqueeze(-1)) / std.float().clamp_min(1e-6).unsqueeze(-1))
+        mean, std = mean.to(reward.device, torch.float32), std.to(reward.device, torch.float32)
+        return ((reward - mean.unsqueeze(-1)) / std.clamp_min(1e-6).unsqueeze(-1))
 
     def state_dict(self) -> dict[str, Any]:
         return {"count": self.count, "sum": self.sum, "sum_sq": self.sum_sq}
@@ -52,10 +94,11 @@ def clip_grad_norm_per_agent(params: list[torch.nn.Parameter], max_norm: float, 
 
     Parameters stacked per agent (``p.per_agent``, leading dim ``n_agents``) are clipped row by
     row; shared ones count towards every agent and are scaled by the smallest agent factor.
-    Returns the per-agent norms before clipping.
+    Returns the per-agent norms before clipping (on the gradients' device).
     """
-    sq = torch.zeros(n_agents)
-    shared_sq = torch.zeros(())
+    device = next((p.grad.device for p in params if p.grad is not None), None)
+    sq = torch.zeros(n_agents, device=device)
+    shared_sq = torch.zeros((), device=device)
     for p in params:
         if p.grad is None:
             continue
@@ -75,13 +118,27 @@ def clip_grad_norm_per_agent(params: list[torch.nn.Parameter], max_norm: float, 
     return norms
 
 
-def build_components(config: TrainConfig, env=None):
-    """``(env, policy, critic, loss, target_updater)`` for a config; the pieces a user could build by hand."""
+def build_components(config: TrainConfig, env=None, device: str | torch.device | None = None):
+    """``(env, policy, critic, loss, target_updater)`` for a config; the pieces a user could build by hand.
+
+    The env steps where the factory puts it (the CPU); policy, critic and loss (with its target
+    networks and ``log_alpha``) are on ``device`` (default: :func:`resolve_device` of
+    ``config.device``).
+
+    Example:
+        >>> cfg = TrainConfig(hidden=16, n_heads=2, device="cpu")
+        >>> env, policy, critic, loss, updater = build_components(cfg)
+        >>> {p.device.type for p in loss.parameters()}, env.device
+        ({'cpu'}, device(type='cpu'))
+    """
+    device = resolve_device(config.device if device is None else device)
     env = env or make_simple_spread_env(
         n_agents=config.n_agents, max_cycles=config.max_cycles, local_ratio=config.local_ratio, seed=config.seed
     )
-    policy = make_policy(env, config.variant, hidden=config.hidden)
-    critic = make_critic(env, config.variant, hidden=config.hidden, n_heads=config.n_heads)
+    # Moved before the loss is built, so that the loss's functional parameters are these very
+    # tensors (the collector's policy and the loss's actor share weights, no copy to sync).
+    policy = make_policy(env, config.variant, hidden=config.hidden).to(device)
+    critic = make_critic(env, config.variant, hidden=config.hidden, n_heads=config.n_heads).to(device)
     loss = MAACLoss(
         policy,
         critic,
@@ -91,6 +148,7 @@ def build_components(config: TrainConfig, env=None):
         target_entropy=config.target_entropy,
         actor_loss_form=config.actor_loss_form,
     )
+    loss.to(device)  # the tensors the loss makes itself (alpha, target entropy) follow
     loss.make_value_estimator(ValueEstimators.TD0, gamma=config.gamma)
     updater = SoftUpdate(loss, tau=config.tau)
     return env, policy, critic, loss, updater
@@ -118,7 +176,8 @@ class MAACUpdater:
         actor_grad_clip: per-agent gradient-norm clip of the actor (MAAC: 0.5).
         critic_grad_clip: gradient-norm clip of the critic; ``None``: MAAC's ``10 * n_agents``.
         reward_norm: standardises the sampled batch's rewards (MAAC); ``None``: rewards as stored.
-        precision: ``"float32"``, or ``"bfloat16"`` (CPU autocast of the forward pass; weights,
+        precision: ``"float32"``, or ``"bfloat16"`` (autocast of the forward pass on the device of
+            the loss's parameters: ``torch.autocast("cpu")`` or ``torch.autocast("cuda")``; weights,
             gradients, optimiser state and losses stay float32).
 
     Attributes:
@@ -126,6 +185,7 @@ class MAACUpdater:
             alpha is fixed); replace them to train with another optimiser.
         critic_params, actor_params: the loss's trainable parameters (gradients land there, not
             on the modules passed to the loss).
+        device: where the loss's parameters are; :meth:`step` moves a batch from elsewhere there.
 
     Example:
         >>> from torchrl_actor_attn import MAACLoss, make_critic, make_policy, make_simple_spread_env
@@ -180,6 +240,7 @@ class MAACUpdater:
         self.reward_key = ("next", *(reward if isinstance(reward, tuple) else (reward,)))
         self.critic_params = list(loss.qvalue_network_params.values(True, True))
         self.actor_params = list(loss.actor_network_params.values(True, True))
+        self.device = self.critic_params[0].device
         # fused: one kernel for all parameters instead of a Python loop of small ops per tensor.
         self.critic_optim = torch.optim.Adam(
             self.critic_params, lr=check_positive(lr_critic, "lr_critic"), weight_decay=critic_weight_decay,
@@ -190,7 +251,8 @@ class MAACUpdater:
                             else torch.optim.Adam([loss.log_alpha], lr=check_positive(lr_alpha, "lr_alpha")))
 
     def step(self, batch: TensorDictBase) -> TensorDictBase:
-        """One gradient step on ``batch`` (its rewards are normalised in place).
+        """One gradient step on ``batch`` (its rewards are normalised in place; a batch on another
+        device than the learner's is copied there first).
 
         Returns:
             The loss's output, detached, plus ``critic_grad_norm`` and ``actor_grad_norm`` (mean
@@ -198,11 +260,14 @@ class MAACUpdater:
         """
         if not isinstance(batch, TensorDictBase):
             raise ArgumentTypeError(f"batch must be a TensorDict, got {type(batch).__name__}")
+        if batch.device != self.device:  # a no-op for a replay buffer stored on the learner's device
+            batch = batch.to(self.device)
         if self.reward_norm is not None:
             batch.set(self.reward_key, self.reward_norm(batch.get(self.reward_key)))
         dtype = self._autocast_dtype
         # Autocast covers the forward pass only; backward follows the forward's dtypes by itself.
-        with torch.autocast(batch.device.type if batch.device else "cpu", dtype=dtype, enabled=dtype is not None):
+        # Its device type is the parameters' (where the matrix products run), not the batch's.
+        with torch.autocast(self.device.type, dtype=dtype, enabled=dtype is not None):
             out = self.loss(batch)
             total = out["loss_qvalue"] + out["loss_actor"]
             if self.alpha_optim is not None:

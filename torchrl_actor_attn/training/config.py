@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import dataclasses
+import re
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -24,6 +25,30 @@ from ..variants import VARIANTS
 TASK = "simple_spread"
 
 _PRECISION_NAMES = ("float32", "bfloat16")
+_DEVICE_SPEC = re.compile(r"auto|cpu|cuda(:[0-9]+)?")
+
+
+def check_device_spec(device: object, name: str = "device") -> str:
+    """``device`` if it is ``"auto"``, ``"cpu"``, ``"cuda"`` or ``"cuda:K"``; a format check only.
+
+    Torch-free, so that a bad ``--device`` is refused before torch is imported; whether CUDA is
+    there is asked later, by :func:`~torchrl_actor_attn.training.components.resolve_device`.
+
+    Example:
+        >>> check_device_spec("cuda:1")
+        'cuda:1'
+        >>> check_device_spec("gpu")
+        Traceback (most recent call last):
+        ...
+        ValueError: device must be 'auto', 'cpu', 'cuda' or 'cuda:K' (K an int >= 0), got 'gpu'
+    """
+    if not isinstance(device, str):
+        raise ArgumentTypeError(
+            f"{name} must be a str ('auto', 'cpu', 'cuda' or 'cuda:K'), got {device!r} ({type(device).__name__})"
+        )
+    if not _DEVICE_SPEC.fullmatch(device):
+        raise ValueError(f"{name} must be 'auto', 'cpu', 'cuda' or 'cuda:K' (K an int >= 0), got {device!r}")
+    return device
 
 
 def __getattr__(name: str):
@@ -92,6 +117,8 @@ class TrainConfig:
                           "episode budget is rounded up to a multiple of it")
     precision: str = _f("float32", "arithmetic of the gradient updates: 'float32', or 'bfloat16' (autocast: "
                                    "bfloat16 matrix products, float32 weights, optimiser and losses)")
+    device: str = _f("auto", "where policy, learner and replay buffer live: 'auto' (CUDA when present, else "
+                             "CPU), 'cpu', 'cuda' or 'cuda:K'; the envs always step on the CPU")
     run_dir: str | None = _f(None, "run folder (default runs/<task>__<variant>__<seed>__<time>)")
     progress: bool = _f(True, "show a tqdm progress bar")
 
@@ -160,6 +187,7 @@ class TrainConfig:
                 problems.append(f"{name} must be a bool, got {getattr(self, name)!r}")
         if self.precision not in _PRECISION_NAMES:
             problems.append(f"precision must be one of {', '.join(_PRECISION_NAMES)}, got {self.precision!r}")
+        check(check_device_spec, self.device)
         if self.run_dir is not None and not isinstance(self.run_dir, str):
             problems.append(f"run_dir must be a str or None, got {type(self.run_dir).__name__}")
         # Cross-field checks, on valid fields only.

@@ -32,7 +32,7 @@ from ..checkpoint import (
 )
 from ..envs import make_simple_spread_env
 from ..variants import get_variant
-from .components import RewardNormalizer, build_components, make_maac_updater
+from .components import RewardNormalizer, build_components, make_maac_updater, resolve_device
 from .config import TrainConfig, default_run_dir
 from .monitoring import TensorboardLogger, TrainingMonitor
 
@@ -54,6 +54,16 @@ class Trainer:
         overwrite: replace the run already in ``config.run_dir`` (its own files are deleted when
             :meth:`run` starts). Without it, a folder holding a run is refused.
 
+    Devices (``config.device``, resolved by :func:`~torchrl_actor_attn.training.components.resolve_device`,
+    ``"auto"``: CUDA when present): the envs step on the CPU (mpe2 is numpy); the policy, the
+    learner (critic, loss, optimisers) and the replay buffer's storage are on the device. The
+    collector (``policy_device``/``env_device``/``storing_device``) moves each step's observations
+    to the policy and its actions back, and stores the round on the env's side; one copy per round
+    then puts it into the buffer, so that sampling a batch of 1024 is an index on the device, with
+    no host-to-device copy per gradient step. Checkpoints are read into host memory and copied
+    into the device's tensors, so a run saved on a GPU resumes on a CPU and the other way round.
+    Resuming is exact on the CPU; on a GPU it is as exact as its kernels (not checked yet).
+
     Example:
         >>> import tempfile
         >>> cfg = TrainConfig(episodes=8, batch_size=64, eval_every=4, eval_episodes=1, hidden=16,
@@ -71,6 +81,7 @@ class Trainer:
         if resume and overwrite:
             raise ValueError("resume and overwrite exclude each other: continue the run or replace it")
         torch.set_num_threads(config.threads)
+        self.device = resolve_device(config.device)
         self.run_dir = Path(config.run_dir) if config.run_dir else default_run_dir(config)
         if not resume and not overwrite:
             existing = run_files(self.run_dir)
@@ -82,14 +93,14 @@ class Trainer:
                 )
         self.resume, self.overwrite = resume, overwrite
         self._seed_everything(config.seed)
-        self.env, self.policy, self.critic, self.loss, self.updater = build_components(config)
+        self.env, self.policy, self.critic, self.loss, self.updater = build_components(config, device=self.device)
         self.group = self.env.group
         self.variant = get_variant(config.variant)
         self.reward_norm = RewardNormalizer(config.n_agents)
         # the gradient step (optimisers, clipping, reward normalisation, precision) shared with the example
         self.maac_updater = make_maac_updater(config, self.loss, self.updater, self.reward_norm)
         self.buffer = TensorDictReplayBuffer(
-            storage=LazyTensorStorage(config.buffer_size), batch_size=config.batch_size
+            storage=LazyTensorStorage(config.buffer_size, device=self.device), batch_size=config.batch_size
         )
         self.episodes = self.frames = self.updates = self.evals = 0
         self.best_eval = -math.inf
@@ -167,9 +178,12 @@ class Trainer:
         """Everything last.pt holds: :meth:`_weights_state` plus RNGs, buffer chunk list and rollout state."""
         n = self.config.n_agents
         returns = torch.stack(self._finished_returns) if self._finished_returns else torch.zeros(0, n)
+        rng = {"torch": torch.get_rng_state(), "numpy": _numpy_rng_state(), "python": _python_rng_state()}
+        if self.device.type == "cuda":  # the sampled actions and losses on a GPU draw from its generator
+            rng["cuda"] = torch.cuda.get_rng_state(self.device)
         return {
             **self._weights_state(),
-            "rng": {"torch": torch.get_rng_state(), "numpy": _numpy_rng_state(), "python": _python_rng_state()},
+            "rng": rng,
             "buffer": {"rows": self._rows, "capacity": self.config.buffer_size, "chunks": [list(c) for c in self._chunks],
                        "next_chunk": self._next_chunk},
             # JSON: PCG64 states hold 128-bit ints. None: the envs restart freshly seeded (no exact boundary).
@@ -330,6 +344,13 @@ class Trainer:
         total_frames = self.frames + remaining
         env_seed = cfg.seed + self.episodes  # without saved env RNG states: fresh episodes
         frames_per_batch = max(1, round(cfg.steps_per_update / n_envs)) * n_envs
+        # Policy on the learner's device, env on its own (the CPU): across devices the round is
+        # stored on the env's side and copied into the buffer's storage once (see the class
+        # docstring). On one device nothing is set: given both devices, torchrl also sets the
+        # storing device and copies every step, which changes the stored bits (-0.0 becomes 0.0)
+        # against the runs made before.
+        devices = {} if self.device == self.env.device else {
+            "policy_device": self.device, "env_device": self.env.device, "storing_device": self.env.device}
         collector = Collector(
             lambda: _with_episode_returns(make_simple_spread_env(
                 n_agents=cfg.n_agents, max_cycles=cfg.max_cycles, local_ratio=cfg.local_ratio, seed=env_seed,
@@ -339,6 +360,7 @@ class Trainer:
             frames_per_batch=frames_per_batch,
             total_frames=_round_up(remaining, frames_per_batch),
             exploration_type=ExplorationType.RANDOM,
+            **devices,
         )
         sub_envs = _sub_envs(collector.env.base_env)
         if self._env_rng is not None:
@@ -350,6 +372,8 @@ class Trainer:
             torch.set_rng_state(self._restore_rng["torch"])
             _set_numpy_rng_state(self._restore_rng["numpy"])
             _set_python_rng_state(self._restore_rng["python"])
+            if self.device.type == "cuda" and "cuda" in self._restore_rng:
+                torch.cuda.set_rng_state(self._restore_rng["cuda"], self.device)
             self._restore_rng = None
         keys = [(self.group, "observation"), (self.group, "action"), ("next", self.group, "observation"),
                 ("next", self.group, "reward"), ("next", self.group, "done"), ("next", self.group, "terminated")]
