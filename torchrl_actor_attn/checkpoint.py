@@ -109,13 +109,19 @@ def save_checkpoint(path: str | os.PathLike, state: dict[str, Any]) -> Path:
     return atomic_write_bytes(path, lambda f: torch.save(payload, f))
 
 
-def load_checkpoint(path: str | os.PathLike, expect: dict[str, Any] | None = None) -> dict[str, Any]:
+def load_checkpoint(
+    path: str | os.PathLike, expect: dict[str, Any] | None = None, *, map_location: Any = "cpu"
+) -> dict[str, Any]:
     """Load a checkpoint without executing code and check it matches ``expect``.
 
     Args:
         path: the checkpoint file.
         expect: config entries (e.g. ``{"variant": "ac-head", "n_agents": 3}``) that must equal the
             checkpoint's ``config`` entries.
+        map_location: where its tensors land (``torch.load``'s ``map_location``). The default,
+            host memory, reads a checkpoint written on a GPU on a machine without one; a
+            :class:`~torchrl_actor_attn.training.Trainer` then copies the tensors into its device's
+            modules (its RNG states must be host tensors anyway).
 
     Raises:
         CheckpointError: the file is missing or a directory, truncated, not a checkpoint of a
@@ -128,7 +134,7 @@ def load_checkpoint(path: str | os.PathLike, expect: dict[str, Any] | None = Non
     if not path.is_file():
         raise CheckpointError(f"checkpoint {str(path)!r} does not exist")
     try:
-        state = torch.load(path, map_location="cpu", weights_only=True)
+        state = torch.load(path, map_location=map_location, weights_only=True)
     except Exception as err:  # torch raises several types for corrupt/unsafe files
         raise CheckpointError(
             f"checkpoint {str(path)!r} is corrupt, truncated or unsafe to load ({type(err).__name__}: "
@@ -231,18 +237,47 @@ def read_buffer_chunk(path: str | os.PathLike, start: int, rows: int):
 # -- rebuilding trained modules from a run's checkpoint ------------------------------------
 
 
-def load_policy(checkpoint: str | os.PathLike, env=None):
-    """Rebuild the trained policy (and its env) from a checkpoint: ``(policy, env, config)``."""
+def _target_device(device) -> torch.device:
+    """Where a rebuilt module goes: host memory by default, else ``resolve_device(device)``."""
+    if device is None:
+        return torch.device("cpu")
+    from .training.components import resolve_device
+
+    return resolve_device(device)
+
+
+def load_policy(checkpoint: str | os.PathLike, env=None, *, device: str | torch.device | None = None):
+    """Rebuild the trained policy (and its env) from a checkpoint: ``(policy, env, config)``.
+
+    Args:
+        checkpoint: a run's ``last.pt`` or ``best.pt``, written on any device.
+        env: the env to build the policy for (default: a new one of the checkpoint's config).
+        device: where the policy is built (``"cpu"``, ``"cuda"``, ``"cuda:K"``, ``"auto"`` or a
+            ``torch.device``); default the CPU, whatever the run trained on. The env stays on the
+            CPU: :func:`~torchrl_actor_attn.evaluate` and ``play_episode`` move observations to
+            the policy's device and actions back.
+
+    Example:
+        >>> import tempfile
+        >>> from torchrl_actor_attn.training import TrainConfig, Trainer
+        >>> cfg = TrainConfig(episodes=4, batch_size=32, hidden=8, n_heads=2, eval_every=0, progress=False,
+        ...                   device="cpu", run_dir=tempfile.mkdtemp())
+        >>> _ = Trainer(cfg).run()
+        >>> policy, env, config = load_policy(f"{cfg.run_dir}/last.pt")
+        >>> next(policy.parameters()).device, config.hidden
+        (device(type='cpu'), 8)
+    """
     from .envs import make_simple_spread_env
     from .modules.actor import make_policy
     from .training.config import TrainConfig
 
-    state = load_checkpoint(checkpoint)
+    target = _target_device(device)
+    state = load_checkpoint(checkpoint, map_location=target)
     config = TrainConfig(**{k: v for k, v in state["config"].items() if k in TrainConfig.__dataclass_fields__})
     env = env or make_simple_spread_env(
         n_agents=config.n_agents, max_cycles=config.max_cycles, local_ratio=config.local_ratio
     )
-    policy = make_policy(env, config.variant, hidden=config.hidden)
+    policy = make_policy(env, config.variant, hidden=config.hidden).to(target)
     try:
         load_state_dict_checked(policy, state.get("policy"), checkpoint, f"{config.variant!r} policy")
     except CheckpointError as err:
@@ -250,21 +285,23 @@ def load_policy(checkpoint: str | os.PathLike, env=None):
     return policy, env, config
 
 
-def load_critic(checkpoint: str | os.PathLike, env):
+def load_critic(checkpoint: str | os.PathLike, env, *, device: str | torch.device | None = None):
     """The *trained* attention critic of a checkpoint, or ``None`` when the variant has no critic head.
 
     The checkpoint's loss state holds the trained critic parameters under
     ``qvalue_network_params.*`` (stacked over the Q-networks; network 0 is taken); they are loaded
-    into a fresh :func:`~torchrl_actor_attn.make_critic` of the checkpoint's variant.
+    into a fresh :func:`~torchrl_actor_attn.make_critic` of the checkpoint's variant, built on
+    ``device`` (default the CPU, as :func:`load_policy`).
     """
     from .modules.critic import make_critic
     from .variants import get_variant
 
-    state = load_checkpoint(checkpoint)
+    target = _target_device(device)
+    state = load_checkpoint(checkpoint, map_location=target)
     config = state["config"]
     if not get_variant(config["variant"]).critic_head:
         return None
-    critic = make_critic(env, config["variant"], hidden=config["hidden"], n_heads=config["n_heads"])
+    critic = make_critic(env, config["variant"], hidden=config["hidden"], n_heads=config["n_heads"]).to(target)
     prefix = "qvalue_network_params."
     params = {k[len(prefix):]: v[0] for k, v in state.get("loss", {}).items() if k.startswith(prefix)}
     try:

@@ -14,6 +14,10 @@ state seeded with ``seed``, so the caller's RNG is left untouched and sampled ac
 reproducible. :func:`~torchrl_actor_attn.evaluation.evaluate` forks and seeds once with its first
 seed and plays all its episodes with ``seed_torch=False``; its first episode therefore equals
 ``play_episode(policy, env, seed)``.
+
+**Devices**: the env steps where it is (the CPU); a policy whose parameters are on another device
+(a GPU) gets each step's tensordict moved there, and its output moved back before ``env.step``.
+The forked RNG state includes that device's generator.
 """
 
 from __future__ import annotations
@@ -29,9 +33,34 @@ from torchrl.envs.utils import ExplorationType, set_exploration_type, step_mdp
 from ._validation import check_int
 from .envs.utils import env_max_cycles
 
-__all__ = ["episode_action_key", "play_episode"]
+__all__ = ["episode_action_key", "play_episode", "policy_device"]
 
 Callback = Callable[[TensorDictBase], None]
+
+
+def policy_device(policy) -> torch.device | None:
+    """The device of a policy's first parameter (or buffer); ``None`` for one without tensors.
+
+    Example:
+        >>> from torchrl_actor_attn import make_policy, make_simple_spread_env
+        >>> from torchrl_actor_attn.scripted import NoOpPolicy
+        >>> policy_device(make_policy(make_simple_spread_env(), hidden=8)), policy_device(NoOpPolicy())
+        (device(type='cpu'), None)
+    """
+    if not isinstance(policy, torch.nn.Module):
+        return None
+    for tensor in policy.parameters():
+        return tensor.device
+    for tensor in policy.buffers():
+        return tensor.device
+    return None
+
+
+def fork_devices(device: torch.device | None) -> list[int]:
+    """The CUDA devices whose RNG a ``torch.random.fork_rng`` around a policy on ``device`` must fork."""
+    if device is None or device.type != "cuda":
+        return []
+    return [device.index if device.index is not None else torch.cuda.current_device()]
 
 
 def episode_action_key(policy, env: EnvBase) -> tuple[str, ...]:
@@ -134,7 +163,9 @@ def play_episode(
     module = policy if isinstance(policy, torch.nn.Module) else None
     was_training = module.training if module is not None else False
     exploration = ExplorationType.DETERMINISTIC if deterministic else ExplorationType.RANDOM
-    rng = torch.random.fork_rng(devices=[]) if seed_torch else contextlib.nullcontext()
+    device = policy_device(policy)
+    # manual_seed seeds every CUDA generator too: fork the policy's, so the caller's is untouched.
+    rng = torch.random.fork_rng(devices=fork_devices(device)) if seed_torch else contextlib.nullcontext()
     steps = 0
     try:
         if module is not None:
@@ -146,8 +177,13 @@ def play_episode(
             if on_reset is not None:
                 on_reset(td)
             for _ in range(horizon):
+                env_td = td
+                if device is not None and td.device != device:
+                    td = td.to(device)  # observations to the policy's device, its output back below
                 out = policy(td)
                 td = out if out is not None else td
+                if td.device != env_td.device and env_td.device is not None:
+                    td = td.to(env_td.device)
                 if td.get(action_key, None) is None:
                     raise ValueError(f"policy did not write the env's action entry {action_key!r}")
                 td = env.step(td)

@@ -38,7 +38,7 @@ from torchrl.envs import EnvBase
 from ._validation import check_int, check_seed
 from .envs import make_simple_spread_env
 from .envs.utils import env_max_cycles, env_world
-from .episodes import episode_action_key, play_episode
+from .episodes import episode_action_key, fork_devices, play_episode, policy_device
 
 __all__ = ["EvaluationResult", "evaluate", "world_metrics"]
 
@@ -243,7 +243,8 @@ def evaluate(
 
     # One fork and one seed for all episodes (not one per episode): a stochastic policy's draws
     # run on from episode to episode, and episode 0 equals play_episode(policy, env, seed).
-    with torch.random.fork_rng(devices=[]):
+    # A policy on a GPU samples from that GPU's generator: fork it too (manual_seed seeds it).
+    with torch.random.fork_rng(devices=fork_devices(policy_device(policy))):
         torch.manual_seed(seed)
         for k in range(episodes):
             rec = _EpisodeMetrics(world, sizes, coverage_radius, reward_key)
