@@ -8,6 +8,7 @@ This machine has no GPU: the CUDA paths are checked with a faked ``torch.cuda`` 
 
 from __future__ import annotations
 
+import argparse
 import contextlib
 import hashlib
 import shutil
@@ -413,6 +414,19 @@ def test_bench_training_device_cuda_fails_clearly_without_cuda(tmp_path, capsys)
     assert exc.value.code == 2
     assert "--device cuda: CUDA is not available" in capsys.readouterr().err
     assert not (tmp_path / "b.json").exists()
+
+
+def test_bench_training_process_config_parser():
+    sys.path.insert(0, str(REPO / "benchmarks"))
+    try:
+        from bench_training import parse_process_config
+    finally:
+        sys.path.remove(str(REPO / "benchmarks"))
+    assert parse_process_config("n10_p2=2:10") == ("n10_p2", 2, 10, 12, 256, "bfloat16")
+    assert parse_process_config("x=0:3:1:1024:float32") == ("x", 0, 3, 1, 1024, "float32")
+    for bad in ("x", "x=1", "x=-1:3", "x=a:3", "x=1:3:1:2:float32:9"):
+        with pytest.raises(argparse.ArgumentTypeError, match=r"NAME=procs:n_agents"):
+            parse_process_config(bad)
 
 
 # -- on a real GPU ---------------------------------------------------------------------------------
