@@ -45,7 +45,7 @@ from torchrl_actor_attn.scripted import (
     RandomPolicy,
     TargetAgentPolicy,
 )
-from torchrl_actor_attn.training import TrainConfig
+from torchrl_actor_attn.training import TrainConfig, resolve_device
 
 pytestmark = pytest.mark.filterwarnings("ignore::UserWarning")
 
@@ -114,6 +114,11 @@ CLI_CASES = {
                                       r"cannot change \['hidden'\] when resuming"),
     "train unparsable int": Cli(["train", "--episodes", "many"], 2, r"--episodes: invalid int value: 'many'"),
     "train bad bool": Cli(["train", "--progress", "maybe"], 2, r"--progress: expected true/false, got 'maybe'"),
+    "train device gpu": Cli(["train", "--device", "gpu"], 2,
+                            r"device must be 'auto', 'cpu', 'cuda' or 'cuda:K' \(K an int >= 0\), got 'gpu'"),
+    # no CUDA: "not available"; with CUDA: "does not exist" (either names the device)
+    "train device cuda:99": Cli(["train", "--episodes", "8", "--batch-size", "64", "--device", "cuda:99"], 2,
+                                r"device 'cuda:99' (asked for, but CUDA is not available|does not exist)"),
     # eval
     "eval seed -1": Cli(["eval", CK, "--seed", "-1"], 2, r"--seed must be an int in \[0, 4294967295\].*got -1"),
     "eval episodes 0": Cli(["eval", CK, "--episodes", "0"], 2, r"--episodes must be an int in \[1, "),
@@ -282,6 +287,12 @@ LIB_CASES = {
                             r"^seed must be an int in \[0, 4294967295\]"),
     "config two problems": Lib(lambda c: TrainConfig(variant="x", n_heads=3).validate(), ValueError,
                                r"^2 invalid settings:\n  - unknown variant 'x'.*\n  - hidden=128 must be divisible"),
+    "config device gpu": Lib(lambda c: TrainConfig(device="gpu").validate(), ValueError,
+                             r"^device must be 'auto', 'cpu', 'cuda' or 'cuda:K'.*got 'gpu'"),
+    "config device int": Lib(lambda c: TrainConfig(device=0).validate(), TypeError,
+                             r"^device must be a str \('auto', 'cpu', 'cuda' or 'cuda:K'\), got 0 \(int\)"),
+    "resolve_device cuda:99": Lib(lambda c: resolve_device("cuda:99"), ValueError,
+                                  r"device 'cuda:99' (asked for, but CUDA is not available|does not exist)"),
     "config str episodes": Lib(lambda c: TrainConfig(episodes="10").validate(), ValueError,
                                r"^episodes must be an int .*got '10' \(str\)"),
     # evaluation and explanation
@@ -307,6 +318,8 @@ LIB_CASES = {
     # checkpoints
     "load_policy missing": Lib(lambda c: load_policy(c["root"] / "missing.pt"), CheckpointError, r"does not exist"),
     "load_policy junk": Lib(lambda c: load_policy(c["root"] / "junk.pt"), CheckpointError, r"junk\.pt"),
+    "load_policy device tpu": Lib(lambda c: load_policy(c["root"] / CK, device="tpu"), ValueError,
+                                  r"device must be 'auto', 'cpu', 'cuda' or 'cuda:K'.*got 'tpu'"),
 }
 
 

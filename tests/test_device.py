@@ -246,9 +246,7 @@ def test_updater_autocasts_on_the_parameters_device(monkeypatch, make_batch):
     updater = make_maac_updater(cfg, loss, target)
     assert updater.device == torch.device("cpu")
     monkeypatch.setattr(components_module.torch, "autocast", spy)
-    batch = make_batch((16,))
-    batch.clear_device_()  # a batch without a device is moved to the learner's
-    out = updater.step(batch)
+    out = updater.step(make_batch((16,)))
     assert calls[0] == ("cpu", torch.bfloat16, True)
     assert bool(out["critic_grad_norm"].isfinite())
 

@@ -252,7 +252,7 @@ class MAACUpdater:
 
     def step(self, batch: TensorDictBase) -> TensorDictBase:
         """One gradient step on ``batch`` (its rewards are normalised in place; a batch on another
-        device than the learner's is copied there first).
+        device than the learner's is copied there first, and normalised in the copy).
 
         Returns:
             The loss's output, detached, plus ``critic_grad_norm`` and ``actor_grad_norm`` (mean
@@ -260,7 +260,9 @@ class MAACUpdater:
         """
         if not isinstance(batch, TensorDictBase):
             raise ArgumentTypeError(f"batch must be a TensorDict, got {type(batch).__name__}")
-        if batch.device != self.device:  # a no-op for a replay buffer stored on the learner's device
+        # A no-op for a replay buffer stored on the learner's device; a batch without a device is
+        # taken as it is (and keeps the in-place normalisation below).
+        if batch.device is not None and batch.device != self.device:
             batch = batch.to(self.device)
         if self.reward_norm is not None:
             batch.set(self.reward_key, self.reward_norm(batch.get(self.reward_key)))
