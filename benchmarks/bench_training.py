@@ -44,6 +44,8 @@ Usage::
     python benchmarks/bench_training.py                      # writes results/bench_training.json
     python benchmarks/bench_training.py --episodes 200 --rounds 1 --out runs/t.json
     python benchmarks/bench_training.py --device cuda --out runs/gpu.json  # on a machine with a GPU
+    python benchmarks/bench_training.py --device cuda --episodes 120 --rounds 1 --process-configs \
+        --configs e12_bf16_b256=12:bfloat16:1:256 e12_fp32=12:float32 --out runs/gpu_short.json  # minutes
     python benchmarks/bench_training.py --configs e1=1:float32 --process-configs n10_p2=2:10 \
         --episodes 60 --rounds 1 --out runs/smoke.json              # a smoke test
 """
@@ -209,7 +211,7 @@ def main(argv: list[str] | None = None) -> dict:
     p.add_argument("--process-configs", nargs="*", type=parse_process_config,
                    default=[parse_process_config(c) for c in DEFAULT_PROCESS_CONFIGS],
                    metavar="NAME=PROCS:N_AGENTS[:E[:BATCH[:PRECISION]]]",
-                   help="training loops fed by collector processes (PROCS=0: in process); none: skip them")
+                   help="training loops fed by collector processes (PROCS=0: in process); the flag alone skips them")
     p.add_argument("--device", default="cpu",
                    help="policy, learner and replay storage of every contender: cpu (default), cuda, cuda:K, auto")
     p.add_argument("--seed", type=int, default=0)
