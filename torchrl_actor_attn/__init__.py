@@ -40,6 +40,7 @@ _EXPORTS = {
     "load_pretrained": "pretrained",
     "available_pretrained": "pretrained",
     "pretrained_info": "pretrained",
+    "resolve_device": "training.components",
 }
 
 __all__ = sorted(_EXPORTS)

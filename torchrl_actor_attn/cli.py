@@ -117,7 +117,7 @@ def _train(args: argparse.Namespace) -> int:
             raise CheckpointError(f"{str(run_dir)!r} is not a run folder (no config.json)")
         saved = json.loads(config_file.read_text())
         # A resumed run keeps its model and schedule; only the budget and runtime knobs may change.
-        changeable = {"episodes", "threads", "progress", "eval_every", "checkpoint_every", "checkpoint_minutes",
+        changeable = {"episodes", "threads", "progress", "eval_every", "checkpoint_every", "checkpoint_minutes", "device",
                       "log_every"}
         if args.overwrite:
             raise ValueError("--resume and --overwrite exclude each other: continue the run or replace it")
