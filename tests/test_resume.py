@@ -144,7 +144,7 @@ def test_kill_at_a_random_moment_then_resume_is_bit_exact(reference, tmp_path):
     print(f"SIGKILL after {delay:.3f} s: killed={killed}")
     if killed:
         episodes = load_checkpoint(run_dir / "last.pt")["counters"]["episodes"]
-        assert 0 < episodes < 40
+        assert 0 < episodes <= 40  # a kill after the final last.pt is a moment too
     _resume_and_compare(run_dir, reference)
 
 
@@ -403,3 +403,17 @@ def test_config_lying_about_the_weights_gives_one_line(tmp_path):
     with pytest.raises(CheckpointError) as exc:
         Trainer(TrainConfig(**{**SMALL, "n_agents": 4, "run_dir": str(run_dir)}), resume=True)
     assert "\n" not in str(exc.value) and "differ in shape" in str(exc.value)
+
+
+def test_a_run_killed_after_its_final_checkpoint_gets_its_summary_on_resume(tmp_path):
+    """The last moments of a run: final last.pt written, summary.json not yet (a kill there). The
+    resume changes nothing in the checkpoint, says it is finished and completes the run folder."""
+    run_dir = tmp_path / "run"
+    Trainer(TrainConfig(**{**SMALL, "run_dir": str(run_dir)})).run()
+    last = (run_dir / "last.pt").read_bytes()
+    (run_dir / "summary.json").unlink()
+    resumed = Trainer(TrainConfig(**{**SMALL, "run_dir": str(run_dir)}), resume=True).run()
+    assert resumed["already_finished"] and resumed["episodes"] == SMALL["episodes"]
+    assert (run_dir / "last.pt").read_bytes() == last
+    summary = json.loads((run_dir / "summary.json").read_text())
+    assert summary["episodes"] == SMALL["episodes"] and summary["wall_clock_s"] is None

@@ -309,6 +309,11 @@ class Trainer:
 
         cfg = self.config
         if self._loaded and self.episodes >= cfg.episodes:
+            summary_file = self.run_dir / "summary.json"
+            if not summary_file.exists():  # killed after its final last.pt: complete the run folder
+                summary = {**self._summary(time.perf_counter()), "wall_clock_s": None, "frames_per_s": None,
+                           "updates_per_s": None, "note": "written on resume: the run was killed after its final checkpoint"}
+                atomic_write_text(summary_file, json.dumps(summary, indent=2))
             return {"already_finished": True, "run_dir": str(self.run_dir), "episodes": self.episodes,
                     "frames": self.frames, "updates": self.updates, "budget": cfg.episodes}
         self.run_dir.mkdir(parents=True, exist_ok=True)
@@ -464,8 +469,8 @@ class Trainer:
             self._evaluate(evaluate, eval_env, monitor)
         self._loop = {"next_log": next_log, "log_every": cfg.log_every, "next_eval": next_eval,
                       "eval_every": cfg.eval_every, "next_ckpt": next_ckpt, "checkpoint_every": cfg.checkpoint_every}
+        logger.experiment.flush()  # before the final last.pt: a kill after it loses no event
         self.save("last.pt")
-        logger.experiment.flush()
         timing["eval_and_checkpoint_s"] += time.perf_counter() - tick
         summary = {**self._summary(start, frames_at_start, updates_at_start), "time_split": timing}
         atomic_write_text(self.run_dir / "summary.json", json.dumps(summary, indent=2))
