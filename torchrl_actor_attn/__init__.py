@@ -37,6 +37,8 @@ _EXPORTS = {
     "evaluate": "evaluation",
     "EvaluationResult": "evaluation",
     "play_episode": "episodes",
+    "cooperative_behaviour": "cooperation",
+    "CooperationResult": "cooperation",
 }
 
 __all__ = sorted(_EXPORTS)

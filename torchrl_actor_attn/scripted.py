@@ -1,4 +1,4 @@
-"""Rule-based simple_spread policies (random, no-op, nearest landmark, optimal assignment) as TorchRL modules.
+"""Rule-based simple_spread policies (random, no-op, nearest landmark, k-th nearest at the start, optimal assignment) as TorchRL modules.
 
 Every policy here is a :class:`~tensordict.nn.TensorDictModule` that reads
 ``(group, "observation")`` of shape ``[*B, n_agents, obs_dim]`` and writes integer actions
@@ -48,6 +48,7 @@ __all__ = [
     "NearestLandmarkPolicy",
     "NoOpPolicy",
     "RandomPolicy",
+    "RankedLandmarkPolicy",
     "TargetAgentPolicy",
     "steer",
 ]
@@ -105,6 +106,13 @@ class _Layout:
         if vel.shape[-1] != 2 or lm.shape[-1] < 2 or lm.shape[-1] % 2:
             raise ValueError(f"{owner}: layout slices do not fit obs_dim={obs_dim}")
         return vel, lm.unflatten(-1, (lm.shape[-1] // 2, 2))
+
+    def position(self, obs: torch.Tensor) -> torch.Tensor:
+        """Own position ``[*B, N, 2]`` (the inferred layout's ``[2:4]``, or ``layout.position``)."""
+        pos_slice = getattr(self.layout, "position", None) if self.layout is not None else slice(2, 4)
+        if not isinstance(pos_slice, slice):
+            raise TypeError(f"layout must have a slice attribute 'position', got {self.layout!r}")
+        return obs[..., pos_slice]
 
 
 def steer(
@@ -336,6 +344,40 @@ class _AssignmentNet(_GoToNet):
         return _assign(landmarks.norm(dim=-1), self.brute_force_max)
 
 
+class _RankedNet(_GoToNet):
+    """Latches each agent's ``rank``-th nearest landmark when an episode starts, then steers to it."""
+
+    owner = "RankedLandmarkPolicy"
+    #: Landmarks (absolute, from agent 0's view) that moved more than this mean a new episode.
+    new_episode_tol = 1e-4
+
+    def __init__(self, *args, rank: int):
+        super().__init__(*args)
+        self.rank = rank
+        self.reset()
+
+    def reset(self) -> None:
+        self._anchor: torch.Tensor | None = None  # [*B, L, 2] landmark positions of the latched goals
+        self._goal: torch.Tensor | None = None  # [*B, N] latched landmark indices
+
+    def forward(self, obs: torch.Tensor) -> torch.Tensor:
+        vel, landmarks = self._layout.split(obs, self.owner)
+        n_landmarks = landmarks.shape[-2]
+        if self.rank >= n_landmarks:
+            raise ValueError(f"{self.owner}: rank={self.rank} needs more than {n_landmarks} landmarks")
+        # Landmarks never move in simple_spread, so their absolute positions identify the episode.
+        absolute = (landmarks + self._layout.position(obs).unsqueeze(-2))[..., 0, :, :]
+        ranked = landmarks.norm(dim=-1).argsort(dim=-1, stable=True)[..., self.rank]  # [*B, N]
+        if self._anchor is None or self._anchor.shape != absolute.shape:
+            goal = ranked
+        else:
+            new = (absolute - self._anchor).abs().amax(dim=(-2, -1)) > self.new_episode_tol  # [*B]
+            goal = torch.where(new.unsqueeze(-1), ranked, self._goal)
+        self._anchor, self._goal = absolute.detach().clone(), goal.detach().clone()
+        target = landmarks.gather(-2, goal[..., None, None].expand(*goal.shape, 1, 2)).squeeze(-2)
+        return steer(target, vel, **self.physics)
+
+
 class NearestLandmarkPolicy(TensorDictModule):
     """"Go to the nearest landmark": each agent steers to the landmark nearest to it right now.
 
@@ -434,6 +476,66 @@ class AssignmentPolicy(TensorDictModule):
             layout, braking, tolerance, dt, damping, accel, mass, brute_force_max=brute_force_max
         )
         super().__init__(net, in_keys=[in_key], out_keys=[out_key])
+
+
+class RankedLandmarkPolicy(TensorDictModule):
+    """Each agent steers to the landmark that was its ``rank``-th nearest when the episode started.
+
+    ``rank=0`` is "the nearest landmark at the start" (unlike :class:`NearestLandmarkPolicy`, the
+    goal is not re-evaluated as agents move); ``rank=1`` (the default) deliberately leaves its
+    nearest landmark to someone else and takes the second-nearest: the always-ceding reference of
+    :func:`~torchrl_actor_attn.cooperation.cooperative_behaviour`. The goal must be remembered, so
+    the policy is *stateful*: it latches every agent's goal on the first observation of an
+    episode, recognised by the landmarks' absolute positions (own position + relative landmark,
+    from agent 0's observation), which never move within a simple_spread episode and differ
+    between episodes. Replaying an identical start therefore latches the identical goals;
+    :meth:`reset` forgets them. Ties between equally distant landmarks: lowest index. Steering:
+    :func:`steer`.
+
+    Args:
+        group: agent group of the env.
+        rank: which landmark by distance at the start (0 = nearest), below the number of landmarks.
+        layout: observation layout (``env.observation_layout``); inferred when ``None``.
+        braking, tolerance, dt, damping, accel, mass: as :class:`NearestLandmarkPolicy`.
+        in_key, out_key: override ``(group, "observation")`` / ``(group, "action")``.
+
+    Example:
+        >>> from tensordict import TensorDict
+        >>> obs = torch.zeros(2, 12)  # two agents at the origin; landmark 0 at +x 0.5, landmark 1 at -x 1.0
+        >>> obs[:, 4:8] = torch.tensor([0.5, 0.0, -1.0, 0.0])
+        >>> policy = RankedLandmarkPolicy(rank=1)
+        >>> policy(TensorDict({("agent", "observation"): obs}, []))["agent", "action"]  # both go -x
+        tensor([1, 1])
+        >>> obs[:, 2:4] = torch.tensor([-0.8, 0.0])  # moved near landmark 1: the goal stays latched
+        >>> obs[:, 4:8] = torch.tensor([1.3, 0.0, -0.2, 0.0])
+        >>> policy(TensorDict({("agent", "observation"): obs}, []))["agent", "action"]
+        tensor([1, 1])
+    """
+
+    def __init__(
+        self,
+        group: str = "agent",
+        *,
+        rank: int = 1,
+        layout=None,
+        braking: bool = True,
+        tolerance: float = 0.0,
+        dt: float = 0.1,
+        damping: float = 0.25,
+        accel: float = 5.0,
+        mass: float = 1.0,
+        in_key: NestedKey | None = None,
+        out_key: NestedKey | None = None,
+    ):
+        if isinstance(rank, bool) or not isinstance(rank, int) or rank < 0:
+            raise ValueError(f"rank must be a non-negative int, got {rank!r}")
+        in_key, out_key = _keys(group, in_key, out_key)
+        net = _RankedNet(layout, braking, tolerance, dt, damping, accel, mass, rank=rank)
+        super().__init__(net, in_keys=[in_key], out_keys=[out_key])
+
+    def reset(self) -> None:
+        """Forget the latched goals (the next call starts a new episode)."""
+        self.module.reset()
 
 
 class TargetAgentPolicy(TensorDictModuleBase):
