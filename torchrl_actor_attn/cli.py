@@ -12,6 +12,9 @@ subcommands:
                 best --top ones, with a scenes.json report, into the --out folder
   faithfulness  does masking the most-attended agent change the policy more than masking the
                 least-attended one? (JSON, against a re-initialised actor as a sanity check)
+  cooperate     Tables III/IV: a target agent among "go to the nearest landmark" agents on spaced
+                landmarks: cooperative actions, conflicts, cedes (with a CI), collisions; JSON and
+                a markdown table. CHECKPOINT, or --scripted NAME for the reference controllers
 
 Bad arguments and unusable files exit with status 2 and one "actor-attn <command>: error:" line
 naming the problem, before any work is done or anything is written.
@@ -20,6 +23,7 @@ example:
   actor-attn train --variant ac-head --episodes 20000 --run-dir runs/ac
   actor-attn eval runs/ac/best.pt --episodes 100
   actor-attn explain runs/ac/best.pt --seed 3 --out explain
+  actor-attn cooperate runs/ac/best.pt --targets 0 1 2 --episodes 100 --out coop.json
 """
 
 from __future__ import annotations
@@ -273,6 +277,106 @@ def _faithfulness(args: argparse.Namespace) -> int:
     return 0
 
 
+#: Scripted controllers ``actor-attn cooperate --scripted NAME`` accepts as the target policy.
+SCRIPTED_TARGETS = ("nearest", "second-nearest", "assignment", "random", "noop")
+# Defaults of cooperation.LANDMARK_SPACING / AT_RADIUS, repeated so that --help needs no torch
+# (tests/test_cooperation.py checks that they agree).
+COOPERATE_SPACING = 0.6
+COOPERATE_AT_RADIUS = 0.15
+
+
+def _target_policy(args: argparse.Namespace):
+    """The policy under test named on the command line: ``(policy, env, description)``.
+
+    The one place that turns a command's policy arguments into a policy, so that another source
+    (a pretrained name, say) is one more branch here. ``description`` goes into the report.
+    """
+    if args.scripted is not None:
+        from .envs import make_simple_spread_env
+        from .scripted import (
+            AssignmentPolicy,
+            NearestLandmarkPolicy,
+            NoOpPolicy,
+            RandomPolicy,
+            RankedLandmarkPolicy,
+        )
+
+        env = make_simple_spread_env()
+        layout = env.observation_layout
+        policy = {
+            "nearest": lambda: NearestLandmarkPolicy(layout=layout),
+            "second-nearest": lambda: RankedLandmarkPolicy(rank=1, layout=layout),
+            "assignment": lambda: AssignmentPolicy(layout=layout),
+            # No private generator: torch's RNG, seeded with each episode's seed by play_episode.
+            "random": lambda: RandomPolicy(),
+            "noop": lambda: NoOpPolicy(),
+        }[args.scripted]()
+        return policy, env, {"label": f"scripted {args.scripted}", "scripted": args.scripted}
+    from .checkpoint import load_policy
+
+    policy, env, config = load_policy(args.checkpoint)
+    return policy, env, {"label": config.variant, "checkpoint": str(args.checkpoint), "variant": config.variant,
+                         "n_agents": config.n_agents}
+
+
+def _cooperate(args: argparse.Namespace) -> int:
+    if (args.checkpoint is None) == (args.scripted is None):
+        raise ValueError("give either a CHECKPOINT or --scripted NAME (one policy under test)")
+    episodes = check_int(args.episodes, "--episodes", 1, MAX_EPISODES)
+    seeds = [check_seed(s, "--seeds") for s in args.seeds]
+    for s in seeds:
+        check_seed(s + episodes - 1, f"--seeds {s} with --episodes {episodes}: the last episode's seed")
+    starts = sorted(seeds)
+    for a, b in zip(starts, starts[1:]):
+        if b < a + episodes:
+            raise ValueError(f"--seeds {a} and {b} overlap with --episodes {episodes}: the episodes with "
+                             f"seeds {b}..{a + episodes - 1} would be counted twice")
+    targets = None if args.targets is None else [check_int(t, "--targets", 0) for t in args.targets]
+    if targets is not None and len(set(targets)) != len(targets):
+        raise ValueError(f"--targets lists an agent twice: {targets}")
+    spacing = check_positive(args.landmark_spacing, "--landmark-spacing")
+    at_radius = check_positive(args.at_radius, "--at-radius")
+    default = (Path(args.checkpoint).with_suffix(".cooperate.json") if args.checkpoint is not None
+               else Path(f"cooperate_{args.scripted}.json"))
+    out = check_output_file(args.out or default, "--out")
+    table_out = out.with_suffix(".md")
+    if table_out == out:
+        raise ValueError(f"--out {str(out)!r}: the markdown table goes beside the JSON as .md; give a .json path")
+    check_output_file(table_out, "the markdown table beside --out")
+
+    from .checkpoint import atomic_write_text
+    from .cooperation import cooperative_behaviour, markdown_table, summary_rows
+
+    policy, env, description = _target_policy(args)
+    n_agents = env.n_agents
+    targets = list(range(n_agents)) if targets is None else targets
+    if max(targets) >= n_agents:
+        raise ValueError(f"--targets must be agents of the env, in [0, {n_agents - 1}], got {max(targets)}")
+    results = [cooperative_behaviour(policy, target_agent=t, episodes=episodes, seed=s, landmark_spacing=spacing,
+                                     env=env, at_radius=at_radius, deterministic=not args.sample)
+               for t in targets for s in seeds]
+    rows = summary_rows(results)
+    table = markdown_table(rows)
+    report = {
+        "command": _command(args), "policy": description,
+        "settings": {"targets": targets, "episodes": episodes, "seeds": seeds, "landmark_spacing": spacing,
+                     "at_radius": at_radius, "deterministic": not args.sample, "n_agents": n_agents,
+                     "max_cycles": results[0].max_cycles,
+                     # Every target plays the same start states: the first target's draws say it all.
+                     "layout_acceptance": len(seeds) * episodes
+                     / sum(rec["layout_draws"] for r in results[: len(seeds)] for rec in r.records)},
+        "rows": rows,
+        "results": [r.to_dict() for r in results],
+    }
+    atomic_write_text(out, json.dumps(report, indent=2))
+    atomic_write_text(table_out, f"{description['label']}: `{report['command']}`\n\n{table}\n")
+    print(f"{description['label']} as the target among nearest-landmark agents "
+          f"(landmarks >= {spacing} apart, at a landmark within {at_radius}):")
+    print(table)
+    print(f"written: {out}, {table_out}")
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
         prog="actor-attn", description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
@@ -317,6 +421,24 @@ def build_parser() -> argparse.ArgumentParser:
     fa.add_argument("--random-seed", type=int, default=0, help="seed of the re-initialised actor (sanity check)")
     fa.add_argument("--out", default=None, help="JSON output path (default: beside the checkpoint)")
     fa.set_defaults(func=_faithfulness)
+    co = sub.add_parser("cooperate", help="Tables III/IV: does a target agent cede a contested landmark? (JSON + markdown)")
+    co.add_argument("checkpoint", nargs="?", default=None, help="checkpoint of the policy under test")
+    co.add_argument("--scripted", choices=SCRIPTED_TARGETS, default=None,
+                    help="a scripted controller as the policy under test instead of a checkpoint (reference rows)")
+    co.add_argument("--targets", type=int, nargs="+", default=None,
+                    help="target agents, one result each (default: every agent; 0 red, 1 green, 2 blue)")
+    co.add_argument("--episodes", type=int, default=100, help="episodes per target and seed")
+    co.add_argument("--seeds", type=int, nargs="+", default=[0],
+                    help="first reset seed of each block of --episodes episodes (blocks must not overlap)")
+    co.add_argument("--landmark-spacing", type=float, default=COOPERATE_SPACING,
+                    help="minimum distance between landmarks (default: agent diameter 0.3 + 2 * at-radius)")
+    co.add_argument("--at-radius", type=float, default=COOPERATE_AT_RADIUS,
+                    help="distance within which an agent is at a landmark (default: an agent's radius)")
+    co.add_argument("--sample", action="store_true", help="sample actions instead of the arg-max")
+    co.add_argument("--out", default=None,
+                    help="JSON output path; the markdown table goes beside it as .md (default: beside the "
+                         "checkpoint, or cooperate_NAME.json for --scripted)")
+    co.set_defaults(func=_cooperate)
     return parser
 
 

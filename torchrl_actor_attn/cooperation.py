@@ -62,11 +62,15 @@ from .evaluation import world_metrics
 from .scripted import NearestLandmarkPolicy, TargetAgentPolicy
 
 __all__ = [
+    "AGENT_COLOURS",
     "AT_RADIUS",
     "LANDMARK_SPACING",
     "CooperationResult",
     "cooperative_behaviour",
+    "format_rate",
+    "markdown_table",
     "spaced_start",
+    "summary_rows",
     "wilson_interval",
 ]
 
@@ -394,3 +398,75 @@ def _classify(
         "collision": bool(later.any()),
         "target_collision": bool(later[:, target].any()) if later.size else False,
     }
+
+
+#: Names of the target agents in the paper's tables (agent_0 red, agent_1 green, agent_2 blue).
+AGENT_COLOURS = ("red", "green", "blue")
+
+_COUNTS = ("episodes", "cooperative_actions", "collision_episodes", "target_collision_episodes",
+           "spawn_overlap_episodes", "conflicts", "cedes", "held", "at_nearest", "at_no_landmark")
+
+
+def _agent_name(i: int) -> str:
+    return f"{AGENT_COLOURS[i]} (agent_{i})" if i < len(AGENT_COLOURS) else f"agent_{i}"
+
+
+def summary_rows(results: list[CooperationResult]) -> list[dict[str, Any]]:
+    """The paper's table layout: one row per target agent (summed over its results) and a total row.
+
+    Counts add up over the results of a target (several seed blocks) and over targets (the
+    ``total`` row, as in the paper's "Sum" column); the cede rate and its Wilson interval are
+    recomputed from the summed counts.
+
+    Example:
+        >>> from torchrl_actor_attn.scripted import NoOpPolicy
+        >>> rows = summary_rows([cooperative_behaviour(NoOpPolicy(), target_agent=t, episodes=2) for t in (0, 1)])
+        >>> [(r["target"], r["episodes"], r["cooperative_actions"]) for r in rows]
+        [('red (agent_0)', 2, 0), ('green (agent_1)', 2, 0), ('total', 4, 0)]
+    """
+    if not results or not all(isinstance(r, CooperationResult) for r in results):
+        raise TypeError("results must be a non-empty list of CooperationResult")
+    by_target: dict[int, list[CooperationResult]] = {}
+    for r in results:
+        by_target.setdefault(r.target_agent, []).append(r)
+
+    def row(name: str, group: list[CooperationResult], target: int | None) -> dict[str, Any]:
+        out: dict[str, Any] = {"target": name, "target_agent": target}
+        out.update({k: int(sum(getattr(r, k) for r in group)) for k in _COUNTS})
+        out["cede_rate"] = out["cedes"] / out["conflicts"] if out["conflicts"] else None
+        out["cede_rate_ci95"] = list(wilson_interval(out["cedes"], out["conflicts"]))
+        return out
+
+    rows = [row(_agent_name(t), by_target[t], t) for t in sorted(by_target)]
+    rows.append(row("total", results, None))
+    return rows
+
+
+def markdown_table(rows: list[dict[str, Any]]) -> str:
+    """:func:`summary_rows` as a markdown table (rows: target agents and total).
+
+    Example:
+        >>> from torchrl_actor_attn.scripted import NoOpPolicy
+        >>> print(markdown_table(summary_rows([cooperative_behaviour(NoOpPolicy(), target_agent=0, episodes=2)])))
+        ... # doctest: +NORMALIZE_WHITESPACE
+        | target agent | episodes | cooperative actions | collision episodes | conflicts | cedes | cede rate [95% CI] |
+        | --- | --- | --- | --- | --- | --- | --- |
+        | red (agent_0) | 2 | 0 | 1 | 1 | 0 | 0.00 [0.00, 0.79] |
+        | total | 2 | 0 | 1 | 1 | 0 | 0.00 [0.00, 0.79] |
+    """
+    lines = ["| target agent | episodes | cooperative actions | collision episodes | conflicts | cedes | cede rate [95% CI] |",
+             "| --- | --- | --- | --- | --- | --- | --- |"]
+    for r in rows:
+        lines.append(f"| {r['target']} | {r['episodes']} | {r['cooperative_actions']} | {r['collision_episodes']} | "
+                     f"{r['conflicts']} | {r['cedes']} | {format_rate(r['cede_rate'], r['cede_rate_ci95'])} |")
+    return "\n".join(lines)
+
+
+def format_rate(rate: float | None, ci: tuple[float, float] | list[float]) -> str:
+    """``"0.63 [0.51, 0.74]"``, or ``"– [0.00, 1.00]"`` without trials.
+
+    Example:
+        >>> format_rate(0.625, (0.5115, 0.7428)), format_rate(None, (0.0, 1.0))
+        ('0.62 [0.51, 0.74]', '– [0.00, 1.00]')
+    """
+    return f"{'–' if rate is None else f'{rate:.2f}'} [{ci[0]:.2f}, {ci[1]:.2f}]"
