@@ -6,7 +6,8 @@ Usage::
     python scripts/readme_tables.py --check README.md   # exit 1 if a block is out of date
 
 Blocks are delimited by ``<!-- NAME:start -->`` / ``<!-- NAME:end -->`` lines; NAME is one of
-``tags``, ``results:reference``, ``results:learning``, ``bench``. Nothing in them is typed by hand.
+``tags``, ``results:reference``, ``results:learning``, ``results:faithfulness``,
+``results:cooperation``, ``bench``. Nothing in them is typed by hand.
 """
 
 from __future__ import annotations
@@ -157,6 +158,80 @@ def faithfulness_table() -> str:
     return "\n".join(rows) + "\n"
 
 
+_SCRIPTED_ORDER = ("nearest", "second-nearest", "assignment", "random", "noop")
+
+
+def _cooperation_runs() -> list[tuple[str, dict]]:
+    """``(column label, report)`` of every ``actor-attn cooperate`` report: checkpoints (MAAC's c-head
+    first, as in the paper), then the scripted references."""
+    folder = RESULTS / "cooperation"
+    reports = [json.loads(p.read_text()) for p in sorted(folder.glob("*.json")) if p.name != "paper_tables.json"]
+
+    def key(d):
+        pol = d["policy"]
+        if "scripted" in pol:
+            return (1, _SCRIPTED_ORDER.index(pol["scripted"]) if pol["scripted"] in _SCRIPTED_ORDER else 99, "")
+        return (0, 0 if pol["variant"] == "c-head" else 1, pol["checkpoint"])
+
+    runs = []
+    for d in sorted(reports, key=key):
+        pol = d["policy"]
+        if "scripted" in pol:
+            label = f"rule: {pol['scripted']}"
+        else:
+            run = Path(pol["checkpoint"]).parent.name.split("__")[-1].replace("-episodes", " ep.")
+            label = f"{pol['variant']}{' (MAAC)' if pol['variant'] == 'c-head' else ''}, {run}"
+        runs.append((label, d))
+    return runs
+
+
+def cooperation_table() -> str:
+    runs = _cooperation_runs()
+    if not runs:
+        return "_(no results/cooperation/*.json yet)_\n"
+    paper_path = RESULTS / "cooperation" / "paper_tables.json"
+    paper = json.loads(paper_path.read_text()) if paper_path.is_file() else None
+    targets = [r["target"] for r in runs[0][1]["rows"]]
+    out = []
+    for title, key in (("Table III — cooperative actions (target ends at a landmark other than its nearest at the start)",
+                        "cooperative_actions"),
+                       ("Table IV — episodes with a collision after the first step (spawn overlaps apart)",
+                        "collision_episodes")):
+        head = ["target agent"] + [f"paper: {k}" for k in (paper[key] if paper else {})] + [label for label, _ in runs]
+        rows = [f"**{title}**", "", "| " + " | ".join(head) + " |", "|" + " --- |" * len(head)]
+        for i, target in enumerate(targets):
+            cells = [target]
+            if paper:
+                cells += [str(v[i]) if i < len(v) else str(sum(v)) for v in paper[key].values()]
+            for _, d in runs:
+                row = d["rows"][i]
+                cells.append(f"{row[key]} / {row['episodes']}")
+            rows.append("| " + " | ".join(cells) + " |")
+        out.append("\n".join(rows))
+    rows = ["**Conflicts and cedes** (all targets together; conflict: the target's nearest landmark at the start is "
+            "also a rule agent's; cede: the target ends at another landmark and that rule agent at the contested one)",
+            "",
+            "| policy under test | conflicts | cedes | cede rate [95% Wilson CI] | held the contested landmark | "
+            "ended at no landmark (all episodes) | target in a collision | spawn overlaps |",
+            "| --- | --- | --- | --- | --- | --- | --- | --- |"]
+    for label, d in runs:
+        t = d["rows"][-1]
+        rate = "–" if t["cede_rate"] is None else f"{t['cede_rate']:.2f}"
+        lo, hi = t["cede_rate_ci95"]
+        rows.append(f"| {label} | {t['conflicts']} | {t['cedes']} | {rate} [{lo:.2f}, {hi:.2f}] | {t['held']} | "
+                    f"{t['at_no_landmark']} / {t['episodes']} | {t['target_collision_episodes']} | "
+                    f"{t['spawn_overlap_episodes']} |")
+    out.append("\n".join(rows))
+    s0 = runs[0][1]["settings"]
+    commands = "\n".join(f"- {label}: `{d['command']}`" for label, d in runs)
+    out.append(f"Settings: {s0['episodes']} episodes per target from seed(s) {', '.join(map(str, s0['seeds']))}, landmarks "
+               f">= {s0['landmark_spacing']} apart ({100 * s0['layout_acceptance']:.0f}% of uniform layouts "
+               f"qualified), at a landmark = within {s0['at_radius']}, "
+               f"{'arg-max' if s0['deterministic'] else 'sampled'} actions, {s0['max_cycles']} steps. Commands "
+               f"(JSON, per-episode records and a markdown table in `results/cooperation/`):\n\n{commands}")
+    return "\n\n".join(out) + "\n"
+
+
 def training_table(d: dict) -> str:
     rows = ["| config | envs | update precision | threads | batch | frames/s | updates/s | collect ms / frame | ms / update | "
             "wall vs baseline | projected 100k episodes (min) |",
@@ -191,7 +266,7 @@ def bench_block() -> str:
     return "\n".join(parts) if parts else "_(no results/bench_*.json yet)_\n"
 
 
-BLOCKS = {"tags": tags_table, "results:faithfulness": faithfulness_table, "results:reference": reference_table, "results:learning": learning_table,
+BLOCKS = {"tags": tags_table, "results:faithfulness": faithfulness_table, "results:cooperation": cooperation_table, "results:reference": reference_table, "results:learning": learning_table,
           "bench": bench_block}
 
 

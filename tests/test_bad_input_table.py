@@ -29,6 +29,7 @@ from torchrl_actor_attn import (
     AttentionCriticNet,
     MAACLoss,
     ObservationLayout,
+    cooperative_behaviour,
     evaluate,
     make_critic,
     make_policy,
@@ -37,12 +38,14 @@ from torchrl_actor_attn import (
 from torchrl_actor_attn._validation import ArgumentTypeError
 from torchrl_actor_attn.checkpoint import CheckpointError, load_policy
 from torchrl_actor_attn.cli import main
+from torchrl_actor_attn.cooperation import wilson_interval
 from torchrl_actor_attn.explain import explain_episode, parse_steps
 from torchrl_actor_attn.scripted import (
     AssignmentPolicy,
     NearestLandmarkPolicy,
     NoOpPolicy,
     RandomPolicy,
+    RankedLandmarkPolicy,
     TargetAgentPolicy,
 )
 from torchrl_actor_attn.training import TrainConfig
@@ -143,6 +146,28 @@ CLI_CASES = {
     "faithfulness out in /proc": Cli(["faithfulness", CK, "--out", "/proc/f.json"], 2, r"--out '/proc/f.json': cannot"),
     "faithfulness baseline": Cli(["faithfulness", CK, "--baseline", "median"], 2,
                                  r"--baseline: invalid choice: 'median'"),
+    # cooperate
+    "cooperate no policy": Cli(["cooperate"], 2, r"give either a CHECKPOINT or --scripted NAME"),
+    "cooperate two policies": Cli(["cooperate", CK, "--scripted", "nearest"], 2,
+                                  r"give either a CHECKPOINT or --scripted NAME"),
+    "cooperate unknown scripted": Cli(["cooperate", "--scripted", "smart"], 2, r"--scripted: invalid choice: 'smart'"),
+    "cooperate episodes 0": Cli(["cooperate", CK, "--episodes", "0"], 2, r"--episodes must be an int in \[1, "),
+    "cooperate seed -1": Cli(["cooperate", CK, "--seeds", "-1"], 2, r"--seeds must be an int in \[0, 4294967295\]"),
+    "cooperate last seed too big": Cli(["cooperate", CK, "--seeds", "4294967295", "--episodes", "2"], 2,
+                                       r"the last episode's seed must be an int in \[0, 4294967295\].*got 4294967296"),
+    "cooperate seeds overlap": Cli(["cooperate", CK, "--seeds", "0", "50"], 2,
+                                   r"--seeds 0 and 50 overlap with --episodes 100: the episodes with seeds 50\.\.99"),
+    "cooperate target twice": Cli(["cooperate", CK, "--targets", "0", "0"], 2, r"--targets lists an agent twice"),
+    "cooperate target -1": Cli(["cooperate", CK, "--targets", "-1"], 2, r"--targets must be an int >= 0, got -1"),
+    "cooperate target 3": Cli(["cooperate", CK, "--targets", "3", "--out", "c.json"], 2,
+                              r"--targets must be agents of the env, in \[0, 2\], got 3"),
+    "cooperate spacing 0": Cli(["cooperate", CK, "--landmark-spacing", "0"], 2,
+                               r"--landmark-spacing must be a finite number > 0"),
+    "cooperate at-radius nan": Cli(["cooperate", CK, "--at-radius", "nan"], 2, r"--at-radius must be a finite number > 0"),
+    "cooperate out .md": Cli(["cooperate", CK, "--out", "t.md"], 2, r"the markdown table goes beside the JSON as \.md"),
+    "cooperate out in /proc": Cli(["cooperate", "--scripted", "noop", "--out", "/proc/c.json"], 2,
+                                  r"--out '/proc/c.json': cannot write it"),
+    "cooperate missing checkpoint": Cli(["cooperate", "missing.pt", "--out", "c.json"], 2, r"'missing.pt' does not exist"),
     # no subcommand
     "no subcommand": Cli([], 2, r"the following arguments are required: command"),
 }
@@ -304,6 +329,26 @@ LIB_CASES = {
                           TypeError, r"NoOpPolicy: observation must be floating point"),
     "target agent -1": Lib(lambda c: TargetAgentPolicy(c["policy"], NoOpPolicy(), target_agent=-1), ValueError,
                            r"target_agent must be a non-negative int"),
+    # cooperation (Tables III/IV)
+    "cooperate target 3": Lib(lambda c: cooperative_behaviour(NoOpPolicy(), target_agent=3, env=c["env"]), ValueError,
+                              r"target_agent must be an int in \[0, 2\], got 3"),
+    "cooperate target str": Lib(lambda c: cooperative_behaviour(NoOpPolicy(), target_agent="0"), TypeError,
+                                r"target_agent must be an int, got '0'"),
+    "cooperate spacing -1": Lib(lambda c: cooperative_behaviour(NoOpPolicy(), target_agent=0, landmark_spacing=-1),
+                                ValueError, r"landmark_spacing must be a finite number > 0, got -1"),
+    "cooperate spacing impossible": Lib(lambda c: cooperative_behaviour(NoOpPolicy(), target_agent=0, env=c["env"],
+                                                                        landmark_spacing=5.0, episodes=1),
+                                        ValueError, r"no layout of 3 landmarks .*landmark_spacing=5\.0"),
+    "cooperate batched env": Lib(lambda c: cooperative_behaviour(NoOpPolicy(), target_agent=0,
+                                                                 env=make_simple_spread_env(num_envs=2)),
+                                 TypeError, r"env must be a SimpleSpreadEnv .*got BatchedSimpleSpreadEnv"),
+    "cooperate episodes 0": Lib(lambda c: cooperative_behaviour(NoOpPolicy(), target_agent=0, episodes=0), ValueError,
+                                r"episodes must be an int >= 1, got 0"),
+    "cooperate wrong action key": Lib(lambda c: cooperative_behaviour(NoOpPolicy(out_key=("agent", "act")), target_agent=0,
+                                                                      env=c["env"]),
+                                      ValueError, r"policy writes \[\('agent', 'act'\)\] but the env .*expects"),
+    "ranked rank -1": Lib(lambda c: RankedLandmarkPolicy(rank=-1), ValueError, r"rank must be a non-negative int"),
+    "wilson successes > trials": Lib(lambda c: wilson_interval(3, 2), ValueError, r"successes=3 exceeds trials=2"),
     # checkpoints
     "load_policy missing": Lib(lambda c: load_policy(c["root"] / "missing.pt"), CheckpointError, r"does not exist"),
     "load_policy junk": Lib(lambda c: load_policy(c["root"] / "junk.pt"), CheckpointError, r"junk\.pt"),
@@ -322,11 +367,11 @@ def test_library_bad_input(ctx, monkeypatch, case: Lib):
 
 def test_the_table_covers_every_subcommand_and_is_large():
     commands = {case.argv[0] for case in CLI_CASES.values() if case.argv}
-    assert commands == {"train", "eval", "explain", "scenes", "faithfulness"}
+    assert commands == {"train", "eval", "explain", "scenes", "faithfulness", "cooperate"}
     assert len(CLI_CASES) + len(LIB_CASES) >= 40
 
 
 def test_readme_states_the_size_of_the_table():
     text = " ".join((REPO / "README.md").read_text().split())
     total = len(CLI_CASES) + len(LIB_CASES)
-    assert f"a table of {total} bad inputs ({len(CLI_CASES)} for the five subcommands, {len(LIB_CASES)} for" in text
+    assert f"a table of {total} bad inputs ({len(CLI_CASES)} for the six subcommands, {len(LIB_CASES)} for" in text

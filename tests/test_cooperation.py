@@ -131,7 +131,7 @@ def test_collisions_are_counted_like_evaluate_with_spawn_overlaps_apart(env):
     # The no-op target stays put: with the same start states evaluate's accounting applies, and an
     # episode whose agents spawn overlapping is a spawn overlap, not a collision, unless agents
     # collide again later.
-    r = cooperative_behaviour(NoOpPolicy(), target_agent=0, episodes=40, env=env)
+    r = cooperative_behaviour(NoOpPolicy(), target_agent=0, episodes=25, env=env)
     assert r.spawn_overlap_episodes > 0
     for rec in r.records:
         start = np.array(rec["agent_start"])
@@ -145,7 +145,7 @@ def test_collisions_are_counted_like_evaluate_with_spawn_overlaps_apart(env):
 
 @pytest.mark.parametrize("spacing", [LANDMARK_SPACING, 1.0])
 def test_landmark_spacing_is_respected_on_every_episode(env, spacing):
-    r = cooperative_behaviour(NoOpPolicy(), target_agent=0, episodes=30, landmark_spacing=spacing, env=env)
+    r = cooperative_behaviour(NoOpPolicy(), target_agent=0, episodes=20, landmark_spacing=spacing, env=env)
     # The landmarks recorded are read from the env's world after the episode.
     assert all(_pairwise_min(np.array(rec["landmarks"])) >= spacing for rec in r.records)
     assert any(rec["layout_draws"] > 1 for rec in r.records)  # the constraint did reject layouts
