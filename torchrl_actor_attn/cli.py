@@ -319,6 +319,39 @@ def _target_policy(args: argparse.Namespace):
                          "n_agents": config.n_agents}
 
 
+def _json_one_record_per_line(report: dict) -> str:
+    """``report`` as indented JSON, except that every per-episode record takes one line (a file a
+    third the size, and a diff shows which episodes changed).
+
+    Example:
+        >>> print(_json_one_record_per_line({"results": [{"seed": 0, "records": [{"a": [1, 2]}]}]}))
+        {
+          "results": [
+            {
+              "seed": 0,
+              "records": [
+                {"a": [1, 2]}
+              ]
+            }
+          ]
+        }
+    """
+    records = {}
+    results = []
+    for result in report.get("results", []):
+        result = dict(result)
+        tokens = []
+        for rec in result.get("records", []):
+            tokens.append(f"@record{len(records)}@")
+            records[tokens[-1]] = json.dumps(rec)
+        result["records"] = tokens
+        results.append(result)
+    text = json.dumps({**report, "results": results}, indent=2)
+    for token, line in records.items():
+        text = text.replace(f'"{token}"', line, 1)
+    return text
+
+
 def _cooperate(args: argparse.Namespace) -> int:
     if (args.checkpoint is None) == (args.scripted is None):
         raise ValueError("give either a CHECKPOINT or --scripted NAME (one policy under test)")
@@ -368,7 +401,7 @@ def _cooperate(args: argparse.Namespace) -> int:
         "rows": rows,
         "results": [r.to_dict() for r in results],
     }
-    atomic_write_text(out, json.dumps(report, indent=2))
+    atomic_write_text(out, _json_one_record_per_line(report))
     atomic_write_text(table_out, f"{description['label']}: `{report['command']}`\n\n{table}\n")
     print(f"{description['label']} as the target among nearest-landmark agents "
           f"(landmarks >= {spacing} apart, at a landmark within {at_radius}):")
