@@ -291,7 +291,8 @@ def _target_policy(args: argparse.Namespace):
     The one place that turns a command's policy arguments into a policy, so that another source
     (a pretrained name, say) is one more branch here. ``description`` goes into the report.
     """
-    if args.scripted is not None:
+    scripted = getattr(args, "scripted", None)  # only commands that offer --scripted have it
+    if scripted is not None:
         from .envs import make_simple_spread_env
         from .scripted import (
             AssignmentPolicy,
@@ -310,8 +311,8 @@ def _target_policy(args: argparse.Namespace):
             # No private generator: torch's RNG, seeded with each episode's seed by play_episode.
             "random": lambda: RandomPolicy(),
             "noop": lambda: NoOpPolicy(),
-        }[args.scripted]()
-        return policy, env, {"label": f"scripted {args.scripted}", "scripted": args.scripted}
+        }[scripted]()
+        return policy, env, {"label": f"scripted {scripted}", "scripted": scripted}
     from .checkpoint import load_policy
 
     policy, env, config = load_policy(args.checkpoint)
