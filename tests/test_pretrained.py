@@ -283,6 +283,18 @@ def test_cli_eval_and_faithfulness_with_pretrained_write_into_the_working_direct
     assert _snapshot(DATA) == before  # nothing written into the package
 
 
+def test_cli_cooperate_with_pretrained(tmp_path, monkeypatch, capsys):
+    """``actor-attn cooperate --pretrained ac-head``: Tables III/IV rows with no training at all."""
+    monkeypatch.chdir(tmp_path)
+    before = _snapshot(DATA)
+    assert main(["cooperate", "--pretrained", "ac-head", "--targets", "0", "--episodes", "3"]) == 0
+    report = json.loads((tmp_path / "ac-head.cooperate.json").read_text())
+    assert report["policy"]["pretrained"] == "ac-head" and report["policy"]["checkpoint"] is None
+    assert "| red (agent_0) | 3 |" in capsys.readouterr().out
+    assert (tmp_path / "ac-head.cooperate.md").is_file()
+    assert _snapshot(DATA) == before
+
+
 def test_cli_explain_and_scenes_with_pretrained(tmp_path, monkeypatch, capsys):
     monkeypatch.chdir(tmp_path)
     assert main(["explain", "--pretrained", "ac-head", "--seed", "2", "--no-gif"]) == 0

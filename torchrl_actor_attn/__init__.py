@@ -41,6 +41,8 @@ _EXPORTS = {
     "available_pretrained": "pretrained",
     "pretrained_info": "pretrained",
     "resolve_device": "training.components",
+    "cooperative_behaviour": "cooperation",
+    "CooperationResult": "cooperation",
 }
 
 __all__ = sorted(_EXPORTS)

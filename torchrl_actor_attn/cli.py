@@ -18,8 +18,11 @@ subcommands:
                 time locally or as Ray tasks; rerunning it resumes, skips finished runs
   report        evaluate a sweep's best.pt/last.pt checkpoints; report.json, report.md, bar charts
                 with t confidence intervals over seeds, paired differences, learning curves
+  cooperate     Tables III/IV: a target agent among "go to the nearest landmark" agents on spaced
+                landmarks: cooperative actions, conflicts, cedes (with a CI), collisions; JSON and
+                a markdown table. CHECKPOINT, or --scripted NAME for the reference controllers
 
-eval, explain, scenes and faithfulness take the policy from CHECKPOINT (a run's best.pt or
+eval, explain, scenes, faithfulness and cooperate take the policy from CHECKPOINT (a run's best.pt or
 last.pt) or, with no training at all, from --pretrained NAME: a trained policy shipped with the
 package (ac-head, c-head; its provenance in torchrl_actor_attn/pretrained/NAME.json). Default
 output files of a pretrained policy go to the working directory.
@@ -34,6 +37,7 @@ example:
   actor-attn explain runs/ac/best.pt --seed 3 --out explain
   actor-attn sweep --name t1 --variants ac-head c-head a-head no-head --seeds 0 1 2 --jobs 2
   actor-attn report sweeps/t1
+  actor-attn cooperate runs/ac/best.pt --targets 0 1 2 --episodes 100 --out coop.json
 """
 
 from __future__ import annotations
@@ -456,6 +460,141 @@ def _report(args: argparse.Namespace) -> int:
     return 0
 
 
+#: Scripted controllers ``actor-attn cooperate --scripted NAME`` accepts as the target policy.
+SCRIPTED_TARGETS = ("nearest", "second-nearest", "assignment", "random", "noop")
+# Defaults of cooperation.LANDMARK_SPACING / AT_RADIUS, repeated so that --help needs no torch
+# (tests/test_cooperation.py checks that they agree).
+COOPERATE_SPACING = 0.6
+COOPERATE_AT_RADIUS = 0.15
+
+
+def _target_policy(args: argparse.Namespace):
+    """The policy under test named on the command line: ``(policy, env, description)``.
+
+    The one place that turns a command's policy arguments into a policy, so that another source
+    (a pretrained name, say) is one more branch here. ``description`` goes into the report.
+    """
+    scripted = getattr(args, "scripted", None)  # only commands that offer --scripted have it
+    if scripted is not None:
+        from .envs import make_simple_spread_env
+        from .scripted import (
+            AssignmentPolicy,
+            NearestLandmarkPolicy,
+            NoOpPolicy,
+            RandomPolicy,
+            RankedLandmarkPolicy,
+        )
+
+        env = make_simple_spread_env()
+        layout = env.observation_layout
+        policy = {
+            "nearest": lambda: NearestLandmarkPolicy(layout=layout),
+            "second-nearest": lambda: RankedLandmarkPolicy(rank=1, layout=layout),
+            "assignment": lambda: AssignmentPolicy(layout=layout),
+            # No private generator: torch's RNG, seeded with each episode's seed by play_episode.
+            "random": lambda: RandomPolicy(),
+            "noop": lambda: NoOpPolicy(),
+        }[scripted]()
+        return policy, env, {"label": f"scripted {scripted}", "scripted": scripted}
+    policy, env, config, source = load_policy_from_args(args)
+    checkpoint = None if source["checkpoint"] is None else str(source["checkpoint"])
+    return policy, env, {**source, "label": config.variant, "checkpoint": checkpoint, "variant": config.variant,
+                         "n_agents": config.n_agents}
+
+
+def _json_one_record_per_line(report: dict) -> str:
+    """``report`` as indented JSON, except that every per-episode record takes one line (a file a
+    third the size, and a diff shows which episodes changed).
+
+    Example:
+        >>> print(_json_one_record_per_line({"results": [{"seed": 0, "records": [{"a": [1, 2]}]}]}))
+        {
+          "results": [
+            {
+              "seed": 0,
+              "records": [
+                {"a": [1, 2]}
+              ]
+            }
+          ]
+        }
+    """
+    records = {}
+    results = []
+    for result in report.get("results", []):
+        result = dict(result)
+        tokens = []
+        for rec in result.get("records", []):
+            tokens.append(f"@record{len(records)}@")
+            records[tokens[-1]] = json.dumps(rec)
+        result["records"] = tokens
+        results.append(result)
+    text = json.dumps({**report, "results": results}, indent=2)
+    for token, line in records.items():
+        text = text.replace(f'"{token}"', line, 1)
+    return text
+
+
+def _cooperate(args: argparse.Namespace) -> int:
+    if sum(x is not None for x in (args.checkpoint, args.pretrained, args.scripted)) != 1:
+        raise ValueError("give either a CHECKPOINT, --pretrained NAME or --scripted NAME (one policy under test)")
+    if args.pretrained is not None:
+        check_pretrained_name(args.pretrained)
+    episodes = check_int(args.episodes, "--episodes", 1, MAX_EPISODES)
+    seeds = [check_seed(s, "--seeds") for s in args.seeds]
+    for s in seeds:
+        check_seed(s + episodes - 1, f"--seeds {s} with --episodes {episodes}: the last episode's seed")
+    starts = sorted(seeds)
+    for a, b in zip(starts, starts[1:]):
+        if b < a + episodes:
+            raise ValueError(f"--seeds {a} and {b} overlap with --episodes {episodes}: the episodes with "
+                             f"seeds {b}..{a + episodes - 1} would be counted twice")
+    targets = None if args.targets is None else [check_int(t, "--targets", 0) for t in args.targets]
+    if targets is not None and len(set(targets)) != len(targets):
+        raise ValueError(f"--targets lists an agent twice: {targets}")
+    spacing = check_positive(args.landmark_spacing, "--landmark-spacing")
+    at_radius = check_positive(args.at_radius, "--at-radius")
+    default = (Path(f"cooperate_{args.scripted}.json") if args.scripted is not None
+               else default_policy_output(args, ".cooperate.json"))
+    out = check_output_file(args.out or default, "--out")
+    table_out = out.with_suffix(".md")
+    if table_out == out:
+        raise ValueError(f"--out {str(out)!r}: the markdown table goes beside the JSON as .md; give a .json path")
+    check_output_file(table_out, "the markdown table beside --out")
+
+    from .checkpoint import atomic_write_text
+    from .cooperation import cooperative_behaviour, markdown_table, summary_rows
+
+    policy, env, description = _target_policy(args)
+    n_agents = env.n_agents
+    targets = list(range(n_agents)) if targets is None else targets
+    if max(targets) >= n_agents:
+        raise ValueError(f"--targets must be agents of the env, in [0, {n_agents - 1}], got {max(targets)}")
+    results = [cooperative_behaviour(policy, target_agent=t, episodes=episodes, seed=s, landmark_spacing=spacing,
+                                     env=env, at_radius=at_radius, deterministic=not args.sample)
+               for t in targets for s in seeds]
+    rows = summary_rows(results)
+    table = markdown_table(rows)
+    report = {
+        "command": _command(args), "policy": description,
+        "settings": {"targets": targets, "episodes": episodes, "seeds": seeds, "landmark_spacing": spacing,
+                     "at_radius": at_radius, "deterministic": not args.sample, "n_agents": n_agents,
+                     "max_cycles": results[0].max_cycles,
+                     # Every target plays the same start states: the first target's draws say it all.
+                     "layout_acceptance": len(seeds) * episodes
+                     / sum(rec["layout_draws"] for r in results[: len(seeds)] for rec in r.records)},
+        "rows": rows,
+        "results": [r.to_dict() for r in results],
+    }
+    atomic_write_text(out, _json_one_record_per_line(report))
+    atomic_write_text(table_out, f"{description['label']}: `{report['command']}`\n\n{table}\n")
+    print(f"{description['label']} as the target among nearest-landmark agents "
+          f"(landmarks >= {spacing} apart, at a landmark within {at_radius}):")
+    print(table)
+    print(f"written: {out}, {table_out}")
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
         prog="actor-attn", description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
@@ -526,6 +665,24 @@ def build_parser() -> argparse.ArgumentParser:
     rp.add_argument("--out", default=None, help="output folder (default: the sweep folder)")
     rp.add_argument("--progress-bar", type=_bool, default=True, help="show a tqdm bar over checkpoints")
     rp.set_defaults(func=_report)
+    co = sub.add_parser("cooperate", help="Tables III/IV: does a target agent cede a contested landmark? (JSON + markdown)")
+    add_policy_arguments(co)
+    co.add_argument("--scripted", choices=SCRIPTED_TARGETS, default=None,
+                    help="a scripted controller as the policy under test instead of a checkpoint (reference rows)")
+    co.add_argument("--targets", type=int, nargs="+", default=None,
+                    help="target agents, one result each (default: every agent; 0 red, 1 green, 2 blue)")
+    co.add_argument("--episodes", type=int, default=100, help="episodes per target and seed")
+    co.add_argument("--seeds", type=int, nargs="+", default=[0],
+                    help="first reset seed of each block of --episodes episodes (blocks must not overlap)")
+    co.add_argument("--landmark-spacing", type=float, default=COOPERATE_SPACING,
+                    help="minimum distance between landmarks (default: agent diameter 0.3 + 2 * at-radius)")
+    co.add_argument("--at-radius", type=float, default=COOPERATE_AT_RADIUS,
+                    help="distance within which an agent is at a landmark (default: an agent's radius)")
+    co.add_argument("--sample", action="store_true", help="sample actions instead of the arg-max")
+    co.add_argument("--out", default=None,
+                    help="JSON output path; the markdown table goes beside it as .md (default: beside the "
+                         "checkpoint, or cooperate_NAME.json for --scripted)")
+    co.set_defaults(func=_cooperate)
     return parser
 
 
