@@ -121,7 +121,7 @@ def _sweep_command(root: Path, jobs: int) -> list[str]:
             "--seeds", "0", "--jobs", str(jobs), "--progress-bar", "false", "--root", str(root), *TINY_FLAGS]
 
 
-@pytest.mark.slow  # three sweep launches, five worker processes: ~40 s of CPU, over the default suite's budget
+# In the default suite (~22 s on an idle 2-core machine): a sweep's resume after kill -9 is a CI guarantee.
 @pytest.mark.filterwarnings("ignore::UserWarning")
 def test_sweep_killed_mid_run_resumes_and_leaves_finished_runs_untouched(tmp_path):
     """kill -9 the sweep while its second run trains; the same command again finishes every run."""
