@@ -82,11 +82,14 @@ def test_provenance_matches_its_committed_source_run(name):
     assert "no critic" in info["export"]["contents"] and "not shipped" in info["critic"]
 
 
-def test_c_head_provenance_says_it_is_a_short_run():
-    info = pretrained_info("c-head")
-    assert info["training"]["episodes"] == 16000
-    assert "16k" in info["note"] and "100k" in info["note"]
-    assert pretrained_info("ac-head")["training"]["episodes"] >= 100_000
+def test_shipped_models_are_trained_at_the_papers_budget_with_the_same_settings():
+    """ac-head and c-head (MAAC) ship as a pair: 100k episodes each, identical training flags but
+    the variant, so comparing them compares the heads (a caveat note would say otherwise)."""
+    ac, c = pretrained_info("ac-head"), pretrained_info("c-head")
+    assert ac["training"]["episodes"] >= 100_000 and c["training"]["episodes"] >= 100_000
+    assert not ac.get("note") and not c.get("note")
+    flags = {k: v for k, v in ac["training"]["config"].items() if k not in ("variant", "run_dir", "checkpoint_minutes", "device")}
+    assert flags == {k: v for k, v in c["training"]["config"].items() if k not in ("variant", "run_dir", "checkpoint_minutes", "device")}
 
 
 @pytest.mark.parametrize("name", NAMES)
