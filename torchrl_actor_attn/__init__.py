@@ -16,6 +16,8 @@ import importlib.abc
 import importlib.util
 import sys
 
+from ._lazy import lazy_exports
+
 # public name -> submodule that defines it
 _EXPORTS = {
     "ActorAttention": "modules.actor",
@@ -48,17 +50,7 @@ _EXPORTS = {
 __all__ = sorted(_EXPORTS)
 
 
-def __getattr__(name: str):
-    module = _EXPORTS.get(name)
-    if module is None:
-        raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
-    value = getattr(importlib.import_module(f"{__name__}.{module}"), name)
-    globals()[name] = value  # later look-ups skip this hook
-    return value
-
-
-def __dir__() -> list[str]:
-    return sorted(set(globals()) | set(_EXPORTS))
+__getattr__, __dir__ = lazy_exports(__name__, _EXPORTS)
 
 
 # Module paths of the flat 0.1 layout, kept importable (``from torchrl_actor_attn.env import ...``).

@@ -4,14 +4,8 @@ Imported on first use, so that :mod:`.recipe` (read by the torch-free ``TrainCon
 pull in torch.
 """
 
-import importlib
+from .._lazy import lazy_exports
 
 __all__ = ["MAACLoss"]
 
-
-def __getattr__(name: str):
-    if name != "MAACLoss":
-        raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
-    value = importlib.import_module(".maac", __name__).MAACLoss
-    globals()[name] = value
-    return value
+__getattr__, __dir__ = lazy_exports(__name__, {"MAACLoss": "maac"})

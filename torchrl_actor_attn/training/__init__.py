@@ -4,34 +4,24 @@ Names are imported on first use (as in the top-level package), so that the CLI c
 :class:`TrainConfig` for ``actor-attn --help`` without importing torch and TorchRL.
 """
 
-import importlib
+from .._lazy import lazy_exports
 
-# public name -> module that defines it (relative to the package)
+# public name -> module that defines it (relative to this package)
 _EXPORTS = {
-    "MAACUpdater": ".training.components",
-    "RewardNormalizer": ".training.components",
-    "build_components": ".training.components",
-    "clip_grad_norm_per_agent": ".training.components",
-    "make_maac_updater": ".training.components",
-    "resolve_device": ".training.components",
-    "TensorboardLogger": ".training.monitoring",
-    "TrainingMonitor": ".training.monitoring",
-    "TrainConfig": ".training.config",
-    "Trainer": ".training.trainer",
+    "MAACUpdater": "components",
+    "RewardNormalizer": "components",
+    "build_components": "components",
+    "clip_grad_norm_per_agent": "components",
+    "make_maac_updater": "components",
+    "resolve_device": "components",
+    "TensorboardLogger": "monitoring",
+    "TrainingMonitor": "monitoring",
+    "TrainConfig": "config",
+    "Trainer": "trainer",
     "load_policy": ".checkpoint",
 }
 
 __all__ = sorted(_EXPORTS)
 
 
-def __getattr__(name: str):
-    module = _EXPORTS.get(name)
-    if module is None:
-        raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
-    value = getattr(importlib.import_module(module, "torchrl_actor_attn"), name)
-    globals()[name] = value  # later look-ups skip this hook
-    return value
-
-
-def __dir__() -> list[str]:
-    return sorted(set(globals()) | set(_EXPORTS))
+__getattr__, __dir__ = lazy_exports(__name__, _EXPORTS)
