@@ -247,6 +247,23 @@ def run_status(run: SweepRun, episodes: int) -> str:
     return "partial" if (run.run_dir / "config.json").is_file() else "missing"
 
 
+def training_order(runs: list[SweepRun], status: dict[str, str]) -> list[SweepRun]:
+    """The unfinished runs in the order they are trained: partial runs first, then seed-major.
+
+    Seed-major (every variant's first seed before any second seed) keeps the variants at about
+    the same number of finished seeds when a long sweep stops part-way, so a report is balanced.
+
+    Example:
+        >>> s = Sweep("demo", ["ac-head", "c-head"], [0, 1]).validate()
+        >>> [r.name for r in training_order(s.runs(), {"ac-head__s0": "finished", "c-head__s1": "partial"})]
+        ['c-head__s1', 'c-head__s0', 'ac-head__s1']
+    """
+    seed_rank = {s: i for i, s in enumerate(dict.fromkeys(r.seed for r in runs))}
+    variant_rank = {v: i for i, v in enumerate(dict.fromkeys(r.variant for r in runs))}
+    todo = [r for r in runs if status.get(r.name) != "finished"]
+    return sorted(todo, key=lambda r: (status.get(r.name) != "partial", seed_rank[r.seed], variant_rank[r.variant]))
+
+
 @dataclass
 class SweepResult:
     """What :func:`launch` did: each run's status before it, and the runs that failed (with their exit code)."""
@@ -307,7 +324,7 @@ def launch(
     sweep.folder.mkdir(parents=True, exist_ok=True)
     write_manifest(sweep, old, {"command": command, "launcher": launcher, "jobs": jobs, "threads": threads,
                                 "ray_address": ray_address})
-    todo = [r for r in runs if before[r.name] != "finished"]
+    todo = training_order(runs, before)
     bar = _bar(len(runs), len(runs) - len(todo), sweep.name, progress)
     try:
         if ray is not None:
