@@ -213,6 +213,11 @@ CLI_CASES = {
                           r"--name must be a folder name"),
     "sweep root a file": Cli(["sweep", "--name", "s", "--variants", "ac-head", "--seeds", "0", "--root", "AFILE"], 2,
                              r"cannot create it: 'AFILE' is a file"),
+    "sweep adopt not a run": Cli(["sweep", "--name", "s", "--variants", "ac-head", "--seeds", "0", "--adopt", "AFILE"],
+                                 2, r"--adopt 'AFILE' is not a run folder \(no readable config.json"),
+    "sweep adopt other settings": Cli(["sweep", "--name", "s", "--variants", "ac-head", "--seeds", "0", "--episodes",
+                                       "4", "--batch-size", "32", "--adopt", "run"], 2,
+                                      r"--adopt 'run' was trained with other settings: .*hidden=8 \(sweep: 128\)"),
     # report
     "report not a sweep": Cli(["report", "run"], 2, r"'run' is not a sweep folder \(no sweep.json\)"),
     "report episodes 0": Cli(["report", "sweeps/old", "--episodes", "0"], 2, r"--episodes must be an int in \[1, "),

@@ -116,6 +116,65 @@ def test_jobs_and_threads_split_the_cores(tmp_path, monkeypatch):
     assert not (tmp_path / "j9").exists()
 
 
+def _finished_run(folder: Path, variant: str, seed: int, **settings) -> Path:
+    """A run folder as ``train`` leaves it at the end (no training: only what the sweep reads)."""
+    from torchrl_actor_attn.training.config import TrainConfig
+
+    folder.mkdir(parents=True)
+    config = TrainConfig(**{**TINY, "variant": variant, "seed": seed, "run_dir": str(folder), **settings})
+    (folder / "config.json").write_text(json.dumps(config.to_dict()))
+    (folder / "summary.json").write_text(json.dumps({"episodes": config.episodes}))
+    (folder / "best.pt").write_bytes(b"weights")
+    return folder
+
+
+def test_adopt_copies_a_matching_finished_run_into_its_slot(tmp_path, monkeypatch):
+    todo_seen = []
+    monkeypatch.setattr(sweep_mod, "_run_local", lambda s, todo, jobs, threads, bar: todo_seen.append(todo) or {})
+    source = _finished_run(tmp_path / "runs" / "mine", "c-head", 1, threads=2)  # threads are no setting
+    before = _hashes(source)
+    s = Sweep("a", ["ac-head", "c-head"], [0, 1], dict(TINY), root=tmp_path / "sweeps")
+    result = launch(s, progress=False, adopt=[source])
+    slot = tmp_path / "sweeps" / "a" / "c-head__s1"
+    assert result.before["c-head__s1"] == "finished" and (slot / "best.pt").read_bytes() == b"weights"
+    assert json.loads((slot / "config.json").read_text())["run_dir"] == str(slot)
+    assert _hashes(source) == before  # the source is left as it was
+    assert [r.name for r in todo_seen[0]] == ["ac-head__s0", "c-head__s0", "ac-head__s1"]
+    manifest = json.loads((s.folder / MANIFEST).read_text())
+    assert manifest["launches"][-1]["adopted"] == {"c-head__s1": str(source)}
+    assert not list(s.folder.glob(".*adopting"))
+
+
+@pytest.mark.parametrize(("variant", "seed", "settings", "message"), [
+    ("c-head", 1, {"batch_size": 64}, r"other settings: batch_size=64 \(sweep: 32\)"),
+    ("a-head", 1, {}, r"is a-head seed 1, not in the grid"),
+    ("c-head", 7, {}, r"is c-head seed 7, not in the grid"),
+    ("c-head", 1, {"episodes": 24}, r"other settings: episodes=24"),
+])
+def test_adopt_refuses_a_run_that_is_not_the_sweeps(tmp_path, variant, seed, settings, message):
+    source = _finished_run(tmp_path / "runs" / "mine", variant, seed, **settings)
+    with pytest.raises(ValueError, match=message):
+        launch(Sweep("a", ["ac-head", "c-head"], [0, 1], dict(TINY), root=tmp_path / "sweeps"), adopt=[source])
+    assert not (tmp_path / "sweeps").exists()  # refused before anything is written
+
+
+def test_adopt_refuses_unfinished_runs_taken_slots_and_non_runs(tmp_path, monkeypatch):
+    monkeypatch.setattr(sweep_mod, "_run_local", lambda s, todo, jobs, threads, bar: {})
+    s = Sweep("a", ["c-head"], [1], dict(TINY), root=tmp_path / "sweeps")
+    unfinished = _finished_run(tmp_path / "u", "c-head", 1)
+    (unfinished / "summary.json").write_text(json.dumps({"episodes": 6}))
+    with pytest.raises(ValueError, match=r"has not finished its 12 episodes"):
+        launch(s, adopt=[unfinished])
+    with pytest.raises(ValueError, match=r"is not a run folder \(no readable config.json"):
+        launch(s, adopt=[tmp_path / "nothing"])
+    done = _finished_run(tmp_path / "d", "c-head", 1)
+    with pytest.raises(ValueError, match=r"two runs for the same \(variant, seed\)"):
+        launch(s, adopt=[done, done])
+    launch(s, progress=False, adopt=[done])
+    with pytest.raises(ValueError, match=r"slot .*c-head__s1' already exists"):
+        launch(s, progress=False, adopt=[done])
+
+
 def _sweep_command(root: Path, jobs: int) -> list[str]:
     return [sys.executable, "-m", "torchrl_actor_attn.cli", "sweep", "--name", "k", "--variants", "ac-head", "c-head",
             "--seeds", "0", "--jobs", str(jobs), "--progress-bar", "false", "--root", str(root), *TINY_FLAGS]

@@ -425,7 +425,7 @@ def _sweep(args: argparse.Namespace) -> int:
               if f.name not in PER_RUN and getattr(args, f.name, None) is not None}
     sweep = Sweep(args.name, args.variants, args.seeds, shared, root=Path(args.root))
     result = launch(sweep, jobs=args.jobs, launcher=args.launcher, ray_address=args.ray_address,
-                    progress=args.progress_bar, command=_command(args))
+                    progress=args.progress_bar, command=_command(args), adopt=args.adopt)
     counts = {s: sum(v == s for v in result.before.values()) for s in ("finished", "partial", "missing")}
     print(f"sweep {sweep.name}: {len(result.before)} runs ({counts['finished']} already finished, "
           f"{counts['partial']} resumed, {counts['missing']} started), {result.jobs} at a time with "
@@ -655,6 +655,9 @@ def build_parser() -> argparse.ArgumentParser:
     sw.add_argument("--ray-address", default=None,
                     help="a running Ray cluster (host:port, auto); default: start a local one")
     sw.add_argument("--root", default="sweeps", help="folder holding the sweeps")
+    sw.add_argument("--adopt", nargs="+", default=[], metavar="RUN_DIR",
+                    help="finished runs trained outside the sweep with its settings (all but threads/progress), "
+                         "copied into their (variant, seed) slots instead of training them")
     sw.add_argument("--progress-bar", type=_bool, default=True, help="show the sweep's tqdm bar (runs done / total)")
     _add_config_arguments(sw, skip=("variant", "seed", "run_dir", "progress"))
     sw.set_defaults(func=_sweep)

@@ -247,6 +247,59 @@ def run_status(run: SweepRun, episodes: int) -> str:
     return "partial" if (run.run_dir / "config.json").is_file() else "missing"
 
 
+def check_adoptable(sweep: Sweep, source: str | Path) -> SweepRun:
+    """The slot that the finished run in ``source`` (trained outside the sweep) may fill.
+
+    A run counts as one of the sweep's only if it was trained with the sweep's settings: its
+    ``config.json`` must equal the sweep's resolved config in every setting but the per-run ones
+    (variant, seed, folder) and the runtime knobs (threads, progress), its (variant, seed) must be
+    in the grid, it must be finished, and the slot must be empty (see :func:`adopt_run`).
+
+    Raises:
+        ValueError: naming what does not match (a setting, the grid, an unfinished run, a taken slot).
+    """
+    source = Path(source)
+    try:
+        config = json.loads((source / "config.json").read_text())
+    except (OSError, ValueError) as err:
+        raise ValueError(f"--adopt {str(source)!r} is not a run folder (no readable config.json: {err})") from err
+    variant, seed = config.get("variant"), config.get("seed")
+    if variant not in sweep.variants or seed not in sweep.seeds:
+        raise ValueError(f"--adopt {str(source)!r} is {variant} seed {seed}, not in the grid "
+                         f"(variants {sweep.variants}, seeds {sweep.seeds})")
+    want = sweep.identity()["config"]
+    differ = [f"{k}={config.get(k)!r} (sweep: {want.get(k)!r})" for k in sorted(set(want) | set(config))
+              if k not in PER_RUN + RUNTIME and config.get(k) != want.get(k)]
+    if differ:
+        raise ValueError(f"--adopt {str(source)!r} was trained with other settings: {'; '.join(differ)}")
+    run = SweepRun(variant, seed, sweep.folder / run_name(variant, seed))
+    if run_status(SweepRun(variant, seed, source), want["episodes"]) != "finished":
+        raise ValueError(f"--adopt {str(source)!r} has not finished its {want['episodes']} episodes; "
+                         "finish it first (actor-attn train --resume) or let the sweep train the slot")
+    if run.run_dir.exists():
+        raise ValueError(f"--adopt {str(source)!r}: the sweep's slot {str(run.run_dir)!r} already exists")
+    return run
+
+
+def adopt_run(run: SweepRun, source: str | Path) -> None:
+    """Copy the run folder ``source`` into ``run``'s slot (checked by :func:`check_adoptable`).
+
+    The copy is made under a temporary name and renamed into place, and its ``config.json``
+    names the new folder, so ``train --resume`` and ``report`` treat it as any other run; the
+    source is left as it was.
+    """
+    import shutil
+
+    from .checkpoint import atomic_write_text
+
+    config = json.loads((Path(source) / "config.json").read_text())
+    tmp = run.run_dir.with_name(f".{run.name}.adopting")
+    shutil.rmtree(tmp, ignore_errors=True)  # left by an adoption killed part-way
+    shutil.copytree(source, tmp)
+    atomic_write_text(tmp / "config.json", json.dumps({**config, "run_dir": str(run.run_dir)}, indent=2))
+    os.replace(tmp, run.run_dir)
+
+
 def training_order(runs: list[SweepRun], status: dict[str, str]) -> list[SweepRun]:
     """The unfinished runs in the order they are trained: partial runs first, then seed-major.
 
@@ -287,6 +340,7 @@ def launch(
     ray_address: str | None = None,
     progress: bool = True,
     command: str | None = None,
+    adopt: list[str | Path] = (),
 ) -> SweepResult:
     """Train every unfinished run of ``sweep``, ``jobs`` at a time; returns a :class:`SweepResult`.
 
@@ -298,6 +352,8 @@ def launch(
             (``num_cpus`` = threads per run) on the cluster at ``ray_address`` or a local one.
         ray_address: a running Ray cluster (``host:port``, ``auto``, ``ray://host:port``).
         progress: show a tqdm bar of finished runs.
+        adopt: finished run folders trained outside the sweep with its settings, copied into
+            their slots first (see :func:`adopt_run`).
         command: the command line, recorded in the manifest.
 
     Every check (grid, settings, folder, manifest, Ray connection) runs before any run starts.
@@ -318,12 +374,19 @@ def launch(
     old = check_manifest(sweep)
     ray = _connect_ray(ray_address, cores) if launcher == "ray" else None
 
+    adopted = {check_adoptable(sweep, source): source for source in adopt}
+    if len(adopted) < len(adopt):
+        raise ValueError("--adopt names two runs for the same (variant, seed)")
+
+    sweep.folder.mkdir(parents=True, exist_ok=True)
+    write_manifest(sweep, old, {"command": command, "launcher": launcher, "jobs": jobs, "threads": threads,
+                                "ray_address": ray_address,
+                                "adopted": {r.name: str(src) for r, src in adopted.items()}})
+    for run, source in adopted.items():
+        adopt_run(run, source)
     runs = sweep.runs()
     budget = TrainConfig(**sweep.shared).episodes
     before = {r.name: run_status(r, budget) for r in runs}
-    sweep.folder.mkdir(parents=True, exist_ok=True)
-    write_manifest(sweep, old, {"command": command, "launcher": launcher, "jobs": jobs, "threads": threads,
-                                "ray_address": ray_address})
     todo = training_order(runs, before)
     bar = _bar(len(runs), len(runs) - len(todo), sweep.name, progress)
     try:
