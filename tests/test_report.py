@@ -128,6 +128,23 @@ def test_report_files_and_readme_block(sweep_dir, tmp_path, monkeypatch):
     for name in ("report_table_i.png", "report_curves.png"):
         assert (out / name).read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
     assert not (out / "report_table_ii.png").exists()
+    # Each finished run's evidence beside the report; policies of every ac-head/c-head seed, best seed otherwise.
+    assert json.loads((out / "sweep.json").read_text())["name"] == "rep"
+    assert sorted(p.name for p in (out / "runs").iterdir()) == [
+        "a-head__s0", "ac-head__s0", "ac-head__s1", "c-head__s0", "c-head__s1"]
+    run = out / "runs" / "ac-head__s1"
+    assert (run / "config.json").read_text() == (sweep_dir / "ac-head__s1" / "config.json").read_text()
+    assert json.loads((run / "best.eval.json").read_text())["episodes"] == 2
+    assert (run / "curve.csv").read_text().splitlines()[1:] == [
+        f"{h['episodes']},{h['paper_mean_reward']!r}" for h in report["curves"]["ac-head"]["1"]]
+    assert sorted(p.parent.name for p in (out / "runs").glob("*/policy.pt")) == [
+        "a-head__s0", "ac-head__s0", "ac-head__s1", "c-head__s0", "c-head__s1"]
+    from torchrl_actor_attn.checkpoint import load_policy
+    from torchrl_actor_attn.evaluation import evaluate
+
+    policy, env, _ = load_policy(run / "policy.pt")  # the export evaluates as the run's best.pt did
+    assert evaluate(policy, env=env, episodes=2, seed=0).paper_mean_reward == \
+        report["variants"]["ac-head"]["best"]["paper_mean_reward"]["per_seed"]["1"]
     # scripts/readme_tables.py renders the README's Tables I and II from results/sweeps/<NAME>/report.json.
     (tmp_path / "results" / "sweeps" / "rep").mkdir(parents=True)
     (tmp_path / "results" / "sweeps" / "rep" / "report.json").write_text(json.dumps(report))

@@ -447,11 +447,14 @@ def _report(args: argparse.Namespace) -> int:
         raise ValueError(f"{str(sweep_dir)!r} is not a sweep folder (no sweep.json)")
     out = check_output_dir(args.out or sweep_dir, "--out")
 
-    from .report import build_report, write_report
+    from .report import build_report, write_report, write_run_evidence
 
     report = build_report(sweep_dir, episodes=episodes, seed=seed, command=_command(args),
                           progress=args.progress_bar)
     files = write_report(report, out)
+    if out.resolve() != sweep_dir.resolve():  # a copy to commit: each run's small files beside the report
+        files["runs"] = out / "runs"
+        write_run_evidence(sweep_dir, report, out)
     pending = report["pending"]
     print(f"{report['finished']} of {report['finished'] + len(pending)} runs evaluated"
           + (f"; not finished: {', '.join(pending)}" if pending else ""))
@@ -665,7 +668,8 @@ def build_parser() -> argparse.ArgumentParser:
     rp.add_argument("sweep_dir")
     rp.add_argument("--episodes", type=int, default=100, help="seeded evaluation episodes per checkpoint")
     rp.add_argument("--seed", type=int, default=0, help="first episode seed (0: the reference controllers' episodes)")
-    rp.add_argument("--out", default=None, help="output folder (default: the sweep folder)")
+    rp.add_argument("--out", default=None, help="output folder (default: the sweep folder); elsewhere, each run's small files and "
+                         "kept policies are copied under OUT/runs/")
     rp.add_argument("--progress-bar", type=_bool, default=True, help="show a tqdm bar over checkpoints")
     rp.set_defaults(func=_report)
     co = sub.add_parser("cooperate", help="Tables III/IV: does a target agent cede a contested landmark? (JSON + markdown)")

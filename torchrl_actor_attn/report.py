@@ -329,6 +329,63 @@ def write_report(report: dict[str, Any], out: str | Path) -> dict[str, Path]:
     return files
 
 
+#: Variants whose every seed's policy is kept by :func:`write_run_evidence` (Tables III-IV compare them over seeds).
+ALL_SEED_POLICIES = ("ac-head", "c-head")
+#: The small files of a run folder that are its evidence (not checkpoints, buffer or TensorBoard events).
+RUN_EVIDENCE = ("config.json", "summary.json", "command.txt", "best.eval.json", "last.eval.json")
+
+
+def kept_policies(report: dict[str, Any]) -> list[str]:
+    """The runs whose best policy :func:`write_run_evidence` exports: every seed of
+    :data:`ALL_SEED_POLICIES`, and the best seed (by ``best.pt``'s evaluation) of each other variant.
+
+    Example:
+        >>> per_seed = lambda d: {"best": {"paper_mean_reward": {"per_seed": d}}}
+        >>> kept_policies({"variants": {"c-head": per_seed({"0": -1.9, "1": -1.8}),
+        ...                             "no-head": per_seed({"0": -1.9, "2": -1.7})}})
+        ['c-head__s0', 'c-head__s1', 'no-head__s2']
+    """
+    from .sweep import run_name
+
+    kept = []
+    for variant, entry in report["variants"].items():
+        per_seed = entry["best"]["paper_mean_reward"]["per_seed"]
+        seeds = sorted(per_seed, key=int) if variant in ALL_SEED_POLICIES else [max(per_seed, key=per_seed.get)]
+        kept += [run_name(variant, int(seed)) for seed in seeds]
+    return kept
+
+
+def write_run_evidence(sweep_dir: str | Path, report: dict[str, Any], out: str | Path) -> list[Path]:
+    """Copy what a committed sweep needs beside its report into ``out``; returns the files written.
+
+    ``out/sweep.json`` (the manifest), and for every finished run ``out/runs/<name>/``: its
+    :data:`RUN_EVIDENCE` files, ``curve.csv`` (the evaluations during training) and, for the runs
+    of :func:`kept_policies`, ``policy.pt``: the policy of its ``best.pt`` alone (a pretrained
+    export, a few hundred kB), which ``actor-attn eval`` / ``cooperate`` / ``explain`` accept as
+    CHECKPOINT. Every file is written atomically; the run folders are only read.
+    """
+    from .checkpoint import atomic_write_text
+    from .pretrained import export_policy
+    from .sweep import MANIFEST, run_name
+
+    sweep_dir, out = Path(sweep_dir), Path(out)
+    written = [atomic_write_text(out / MANIFEST, (sweep_dir / MANIFEST).read_text())]
+    keep = set(kept_policies(report))
+    for variant, by_seed in report["curves"].items():
+        for seed, history in by_seed.items():
+            name = run_name(variant, int(seed))
+            src, dst = sweep_dir / name, out / "runs" / name
+            for file in RUN_EVIDENCE:
+                if (src / file).is_file():
+                    written.append(atomic_write_text(dst / file, (src / file).read_text()))
+            rows = ["episodes,eval_paper_mean_reward"] + [f"{h['episodes']},{h['paper_mean_reward']!r}" for h in history]
+            written.append(atomic_write_text(dst / "curve.csv", "\n".join(rows) + "\n"))
+            if name in keep:
+                export_policy(src / "best.pt", dst / "policy.pt", name)
+                written.append(dst / "policy.pt")
+    return written
+
+
 def _save(fig, path: Path) -> Path:
     import io
 
