@@ -96,6 +96,21 @@ def test_report_evaluates_finished_runs_with_cached_results(sweep_dir, monkeypat
     assert d["per_seed"] == pytest.approx({s: ac["best"]["paper_mean_reward"]["per_seed"][s] - c[s] for s in c})
     assert d["paper"] == pytest.approx(-1.66 + 1.59)
     assert diffs[("ac-head", "a-head")]["seeds"] == [0]
+    # Tables III-IV over seeds: every finished ac-head and c-head seed, as cooperate_checkpoint plays it.
+    coop = report["cooperation"]
+    assert set(coop["variants"]) == {"ac-head", "c-head"} and coop["episodes_per_target"] == 2
+    from torchrl_actor_attn.cooperation import cooperative_behaviour, summary_rows
+
+    rows = summary_rows([cooperative_behaviour(policy, target_agent=t, episodes=2, seed=0, env=env) for t in range(3)])
+    assert coop["variants"]["ac-head"]["cedes"]["per_seed"]["1"] == rows[-1]["cedes"]
+    assert coop["variants"]["ac-head"]["cooperative_actions"]["per_seed"]["1"] == rows[-1]["cooperative_actions"]
+    cd = coop["difference"]["collision_episodes"]
+    ca, cc = (coop["variants"][v]["collision_episodes"]["per_seed"] for v in ("ac-head", "c-head"))
+    assert cd["per_seed"] == pytest.approx({s: ca[s] - cc[s] for s in cc})
+    assert (sweep_dir / "c-head__s0" / "best.cooperate.json").is_file()
+    assert not (sweep_dir / "a-head__s0" / "best.cooperate.json").exists()
+    assert "**Tables III-IV over seeds**" in markdown_tables(report) and "| ac-head - c-head | 2 |" in markdown_tables(report)
+    assert build_report(sweep_dir, episodes=2, seed=0, cooperation=False)["cooperation"] == {}
     assert [len(h) for h in report["curves"]["ac-head"].values()] == [2, 2]  # evaluations at episodes 2 and 4
     # Cached beside each checkpoint; a second report evaluates nothing.
     cache = sweep_dir / "ac-head__s0" / "best.eval.json"
@@ -106,8 +121,11 @@ def test_report_evaluates_finished_runs_with_cached_results(sweep_dir, monkeypat
         raise AssertionError("evaluated again despite a matching cache")
 
     monkeypatch.setattr(evaluation, "evaluate", no_evaluation)
+    import torchrl_actor_attn.cooperation as cooperation
+
+    monkeypatch.setattr(cooperation, "cooperative_behaviour", no_evaluation)
     again = build_report(sweep_dir, episodes=2, seed=0)
-    assert again["variants"] == report["variants"]
+    assert again["variants"] == report["variants"] and again["cooperation"] == report["cooperation"]
     # Another episode count does not match the cache: evaluated again.
     with pytest.raises(AssertionError, match="evaluated again"):
         evaluate_checkpoint(sweep_dir / "ac-head__s0" / "best.pt", episodes=3, seed=0)

@@ -450,7 +450,7 @@ def _report(args: argparse.Namespace) -> int:
     from .report import build_report, write_report, write_run_evidence
 
     report = build_report(sweep_dir, episodes=episodes, seed=seed, command=_command(args),
-                          progress=args.progress_bar)
+                          progress=args.progress_bar, cooperation=args.cooperation)
     files = write_report(report, out)
     if out.resolve() != sweep_dir.resolve():  # a copy to commit: each run's small files beside the report
         files["runs"] = out / "runs"
@@ -668,7 +668,10 @@ def build_parser() -> argparse.ArgumentParser:
     rp.add_argument("sweep_dir")
     rp.add_argument("--episodes", type=int, default=100, help="seeded evaluation episodes per checkpoint")
     rp.add_argument("--seed", type=int, default=0, help="first episode seed (0: the reference controllers' episodes)")
-    rp.add_argument("--out", default=None, help="output folder (default: the sweep folder); elsewhere, each run's small files and "
+    rp.add_argument("--cooperation", type=_bool, default=True,
+                    help="also play Tables III-IV with every ac-head and c-head seed (cached beside best.pt)")
+    rp.add_argument("--out", default=None,
+                    help="output folder (default: the sweep folder); elsewhere, each run's small files and "
                          "kept policies are copied under OUT/runs/")
     rp.add_argument("--progress-bar", type=_bool, default=True, help="show a tqdm bar over checkpoints")
     rp.set_defaults(func=_report)

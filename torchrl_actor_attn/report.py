@@ -49,6 +49,10 @@ DIFFERENCES = (
 )
 
 METRICS = ("paper_mean_reward", "collision_episodes", "final_coverage")
+#: Ours and MAAC: Tables III-IV compare them over seeds, and every seed's policy is kept.
+ALL_SEED_POLICIES = ("ac-head", "c-head")
+#: The total-row counts of Tables III-IV that the report compares over seeds.
+COOPERATION_METRICS = ("cooperative_actions", "collision_episodes", "conflicts", "cedes", "cede_rate")
 CHECKPOINTS = ("best", "last")
 
 
@@ -142,6 +146,38 @@ def evaluate_checkpoint(checkpoint: str | Path, episodes: int = 100, seed: int =
     return {**record, "cached": False}
 
 
+def cooperate_checkpoint(checkpoint: str | Path, episodes: int = 100, seed: int = 0) -> dict[str, Any]:
+    """Tables III-IV of a checkpoint's policy (every agent as the target in turn, the default
+    landmark spacing, arg-max actions), cached beside it as ``<stem>.cooperate.json``.
+
+    Returns the rows of :func:`~torchrl_actor_attn.cooperation.summary_rows` (per target and
+    total) with the checkpoint's SHA-256; the cache is reused while hash, ``episodes`` and
+    ``seed`` match.
+    """
+    checkpoint = Path(checkpoint)
+    cache = checkpoint.with_suffix(".cooperate.json")
+    digest = _sha256(checkpoint)
+    if cache.is_file():
+        try:
+            old = json.loads(cache.read_text())
+            if (old.get("checkpoint_sha256"), old.get("episodes"), old.get("seed")) == (digest, episodes, seed):
+                return {**old, "cached": True}
+        except ValueError:  # unreadable: recompute
+            pass
+    from .checkpoint import atomic_write_text, load_policy
+    from .cooperation import LANDMARK_SPACING, cooperative_behaviour, summary_rows
+
+    policy, env, config = load_policy(checkpoint)
+    results = [cooperative_behaviour(policy, target_agent=t, episodes=episodes, seed=seed, env=env)
+               for t in range(config.n_agents)]
+    record = {"checkpoint": checkpoint.as_posix(), "checkpoint_sha256": digest, "variant": config.variant,
+              "episodes": episodes, "seed": seed, "landmark_spacing": LANDMARK_SPACING, "deterministic": True,
+              "command": f"actor-attn cooperate {checkpoint.name} --episodes {episodes} --seeds {seed}",
+              "rows": summary_rows(results)}
+    atomic_write_text(cache, json.dumps(record, indent=2))
+    return {**record, "cached": False}
+
+
 def _history(last: Path) -> list[dict[str, float]]:
     """The evaluations during training that ``last.pt`` records (episodes, eval_paper_mean_reward)."""
     from .checkpoint import load_checkpoint
@@ -178,8 +214,13 @@ def reference_values() -> dict[str, float]:
 
 
 def build_report(sweep_dir: str | Path, episodes: int = 100, seed: int = 0, command: str | None = None,
-                 progress: bool = False) -> dict[str, Any]:
-    """Evaluate a sweep's finished runs and gather the statistics (see the module docstring)."""
+                 progress: bool = False, cooperation: bool = True) -> dict[str, Any]:
+    """Evaluate a sweep's finished runs and gather the statistics (see the module docstring).
+
+    With ``cooperation``, the ``best.pt`` of every finished run of :data:`ALL_SEED_POLICIES`
+    (ac-head and c-head: ours and MAAC) also plays Tables III-IV (:func:`cooperate_checkpoint`,
+    ``episodes`` per target from ``seed``), summarised over seeds with the paired difference.
+    """
     from tqdm.auto import tqdm
 
     from .sweep import MANIFEST, SweepRun, run_status
@@ -202,6 +243,15 @@ def build_report(sweep_dir: str | Path, episodes: int = 100, seed: int = 0, comm
             bar.update(1)
         curves.setdefault(run.variant, {})[str(run.seed)] = _history(run.run_dir / "last.pt")
     bar.close()
+    together = {}
+    if cooperation:
+        for run in finished:
+            if run.variant in ALL_SEED_POLICIES:
+                total = cooperate_checkpoint(run.run_dir / "best.pt", episodes, seed)["rows"][-1]
+                per = together.setdefault(run.variant, {m: {} for m in COOPERATION_METRICS})
+                for m in COOPERATION_METRICS:
+                    if total[m] is not None:
+                        per[m][run.seed] = float(total[m])
     paper = paper_values()
     variants = {}
     for variant in manifest["grid"]["variants"]:
@@ -220,6 +270,18 @@ def build_report(sweep_dir: str | Path, episodes: int = 100, seed: int = 0, comm
             pa, pb = _paper_of(paper, a), _paper_of(paper, b)
             differences.append({"a": a, "b": b, "claim": claim, **d,
                                 "paper": None if pa is None or pb is None else pa - pb})
+    coop = {}
+    if together:
+        coop = {"episodes_per_target": episodes, "seed": seed,
+                "note": "best.pt as the target among nearest-landmark agents, every agent in turn; counts are "
+                        "the total row (all targets), cede_rate = cedes / conflicts; mean over training seeds "
+                        "with a 95% t-interval; difference: ac-head - c-head per seed",
+                "variants": {v: {m: {"per_seed": {str(k): x for k, x in sorted(per[m].items())},
+                                     **mean_ci(list(per[m].values()))} for m in COOPERATION_METRICS}
+                             for v, per in together.items()}}
+        if set(ALL_SEED_POLICIES) <= set(together):
+            a, b = (together[v] for v in ALL_SEED_POLICIES)
+            coop["difference"] = {m: paired_difference(a[m], b[m]) for m in COOPERATION_METRICS}
     return {
         "format": _FORMAT,
         "sweep": manifest["name"],
@@ -238,6 +300,7 @@ def build_report(sweep_dir: str | Path, episodes: int = 100, seed: int = 0, comm
         "differences": differences,
         "references": reference_values(),
         "curves": curves,
+        "cooperation": coop,
     }
 
 
@@ -299,6 +362,22 @@ def markdown_tables(report: dict[str, Any]) -> str:
             lines.append(f"| {d['a']} - {d['b']} | {d['claim']} | {d['n']} | {_f(d['mean'])} | {_ci(d)} | "
                          f"{_f(d['paper'], 2)} |")
         lines.append("")
+    coop = report.get("cooperation") or {}
+    if coop.get("variants"):
+        diff = coop.get("difference", {})
+        lines += [f"**Tables III-IV over seeds** (best.pt as the target, {coop['episodes_per_target']} episodes "
+                  "per target agent, totals over the targets; mean over seeds [95% t-interval])", "",
+                  "| variant | seeds | " + " | ".join(m.replace("_", " ") for m in COOPERATION_METRICS) + " |",
+                  "| --- | --- |" + " --- |" * len(COOPERATION_METRICS)]
+        rows = [(name, {m: coop["variants"][name][m] for m in COOPERATION_METRICS}) for name in ALL_SEED_POLICIES
+                if name in coop["variants"]]
+        if diff:
+            rows.append((f"{ALL_SEED_POLICIES[0]} - {ALL_SEED_POLICIES[1]}", diff))
+        for name, stats in rows:
+            digits = {m: 2 if m == "cede_rate" else 1 for m in COOPERATION_METRICS}
+            lines.append(f"| {name} | {stats['cooperative_actions']['n']} | " + " | ".join(
+                f"{_f(stats[m]['mean'], digits[m])} {_ci(stats[m], digits[m])}" for m in COOPERATION_METRICS) + " |")
+        lines.append("")
     if v:
         lines += ["**Per seed** (best.pt paper_mean_reward)", "", "| variant | " + " | ".join(
             f"seed {s}" for s in report["grid"]["seeds"]) + " |", "| --- |" + " --- |" * len(report["grid"]["seeds"])]
@@ -329,10 +408,9 @@ def write_report(report: dict[str, Any], out: str | Path) -> dict[str, Path]:
     return files
 
 
-#: Variants whose every seed's policy is kept by :func:`write_run_evidence` (Tables III-IV compare them over seeds).
-ALL_SEED_POLICIES = ("ac-head", "c-head")
 #: The small files of a run folder that are its evidence (not checkpoints, buffer or TensorBoard events).
-RUN_EVIDENCE = ("config.json", "summary.json", "command.txt", "best.eval.json", "last.eval.json")
+RUN_EVIDENCE = ("config.json", "summary.json", "command.txt", "best.eval.json", "last.eval.json",
+                "best.cooperate.json")
 
 
 def kept_policies(report: dict[str, Any]) -> list[str]:
