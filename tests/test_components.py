@@ -162,3 +162,33 @@ def test_tensorboard_logger_bad_purge_step(tmp_path):
     with pytest.raises(ValueError, match="purge_step must be an int >= 0, got -1"):
         TensorboardLogger(exp_name="tb", log_dir=str(tmp_path), purge_step=-1)
     assert not any(tmp_path.iterdir())
+
+
+def test_fused_soft_update_is_bit_identical_to_torchrl_soft_update():
+    """FusedSoftUpdate (the Trainer's) moves the target parameters exactly as TorchRL's SoftUpdate."""
+    from torchrl.objectives import SoftUpdate
+
+    from torchrl_actor_attn.training import TrainConfig
+    from torchrl_actor_attn.training.components import FusedSoftUpdate, build_components
+
+    config = TrainConfig(hidden=8, n_heads=2, tau=0.05)
+    (_, _, _, fused_loss, fused), (_, _, _, ref_loss, ref) = (build_components(config) for _ in range(2))
+    assert isinstance(fused, FusedSoftUpdate) and type(ref) is FusedSoftUpdate
+    ref = SoftUpdate(ref_loss, tau=0.05)  # re-initialised: targets = sources again
+    ref_loss.load_state_dict(fused_loss.state_dict())
+    torch.manual_seed(0)
+    for step in range(3):
+        for loss in (fused_loss, ref_loss):  # the same perturbation of the online parameters
+            torch.manual_seed(step)
+            with torch.no_grad():
+                for p in loss.qvalue_network_params.values(True, True):
+                    p.add_(torch.randn_like(p))
+        fused.step()
+        ref.step()
+    targets = {k: v for k, v in fused_loss.state_dict().items() if k.startswith("target_qvalue_network_params")}
+    assert targets and all(torch.equal(v, ref_loss.state_dict()[k]) for k, v in targets.items())
+    assert any(not torch.equal(v, fused_loss.state_dict()[k.removeprefix("target_")]) for k, v in targets.items())
+    fused_loss.load_state_dict(ref_loss.state_dict())  # in place: the cached lists still point at the parameters
+    fused.step()
+    ref.step()
+    assert all(torch.equal(fused_loss.state_dict()[k], ref_loss.state_dict()[k]) for k in targets)

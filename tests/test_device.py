@@ -206,7 +206,7 @@ def test_build_components_moves_the_modules_before_the_loss_is_built(monkeypatch
             pass
 
     monkeypatch.setattr(components_module, "MAACLoss", FakeLoss)
-    monkeypatch.setattr(components_module, "SoftUpdate", lambda loss, tau: None)
+    monkeypatch.setattr(components_module, "FusedSoftUpdate", lambda loss, tau: None)
     env, policy, critic, loss, _ = build_components(TrainConfig(hidden=16, n_heads=2), device=META)
     assert seen["at_build"] == {META} and loss.alpha.device == META
     assert env.device == torch.device("cpu")
