@@ -283,6 +283,24 @@ def training_table(d: dict) -> str:
     return "\n".join(rows) + "\n"
 
 
+def process_table(d: dict) -> str:
+    """The collector-process contenders of ``bench_training`` (``process_results``)."""
+    rows = ["| config | collector processes | agents | envs | batch | wall s | frames/s | updates/s | startup s | "
+            "learner waited for data s | wall vs in-process | after startup vs in-process |",
+            "| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |"]
+    for name, r in d.get("process_results", {}).items():
+        m = r["median"]
+        rows.append(f"| `{name}` | {r['procs']} | {r['n_agents']} | {r['num_envs']} | {r['batch_size']} | "
+                    f"{m['wall_clock_s']:.1f} | {m['frames_per_s']:.0f} | {m['updates_per_s']:.2f} | {m['startup_s']:.1f} | "
+                    f"{m['collect_wait_s']:.1f} | {m['speedup_vs_in_process']:.2f}x | "
+                    f"**{m['speedup_after_startup_vs_in_process']:.2f}x** |")
+    c = d["config"]
+    rows += ["", f"{c['episodes_per_run']} episodes per run, medians of {c['rounds']} alternating rounds; "
+             "learner on 1 thread, each worker on 1 thread (0 processes: TorchRL's in-process `Collector`, "
+             "otherwise `MultiAsyncCollector`). " + d.get("note", "")]
+    return training_table(d) + "\n" + "\n".join(rows) + "\n"
+
+
 def pretrained_table() -> str:
     files = sorted(PRETRAINED.glob("*.json")) if PRETRAINED.is_dir() else []
     if not files:
@@ -305,7 +323,7 @@ def pretrained_table() -> str:
 
 
 BENCHES = {"bench_collection": collection_table, "bench_update": update_table, "bench_scaling": scaling_table,
-           "bench_training": training_table}
+           "bench_training": training_table, "bench_training_process": process_table}
 
 
 def bench_block() -> str:
@@ -321,8 +339,9 @@ def bench_block() -> str:
     return "\n".join(parts) if parts else "_(no results/bench_*.json yet)_\n"
 
 
-PAPER_SWEEP = ("actor-attn sweep --name paper --variants ac-head c-head a-head no-head mlp-share head-share "
-               "mlp-head-share --seeds 0 1 2 3 4 --num-envs 12 --precision bfloat16 --batch-size 256")
+PAPER_SWEEP = ("actor-attn sweep --name paper --variants ac-head a-head no-head mlp-share head-share "
+               "mlp-head-share c-head --seeds 0 1 2 --num-envs 12 --precision bfloat16 --batch-size 256 "
+               "--eval-every 2000 --jobs 2")
 
 
 def tables_block() -> str:
