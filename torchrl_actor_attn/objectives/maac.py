@@ -266,8 +266,11 @@ class MAACLoss(DiscreteSACLoss):
                 out = self.qvalue_network(td).unsqueeze(0)
         else:
             out = self._vmap_qnetworkN0(td, params)
-        # Float32 outputs, so that the losses reduce in float32 under bfloat16 autocast too.
-        return out.apply(lambda t: t.float() if t.is_floating_point() else t)
+        # Float32 Q-values, so that the losses reduce in float32 under bfloat16 autocast too. The
+        # attention outputs are cast where they are used (most calls do not use them, and casting
+        # their strided views costs more than the products that made them).
+        key = self.tensor_keys.action_value
+        return out.set(key, out.get(key).float())
 
     @staticmethod
     def _gather(values: torch.Tensor, action: torch.Tensor) -> torch.Tensor:
@@ -333,6 +336,7 @@ class MAACLoss(DiscreteSACLoss):
         logits = out.get(self.tensor_keys.critic_attention_logits, None)
         reg = torch.zeros_like(td_loss)
         if logits is not None and self.attention_reg:
+            logits = logits.float()
             n_others = logits.shape[-1] - 1
             # MAAC: 1e-3 * mean over batch and the other agents of logit**2, per head and agent;
             # per sample: summed over Q-nets, agents and heads, so that the batch mean is MAAC's.
