@@ -13,6 +13,9 @@ Contenders, timed interleaved in one process (see ``_common.py``):
   parameters as the package when both draw the same actions.
 * ``package_bf16`` / ``maac_loop_bf16``: the same two with ``precision="bfloat16"`` (CPU autocast:
   bfloat16 matrix products, float32 weights, losses and optimiser); ``--no-bf16`` skips them.
+* ``package_bf16_torchrl_softupdate``: ``package_bf16`` with TorchRL's
+  :class:`~torchrl.objectives.SoftUpdate` instead of the Trainer's ``FusedSoftUpdate`` (the same
+  target parameters bit for bit), to price the fused target update.
 * ``stock_sac_q2`` / ``stock_sac_q1``: TorchRL's :class:`~torchrl.objectives.DiscreteSACLoss` with
   :class:`~torchrl.modules.MultiAgentMLP` actor and centralised critic (hidden 128, depth 2,
   ``share_params=False``), 2 Q-nets (TorchRL's default) or 1; same optimiser, clipping and target update.
@@ -281,6 +284,12 @@ def main(argv: list[str] | None = None) -> dict:
 
         contenders["package_bf16"] = lambda: trainer_bf16.update(batch)
         contenders["maac_loop_bf16"] = loop_bf16
+        # The same bf16 update with TorchRL's own SoftUpdate in place of FusedSoftUpdate (bit-identical).
+        from torchrl.objectives import SoftUpdate
+
+        trainer_su = build_package(n, args.hidden, args.n_heads, args.batch_size, args.threads, precision="bfloat16")
+        trainer_su.maac_updater.target_updater = SoftUpdate(trainer_su.loss, tau=trainer_su.config.tau)
+        contenders["package_bf16_torchrl_softupdate"] = lambda: trainer_su.update(batch)
     if args.stock:
         for k in (2, 1):
             update = build_stock(n, obs_dim, args.hidden, k, trainer.config)

@@ -117,7 +117,8 @@ def collection_table(d: dict) -> str:
 
 def update_table(d: dict) -> str:
     rows = ["| contender | CPU ms / update (median) | time vs package | GFLOP / update | GFLOP/s |", "| --- | --- | --- | --- | --- |"]
-    names = {"package": "this package (MAACLoss + Adam + SoftUpdate)", "maac_loop": "per-agent Python loop (original MAAC style)",
+    names = {"package": "this package (MAACLoss + Adam + FusedSoftUpdate)",
+             "package_bf16_torchrl_softupdate": "this package, bfloat16, TorchRL's SoftUpdate instead of FusedSoftUpdate", "maac_loop": "per-agent Python loop (original MAAC style)",
              "stock_sac_q2": "TorchRL DiscreteSACLoss + MultiAgentMLP, 2 Q-nets", "stock_sac_q1": "TorchRL DiscreteSACLoss + MultiAgentMLP, 1 Q-net",
              "package_bf16": "this package, `precision=\"bfloat16\"` (autocast)", "maac_loop_bf16": "per-agent Python loop, bfloat16 autocast"}
     for key, r in d["results"].items():
