@@ -372,11 +372,10 @@ def launch(
     jobs = jobs or max(1, cores // threads)
     check_output_dir(sweep.folder, "the sweep folder (--root/--name)")
     old = check_manifest(sweep)
-    ray = _connect_ray(ray_address, cores) if launcher == "ray" else None
-
     adopted = {check_adoptable(sweep, source): source for source in adopt}
     if len(adopted) < len(adopt):
         raise ValueError("--adopt names two runs for the same (variant, seed)")
+    ray = _connect_ray(ray_address, cores) if launcher == "ray" else None
 
     sweep.folder.mkdir(parents=True, exist_ok=True)
     write_manifest(sweep, old, {"command": command, "launcher": launcher, "jobs": jobs, "threads": threads,
