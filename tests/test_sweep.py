@@ -5,6 +5,7 @@ from __future__ import annotations
 import hashlib
 import json
 import os
+import re
 import signal
 import subprocess
 import sys
@@ -173,6 +174,30 @@ def test_adopt_refuses_unfinished_runs_taken_slots_and_non_runs(tmp_path, monkey
     launch(s, progress=False, adopt=[done])
     with pytest.raises(ValueError, match=r"slot .*c-head__s1' already exists"):
         launch(s, progress=False, adopt=[done])
+
+
+def test_dry_run_plans_without_writing(tmp_path, capsys):
+    from torchrl_actor_attn.cli import main
+    from torchrl_actor_attn.sweep import plan
+
+    s = Sweep("p", ["ac-head", "c-head"], [0, 1], dict(TINY), root=tmp_path / "sweeps")
+    s.folder.mkdir(parents=True)
+    write_manifest(s.validate(), None, {"command": "actor-attn sweep ..."})
+    _finished_run(s.folder / "ac-head__s1", "ac-head", 1)
+    partial = _finished_run(s.folder / "c-head__s1", "c-head", 1)
+    (partial / "summary.json").unlink()
+    source = _finished_run(tmp_path / "mine", "c-head", 0)
+    before = _hashes(tmp_path)
+    assert [(r.name, st) for r, st in plan(s, adopt=[source])] == [
+        ("c-head__s1", "partial"), ("ac-head__s0", "missing"), ("ac-head__s1", "finished"), ("c-head__s0", "adopt")]
+    argv = ["sweep", "--name", "p", "--variants", "ac-head", "c-head", "--seeds", "0", "1", "--root",
+            str(tmp_path / "sweeps"), *TINY_FLAGS, "--dry-run"]
+    assert main(argv) == 0
+    out = capsys.readouterr().out
+    assert "4 runs of 12 episodes" in out and re.search(r"ac-head__s0 +missing", out)
+    assert _hashes(tmp_path) == before  # nothing written
+    with pytest.raises(ValueError, match="was made with other settings"):  # the same checks as a launch
+        plan(Sweep("p", ["ac-head"], [0, 1], dict(TINY), root=tmp_path / "sweeps"))
 
 
 def _sweep_command(root: Path, jobs: int) -> list[str]:

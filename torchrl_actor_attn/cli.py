@@ -418,12 +418,31 @@ def _faithfulness(args: argparse.Namespace) -> int:
     return 0
 
 
+def _sweep_plan(sweep, adopt) -> int:
+    """``sweep --dry-run``: every run's status and progress, in training order; nothing written."""
+    from .sweep import plan
+
+    rows = plan(sweep, adopt)
+    if any(status == "partial" for _, status in rows):
+        from .checkpoint import load_checkpoint
+    budget = TrainConfig(**sweep.shared).episodes
+    print(f"sweep {sweep.name} in {sweep.folder}: {len(rows)} runs of {budget} episodes, in training order")
+    for run, status in rows:
+        done = ""
+        if status == "partial" and (run.run_dir / "last.pt").is_file():
+            done = f"  ({load_checkpoint(run.run_dir / 'last.pt')['counters']['episodes']} episodes done)"
+        print(f"  {run.name:24s} {status}{done}")
+    return 0
+
+
 def _sweep(args: argparse.Namespace) -> int:
     from .sweep import PER_RUN, Sweep, launch
 
     shared = {f.name: getattr(args, f.name) for f in dataclasses.fields(TrainConfig)
               if f.name not in PER_RUN and getattr(args, f.name, None) is not None}
     sweep = Sweep(args.name, args.variants, args.seeds, shared, root=Path(args.root))
+    if args.dry_run:
+        return _sweep_plan(sweep, args.adopt)
     result = launch(sweep, jobs=args.jobs, launcher=args.launcher, ray_address=args.ray_address,
                     progress=args.progress_bar, command=_command(args), adopt=args.adopt)
     counts = {s: sum(v == s for v in result.before.values()) for s in ("finished", "partial", "missing")}
@@ -662,6 +681,9 @@ def build_parser() -> argparse.ArgumentParser:
                     help="finished runs trained outside the sweep with its settings (all but threads/progress), "
                          "copied into their (variant, seed) slots instead of training them")
     sw.add_argument("--progress-bar", type=_bool, default=True, help="show the sweep's tqdm bar (runs done / total)")
+    sw.add_argument("--dry-run", action="store_true",
+                    help="check the command against the sweep folder and print every run's status and progress "
+                         "in training order, without writing or training anything")
     _add_config_arguments(sw, skip=("variant", "seed", "run_dir", "progress"))
     sw.set_defaults(func=_sweep)
     rp = sub.add_parser("report", help="evaluate a sweep's checkpoints: report.json, report.md, PNGs")

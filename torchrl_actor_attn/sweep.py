@@ -370,11 +370,7 @@ def launch(
     if threads is None:
         threads = max(1, cores // (jobs or cores))
     jobs = jobs or max(1, cores // threads)
-    check_output_dir(sweep.folder, "the sweep folder (--root/--name)")
-    old = check_manifest(sweep)
-    adopted = {check_adoptable(sweep, source): source for source in adopt}
-    if len(adopted) < len(adopt):
-        raise ValueError("--adopt names two runs for the same (variant, seed)")
+    old, adopted = _check_folder(sweep, adopt)
     ray = _connect_ray(ray_address, cores) if launcher == "ray" else None
 
     sweep.folder.mkdir(parents=True, exist_ok=True)
@@ -396,6 +392,38 @@ def launch(
     finally:
         bar.close()
     return SweepResult(sweep.folder, before, failed, threads, jobs)
+
+
+def _check_folder(sweep: Sweep, adopt) -> tuple[dict[str, Any] | None, dict[SweepRun, str | Path]]:
+    """The folder, the existing manifest and the runs to adopt, checked; nothing is written."""
+    check_output_dir(sweep.folder, "the sweep folder (--root/--name)")
+    old = check_manifest(sweep)
+    adopted = {check_adoptable(sweep, source): source for source in adopt}
+    if len(adopted) < len(adopt):
+        raise ValueError("--adopt names two runs for the same (variant, seed)")
+    return old, adopted
+
+
+def plan(sweep: Sweep, adopt: list[str | Path] = ()) -> list[tuple[SweepRun, str]]:
+    """What :func:`launch` would do, without doing it: every run with its status, in training
+    order (finished runs last), after the same checks as ``launch``; nothing is written.
+
+    A status is ``"finished"``, ``"partial"`` (resumed from its ``last.pt``), ``"missing"``
+    (started) or ``"adopt"`` (copied from ``adopt``).
+
+    Example:
+        >>> import tempfile
+        >>> s = Sweep("demo", ["ac-head", "c-head"], [0], root=tempfile.mkdtemp())
+        >>> [(r.name, status) for r, status in plan(s)]
+        [('ac-head__s0', 'missing'), ('c-head__s0', 'missing')]
+    """
+    sweep.validate()
+    _, adopted = _check_folder(sweep, adopt)
+    budget = TrainConfig(**sweep.shared).episodes
+    status = {r.name: "finished" if r in adopted else run_status(r, budget) for r in sweep.runs()}
+    order = training_order(sweep.runs(), status)
+    rows = [(r, status[r.name]) for r in order] + [(r, "finished") for r in sweep.runs() if r not in order]
+    return [(r, "adopt" if r in adopted else st) for r, st in rows]
 
 
 def _bar(total: int, done: int, name: str, enabled: bool):
