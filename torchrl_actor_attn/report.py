@@ -116,15 +116,14 @@ def _sha256(path: Path) -> str:
     return h.hexdigest()
 
 
-def evaluate_checkpoint(checkpoint: str | Path, episodes: int = 100, seed: int = 0) -> dict[str, Any]:
-    """:func:`~torchrl_actor_attn.evaluation.evaluate` of a checkpoint's policy, cached beside it.
+def _cached_beside(checkpoint: str | Path, suffix: str, episodes: int, seed: int, compute) -> dict[str, Any]:
+    """``compute(policy, env, config)``'s record for a checkpoint's policy, cached as ``<stem><suffix>``.
 
-    The result goes to ``<checkpoint stem>.eval.json`` (the file ``actor-attn eval`` writes) with
-    the checkpoint's SHA-256; it is reused when the hash, ``episodes`` and ``seed`` match (and the
-    evaluation was deterministic), and recomputed otherwise.
+    The cache holds the checkpoint's SHA-256 and is reused while the hash, ``episodes`` and ``seed``
+    match and the record was deterministic; otherwise the policy is loaded and the record remade.
     """
     checkpoint = Path(checkpoint)
-    cache = checkpoint.with_suffix(".eval.json")
+    cache = checkpoint.with_suffix(suffix)
     digest = _sha256(checkpoint)
     if cache.is_file():
         try:
@@ -135,15 +134,29 @@ def evaluate_checkpoint(checkpoint: str | Path, episodes: int = 100, seed: int =
         except ValueError:  # unreadable: recompute
             pass
     from .checkpoint import atomic_write_text, load_policy
-    from .evaluation import evaluate
 
     policy, env, config = load_policy(checkpoint)
-    result = evaluate(policy, env=env, episodes=episodes, seed=seed, deterministic=True)
     record = {"checkpoint": checkpoint.as_posix(), "checkpoint_sha256": digest, "variant": config.variant,
-              "command": f"actor-attn report (evaluate {checkpoint.name}, {episodes} episodes from seed {seed})",
-              **result.to_dict()}
+              **compute(policy, env, config)}
     atomic_write_text(cache, json.dumps(record, indent=2))
     return {**record, "cached": False}
+
+
+def evaluate_checkpoint(checkpoint: str | Path, episodes: int = 100, seed: int = 0) -> dict[str, Any]:
+    """:func:`~torchrl_actor_attn.evaluation.evaluate` of a checkpoint's policy, cached beside it.
+
+    The result goes to ``<checkpoint stem>.eval.json`` (the file ``actor-attn eval`` writes) with
+    the checkpoint's SHA-256; it is reused when the hash, ``episodes`` and ``seed`` match (and the
+    evaluation was deterministic), and recomputed otherwise.
+    """
+    def compute(policy, env, config):
+        from .evaluation import evaluate
+
+        result = evaluate(policy, env=env, episodes=episodes, seed=seed, deterministic=True)
+        return {"command": f"actor-attn report (evaluate {Path(checkpoint).name}, {episodes} episodes from seed {seed})",
+                **result.to_dict()}
+
+    return _cached_beside(checkpoint, ".eval.json", episodes, seed, compute)
 
 
 def cooperate_checkpoint(checkpoint: str | Path, episodes: int = 100, seed: int = 0) -> dict[str, Any]:
@@ -154,28 +167,16 @@ def cooperate_checkpoint(checkpoint: str | Path, episodes: int = 100, seed: int 
     total) with the checkpoint's SHA-256; the cache is reused while hash, ``episodes`` and
     ``seed`` match.
     """
-    checkpoint = Path(checkpoint)
-    cache = checkpoint.with_suffix(".cooperate.json")
-    digest = _sha256(checkpoint)
-    if cache.is_file():
-        try:
-            old = json.loads(cache.read_text())
-            if (old.get("checkpoint_sha256"), old.get("episodes"), old.get("seed")) == (digest, episodes, seed):
-                return {**old, "cached": True}
-        except ValueError:  # unreadable: recompute
-            pass
-    from .checkpoint import atomic_write_text, load_policy
-    from .cooperation import LANDMARK_SPACING, cooperative_behaviour, summary_rows
+    def compute(policy, env, config):
+        from .cooperation import LANDMARK_SPACING, cooperative_behaviour, summary_rows
 
-    policy, env, config = load_policy(checkpoint)
-    results = [cooperative_behaviour(policy, target_agent=t, episodes=episodes, seed=seed, env=env)
-               for t in range(config.n_agents)]
-    record = {"checkpoint": checkpoint.as_posix(), "checkpoint_sha256": digest, "variant": config.variant,
-              "episodes": episodes, "seed": seed, "landmark_spacing": LANDMARK_SPACING, "deterministic": True,
-              "command": f"actor-attn cooperate {checkpoint.name} --episodes {episodes} --seeds {seed}",
-              "rows": summary_rows(results)}
-    atomic_write_text(cache, json.dumps(record, indent=2))
-    return {**record, "cached": False}
+        results = [cooperative_behaviour(policy, target_agent=t, episodes=episodes, seed=seed, env=env)
+                   for t in range(config.n_agents)]
+        return {"episodes": episodes, "seed": seed, "landmark_spacing": LANDMARK_SPACING, "deterministic": True,
+                "command": f"actor-attn cooperate {Path(checkpoint).name} --episodes {episodes} --seeds {seed}",
+                "rows": summary_rows(results)}
+
+    return _cached_beside(checkpoint, ".cooperate.json", episodes, seed, compute)
 
 
 def _history(last: Path) -> list[dict[str, float]]:

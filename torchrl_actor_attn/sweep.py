@@ -420,10 +420,11 @@ def plan(sweep: Sweep, adopt: list[str | Path] = ()) -> list[tuple[SweepRun, str
     sweep.validate()
     _, adopted = _check_folder(sweep, adopt)
     budget = TrainConfig(**sweep.shared).episodes
-    status = {r.name: "finished" if r in adopted else run_status(r, budget) for r in sweep.runs()}
-    order = training_order(sweep.runs(), status)
-    rows = [(r, status[r.name]) for r in order] + [(r, "finished") for r in sweep.runs() if r not in order]
-    return [(r, "adopt" if r in adopted else st) for r, st in rows]
+    runs = sweep.runs()
+    status = {r.name: "finished" if r in adopted else run_status(r, budget) for r in runs}
+    order = training_order(runs, status)
+    order += [r for r in runs if r not in order]  # the finished ones
+    return [(r, "adopt" if r in adopted else status[r.name]) for r in order]
 
 
 def _bar(total: int, done: int, name: str, enabled: bool):
