@@ -18,6 +18,7 @@ from torchrl_actor_attn.report import (
     mean_ci,
     paired_difference,
     t_quantile,
+    verdict,
     write_report,
 )
 from torchrl_actor_attn.sweep import Sweep, write_manifest
@@ -95,6 +96,7 @@ def test_report_evaluates_finished_runs_with_cached_results(sweep_dir, monkeypat
     c = report["variants"]["c-head"]["best"]["paper_mean_reward"]["per_seed"]
     assert d["per_seed"] == pytest.approx({s: ac["best"]["paper_mean_reward"]["per_seed"][s] - c[s] for s in c})
     assert d["paper"] == pytest.approx(-1.66 + 1.59)
+    assert d["verdict"] == verdict(d, d["paper"]) and diffs[("ac-head", "a-head")]["verdict"] == "one seed"
     assert diffs[("ac-head", "a-head")]["seeds"] == [0]
     # Tables III-IV over seeds: every finished ac-head and c-head seed, as cooperate_checkpoint plays it.
     coop = report["cooperation"]
@@ -107,6 +109,8 @@ def test_report_evaluates_finished_runs_with_cached_results(sweep_dir, monkeypat
     cd = coop["difference"]["collision_episodes"]
     ca, cc = (coop["variants"][v]["collision_episodes"]["per_seed"] for v in ("ac-head", "c-head"))
     assert cd["per_seed"] == pytest.approx({s: ca[s] - cc[s] for s in cc})
+    assert cd["paper"] == (19 + 23 + 19) - (27 + 24 + 22) and cd["verdict"] == verdict(cd, cd["paper"])
+    assert coop["difference"]["cedes"]["paper"] is None and coop["difference"]["cedes"]["verdict"] == "-"
     assert (sweep_dir / "c-head__s0" / "best.cooperate.json").is_file()
     assert not (sweep_dir / "a-head__s0" / "best.cooperate.json").exists()
     assert "**Tables III-IV over seeds**" in markdown_tables(report) and "| ac-head - c-head | 2 |" in markdown_tables(report)

@@ -105,6 +105,28 @@ def paired_difference(a: dict[int, float], b: dict[int, float]) -> dict[str, Any
     return {"seeds": seeds, "per_seed": {str(s): v for s, v in per_seed.items()}, **mean_ci(list(per_seed.values()))}
 
 
+def verdict(difference: dict[str, Any], paper: float | None) -> str:
+    """Whether the paper's sign of a difference holds on these seeds, judged by the 95% interval alone.
+
+    ``"holds"``: the interval excludes 0 on the paper's side; ``"reversed"``: it excludes 0 on the
+    other side; ``"not resolved"``: it contains 0; ``"one seed"``: no interval yet; ``"-"``: no paper value.
+
+    Example:
+        >>> verdict({"ci95": [0.1, 0.3]}, -0.07), verdict({"ci95": [-0.2, 0.1]}, 0.4), verdict({"ci95": None}, 1.0)
+        ('reversed', 'not resolved', 'one seed')
+        >>> verdict({"ci95": [-0.9, -0.5]}, -0.95)
+        'holds'
+    """
+    if paper is None or paper == 0:
+        return "-"
+    if difference.get("ci95") is None:
+        return "one seed"
+    lo, hi = difference["ci95"]
+    if lo <= 0 <= hi:
+        return "not resolved"
+    return "holds" if (lo > 0) == (paper > 0) else "reversed"
+
+
 # -- evaluation with a cache beside the checkpoint -------------------------------------------
 
 
@@ -204,6 +226,18 @@ def paper_values() -> dict[str, dict[str, float]]:
     return json.loads(path.read_text()).get("by_variant", {}) if path else {}
 
 
+def paper_cooperation() -> dict[str, float]:
+    """The paper's Tables III-IV as ac-head - c-head differences of the totals over the three targets
+    (``results/cooperation/paper_tables.json``); only the counts it reports (no conflicts or cedes)."""
+    path = _repo_file("cooperation/paper_tables.json")
+    if path is None:
+        return {}
+    data = json.loads(path.read_text())
+    ours, maac = "ac-head (ours)", "c-head (MAAC)"
+    return {m: float(sum(data[m][ours]) - sum(data[m][maac])) for m in ("cooperative_actions", "collision_episodes")
+            if m in data}
+
+
 def reference_values() -> dict[str, float]:
     """The reference controllers' paper_mean_reward on the same 100 episodes (``results/reference_policies.json``)."""
     path = _repo_file("reference_policies.json")
@@ -269,8 +303,9 @@ def build_report(sweep_dir: str | Path, episodes: int = 100, seed: int = 0, comm
         if a in values and b in values:
             d = paired_difference(values[a]["best"]["paper_mean_reward"], values[b]["best"]["paper_mean_reward"])
             pa, pb = _paper_of(paper, a), _paper_of(paper, b)
-            differences.append({"a": a, "b": b, "claim": claim, **d,
-                                "paper": None if pa is None or pb is None else pa - pb})
+            paper_diff = None if pa is None or pb is None else pa - pb
+            differences.append({"a": a, "b": b, "claim": claim, **d, "paper": paper_diff,
+                                "verdict": verdict(d, paper_diff)})
     coop = {}
     if together:
         coop = {"episodes_per_target": episodes, "seed": seed,
@@ -282,7 +317,11 @@ def build_report(sweep_dir: str | Path, episodes: int = 100, seed: int = 0, comm
                              for v, per in together.items()}}
         if set(ALL_SEED_POLICIES) <= set(together):
             a, b = (together[v] for v in ALL_SEED_POLICIES)
-            coop["difference"] = {m: paired_difference(a[m], b[m]) for m in COOPERATION_METRICS}
+            paper_coop = paper_cooperation()
+            coop["difference"] = {}
+            for m in COOPERATION_METRICS:
+                d = paired_difference(a[m], b[m])
+                coop["difference"][m] = {**d, "paper": paper_coop.get(m), "verdict": verdict(d, paper_coop.get(m))}
     return {
         "format": _FORMAT,
         "sweep": manifest["name"],
@@ -358,10 +397,11 @@ def markdown_tables(report: dict[str, Any]) -> str:
         lines.append("")
     if report["differences"]:
         lines += ["**Paired differences** (best.pt paper_mean_reward, a - b per seed)", "",
-                  "| a - b | what it measures | seeds | mean | 95% CI | paper |", "| --- | --- | --- | --- | --- | --- |"]
+                  "| a - b | what it measures | seeds | mean | 95% CI | paper | paper's sign |",
+                  "| --- | --- | --- | --- | --- | --- | --- |"]
         for d in report["differences"]:
             lines.append(f"| {d['a']} - {d['b']} | {d['claim']} | {d['n']} | {_f(d['mean'])} | {_ci(d)} | "
-                         f"{_f(d['paper'], 2)} |")
+                         f"{_f(d['paper'], 2)} | {d.get('verdict', '-')} |")
         lines.append("")
     coop = report.get("cooperation") or {}
     if coop.get("variants"):
@@ -378,6 +418,11 @@ def markdown_tables(report: dict[str, Any]) -> str:
             digits = {m: 2 if m == "cede_rate" else 1 for m in COOPERATION_METRICS}
             lines.append(f"| {name} | {stats['cooperative_actions']['n']} | " + " | ".join(
                 f"{_f(stats[m]['mean'], digits[m])} {_ci(stats[m], digits[m])}" for m in COOPERATION_METRICS) + " |")
+        if diff:
+            pair = f"{ALL_SEED_POLICIES[0]} - {ALL_SEED_POLICIES[1]}"
+            lines.append(f"| paper: {pair} | 1 | " + " | ".join(
+                _f(diff[m].get("paper"), 1) for m in COOPERATION_METRICS) + " |")
+            lines.append("| paper's sign | | " + " | ".join(diff[m].get("verdict", "-") for m in COOPERATION_METRICS) + " |")
         lines.append("")
     if v:
         lines += ["**Per seed** (best.pt paper_mean_reward)", "", "| variant | " + " | ".join(
