@@ -72,14 +72,15 @@ def learning_table() -> str:
         ev = json.loads(ev_path.read_text())
         summary = json.loads((d / "summary.json").read_text())
         lo, hi = ev["paper_mean_reward_ci95"]
-        wall = summary.get("wall_clock_s")
+        wall = summary.get("total_wall_clock_s") or summary.get("wall_clock_s")
         rows.append(f"| `{d.name}` | {summary['episodes']} | {_fmt(wall / 60 if wall else None, 0)} | "
                     f"{_fmt(summary.get('best_eval_paper_mean_reward'))} | **{_fmt(ev['paper_mean_reward'])}** | "
                     f"[{_fmt(lo)}, {_fmt(hi)}] | {ev['collision_episodes']} | {_fmt(ev['final_coverage'], 2)} | "
                     f"{_minutes_to_quality(d)} | [png]({d.as_posix()}/curve.png) |")
     rows.append("")
     rows.append("Exact commands in each run's `command.txt`, every setting in its `config.json`. "
-                "Wall-clock is the last (resumed) segment only when a run was resumed. Minutes to quality: "
+                "Wall-clock: the training loop summed over launches (`total_wall_clock_s`); for a run resumed "
+                "from a checkpoint older than that record, the last launch only. Minutes to quality: "
                 "from the run's start to the first 20-episode evaluation during training at or above the "
                 "threshold (`time_to_quality.json`; '–': not reached or not recorded). Runs shared the 2-core "
                 "machine with other runs and benchmarks, so their wall-clock is an upper bound.")

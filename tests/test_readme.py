@@ -18,6 +18,30 @@ def test_readme_generated_blocks_are_current():
     assert proc.returncode == 0, proc.stderr
 
 
+def test_committed_sweep_reports_carry_their_run_evidence():
+    """Each finished run a committed report counts has its evidence committed beside it (a clean
+    clone sees only what git tracks: an ignore rule that swallows it fails here)."""
+    import json
+
+    from torchrl_actor_attn.report import kept_policies
+
+    tracked = set(subprocess.run(["git", "ls-files", "results/sweeps"], cwd=ROOT, capture_output=True, text=True,
+                                 check=True).stdout.split())
+    reports = sorted((ROOT / "results" / "sweeps").glob("*/report.json"))
+    assert reports, "no committed sweep report"
+    for path in reports:
+        report = json.loads(path.read_text())
+        folder = path.parent.relative_to(ROOT).as_posix()
+        runs = [f"{v}__s{s}" for v, e in report["variants"].items() for s in e["best"]["paper_mean_reward"]["per_seed"]]
+        assert len(runs) == report["finished"]
+        missing = [f"{folder}/runs/{run}/{name}" for run in runs
+                   for name in ("config.json", "summary.json", "command.txt", "best.eval.json", "curve.csv")
+                   if f"{folder}/runs/{run}/{name}" not in tracked]
+        missing += [f"{folder}/runs/{run}/policy.pt" for run in kept_policies(report)
+                    if f"{folder}/runs/{run}/policy.pt" not in tracked]
+        assert missing == [], f"not tracked by git: {missing[:5]}"
+
+
 def test_ci_runs_the_readme_test_command():
     readme = (ROOT / "README.md").read_text()
     ci = (ROOT / ".ci" / "run").read_text()

@@ -74,10 +74,13 @@ def _diff(a, b, path: str = "") -> list[str]:
 
 
 def _comparable(path: Path) -> dict:
-    """A last.pt minus what legitimately differs: the run folder's name and how the same buffer
-    rows are split into chunk files (it depends on when the checkpoints happened)."""
+    """A last.pt minus what legitimately differs: the run folder's name, the wall-clock and launch
+    count, and how the same buffer rows are split into chunk files (it depends on when the
+    checkpoints happened)."""
     state = load_checkpoint(path)
     state["config"].pop("run_dir")
+    timing = state.pop("timing")
+    assert timing["trained_s"] > 0 and timing["launches"] >= 1
     buffer = state.pop("buffer")
     state["buffer_rows"] = buffer["rows"]
     return state

@@ -148,6 +148,10 @@ def test_resume_continues_counters_and_curves(tmp_path):
     assert json.loads((run_dir / "config.json").read_text())["episodes"] == 16
     state = load_checkpoint(run_dir / "last.pt")
     assert state["counters"]["episodes"] == 16 and state["counters"]["updates"] == second["updates"]
+    # wall_clock_s is this launch's loop; total_wall_clock_s sums the launches (last.pt carries it)
+    assert (first["launches"], second["launches"]) == (1, 2) and state["timing"]["launches"] == 2
+    assert first["total_wall_clock_s"] == pytest.approx(first["wall_clock_s"], rel=0.05)
+    assert second["total_wall_clock_s"] == pytest.approx(first["total_wall_clock_s"] + second["wall_clock_s"], rel=0.05)
     # the evaluation history spans both parts
     assert [h["episodes"] for h in state["history"]] == [4, 8, 12, 16]
     steps = scalar_steps(read_tb(run_dir))

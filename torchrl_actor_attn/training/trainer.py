@@ -105,6 +105,11 @@ class Trainer:
         self.episodes = self.frames = self.updates = self.evals = 0
         self.best_eval = -math.inf
         self.history: list[dict[str, float]] = []
+        # Training-loop seconds and launches before this one, summed over resumes (None: a
+        # checkpoint from before they were recorded); the loop's start once run() has begun.
+        self._trained_s: float | None = 0.0
+        self._launches: int | None = 0
+        self._loop_start: float | None = None
         # Replay-buffer bookkeeping: rows ever stored (global index of the next row), the chunk
         # files (index, first row, rows) that last.pt names, and the next chunk file's index.
         self._rows = 0
@@ -172,7 +177,15 @@ class Trainer:
                          "evals": self.evals},
             "best_eval": self.best_eval,
             "history": self.history,
+            "timing": {"trained_s": self._trained_s_now(), "launches": self._launches},
         }
+
+    def _trained_s_now(self) -> float | None:
+        """Training-loop seconds over every launch up to now (work lost to a kill is not counted:
+        the resumed launch starts from the checkpoint's sum)."""
+        if self._trained_s is None or self._loop_start is None:
+            return self._trained_s
+        return self._trained_s + time.perf_counter() - self._loop_start
 
     def state_dict(self) -> dict[str, Any]:
         """Everything last.pt holds: :meth:`_weights_state` plus RNGs, buffer chunk list and rollout state."""
@@ -208,6 +221,8 @@ class Trainer:
         self.updates, self.evals = int(counters["updates"]), int(counters["evals"])
         self.best_eval = float(state["best_eval"])
         self.history = list(state["history"])
+        timing = state.get("timing") or {"trained_s": None, "launches": None}
+        self._trained_s, self._launches = timing["trained_s"], timing["launches"]
         self._checkpoint_episodes = self.episodes
         self._loaded = True
         # Global RNGs are restored by run(), once the collector is built (building it may draw).
@@ -383,7 +398,8 @@ class Trainer:
         keys = [(self.group, "observation"), (self.group, "action"), ("next", self.group, "observation"),
                 ("next", self.group, "reward"), ("next", self.group, "done"), ("next", self.group, "terminated")]
         progress = _progress(cfg, self.episodes)
-        start = round_start = time.perf_counter()
+        start = round_start = self._loop_start = time.perf_counter()
+        self._launches = None if self._launches is None else self._launches + 1
         last_save = time.monotonic()
         frames_at_start, updates_at_start = self.frames, self.updates
         # Where the wall-clock goes: env steps + policy + buffer writes (collect), gradient steps, the rest.
@@ -515,6 +531,8 @@ class Trainer:
             "frames": self.frames,
             "updates": self.updates,
             "wall_clock_s": elapsed,
+            "total_wall_clock_s": self._trained_s_now(),
+            "launches": self._launches,
             "frames_per_s": (self.frames - frames_at_start) / max(elapsed, 1e-9),
             "updates_per_s": (self.updates - updates_at_start) / max(elapsed, 1e-9),
             "best_eval_paper_mean_reward": self.best_eval if self.history else None,
