@@ -139,6 +139,9 @@ def test_report_evaluates_finished_runs_with_cached_results(sweep_dir, monkeypat
 def test_report_files_and_readme_block(sweep_dir, tmp_path, monkeypatch):
     from torchrl_actor_attn.cli import main
 
+    stale = tmp_path / "out" / "runs" / "a-head__s9" / "policy.pt"  # a best seed of an earlier report
+    stale.parent.mkdir(parents=True)
+    stale.write_bytes(b"old export")
     assert main(["report", str(sweep_dir), "--episodes", "2", "--out", str(tmp_path / "out"),
                  "--progress-bar", "false"]) == 0
     out = tmp_path / "out"
@@ -152,7 +155,8 @@ def test_report_files_and_readme_block(sweep_dir, tmp_path, monkeypatch):
     assert not (out / "report_table_ii.png").exists()
     # Each finished run's evidence beside the report; policies of every ac-head/c-head seed, best seed otherwise.
     assert json.loads((out / "sweep.json").read_text())["name"] == "rep"
-    assert sorted(p.name for p in (out / "runs").iterdir()) == [
+    assert not stale.exists()
+    assert sorted(p.name for p in (out / "runs").iterdir() if p.name != "a-head__s9") == [
         "a-head__s0", "ac-head__s0", "ac-head__s1", "c-head__s0", "c-head__s1"]
     run = out / "runs" / "ac-head__s1"
     assert (run / "config.json").read_text() == (sweep_dir / "ac-head__s1" / "config.json").read_text()

@@ -486,7 +486,8 @@ def write_run_evidence(sweep_dir: str | Path, report: dict[str, Any], out: str |
     :data:`RUN_EVIDENCE` files, ``curve.csv`` (the evaluations during training) and, for the runs
     of :func:`kept_policies`, ``policy.pt``: the policy of its ``best.pt`` alone (a pretrained
     export, a few hundred kB), which ``actor-attn eval`` / ``cooperate`` / ``explain`` accept as
-    CHECKPOINT. Every file is written atomically; the run folders are only read.
+    CHECKPOINT; a ``policy.pt`` of a run no longer kept (another seed became its variant's best) is
+    removed. Every file is written atomically; the run folders are only read.
     """
     from .checkpoint import atomic_write_text
     from .pretrained import export_policy
@@ -507,6 +508,9 @@ def write_run_evidence(sweep_dir: str | Path, report: dict[str, Any], out: str |
             if name in keep:
                 export_policy(src / "best.pt", dst / "policy.pt", name)
                 written.append(dst / "policy.pt")
+    for stale in (out / "runs").glob("*/policy.pt"):  # a variant's best seed changed: keep results/ small
+        if stale.parent.name not in keep:
+            stale.unlink()
     return written
 
 
