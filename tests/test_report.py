@@ -116,6 +116,9 @@ def test_report_evaluates_finished_runs_with_cached_results(sweep_dir, monkeypat
     assert "**Tables III-IV over seeds**" in markdown_tables(report) and "| ac-head - c-head | 2 |" in markdown_tables(report)
     assert build_report(sweep_dir, episodes=2, seed=0, cooperation=False)["cooperation"] == {}
     assert [len(h) for h in report["curves"]["ac-head"].values()] == [2, 2]  # evaluations at episodes 2 and 4
+    summary = json.loads((sweep_dir / "ac-head__s1" / "summary.json").read_text())
+    assert ac["training_minutes"]["per_seed"]["1"] == pytest.approx(summary["total_wall_clock_s"] / 60)
+    assert f"({summary['total_wall_clock_s'] / 60:.0f} min)" in markdown_tables(report)
     # Cached beside each checkpoint; a second report evaluates nothing.
     cache = sweep_dir / "ac-head__s0" / "best.eval.json"
     assert json.loads(cache.read_text())["episodes"] == 2
@@ -197,3 +200,17 @@ def test_write_report_without_runs(tmp_path):
               "differences": [], "finished": 0, "references": {}, "curves": {}, "grid": {"seeds": [0]}}
     files = write_report(report, tmp_path)
     assert set(files) == {"json", "md"} and "Not finished: ac-head__s0." in files["md"].read_text()
+
+
+def test_training_minutes_of_runs_before_the_launch_record(tmp_path):
+    from torchrl_actor_attn.report import training_minutes
+
+    run = tmp_path / "run"
+    run.mkdir()
+    (run / "summary.json").write_text(json.dumps({"wall_clock_s": 600.0, "total_wall_clock_s": 900.0, "launches": 2}))
+    assert training_minutes(run) == 15.0
+    (run / "summary.json").write_text(json.dumps({"wall_clock_s": 600.0}))  # an older run: launched once?
+    (run / "command.txt").write_text("actor-attn train ...\n")
+    assert training_minutes(run) == 10.0
+    (run / "command.txt").write_text("actor-attn train ...\nactor-attn train --resume ...\n")
+    assert training_minutes(run) is None  # resumed: wall_clock_s is the last launch only

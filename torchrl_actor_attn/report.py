@@ -212,6 +212,18 @@ def _history(last: Path) -> list[dict[str, float]]:
 # -- the report ------------------------------------------------------------------------------
 
 
+def training_minutes(run_dir: Path) -> float | None:
+    """A finished run's training loop in minutes, summed over its launches (``summary.json``'s
+    ``total_wall_clock_s``); for a run from before that record, its ``wall_clock_s`` if it was
+    launched once (``command.txt`` gets a line per launch), else ``None``."""
+    summary = json.loads((run_dir / "summary.json").read_text())
+    seconds = summary.get("total_wall_clock_s")
+    if seconds is None and "launches" not in summary and (run_dir / "command.txt").is_file():
+        if len((run_dir / "command.txt").read_text().splitlines()) == 1:
+            seconds = summary.get("wall_clock_s")
+    return None if seconds is None else seconds / 60
+
+
 def _repo_file(name: str) -> Path | None:
     """``results/<name>`` under the working directory, else in the package's checkout."""
     for base in (Path("results"), Path(__file__).resolve().parents[1] / "results"):
@@ -268,6 +280,7 @@ def build_report(sweep_dir: str | Path, episodes: int = 100, seed: int = 0, comm
     pending = [r.name for r in runs if r not in finished]
     values: dict[str, dict[str, dict[str, dict[int, float]]]] = {}
     curves: dict[str, dict[str, list]] = {}
+    minutes: dict[str, dict[str, float | None]] = {}
     bar = tqdm(total=len(finished) * len(CHECKPOINTS), unit="ckpt", desc="evaluating", disable=not progress)
     for run in finished:
         per_ckpt = values.setdefault(run.variant, {c: {m: {} for m in METRICS} for c in CHECKPOINTS})
@@ -277,6 +290,7 @@ def build_report(sweep_dir: str | Path, episodes: int = 100, seed: int = 0, comm
                 per_ckpt[ckpt][m][run.seed] = float(result[m])
             bar.update(1)
         curves.setdefault(run.variant, {})[str(run.seed)] = _history(run.run_dir / "last.pt")
+        minutes.setdefault(run.variant, {})[str(run.seed)] = training_minutes(run.run_dir)
     bar.close()
     together = {}
     if cooperation:
@@ -297,6 +311,8 @@ def build_report(sweep_dir: str | Path, episodes: int = 100, seed: int = 0, comm
             entry[ckpt] = {m: {"per_seed": {str(s): v for s, v in sorted(values[variant][ckpt][m].items())},
                                **mean_ci(list(values[variant][ckpt][m].values()))} for m in METRICS}
         entry["paper"] = {t: paper[t][variant] for t in ("table_i", "table_ii") if variant in paper.get(t, {})}
+        entry["training_minutes"] = {"per_seed": minutes[variant],
+                                     **mean_ci([m for m in minutes[variant].values() if m is not None])}
         variants[variant] = entry
     differences = []
     for a, b, claim in DIFFERENCES:
@@ -425,11 +441,17 @@ def markdown_tables(report: dict[str, Any]) -> str:
             lines.append("| paper's sign | | " + " | ".join(diff[m].get("verdict", "-") for m in COOPERATION_METRICS) + " |")
         lines.append("")
     if v:
-        lines += ["**Per seed** (best.pt paper_mean_reward)", "", "| variant | " + " | ".join(
+        lines += ["**Per seed** (best.pt paper_mean_reward; in brackets the run's training minutes, summed over "
+                  "its launches, where recorded)", "", "| variant | " + " | ".join(
             f"seed {s}" for s in report["grid"]["seeds"]) + " |", "| --- |" + " --- |" * len(report["grid"]["seeds"])]
         for name, entry in v.items():
             per = entry["best"]["paper_mean_reward"]["per_seed"]
-            lines.append(f"| {name} | " + " | ".join(_f(per.get(str(s))) for s in report["grid"]["seeds"]) + " |")
+            mins = entry.get("training_minutes", {}).get("per_seed", {})
+
+            def cell(seed, per=per, mins=mins):
+                m = mins.get(str(seed))
+                return _f(per.get(str(seed))) + ("" if m is None else f" ({m:.0f} min)")
+            lines.append(f"| {name} | " + " | ".join(cell(s) for s in report["grid"]["seeds"]) + " |")
         lines.append("")
     return "\n".join(lines)
 
