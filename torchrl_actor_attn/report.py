@@ -446,12 +446,10 @@ def markdown_tables(report: dict[str, Any]) -> str:
             f"seed {s}" for s in report["grid"]["seeds"]) + " |", "| --- |" + " --- |" * len(report["grid"]["seeds"])]
         for name, entry in v.items():
             per = entry["best"]["paper_mean_reward"]["per_seed"]
-            mins = entry.get("training_minutes", {}).get("per_seed", {})
-
-            def cell(seed, per=per, mins=mins):
-                m = mins.get(str(seed))
-                return _f(per.get(str(seed))) + ("" if m is None else f" ({m:.0f} min)")
-            lines.append(f"| {name} | " + " | ".join(cell(s) for s in report["grid"]["seeds"]) + " |")
+            mins = {k: m for k, m in entry.get("training_minutes", {}).get("per_seed", {}).items() if m is not None}
+            lines.append(f"| {name} | " + " | ".join(
+                _f(per.get(str(s))) + (f" ({mins[str(s)]:.0f} min)" if str(s) in mins else "")
+                for s in report["grid"]["seeds"]) + " |")
         lines.append("")
     return "\n".join(lines)
 
