@@ -24,6 +24,7 @@ def test_committed_sweep_reports_carry_their_run_evidence():
     import json
 
     from torchrl_actor_attn.report import kept_policies
+    from torchrl_actor_attn.sweep import run_name
 
     tracked = set(subprocess.run(["git", "ls-files", "results/sweeps"], cwd=ROOT, capture_output=True, text=True,
                                  check=True).stdout.split())
@@ -32,7 +33,7 @@ def test_committed_sweep_reports_carry_their_run_evidence():
     for path in reports:
         report = json.loads(path.read_text())
         folder = path.parent.relative_to(ROOT).as_posix()
-        runs = [f"{v}__s{s}" for v, e in report["variants"].items() for s in e["best"]["paper_mean_reward"]["per_seed"]]
+        runs = [run_name(v, int(s)) for v, e in report["variants"].items() for s in e["best"]["paper_mean_reward"]["per_seed"]]
         assert len(runs) == report["finished"]
         missing = [f"{folder}/runs/{run}/{name}" for run in runs
                    for name in ("config.json", "summary.json", "command.txt", "best.eval.json", "curve.csv")
