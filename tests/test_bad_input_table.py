@@ -218,6 +218,8 @@ CLI_CASES = {
     "sweep adopt other settings": Cli(["sweep", "--name", "s", "--variants", "ac-head", "--seeds", "0", "--episodes",
                                        "4", "--batch-size", "32", "--adopt", "run"], 2,
                                       r"--adopt 'run' was trained with other settings: .*hidden=8 \(sweep: 128\)"),
+    "sweep restore not evidence": Cli(["sweep", "--name", "s", "--variants", "ac-head", "--seeds", "0", "--restore",
+                                       "run"], 2, r"--restore 'run' is not a sweep's evidence \(the --out folder"),
     # report
     "report not a sweep": Cli(["report", "run"], 2, r"'run' is not a sweep folder \(no sweep.json\)"),
     "report episodes 0": Cli(["report", "sweeps/old", "--episodes", "0"], 2, r"--episodes must be an int in \[1, "),

@@ -214,3 +214,54 @@ def test_training_minutes_of_runs_before_the_launch_record(tmp_path):
     assert training_minutes(run) == 10.0
     (run / "command.txt").write_text("actor-attn train ...\nactor-attn train --resume ...\n")
     assert training_minutes(run) is None  # resumed: wall_clock_s is the last launch only
+
+
+@pytest.mark.filterwarnings("ignore::UserWarning")
+def test_a_sweep_restored_from_committed_evidence_reports_the_same(sweep_dir, tmp_path, monkeypatch):
+    """A new machine has only the committed evidence (``report --out``), no checkpoints: ``sweep
+    --restore`` fills the finished slots from it, trains only the rest, and the report is unchanged."""
+    from torchrl_actor_attn import sweep as sweep_mod
+    from torchrl_actor_attn.cli import main
+    from torchrl_actor_attn.sweep import launch, plan
+
+    out = tmp_path / "results"
+    assert main(["report", str(sweep_dir), "--episodes", "2", "--out", str(out), "--progress-bar", "false"]) == 0
+    original = json.loads((out / "report.json").read_text())
+    manifest = json.loads((sweep_dir / "sweep.json").read_text())
+    s = Sweep("rep", manifest["grid"]["variants"], manifest["grid"]["seeds"],
+              {k: v for k, v in TINY.items() if k != "progress"}, root=tmp_path / "fresh")
+    assert dict((r.name, st) for r, st in plan(s, restore=out)) == {
+        "a-head__s1": "missing", **{n: "restore" for n in (
+            "ac-head__s0", "ac-head__s1", "c-head__s0", "c-head__s1", "a-head__s0")}}
+    assert not s.folder.exists()  # a plan writes nothing
+    todo_seen = []
+    monkeypatch.setattr(sweep_mod, "_run_local", lambda s, todo, jobs, threads, bar: todo_seen.append(todo) or {})
+    result = launch(s, progress=False, restore=out)
+    assert [r.name for r in todo_seen[0]] == ["a-head__s1"] and result.before["ac-head__s0"] == "finished"
+    restored = json.loads((s.folder / "sweep.json").read_text())
+    assert restored["created"] == manifest["created"] and len(restored["launches"]) == len(manifest["launches"]) + 1
+    assert restored["launches"][-1]["restored"] == ["a-head__s0", "ac-head__s0", "ac-head__s1", "c-head__s0", "c-head__s1"]
+    assert {p.name for p in s.folder.glob("*/*.pt")} == {"policy.pt"}  # no checkpoints came with the evidence
+    import torchrl_actor_attn.evaluation as evaluation
+
+    monkeypatch.setattr(evaluation, "evaluate", lambda *a, **k: pytest.fail("a restored run has nothing to evaluate"))
+    again = build_report(s.folder, episodes=2, seed=0)
+    for key in ("variants", "differences", "curves", "cooperation", "finished", "pending"):
+        assert again[key] == original[key], key
+    # A second report of the restored sweep writes the same evidence, policies included (the
+    # configs name the folder they are in now: this test restores into another root).
+    def evidence():
+        files = {p.relative_to(out): p.read_bytes() for p in (out / "runs").rglob("*") if p.is_file()}
+        return {k: json.dumps({**json.loads(v), "run_dir": None}) if k.name == "config.json" else v
+                for k, v in files.items()}
+
+    before = evidence()
+    assert main(["report", str(s.folder), "--episodes", "2", "--out", str(out), "--progress-bar", "false"]) == 0
+    assert evidence() == before and len(list(out.glob("runs/*/policy.pt"))) == 5
+    # Its records cannot answer another evaluation; another grid is not this sweep's evidence.
+    with pytest.raises(ValueError, match="restored without its checkpoints; its best.eval.json holds 2 episodes"):
+        build_report(s.folder, episodes=3, seed=0)
+    with pytest.raises(ValueError, match=r"evidence of a sweep with other settings: seeds \[0, 1\]"):
+        plan(Sweep("rep", manifest["grid"]["variants"], [0, 1, 2], s.shared, root=tmp_path / "other"), restore=out)
+    with pytest.raises(ValueError, match="is not a sweep's evidence"):
+        plan(s, restore=tmp_path / "nothing")

@@ -418,11 +418,11 @@ def _faithfulness(args: argparse.Namespace) -> int:
     return 0
 
 
-def _sweep_plan(sweep, adopt) -> int:
+def _sweep_plan(sweep, adopt, restore) -> int:
     """``sweep --dry-run``: every run's status and progress, in training order; nothing written."""
     from .sweep import plan
 
-    rows = plan(sweep, adopt)
+    rows = plan(sweep, adopt, restore)
     if any(status == "partial" for _, status in rows):
         from .checkpoint import load_checkpoint
     budget = TrainConfig(**sweep.shared).episodes
@@ -442,9 +442,10 @@ def _sweep(args: argparse.Namespace) -> int:
               if f.name not in PER_RUN and getattr(args, f.name, None) is not None}
     sweep = Sweep(args.name, args.variants, args.seeds, shared, root=Path(args.root))
     if args.dry_run:
-        return _sweep_plan(sweep, args.adopt)
+        return _sweep_plan(sweep, args.adopt, args.restore)
     result = launch(sweep, jobs=args.jobs, launcher=args.launcher, ray_address=args.ray_address,
-                    progress=args.progress_bar, command=_command(args), adopt=args.adopt)
+                    progress=args.progress_bar, command=_command(args), adopt=args.adopt,
+                    restore=args.restore)
     counts = {s: sum(v == s for v in result.before.values()) for s in ("finished", "partial", "missing")}
     print(f"sweep {sweep.name}: {len(result.before)} runs ({counts['finished']} already finished, "
           f"{counts['partial']} resumed, {counts['missing']} started), {result.jobs} at a time with "
@@ -680,6 +681,10 @@ def build_parser() -> argparse.ArgumentParser:
     sw.add_argument("--adopt", nargs="+", default=[], metavar="RUN_DIR",
                     help="finished runs trained outside the sweep with its settings (all but threads/progress), "
                          "copied into their (variant, seed) slots instead of training them")
+    sw.add_argument("--restore", default=None, metavar="EVIDENCE_DIR",
+                    help="the committed evidence of this sweep's earlier sittings (actor-attn report --out, e.g. "
+                         "results/sweeps/NAME): its finished runs fill their empty slots, so the sweep goes on "
+                         "where their folders are gone")
     sw.add_argument("--progress-bar", type=_bool, default=True, help="show the sweep's tqdm bar (runs done / total)")
     sw.add_argument("--dry-run", action="store_true",
                     help="check the command against the sweep folder and print every run's status and progress "

@@ -6,6 +6,8 @@ controllers (``seed`` 0, 100 episodes), caching each result beside its checkpoin
 (``best.eval.json``, reused while the checkpoint's hash, episodes and seed match).
 :func:`write_report` writes ``report.json``, ``report.md``, a bar chart per paper table and the
 learning curves (from each run's ``last.pt`` history of evaluations during training).
+A run restored from committed evidence (``actor-attn sweep --restore``) has no checkpoints: its
+recorded evaluations and ``curve.csv`` stand in for them.
 
 Statistics are over seeds (one value per training run): the mean with a 95% t-interval
 (``mean +- t(0.975, n-1) * sd / sqrt(n)``), and for the paper's comparisons the per-seed paired
@@ -201,12 +203,32 @@ def cooperate_checkpoint(checkpoint: str | Path, episodes: int = 100, seed: int 
     return _cached_beside(checkpoint, ".cooperate.json", episodes, seed, compute)
 
 
-def _history(last: Path) -> list[dict[str, float]]:
-    """The evaluations during training that ``last.pt`` records (episodes, eval_paper_mean_reward)."""
+def _recorded(run_dir: Path, checkpoint: str, suffix: str, episodes: int, seed: int) -> dict[str, Any]:
+    """The record ``<checkpoint><suffix>`` of a run restored without its checkpoints (``sweep
+    --restore``), which must hold ``episodes`` from ``seed``: there is nothing to evaluate again."""
+    path = run_dir / f"{checkpoint}{suffix}"
+    try:
+        record = json.loads(path.read_text())
+    except (OSError, ValueError) as err:
+        raise ValueError(f"run {run_dir.name!r} has no {checkpoint}.pt and no readable record {str(path)!r}: {err}"
+                         ) from err
+    if (record.get("episodes"), record.get("seed"), record.get("deterministic")) != (episodes, seed, True):
+        raise ValueError(f"run {run_dir.name!r} was restored without its checkpoints; its {path.name} holds "
+                         f"{record.get('episodes')} episodes from seed {record.get('seed')}, not {episodes} from "
+                         f"{seed}: report it with those, or retrain it")
+    return {**record, "cached": True}
+
+
+def _history(run_dir: Path) -> list[dict[str, float]]:
+    """The evaluations during training (episodes, eval_paper_mean_reward) that ``last.pt``
+    records, else (a restored run) its ``curve.csv``."""
     from .checkpoint import load_checkpoint
 
+    if not (run_dir / "last.pt").is_file():
+        rows = (run_dir / "curve.csv").read_text().splitlines()[1:]
+        return [{"episodes": int(e), "paper_mean_reward": float(r)} for e, r in (row.split(",") for row in rows)]
     return [{"episodes": int(h["episodes"]), "paper_mean_reward": float(h["eval_paper_mean_reward"])}
-            for h in load_checkpoint(last).get("history", []) if "eval_paper_mean_reward" in h]
+            for h in load_checkpoint(run_dir / "last.pt").get("history", []) if "eval_paper_mean_reward" in h]
 
 
 # -- the report ------------------------------------------------------------------------------
@@ -276,7 +298,8 @@ def build_report(sweep_dir: str | Path, episodes: int = 100, seed: int = 0, comm
     manifest = json.loads((sweep_dir / MANIFEST).read_text())
     budget = manifest["config"]["episodes"]
     runs = [SweepRun(r["variant"], int(r["seed"]), sweep_dir / r["dir"]) for r in manifest["runs"]]
-    finished = [r for r in runs if run_status(r, budget) == "finished" and (r.run_dir / "best.pt").is_file()]
+    finished = [r for r in runs if run_status(r, budget) == "finished" and any(
+        (r.run_dir / f).is_file() for f in ("best.pt", "best.eval.json"))]  # trained here, or restored
     pending = [r.name for r in runs if r not in finished]
     values: dict[str, dict[str, dict[str, dict[int, float]]]] = {}
     curves: dict[str, dict[str, list]] = {}
@@ -285,18 +308,22 @@ def build_report(sweep_dir: str | Path, episodes: int = 100, seed: int = 0, comm
     for run in finished:
         per_ckpt = values.setdefault(run.variant, {c: {m: {} for m in METRICS} for c in CHECKPOINTS})
         for ckpt in CHECKPOINTS:
-            result = evaluate_checkpoint(run.run_dir / f"{ckpt}.pt", episodes, seed)
+            path = run.run_dir / f"{ckpt}.pt"
+            result = evaluate_checkpoint(path, episodes, seed) if path.is_file() else _recorded(
+                run.run_dir, ckpt, ".eval.json", episodes, seed)
             for m in METRICS:
                 per_ckpt[ckpt][m][run.seed] = float(result[m])
             bar.update(1)
-        curves.setdefault(run.variant, {})[str(run.seed)] = _history(run.run_dir / "last.pt")
+        curves.setdefault(run.variant, {})[str(run.seed)] = _history(run.run_dir)
         minutes.setdefault(run.variant, {})[str(run.seed)] = training_minutes(run.run_dir)
     bar.close()
     together = {}
     if cooperation:
         for run in finished:
             if run.variant in ALL_SEED_POLICIES:
-                total = cooperate_checkpoint(run.run_dir / "best.pt", episodes, seed)["rows"][-1]
+                best = run.run_dir / "best.pt"
+                total = (cooperate_checkpoint(best, episodes, seed) if best.is_file() else _recorded(
+                    run.run_dir, "best", ".cooperate.json", episodes, seed))["rows"][-1]
                 per = together.setdefault(run.variant, {m: {} for m in COOPERATION_METRICS})
                 for m in COOPERATION_METRICS:
                     if total[m] is not None:
@@ -509,7 +536,7 @@ def write_run_evidence(sweep_dir: str | Path, report: dict[str, Any], out: str |
     CHECKPOINT; a ``policy.pt`` of a run no longer kept (another seed became its variant's best) is
     removed. Every file is written atomically; the run folders are only read.
     """
-    from .checkpoint import atomic_write_text
+    from .checkpoint import atomic_write_bytes, atomic_write_text
     from .pretrained import export_policy
     from .sweep import MANIFEST, run_name
 
@@ -525,9 +552,12 @@ def write_run_evidence(sweep_dir: str | Path, report: dict[str, Any], out: str |
                     written.append(atomic_write_text(dst / file, (src / file).read_text()))
             rows = ["episodes,eval_paper_mean_reward"] + [f"{h['episodes']},{h['paper_mean_reward']!r}" for h in history]
             written.append(atomic_write_text(dst / "curve.csv", "\n".join(rows) + "\n"))
-            if name in keep:
+            if name in keep and (src / "best.pt").is_file():
                 export_policy(src / "best.pt", dst / "policy.pt", name)
                 written.append(dst / "policy.pt")
+            elif name in keep and (src / "policy.pt").is_file() and src / "policy.pt" != dst / "policy.pt":
+                data = (src / "policy.pt").read_bytes()  # a restored run's export
+                written.append(atomic_write_bytes(dst / "policy.pt", lambda f: f.write(data)))
     for stale in (out / "runs").glob("*/policy.pt"):  # a variant's best seed changed: keep results/ small
         if stale.parent.name not in keep:
             stale.unlink()

@@ -9,7 +9,9 @@ also be resumed by hand (``actor-attn train --resume sweeps/NAME/ac-head__s0``).
 Running the same command again skips the finished runs (``summary.json`` at the budget), resumes
 the others from their ``last.pt`` (exactly, see the Trainer) and starts the missing ones: a sweep
 killed at any moment loses at most one checkpoint interval per run. Another grid or other shared
-flags under an existing NAME are refused (:func:`check_manifest`).
+flags under an existing NAME are refused (:func:`check_manifest`). Where the folder is gone, the
+committed evidence that ``actor-attn report --out`` wrote restores its finished runs
+(``--restore``, :func:`check_restorable`).
 
 This module is torch-free: the launching process only schedules; the workers import torch.
 """
@@ -181,20 +183,24 @@ def check_manifest(sweep: Sweep) -> dict[str, Any] | None:
             raise ValueError(f"format {old.get('format')!r}")
     except ValueError as err:
         raise ValueError(f"{str(path)!r} is not a sweep manifest ({_FORMAT}): {err}") from err
-    new = sweep.identity()
-    problems = []
-    for what in ("variants", "seeds"):
-        if sorted(map(str, old["grid"][what])) != sorted(map(str, new["grid"][what])):
-            problems.append(f"{what} {old['grid'][what]} (this command: {new['grid'][what]})")
-    keys = sorted(set(old["config"]) | set(new["config"]))
-    changed = [f"{k}={old['config'].get(k)!r} (this command: {new['config'].get(k)!r})" for k in keys
-               if old["config"].get(k) != new["config"].get(k)]
-    problems += changed
+    problems = _differences(old, sweep)
     if problems:
         raise ValueError(f"sweep {sweep.name!r} in {str(sweep.folder)!r} was made with other settings: "
                          f"{'; '.join(problems)}. Rerun it with its own settings (see {MANIFEST}), or "
                          "choose another --name")
     return old
+
+
+def _differences(manifest: dict[str, Any], sweep: Sweep) -> list[str]:
+    """What ``manifest`` (a sweep's ``sweep.json``) has other than ``sweep``: grid and config."""
+    new = sweep.identity()
+    problems = []
+    for what in ("variants", "seeds"):
+        if sorted(map(str, manifest["grid"][what])) != sorted(map(str, new["grid"][what])):
+            problems.append(f"{what} {manifest['grid'][what]} (this command: {new['grid'][what]})")
+    keys = sorted(set(manifest["config"]) | set(new["config"]))
+    return problems + [f"{k}={manifest['config'].get(k)!r} (this command: {new['config'].get(k)!r})" for k in keys
+                       if manifest["config"].get(k) != new["config"].get(k)]
 
 
 def provenance() -> dict[str, Any]:
@@ -247,7 +253,7 @@ def run_status(run: SweepRun, episodes: int) -> str:
     return "partial" if (run.run_dir / "config.json").is_file() else "missing"
 
 
-def check_adoptable(sweep: Sweep, source: str | Path) -> SweepRun:
+def check_adoptable(sweep: Sweep, source: str | Path, flag: str = "--adopt") -> SweepRun:
     """The slot that the finished run in ``source`` (trained outside the sweep) may fill.
 
     A run counts as one of the sweep's only if it was trained with the sweep's settings: its
@@ -262,22 +268,22 @@ def check_adoptable(sweep: Sweep, source: str | Path) -> SweepRun:
     try:
         config = json.loads((source / "config.json").read_text())
     except (OSError, ValueError) as err:
-        raise ValueError(f"--adopt {str(source)!r} is not a run folder (no readable config.json: {err})") from err
+        raise ValueError(f"{flag} {str(source)!r} is not a run folder (no readable config.json: {err})") from err
     variant, seed = config.get("variant"), config.get("seed")
     if variant not in sweep.variants or seed not in sweep.seeds:
-        raise ValueError(f"--adopt {str(source)!r} is {variant} seed {seed}, not in the grid "
+        raise ValueError(f"{flag} {str(source)!r} is {variant} seed {seed}, not in the grid "
                          f"(variants {sweep.variants}, seeds {sweep.seeds})")
     want = sweep.identity()["config"]
     differ = [f"{k}={config.get(k)!r} (sweep: {want.get(k)!r})" for k in sorted(set(want) | set(config))
               if k not in PER_RUN + RUNTIME and config.get(k) != want.get(k)]
     if differ:
-        raise ValueError(f"--adopt {str(source)!r} was trained with other settings: {'; '.join(differ)}")
+        raise ValueError(f"{flag} {str(source)!r} was trained with other settings: {'; '.join(differ)}")
     run = SweepRun(variant, seed, sweep.folder / run_name(variant, seed))
     if run_status(SweepRun(variant, seed, source), want["episodes"]) != "finished":
-        raise ValueError(f"--adopt {str(source)!r} has not finished its {want['episodes']} episodes; "
+        raise ValueError(f"{flag} {str(source)!r} has not finished its {want['episodes']} episodes; "
                          "finish it first (actor-attn train --resume) or let the sweep train the slot")
     if run.run_dir.exists():
-        raise ValueError(f"--adopt {str(source)!r}: the sweep's slot {str(run.run_dir)!r} already exists")
+        raise ValueError(f"{flag} {str(source)!r}: the sweep's slot {str(run.run_dir)!r} already exists")
     return run
 
 
@@ -298,6 +304,43 @@ def adopt_run(run: SweepRun, source: str | Path) -> None:
     shutil.copytree(source, tmp)
     atomic_write_text(tmp / "config.json", json.dumps({**config, "run_dir": str(run.run_dir)}, indent=2))
     os.replace(tmp, run.run_dir)
+
+
+def check_restorable(sweep: Sweep, evidence: str | Path) -> tuple[dict[str, Any], dict[SweepRun, Path]]:
+    """The committed evidence of ``sweep``'s earlier sittings, and the finished runs it restores.
+
+    ``evidence`` is the folder that ``actor-attn report --out`` fills (``results/sweeps/NAME``):
+    the sweep's manifest and, under ``runs/``, every finished run's small files (config, summary,
+    evaluations, curve, maybe its best policy), never its checkpoints. Restoring copies each of
+    those runs into its empty slot (as :func:`adopt_run` does), so that a sweep goes on where the
+    earlier run folders are gone (a fresh machine, a scratch disk wiped between jobs): the
+    restored runs count as finished and ``report`` reads their recorded evaluations instead of
+    re-evaluating checkpoints. Slots that already exist in the sweep folder are left alone.
+
+    Returns:
+        The evidence's manifest and the runs to restore, by slot.
+
+    Raises:
+        ValueError: no readable manifest, another grid or other settings (:func:`check_manifest`'s
+            check), or a run that :func:`check_adoptable` refuses.
+    """
+    evidence = Path(evidence)
+    try:
+        manifest = json.loads((evidence / MANIFEST).read_text())
+        if manifest.get("format") != _FORMAT:
+            raise ValueError(f"format {manifest.get('format')!r}, expected {_FORMAT}")
+    except (OSError, ValueError) as err:
+        raise ValueError(f"--restore {str(evidence)!r} is not a sweep's evidence (the --out folder of "
+                         f"actor-attn report, with its {MANIFEST}): {err}") from err
+    problems = _differences(manifest, sweep)
+    if problems:
+        raise ValueError(f"--restore {str(evidence)!r} is the evidence of a sweep with other settings: "
+                         f"{'; '.join(problems)}")
+    runs = {}
+    for source in sorted(p for p in (evidence / "runs").glob("*") if p.is_dir()):
+        if not (sweep.folder / source.name).exists():
+            runs[check_adoptable(sweep, source, "--restore")] = source
+    return manifest, runs
 
 
 def training_order(runs: list[SweepRun], status: dict[str, str]) -> list[SweepRun]:
@@ -341,6 +384,7 @@ def launch(
     progress: bool = True,
     command: str | None = None,
     adopt: list[str | Path] = (),
+    restore: str | Path | None = None,
 ) -> SweepResult:
     """Train every unfinished run of ``sweep``, ``jobs`` at a time; returns a :class:`SweepResult`.
 
@@ -354,6 +398,9 @@ def launch(
         progress: show a tqdm bar of finished runs.
         adopt: finished run folders trained outside the sweep with its settings, copied into
             their slots first (see :func:`adopt_run`).
+        restore: the committed evidence of this sweep's earlier sittings (``actor-attn report
+            --out``'s folder); its finished runs fill their empty slots first (see
+            :func:`check_restorable`), and a new sweep folder takes over its manifest's history.
         command: the command line, recorded in the manifest.
 
     Every check (grid, settings, folder, manifest, Ray connection) runs before any run starts.
@@ -370,14 +417,15 @@ def launch(
     if threads is None:
         threads = max(1, cores // (jobs or cores))
     jobs = jobs or max(1, cores // threads)
-    old, adopted = _check_folder(sweep, adopt)
+    old, adopted, restored = _check_folder(sweep, adopt, restore)
     ray = _connect_ray(ray_address, cores) if launcher == "ray" else None
 
     sweep.folder.mkdir(parents=True, exist_ok=True)
     write_manifest(sweep, old, {"command": command, "launcher": launcher, "jobs": jobs, "threads": threads,
                                 "ray_address": ray_address,
-                                "adopted": {r.name: str(src) for r, src in adopted.items()}})
-    for run, source in adopted.items():
+                                "adopted": {r.name: str(src) for r, src in adopted.items()},
+                                "restored": sorted(r.name for r in restored)})
+    for run, source in {**adopted, **restored}.items():
         adopt_run(run, source)
     runs = sweep.runs()
     budget = TrainConfig(**sweep.shared).episodes
@@ -394,22 +442,32 @@ def launch(
     return SweepResult(sweep.folder, before, failed, threads, jobs)
 
 
-def _check_folder(sweep: Sweep, adopt) -> tuple[dict[str, Any] | None, dict[SweepRun, str | Path]]:
-    """The folder, the existing manifest and the runs to adopt, checked; nothing is written."""
+def _check_folder(sweep: Sweep, adopt, restore) -> tuple[dict[str, Any] | None, dict[SweepRun, str | Path],
+                                                         dict[SweepRun, Path]]:
+    """The existing manifest (else the restored one), the runs to adopt and those to restore,
+    checked; nothing is written."""
     check_output_dir(sweep.folder, "the sweep folder (--root/--name)")
     old = check_manifest(sweep)
     adopted = {check_adoptable(sweep, source): source for source in adopt}
     if len(adopted) < len(adopt):
         raise ValueError("--adopt names two runs for the same (variant, seed)")
-    return old, adopted
+    restored = {}
+    if restore is not None:
+        manifest, restored = check_restorable(sweep, restore)
+        both = sorted(r.name for r in set(adopted) & set(restored))
+        if both:
+            raise ValueError(f"--adopt and --restore both fill {', '.join(both)}; give one source per slot")
+        old = old or manifest
+    return old, adopted, restored
 
 
-def plan(sweep: Sweep, adopt: list[str | Path] = ()) -> list[tuple[SweepRun, str]]:
+def plan(sweep: Sweep, adopt: list[str | Path] = (), restore: str | Path | None = None
+         ) -> list[tuple[SweepRun, str]]:
     """What :func:`launch` would do, without doing it: every run with its status, in training
     order (finished runs last), after the same checks as ``launch``; nothing is written.
 
     A status is ``"finished"``, ``"partial"`` (resumed from its ``last.pt``), ``"missing"``
-    (started) or ``"adopt"`` (copied from ``adopt``).
+    (started), ``"adopt"`` (copied from ``adopt``) or ``"restore"`` (copied from ``restore``).
 
     Example:
         >>> import tempfile
@@ -418,13 +476,14 @@ def plan(sweep: Sweep, adopt: list[str | Path] = ()) -> list[tuple[SweepRun, str
         [('ac-head__s0', 'missing'), ('c-head__s0', 'missing')]
     """
     sweep.validate()
-    _, adopted = _check_folder(sweep, adopt)
+    _, adopted, restored = _check_folder(sweep, adopt, restore)
     budget = TrainConfig(**sweep.shared).episodes
     runs = sweep.runs()
-    status = {r.name: "finished" if r in adopted else run_status(r, budget) for r in runs}
+    copied = {**{r: "adopt" for r in adopted}, **{r: "restore" for r in restored}}
+    status = {r.name: "finished" if r in copied else run_status(r, budget) for r in runs}
     order = training_order(runs, status)
     order += [r for r in runs if r not in order]  # the finished ones
-    return [(r, "adopt" if r in adopted else status[r.name]) for r in order]
+    return [(r, copied.get(r, status[r.name])) for r in order]
 
 
 def _bar(total: int, done: int, name: str, enabled: bool):
