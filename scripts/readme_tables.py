@@ -88,7 +88,9 @@ def learning_table() -> str:
 
 
 def _machine(m: dict) -> str:
-    return f"{m.get('processor') or m.get('cpu', '?')}, {m.get('cpu_count', '?')} cores, torch {m.get('torch') or m.get('versions', {}).get('torch', '?')}"
+    capability = f" ({m['cpu_capability']} kernels)" if m.get("cpu_capability") else ""
+    return (f"{m.get('processor') or m.get('cpu', '?')}{capability}, {m.get('cpu_count', '?')} cores, "
+            f"torch {m.get('torch') or m.get('versions', {}).get('torch', '?')}")
 
 
 def collection_table(d: dict) -> str:
@@ -129,8 +131,8 @@ def update_table(d: dict) -> str:
     rows.append("")
     rows.append(f"Measured single-thread matmul peak (1024x1024 @ 1024x1024): {mm['matmul_1024_gflops']:.0f} GFLOP/s; "
                 f"the package's update reaches {100 * mm['package_achieved_vs_1024_peak']:.0f}% of it."
-                + (f" The bfloat16 peak (AMX) is {mm['matmul_1024_bf16_gflops']:.0f} GFLOP/s."
-                   if "matmul_1024_bf16_gflops" in mm else ""))
+                + (f" The bfloat16 peak is {mm['matmul_1024_bf16_gflops']:.1f} GFLOP/s."
+                   if "matmul_1024_bf16_gflops" in mm else "") + (f" {d['note']}" if "note" in d else ""))
     rows.append("")
     rows.append("| N | batch | loop / package (CPU time) |")
     rows.append("| --- | --- | --- |")
@@ -281,7 +283,7 @@ def training_table(d: dict) -> str:
     rows.append("")
     rows.append(f"Whole `Trainer` runs of {c['episodes_per_run']} episodes (ac-head, MAAC's schedule but for the batch column, no evaluation), medians of "
                 f"{c['rounds']} alternating rounds; the projection is 2.5M frames x the measured collection cost per frame "
-                f"+ 100k updates x the measured cost per update.")
+                f"+ 100k updates x the measured cost per update." + (f" {d['note']}" if "note" in d else ""))
     return "\n".join(rows) + "\n"
 
 
@@ -325,7 +327,9 @@ def pretrained_table() -> str:
 
 
 BENCHES = {"bench_collection": collection_table, "bench_update": update_table, "bench_scaling": scaling_table,
-           "bench_training": training_table, "bench_training_process": process_table}
+           "bench_training": training_table, "bench_training_process": process_table,
+           # The same benchmarks on a CPU without bfloat16 hardware (another session's machine).
+           "bench_update_avx2": update_table, "bench_training_avx2": training_table}
 
 
 def bench_block() -> str:

@@ -192,3 +192,22 @@ def test_fused_soft_update_is_bit_identical_to_torchrl_soft_update():
     fused.step()
     ref.step()
     assert all(torch.equal(fused_loss.state_dict()[k], ref_loss.state_dict()[k]) for k in targets)
+
+
+@pytest.mark.parametrize(("capability", "warns"), [("AVX2", True), ("DEFAULT", True), ("AVX512", False)])
+def test_bfloat16_without_bfloat16_hardware_warns(monkeypatch, capability, warns):
+    # Seen on an AVX2-only AMD EPYC: bfloat16 autocast ran the whole training at 0.13x float32's speed.
+    import warnings
+
+    from torchrl_actor_attn.training import has_fast_bfloat16
+
+    monkeypatch.setattr(torch.backends.cpu, "get_cpu_capability", lambda: capability)
+    assert has_fast_bfloat16("cpu") is not warns
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        _updater(precision="bfloat16")
+        _updater(precision="float32")
+    messages = [str(w.message) for w in caught if issubclass(w.category, RuntimeWarning)]
+    assert messages == ([f"precision='bfloat16' on cpu without bfloat16 hardware ({capability}): autocast emulates "
+                         "it, and the updates run several times slower than with precision='float32' (0.13x end to "
+                         "end, measured on an AVX2 CPU)"] if warns else [])

@@ -12,6 +12,7 @@ _EXPORTS = {
     "RewardNormalizer": "components",
     "build_components": "components",
     "clip_grad_norm_per_agent": "components",
+    "has_fast_bfloat16": "components",
     "make_maac_updater": "components",
     "resolve_device": "components",
     "TensorboardLogger": "monitoring",

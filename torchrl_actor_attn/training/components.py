@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import math
 import numbers
+import warnings
 from typing import Any
 
 import torch
@@ -56,6 +57,25 @@ def resolve_device(device: str | torch.device = "auto") -> torch.device:
             raise ValueError(f"device {str(device)!r} does not exist: {count} CUDA device(s) visible")
         device = torch.device("cuda", index)
     return device
+
+
+def has_fast_bfloat16(device: str | torch.device = "cpu") -> bool:
+    """Whether ``precision="bfloat16"`` can pay on ``device``: bfloat16 matrix products in hardware.
+
+    CUDA: :func:`torch.cuda.is_bf16_supported`. CPU: an AVX512 (or newer) kernel capability
+    (:func:`torch.backends.cpu.get_cpu_capability`; with AMX where the CPU has it), oneDNN's own
+    condition for its bfloat16 kernels. Below that (e.g. AVX2) autocast emulates bfloat16 and is
+    far slower than float32: measured on an AVX2-only AMD EPYC, a 1024^3 matmul ran at 0.8 against
+    58.9 GFLOP/s and whole training at 0.13x float32's speed (``results/bench_training_avx2.json``).
+
+    Example:
+        >>> has_fast_bfloat16("cpu") == torch.backends.cpu.get_cpu_capability().startswith(("AVX512", "AMX"))
+        True
+    """
+    device = torch.device(device)
+    if device.type == "cuda":
+        return torch.cuda.is_bf16_supported()
+    return device.type == "cpu" and torch.backends.cpu.get_cpu_capability().startswith(("AVX512", "AMX"))
 
 
 class RewardNormalizer:
@@ -273,6 +293,12 @@ class MAACUpdater:
         self.critic_params = list(loss.qvalue_network_params.values(True, True))
         self.actor_params = list(loss.actor_network_params.values(True, True))
         self.device = self.critic_params[0].device
+        if precision == "bfloat16" and not has_fast_bfloat16(self.device):
+            found = torch.backends.cpu.get_cpu_capability() if self.device.type == "cpu" else "no bf16 support"
+            warnings.warn(f"precision='bfloat16' on {self.device.type} without bfloat16 hardware ({found}): "
+                          "autocast emulates it, and the updates run several times slower than with "
+                          "precision='float32' (0.13x end to end, measured on an AVX2 CPU)", RuntimeWarning,
+                          stacklevel=2)
         # fused: one kernel for all parameters instead of a Python loop of small ops per tensor.
         self.critic_optim = torch.optim.Adam(
             self.critic_params, lr=check_positive(lr_critic, "lr_critic"), weight_decay=critic_weight_decay,
