@@ -555,7 +555,7 @@ def write_run_evidence(sweep_dir: str | Path, report: dict[str, Any], out: str |
             if name in keep and (src / "best.pt").is_file():
                 export_policy(src / "best.pt", dst / "policy.pt", name)
                 written.append(dst / "policy.pt")
-            elif name in keep and (src / "policy.pt").is_file() and src / "policy.pt" != dst / "policy.pt":
+            elif name in keep and (src / "policy.pt").is_file():
                 data = (src / "policy.pt").read_bytes()  # a restored run's export
                 written.append(atomic_write_bytes(dst / "policy.pt", lambda f: f.write(data)))
     for stale in (out / "runs").glob("*/policy.pt"):  # a variant's best seed changed: keep results/ small
