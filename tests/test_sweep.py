@@ -146,6 +146,26 @@ def test_adopt_copies_a_matching_finished_run_into_its_slot(tmp_path, monkeypatc
     assert not list(s.folder.glob(".*adopting"))
 
 
+def test_max_runs_trains_the_first_runs_in_training_order_and_leaves_the_rest(tmp_path, monkeypatch, capsys):
+    from torchrl_actor_attn.cli import main
+
+    todo_seen = []
+    monkeypatch.setattr(sweep_mod, "_run_local", lambda s, todo, jobs, threads, bar: todo_seen.append(todo) or {})
+    root = tmp_path / "sweeps"
+    _finished_run(root / "a" / "ac-head__s0", "ac-head", 0)
+    argv = ["sweep", "--name", "a", "--variants", "ac-head", "c-head", "--seeds", "0", "1", "--root", str(root),
+            *TINY_FLAGS, "--progress-bar", "false"]
+    write_manifest(Sweep("a", ["ac-head", "c-head"], [0, 1], dict(TINY), root=root).validate(), None, {})
+    assert main([*argv, "--max-runs", "2"]) == 0
+    assert [r.name for r in todo_seen[-1]] == ["c-head__s0", "ac-head__s1"]  # seed-major, the finished one skipped
+    out = capsys.readouterr().out
+    assert "1 already finished, 0 resumed, 2 started, 1 left for a later launch" in out and "1 runs left" in out
+    assert json.loads((root / "a" / MANIFEST).read_text())["launches"][-1]["max_runs"] == 2
+    assert main(argv) == 0 and len(todo_seen[-1]) == 3 and "all runs finished" in capsys.readouterr().out
+    with pytest.raises(ValueError, match=r"--max-runs must be an int"):
+        launch(Sweep("a", ["ac-head", "c-head"], [0, 1], dict(TINY), root=root), max_runs=0)
+
+
 @pytest.mark.parametrize(("variant", "seed", "settings", "message"), [
     ("c-head", 1, {"batch_size": 64}, r"other settings: batch_size=64 \(sweep: 32\)"),
     ("a-head", 1, {}, r"is a-head seed 1, not in the grid"),

@@ -452,17 +452,24 @@ def _sweep(args: argparse.Namespace) -> int:
         return _sweep_plan(sweep, args.adopt, args.restore)
     result = launch(sweep, jobs=args.jobs, launcher=args.launcher, ray_address=args.ray_address,
                     progress=args.progress_bar, command=_command(args), adopt=args.adopt,
-                    restore=args.restore)
-    counts = {s: sum(v == s for v in result.before.values()) for s in ("finished", "partial", "missing")}
-    print(f"sweep {sweep.name}: {len(result.before)} runs ({counts['finished']} already finished, "
-          f"{counts['partial']} resumed, {counts['missing']} started), {result.jobs} at a time with "
+                    restore=args.restore, max_runs=args.max_runs)
+    counts = {s: sum(result.before[n] == s for n in result.trained) for s in ("partial", "missing")}
+    finished = sum(v == "finished" for v in result.before.values())
+    left = len(result.before) - finished - len(result.trained)
+    print(f"sweep {sweep.name}: {len(result.before)} runs ({finished} already finished, "
+          f"{counts['partial']} resumed, {counts['missing']} started"
+          f"{f', {left} left for a later launch (--max-runs)' if left else ''}), {result.jobs} at a time with "
           f"{result.threads} thread(s) each, in {result.folder}")
     for name, code in result.failed.items():
         print(f"actor-attn sweep: error: run {name} failed (exit {code}); see {result.folder / name / 'train.log'}",
               file=sys.stderr)
     if result.failed:
         return 1
-    print(f"all runs finished; next: actor-attn report {result.folder}")
+    if left:
+        print(f"{left} runs left; the same command goes on with them (actor-attn report {result.folder} "
+              "reports the finished ones now)")
+    else:
+        print(f"all runs finished; next: actor-attn report {result.folder}")
     return 0
 
 
@@ -692,6 +699,9 @@ def build_parser() -> argparse.ArgumentParser:
                     help="the committed evidence of this sweep's earlier sittings (actor-attn report --out, e.g. "
                          "results/sweeps/NAME): its finished runs fill their empty slots, so the sweep goes on "
                          "where their folders are gone")
+    sw.add_argument("--max-runs", type=int, default=None, metavar="N",
+                    help="train at most N unfinished runs in this launch (the first N in training order), e.g. "
+                         "what fits in a time-limited job; rerun for the rest")
     sw.add_argument("--progress-bar", type=_bool, default=True, help="show the sweep's tqdm bar (runs done / total)")
     sw.add_argument("--dry-run", action="store_true",
                     help="check the command against the sweep folder and print every run's status and progress "

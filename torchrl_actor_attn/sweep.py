@@ -362,13 +362,15 @@ def training_order(runs: list[SweepRun], status: dict[str, str]) -> list[SweepRu
 
 @dataclass
 class SweepResult:
-    """What :func:`launch` did: each run's status before it, and the runs that failed (with their exit code)."""
+    """What :func:`launch` did: each run's status before it, the runs it trained (in order), and
+    those that failed (with their exit code)."""
 
     folder: Path
     before: dict[str, str]
     failed: dict[str, int]
     threads: int
     jobs: int
+    trained: list[str] = field(default_factory=list)
 
     @property
     def ok(self) -> bool:
@@ -385,6 +387,7 @@ def launch(
     command: str | None = None,
     adopt: list[str | Path] = (),
     restore: str | Path | None = None,
+    max_runs: int | None = None,
 ) -> SweepResult:
     """Train every unfinished run of ``sweep``, ``jobs`` at a time; returns a :class:`SweepResult`.
 
@@ -401,6 +404,8 @@ def launch(
         restore: the committed evidence of this sweep's earlier sittings (``actor-attn report
             --out``'s folder); its finished runs fill their empty slots first (see
             :func:`check_restorable`), and a new sweep folder takes over its manifest's history.
+        max_runs: train at most this many of the unfinished runs (the first in training order),
+            e.g. what fits in a time-limited job or sitting; a later launch goes on with the rest.
         command: the command line, recorded in the manifest.
 
     Every check (grid, settings, folder, manifest, Ray connection) runs before any run starts.
@@ -409,6 +414,8 @@ def launch(
     cores = available_cores()
     if jobs is not None:
         check_int(jobs, "--jobs", 1)
+    if max_runs is not None:
+        check_int(max_runs, "--max-runs", 1)
     if launcher not in LAUNCHERS:
         raise ValueError(f"launcher must be one of {', '.join(LAUNCHERS)}, got {launcher!r}")
     if ray_address is not None and launcher != "ray":
@@ -424,7 +431,7 @@ def launch(
     write_manifest(sweep, old, {"command": command, "launcher": launcher, "jobs": jobs, "threads": threads,
                                 "ray_address": ray_address,
                                 "adopted": {r.name: str(src) for r, src in adopted.items()},
-                                "restored": sorted(r.name for r in restored)})
+                                "restored": sorted(r.name for r in restored), "max_runs": max_runs})
     for run, source in {**adopted, **restored}.items():
         adopt_run(run, source)
     runs = sweep.runs()
@@ -432,6 +439,7 @@ def launch(
     before = {r.name: run_status(r, budget) for r in runs}
     todo = training_order(runs, before)
     bar = _bar(len(runs), len(runs) - len(todo), sweep.name, progress)
+    todo = todo[:max_runs]
     try:
         if ray is not None:
             failed = _run_ray(ray, sweep, todo, jobs, threads, bar)
@@ -439,7 +447,7 @@ def launch(
             failed = _run_local(sweep, todo, jobs, threads, bar)
     finally:
         bar.close()
-    return SweepResult(sweep.folder, before, failed, threads, jobs)
+    return SweepResult(sweep.folder, before, failed, threads, jobs, [r.name for r in todo])
 
 
 def _check_folder(sweep: Sweep, adopt, restore) -> tuple[dict[str, Any] | None, dict[SweepRun, str | Path],
