@@ -132,7 +132,7 @@ def update_table(d: dict) -> str:
     rows.append(f"Measured single-thread matmul peak (1024x1024 @ 1024x1024): {mm['matmul_1024_gflops']:.0f} GFLOP/s; "
                 f"the package's update reaches {100 * mm['package_achieved_vs_1024_peak']:.0f}% of it."
                 + (f" The bfloat16 peak is {mm['matmul_1024_bf16_gflops']:.1f} GFLOP/s."
-                   if "matmul_1024_bf16_gflops" in mm else "") + (f" {d['note']}" if "note" in d else ""))
+                   if "matmul_1024_bf16_gflops" in mm else ""))
     rows.append("")
     rows.append("| N | batch | loop / package (CPU time) |")
     rows.append("| --- | --- | --- |")
@@ -283,7 +283,7 @@ def training_table(d: dict) -> str:
     rows.append("")
     rows.append(f"Whole `Trainer` runs of {c['episodes_per_run']} episodes (ac-head, MAAC's schedule but for the batch column, no evaluation), medians of "
                 f"{c['rounds']} alternating rounds; the projection is 2.5M frames x the measured collection cost per frame "
-                f"+ 100k updates x the measured cost per update." + (f" {d['note']}" if "note" in d else ""))
+                f"+ 100k updates x the measured cost per update.")
     return "\n".join(rows) + "\n"
 
 
@@ -301,7 +301,7 @@ def process_table(d: dict) -> str:
     c = d["config"]
     rows += ["", f"{c['episodes_per_run']} episodes per run, medians of {c['rounds']} alternating rounds; "
              "learner on 1 thread, each worker on 1 thread (0 processes: TorchRL's in-process `Collector`, "
-             "otherwise `MultiAsyncCollector`). " + d.get("note", "")]
+             "otherwise `MultiAsyncCollector`)."]
     return training_table(d) + "\n" + "\n".join(rows) + "\n"
 
 
@@ -341,7 +341,8 @@ def bench_block() -> str:
         d = json.loads(path.read_text())
         machine = d.get("machine", {})
         command = d.get("command") or machine.get("command", "?")
-        parts.append(f"**{name}** — `{command}` ({_machine(machine)}; `{path.as_posix()}`)\n\n{make(d)}")
+        note = f"\n{d['note']}\n" if d.get("note") else ""  # how it was measured (a quiet machine or not)
+        parts.append(f"**{name}** — `{command}` ({_machine(machine)}; `{path.as_posix()}`)\n\n{make(d)}{note}")
     return "\n".join(parts) if parts else "_(no results/bench_*.json yet)_\n"
 
 
