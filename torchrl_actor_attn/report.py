@@ -145,18 +145,29 @@ def _cached_beside(checkpoint: str | Path, suffix: str, episodes: int, seed: int
 
     The cache holds the checkpoint's SHA-256 and is reused while the hash, ``episodes`` and ``seed``
     match and the record was deterministic; otherwise the policy is loaded and the record remade.
+    A run restored without its checkpoints (``sweep --restore``) has only the record: it is used
+    if ``episodes`` and ``seed`` match (there is no hash to check, nothing to evaluate again).
+
+    Raises:
+        ValueError: the checkpoint is missing and its record is too, or is for other episodes.
     """
     checkpoint = Path(checkpoint)
     cache = checkpoint.with_suffix(suffix)
-    digest = _sha256(checkpoint)
-    if cache.is_file():
-        try:
-            old = json.loads(cache.read_text())
-            if (old.get("checkpoint_sha256"), old.get("episodes"), old.get("seed"), old.get("deterministic")) == (
-                    digest, episodes, seed, True):
-                return {**old, "cached": True}
-        except ValueError:  # unreadable: recompute
-            pass
+    digest = _sha256(checkpoint) if checkpoint.is_file() else None
+    old = None
+    try:
+        old = json.loads(cache.read_text())
+    except (OSError, ValueError) as err:  # missing or unreadable: recompute
+        if digest is None:
+            raise ValueError(f"run {checkpoint.parent.name!r} has no {checkpoint.name} and no readable record "
+                             f"{str(cache)!r}: {err}") from err
+    same = old is not None and (old.get("episodes"), old.get("seed"), old.get("deterministic")) == (episodes, seed, True)
+    if same and (digest is None or old.get("checkpoint_sha256") == digest):
+        return {**old, "cached": True}
+    if digest is None:
+        raise ValueError(f"run {checkpoint.parent.name!r} was restored without its checkpoints; its {cache.name} "
+                         f"holds {old.get('episodes')} episodes from seed {old.get('seed')}, not {episodes} from "
+                         f"{seed}: report it with those, or retrain it")
     from .checkpoint import atomic_write_text, load_policy
 
     policy, env, config = load_policy(checkpoint)
@@ -201,22 +212,6 @@ def cooperate_checkpoint(checkpoint: str | Path, episodes: int = 100, seed: int 
                 "rows": summary_rows(results)}
 
     return _cached_beside(checkpoint, ".cooperate.json", episodes, seed, compute)
-
-
-def _recorded(run_dir: Path, checkpoint: str, suffix: str, episodes: int, seed: int) -> dict[str, Any]:
-    """The record ``<checkpoint><suffix>`` of a run restored without its checkpoints (``sweep
-    --restore``), which must hold ``episodes`` from ``seed``: there is nothing to evaluate again."""
-    path = run_dir / f"{checkpoint}{suffix}"
-    try:
-        record = json.loads(path.read_text())
-    except (OSError, ValueError) as err:
-        raise ValueError(f"run {run_dir.name!r} has no {checkpoint}.pt and no readable record {str(path)!r}: {err}"
-                         ) from err
-    if (record.get("episodes"), record.get("seed"), record.get("deterministic")) != (episodes, seed, True):
-        raise ValueError(f"run {run_dir.name!r} was restored without its checkpoints; its {path.name} holds "
-                         f"{record.get('episodes')} episodes from seed {record.get('seed')}, not {episodes} from "
-                         f"{seed}: report it with those, or retrain it")
-    return {**record, "cached": True}
 
 
 def _history(run_dir: Path) -> list[dict[str, float]]:
@@ -308,9 +303,7 @@ def build_report(sweep_dir: str | Path, episodes: int = 100, seed: int = 0, comm
     for run in finished:
         per_ckpt = values.setdefault(run.variant, {c: {m: {} for m in METRICS} for c in CHECKPOINTS})
         for ckpt in CHECKPOINTS:
-            path = run.run_dir / f"{ckpt}.pt"
-            result = evaluate_checkpoint(path, episodes, seed) if path.is_file() else _recorded(
-                run.run_dir, ckpt, ".eval.json", episodes, seed)
+            result = evaluate_checkpoint(run.run_dir / f"{ckpt}.pt", episodes, seed)
             for m in METRICS:
                 per_ckpt[ckpt][m][run.seed] = float(result[m])
             bar.update(1)
@@ -321,9 +314,7 @@ def build_report(sweep_dir: str | Path, episodes: int = 100, seed: int = 0, comm
     if cooperation:
         for run in finished:
             if run.variant in ALL_SEED_POLICIES:
-                best = run.run_dir / "best.pt"
-                total = (cooperate_checkpoint(best, episodes, seed) if best.is_file() else _recorded(
-                    run.run_dir, "best", ".cooperate.json", episodes, seed))["rows"][-1]
+                total = cooperate_checkpoint(run.run_dir / "best.pt", episodes, seed)["rows"][-1]
                 per = together.setdefault(run.variant, {m: {} for m in COOPERATION_METRICS})
                 for m in COOPERATION_METRICS:
                     if total[m] is not None:
