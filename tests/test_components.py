@@ -8,6 +8,7 @@ import re
 import pytest
 import torch
 from tensordict import TensorDict
+from torch.utils._python_dispatch import TorchDispatchMode
 
 from torchrl_actor_attn.training import (
     MAACUpdater,
@@ -15,9 +16,13 @@ from torchrl_actor_attn.training import (
     TensorboardLogger,
     TrainConfig,
     Trainer,
+    bfloat16_gemms_in_float32,
     build_components,
+    components,
+    has_fast_bfloat16,
     make_maac_updater,
 )
+from torchrl_actor_attn.training.bfloat16 import _KERNELS, bfloat16_gemms_in_float32_active
 
 CFG = dict(episodes=8, batch_size=64, hidden=16, eval_every=0, progress=False)
 
@@ -194,20 +199,65 @@ def test_fused_soft_update_is_bit_identical_to_torchrl_soft_update():
     assert all(torch.equal(fused_loss.state_dict()[k], ref_loss.state_dict()[k]) for k in targets)
 
 
-@pytest.mark.parametrize(("capability", "warns"), [("AVX2", True), ("DEFAULT", True), ("AVX512", False)])
-def test_bfloat16_without_bfloat16_hardware_warns(monkeypatch, capability, warns):
-    # Seen on an AVX2-only AMD EPYC: bfloat16 autocast ran the whole training at 0.13x float32's speed.
-    import warnings
-
-    from torchrl_actor_attn.training import has_fast_bfloat16
-
+def _bfloat16_updater(monkeypatch, capability):
     monkeypatch.setattr(torch.backends.cpu, "get_cpu_capability", lambda: capability)
-    assert has_fast_bfloat16("cpu") is not warns
-    with warnings.catch_warnings(record=True) as caught:
-        warnings.simplefilter("always")
-        _updater(precision="bfloat16")
-        _updater(precision="float32")
-    messages = [str(w.message) for w in caught if issubclass(w.category, RuntimeWarning)]
-    assert messages == ([f"precision='bfloat16' on cpu without bfloat16 hardware ({capability}): autocast emulates "
-                         "it, and the updates run several times slower than with precision='float32' (0.13x end to "
-                         "end, measured on an AVX2 CPU)"] if warns else [])
+    return _updater(precision="bfloat16")
+
+
+@pytest.mark.parametrize(("capability", "in_float32"), [("AVX2", True), ("DEFAULT", True), ("AVX512", False)])
+def test_the_updater_computes_bfloat16_products_in_float32_only_without_bfloat16_hardware(
+    monkeypatch, recwarn, capability, in_float32
+):
+    # Seen on an AVX2-only AMD EPYC: bfloat16 autocast's fallback products made training 0.13x float32's speed.
+    updater = _bfloat16_updater(monkeypatch, capability)
+    assert has_fast_bfloat16("cpu") is not in_float32
+    assert updater.bfloat16_gemms_in_float32 is in_float32
+    assert not [w for w in recwarn if issubclass(w.category, RuntimeWarning)]  # nothing to warn about on a CPU
+    seen = []
+
+    def spy():
+        seen.append(True)
+        return bfloat16_gemms_in_float32()
+
+    monkeypatch.setattr(components, "bfloat16_gemms_in_float32", spy)
+    updater.step(_batch())
+    assert seen == ([True] if in_float32 else [])
+    assert not bfloat16_gemms_in_float32_active()
+
+
+def test_an_update_with_float32_products_matches_the_native_bfloat16_update(monkeypatch):
+    """Same weights, same batch, same sampled actions: the losses and the updated weights agree to
+    bfloat16 noise (the products differ only by accumulation order)."""
+    native = _bfloat16_updater(monkeypatch, "AVX512")
+    emulated = _bfloat16_updater(monkeypatch, "AVX2")
+    assert (native.bfloat16_gemms_in_float32, emulated.bfloat16_gemms_in_float32) == (False, True)
+    emulated.loss.load_state_dict(native.loss.state_dict())
+    outs = []
+    for updater in (native, emulated):
+        torch.manual_seed(5)
+        outs.append(updater.step(_batch(seed=3)))
+    for key in ("loss_qvalue", "loss_actor", "critic_grad_norm", "actor_grad_norm"):
+        torch.testing.assert_close(outs[1][key], outs[0][key], rtol=2e-2, atol=1e-3, msg=key)
+    for (name, p), q in zip(native.loss.named_parameters(), emulated.loss.parameters()):
+        torch.testing.assert_close(q, p, rtol=0, atol=5e-5, msg=name)  # after one Adam step of lr 1e-3
+
+
+def test_every_bfloat16_product_of_an_update_is_one_the_float32_products_replace(monkeypatch):
+    """Forward and backward of a native bfloat16 update: each matrix-product op with bfloat16
+    operands is in _KERNELS (an op outside it would still run the slow fallback kernel)."""
+    updater = _bfloat16_updater(monkeypatch, "AVX512")
+    families = {"mm", "bmm", "addmm", "baddbmm", "addbmm", "mv", "addmv", "dot", "vdot", "matmul",
+                "_addmm_activation", "linear", "convolution", "_int_mm"}
+    seen = set()
+
+    class Record(TorchDispatchMode):
+        def __torch_dispatch__(self, func, types, args=(), kwargs=None):
+            name = func.__name__.split(".")[0]
+            if name in families and any(isinstance(a, torch.Tensor) and a.dtype == torch.bfloat16 for a in args):
+                seen.add(name)
+            return func(*args, **(kwargs or {}))
+
+    with Record():
+        updater.step(_batch())
+    assert {"bmm", "baddbmm", "addmm", "mm"} <= seen  # the record sees the products at all
+    assert seen <= set(_KERNELS)

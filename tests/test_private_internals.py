@@ -5,6 +5,9 @@ Two are kept: ``CheckedModule._write_to_tensordict`` overrides a private ``Tenso
 ``torch._C._functorch.is_batchedtensor`` lets the critics' action range check step aside under
 ``torch.vmap`` over the data (without it vmap refuses the check). An upgrade that changes either
 fails here, by name, rather than silently falling back to the slow path or breaking vmap.
+
+A third: ``torch.library.Library._destroy`` (``training/bfloat16.py``), which takes the float32-products
+kernels off ``aten::mm`` and friends when the context exits, so that the native kernels are back.
 """
 
 from __future__ import annotations
@@ -130,3 +133,21 @@ def test_critics_run_under_vmap_over_the_data_and_still_check_ranges(make_net):
     torch.testing.assert_close(torch.vmap(q)(obs, act), q(obs, act))
     with pytest.raises(ValueError, match="outside"):
         q(obs, act + A)
+
+
+def _cpu_kernels(op: str) -> list[str]:
+    return [line for line in torch._C._dispatch_dump(op).splitlines() if line.startswith("CPU")]
+
+
+def test_float32_products_register_python_cpu_kernels_and_take_them_off_again():
+    from torchrl_actor_attn.training.bfloat16 import _KERNELS, bfloat16_gemms_in_float32
+
+    ops = [f"aten::{name}" for name in _KERNELS]
+    native = {op: _cpu_kernels(op) for op in ops}
+    assert all(len(k) == 1 for k in native.values())
+    with bfloat16_gemms_in_float32():
+        for op in ops:  # ours first, the native kernel kept behind it (inactive)
+            active, *inactive = _cpu_kernels(op)
+            assert "training/bfloat16.py" in active, active
+            assert inactive and "(inactive)" in inactive[-1] and "RegisterCPU" in inactive[-1]
+    assert {op: _cpu_kernels(op) for op in ops} == native

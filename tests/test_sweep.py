@@ -220,18 +220,6 @@ def test_dry_run_plans_without_writing(tmp_path, capsys):
         plan(Sweep("p", ["ac-head"], [0, 1], dict(TINY), root=tmp_path / "sweeps"))
 
 
-@pytest.mark.parametrize(("capability", "warns"), [("AVX2", True), ("AVX512", False)])
-def test_bfloat16_sweep_warns_where_bfloat16_would_be_emulated(tmp_path, capsys, monkeypatch, capability, warns):
-    import torch
-
-    from torchrl_actor_attn.cli import main
-
-    monkeypatch.setattr(torch.backends.cpu, "get_cpu_capability", lambda: capability)
-    assert main(["sweep", "--name", "p", "--variants", "ac-head", "--seeds", "0", "--root", str(tmp_path),
-                 "--precision", "bfloat16", "--device", "cpu", *TINY_FLAGS, "--dry-run"]) == 0
-    assert ("without bfloat16 hardware" in capsys.readouterr().err) is warns
-
-
 def _sweep_command(root: Path, jobs: int) -> list[str]:
     return [sys.executable, "-m", "torchrl_actor_attn.cli", "sweep", "--name", "k", "--variants", "ac-head", "c-head",
             "--seeds", "0", "--jobs", str(jobs), "--progress-bar", "false", "--root", str(root), *TINY_FLAGS]

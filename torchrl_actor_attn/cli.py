@@ -441,13 +441,6 @@ def _sweep(args: argparse.Namespace) -> int:
     shared = {f.name: getattr(args, f.name) for f in dataclasses.fields(TrainConfig)
               if f.name not in PER_RUN and getattr(args, f.name, None) is not None}
     sweep = Sweep(args.name, args.variants, args.seeds, shared, root=Path(args.root))
-    if shared.get("precision") == "bfloat16" and args.launcher == "local":
-        from .training.components import has_fast_bfloat16, resolve_device
-
-        if not has_fast_bfloat16(resolve_device(shared.get("device", "auto"))):
-            print("actor-attn sweep: warning: --precision bfloat16 on a machine without bfloat16 hardware: every "
-                  "run's updates are emulated, several times slower than float32 (see the README's 'Faster "
-                  "training')", file=sys.stderr)
     if args.dry_run:
         return _sweep_plan(sweep, args.adopt, args.restore)
     result = launch(sweep, jobs=args.jobs, launcher=args.launcher, ray_address=args.ray_address,

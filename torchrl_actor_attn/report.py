@@ -548,7 +548,7 @@ def write_run_evidence(sweep_dir: str | Path, report: dict[str, Any], out: str |
                 written.append(dst / "policy.pt")
             elif name in keep and (src / "policy.pt").is_file():
                 data = (src / "policy.pt").read_bytes()  # a restored run's export
-                written.append(atomic_write_bytes(dst / "policy.pt", lambda f: f.write(data)))
+                written.append(atomic_write_bytes(dst / "policy.pt", lambda f, data=data: f.write(data)))
     for stale in (out / "runs").glob("*/policy.pt"):  # a variant's best seed changed: keep results/ small
         if stale.parent.name not in keep:
             stale.unlink()

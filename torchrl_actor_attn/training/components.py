@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import contextlib
 import math
 import numbers
 import warnings
@@ -16,6 +17,7 @@ from ..envs import make_simple_spread_env
 from ..modules.actor import make_policy
 from ..modules.critic import make_critic
 from ..objectives import MAACLoss
+from .bfloat16 import bfloat16_gemms_in_float32, has_fast_bfloat16
 from .config import _PRECISIONS, TrainConfig, check_device_spec
 
 
@@ -57,25 +59,6 @@ def resolve_device(device: str | torch.device = "auto") -> torch.device:
             raise ValueError(f"device {str(device)!r} does not exist: {count} CUDA device(s) visible")
         device = torch.device("cuda", index)
     return device
-
-
-def has_fast_bfloat16(device: str | torch.device = "cpu") -> bool:
-    """Whether ``precision="bfloat16"`` can pay on ``device``: bfloat16 matrix products in hardware.
-
-    CUDA: :func:`torch.cuda.is_bf16_supported`. CPU: an AVX512 (or newer) kernel capability
-    (:func:`torch.backends.cpu.get_cpu_capability`; with AMX where the CPU has it), oneDNN's own
-    condition for its bfloat16 kernels. Below that (e.g. AVX2) autocast emulates bfloat16 and is
-    far slower than float32: measured on an AVX2-only AMD EPYC, a 1024^3 matmul ran at 0.8 against
-    58.9 GFLOP/s and whole training at 0.13x float32's speed (``results/bench_training_avx2.json``).
-
-    Example:
-        >>> has_fast_bfloat16("cpu") == torch.backends.cpu.get_cpu_capability().startswith(("AVX512", "AMX"))
-        True
-    """
-    device = torch.device(device)
-    if device.type == "cuda":
-        return torch.cuda.is_bf16_supported()
-    return device.type == "cpu" and torch.backends.cpu.get_cpu_capability().startswith(("AVX512", "AMX"))
 
 
 class RewardNormalizer:
@@ -230,7 +213,10 @@ class MAACUpdater:
         reward_norm: standardises the sampled batch's rewards (MAAC); ``None``: rewards as stored.
         precision: ``"float32"``, or ``"bfloat16"`` (autocast of the forward pass on the device of
             the loss's parameters: ``torch.autocast("cpu")`` or ``torch.autocast("cuda")``; weights,
-            gradients, optimiser state and losses stay float32).
+            gradients, optimiser state and losses stay float32). On a CPU without bfloat16
+            hardware the products run in float32 on the bfloat16 operands, rounded to bfloat16
+            (:func:`~torchrl_actor_attn.training.bfloat16.bfloat16_gemms_in_float32`: the same
+            arithmetic at about float32's speed, instead of autocast's slow fallback kernels).
 
     Attributes:
         critic_optim, actor_optim, alpha_optim: the optimisers (``alpha_optim`` is ``None`` when
@@ -238,6 +224,8 @@ class MAACUpdater:
         critic_params, actor_params: the loss's trainable parameters (gradients land there, not
             on the modules passed to the loss).
         device: where the loss's parameters are; :meth:`step` moves a batch from elsewhere there.
+        bfloat16_gemms_in_float32: whether :meth:`step` computes bfloat16 products in float32
+            (``precision="bfloat16"`` on a CPU without bfloat16 hardware).
 
     Example:
         >>> from torchrl_actor_attn import MAACLoss, make_critic, make_policy, make_simple_spread_env
@@ -293,12 +281,13 @@ class MAACUpdater:
         self.critic_params = list(loss.qvalue_network_params.values(True, True))
         self.actor_params = list(loss.actor_network_params.values(True, True))
         self.device = self.critic_params[0].device
-        if precision == "bfloat16" and not has_fast_bfloat16(self.device):
-            found = torch.backends.cpu.get_cpu_capability() if self.device.type == "cpu" else "no bf16 support"
-            warnings.warn(f"precision='bfloat16' on {self.device.type} without bfloat16 hardware ({found}): "
-                          "autocast emulates it, and the updates run several times slower than with "
-                          "precision='float32' (0.13x end to end, measured on an AVX2 CPU)", RuntimeWarning,
-                          stacklevel=2)
+        # A CPU without bfloat16 hardware gets the same arithmetic from float32 products (at about
+        # float32's speed instead of 0.13x of it); a GPU without it is only warned about.
+        self.bfloat16_gemms_in_float32 = (precision == "bfloat16" and self.device.type == "cpu"
+                                          and not has_fast_bfloat16(self.device))
+        if precision == "bfloat16" and self.device.type != "cpu" and not has_fast_bfloat16(self.device):
+            warnings.warn(f"precision='bfloat16' on {self.device} without bfloat16 support: the updates run "
+                          "emulated and slower than with precision='float32'", RuntimeWarning, stacklevel=2)
         # fused: one kernel for all parameters instead of a Python loop of small ops per tensor.
         self.critic_optim = torch.optim.Adam(
             self.critic_params, lr=check_positive(lr_critic, "lr_critic"), weight_decay=critic_weight_decay,
@@ -325,18 +314,21 @@ class MAACUpdater:
         if self.reward_norm is not None:
             batch.set(self.reward_key, self.reward_norm(batch.get(self.reward_key)))
         dtype = self._autocast_dtype
-        # Autocast covers the forward pass only; backward follows the forward's dtypes by itself.
-        # Its device type is the parameters' (where the matrix products run), not the batch's.
-        with torch.autocast(self.device.type, dtype=dtype, enabled=dtype is not None):
-            out = self.loss(batch)
-            total = out["loss_qvalue"] + out["loss_actor"]
+        # The backward pass's products are bfloat16 too: it runs inside the float32-products context.
+        products = bfloat16_gemms_in_float32() if self.bfloat16_gemms_in_float32 else contextlib.nullcontext()
+        with products:
+            # Autocast covers the forward pass only; backward follows the forward's dtypes by itself.
+            # Its device type is the parameters' (where the matrix products run), not the batch's.
+            with torch.autocast(self.device.type, dtype=dtype, enabled=dtype is not None):
+                out = self.loss(batch)
+                total = out["loss_qvalue"] + out["loss_actor"]
+                if self.alpha_optim is not None:
+                    total = total + out["loss_alpha"]
+            self.critic_optim.zero_grad(set_to_none=True)
+            self.actor_optim.zero_grad(set_to_none=True)
             if self.alpha_optim is not None:
-                total = total + out["loss_alpha"]
-        self.critic_optim.zero_grad(set_to_none=True)
-        self.actor_optim.zero_grad(set_to_none=True)
-        if self.alpha_optim is not None:
-            self.alpha_optim.zero_grad(set_to_none=True)
-        total.backward()
+                self.alpha_optim.zero_grad(set_to_none=True)
+            total.backward()
         critic_norm = torch.nn.utils.clip_grad_norm_(self.critic_params, self.critic_grad_clip)
         actor_norms = clip_grad_norm_per_agent(self.actor_params, self.actor_grad_clip, self.n_agents)
         self.critic_optim.step()

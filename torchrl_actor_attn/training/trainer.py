@@ -533,6 +533,8 @@ class Trainer:
             "wall_clock_s": elapsed,
             "total_wall_clock_s": self._trained_s_now(),
             "launches": self._launches,
+            # This launch's: bfloat16 products in float32 (a CPU without bfloat16 hardware).
+            "bfloat16_gemms_in_float32": self.maac_updater.bfloat16_gemms_in_float32,
             "frames_per_s": (self.frames - frames_at_start) / max(elapsed, 1e-9),
             "updates_per_s": (self.updates - updates_at_start) / max(elapsed, 1e-9),
             "best_eval_paper_mean_reward": self.best_eval if self.history else None,

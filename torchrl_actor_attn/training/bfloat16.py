@@ -1,0 +1,127 @@
+"""bfloat16 arithmetic on CPUs without bfloat16 hardware: matrix products in float32, rounded to bfloat16.
+
+PyTorch's CPU bfloat16 matrix products fall back to a slow reference kernel below AVX512 (measured on
+an AVX2-only AMD EPYC: 0.8 against 58.9 GFLOP/s in float32, so that ``precision="bfloat16"`` trained at
+0.13x float32's speed). The elementwise bfloat16 kernels are vectorised there; only the products are
+slow. :func:`bfloat16_gemms_in_float32` replaces the products and nothing else: a bfloat16 ``mm``,
+``bmm``, ``addmm`` or ``baddbmm`` is computed in float32 on its bfloat16 operands and rounded to
+bfloat16. That is the arithmetic of the hardware kernels (bfloat16 operands, whose products are exact
+in float32, accumulated in float32, the result rounded to bfloat16), so it is the same precision
+setting, not an approximation of it: only the order of the float32 accumulation differs, as it does
+between CPU generations (0.006% of a 768x128 @ 128x256 product's entries differ by one bfloat16 ulp).
+"""
+
+from __future__ import annotations
+
+import contextlib
+import threading
+import warnings
+from collections.abc import Iterator
+
+import torch
+
+_BF16 = torch.bfloat16
+_aten = torch.ops.aten
+
+
+def has_fast_bfloat16(device: str | torch.device = "cpu") -> bool:
+    """Whether ``device`` runs bfloat16 matrix products in hardware.
+
+    CUDA: :func:`torch.cuda.is_bf16_supported`. CPU: an AVX512 (or newer) kernel capability
+    (:func:`torch.backends.cpu.get_cpu_capability`; with AMX where the CPU has it), oneDNN's own
+    condition for its bfloat16 kernels. Below that (e.g. AVX2) :class:`~torchrl_actor_attn.training.MAACUpdater`
+    computes bfloat16 products with :func:`bfloat16_gemms_in_float32`.
+
+    Example:
+        >>> has_fast_bfloat16("cpu") == torch.backends.cpu.get_cpu_capability().startswith(("AVX512", "AMX"))
+        True
+    """
+    device = torch.device(device)
+    if device.type == "cuda":
+        return torch.cuda.is_bf16_supported()
+    return device.type == "cpu" and torch.backends.cpu.get_cpu_capability().startswith(("AVX512", "AMX"))
+
+
+def _all_bfloat16(*tensors: torch.Tensor) -> bool:
+    return all(t.dtype == _BF16 for t in tensors)
+
+
+# Each kernel: float32 on bfloat16 operands (then rounded), and anything else through the operator's
+# out= overload, which is not replaced and so reaches the native kernel (same values, same errors).
+def _mm(a, b):
+    if _all_bfloat16(a, b):
+        return _aten.mm.out(a.float(), b.float(), out=a.new_empty(a.shape[0], b.shape[1], dtype=torch.float32)).to(_BF16)
+    return _aten.mm.out(a, b, out=a.new_empty(a.shape[0], b.shape[1]))
+
+
+def _bmm(a, b):
+    shape = (a.shape[0], a.shape[1], b.shape[2])
+    if _all_bfloat16(a, b):
+        return _aten.bmm.out(a.float(), b.float(), out=a.new_empty(shape, dtype=torch.float32)).to(_BF16)
+    return _aten.bmm.out(a, b, out=a.new_empty(shape))
+
+
+def _addmm(c, a, b, *, beta=1, alpha=1):
+    shape = (a.shape[0], b.shape[1])
+    if _all_bfloat16(c, a, b):
+        out = a.new_empty(shape, dtype=torch.float32)
+        return _aten.addmm.out(c.float(), a.float(), b.float(), beta=beta, alpha=alpha, out=out).to(_BF16)
+    return _aten.addmm.out(c, a, b, beta=beta, alpha=alpha, out=a.new_empty(shape))
+
+
+def _baddbmm(c, a, b, *, beta=1, alpha=1):
+    shape = (a.shape[0], a.shape[1], b.shape[2])
+    if _all_bfloat16(c, a, b):
+        out = a.new_empty(shape, dtype=torch.float32)
+        return _aten.baddbmm.out(c.float(), a.float(), b.float(), beta=beta, alpha=alpha, out=out).to(_BF16)
+    return _aten.baddbmm.out(c, a, b, beta=beta, alpha=alpha, out=a.new_empty(shape))
+
+
+# Every bfloat16 product of an update (forward and backward) is one of these (tested).
+_KERNELS = {"mm": _mm, "bmm": _bmm, "addmm": _addmm, "baddbmm": _baddbmm}
+
+_lock = threading.Lock()
+_state = {"depth": 0, "library": None}
+
+
+@contextlib.contextmanager
+def bfloat16_gemms_in_float32() -> Iterator[None]:
+    """Compute CPU bfloat16 matrix products in float32 on their operands, rounded to bfloat16.
+
+    While the context is open, ``aten::mm``, ``bmm``, ``addmm`` and ``baddbmm`` on the CPU run
+    kernels registered with :class:`torch.library.Library`: bfloat16 operands are multiplied in
+    float32 and the result is rounded to bfloat16 (the arithmetic of bfloat16 hardware, see the
+    module docstring); other dtypes reach the native kernels. Autograd is above the kernels, so the
+    backward pass's products are covered too when ``backward()`` runs inside the context. The
+    registration is process-wide (every thread's CPU products go through it while it is open);
+    contexts nest, and the native kernels are back when the outermost one exits, also on error.
+
+    Example:
+        >>> a, b = torch.randn(4, 8).bfloat16(), torch.randn(8, 3).bfloat16()
+        >>> with bfloat16_gemms_in_float32():
+        ...     c = a @ b
+        >>> c.dtype, torch.equal(c, (a.float() @ b.float()).bfloat16())
+        (torch.bfloat16, True)
+    """
+    with _lock:
+        if _state["depth"] == 0:
+            library = torch.library.Library("aten", "IMPL")
+            with warnings.catch_warnings():  # "Overriding a previously registered kernel": intended
+                warnings.simplefilter("ignore", UserWarning)
+                for name, kernel in _KERNELS.items():
+                    library.impl(name, kernel, "CPU")
+            _state["library"] = library
+        _state["depth"] += 1
+    try:
+        yield
+    finally:
+        with _lock:
+            _state["depth"] -= 1
+            if _state["depth"] == 0:
+                _state.pop("library")._destroy()
+                _state["library"] = None
+
+
+def bfloat16_gemms_in_float32_active() -> bool:
+    """Whether a :func:`bfloat16_gemms_in_float32` context is open (in any thread)."""
+    return _state["depth"] > 0
