@@ -13,6 +13,9 @@ Contenders, timed interleaved in one process (see ``_common.py``):
   parameters as the package when both draw the same actions.
 * ``package_bf16`` / ``maac_loop_bf16``: the same two with ``precision="bfloat16"`` (CPU autocast:
   bfloat16 matrix products, float32 weights, losses and optimiser); ``--no-bf16`` skips them.
+* ``package_bf16_fallback_kernels``: only on a CPU without bfloat16 hardware, where ``package_bf16``
+  computes its products in float32 (``training/bfloat16.py``): the same update with autocast's own
+  bfloat16 fallback kernels, the cost that avoids.
 * ``package_bf16_torchrl_softupdate``: ``package_bf16`` with TorchRL's
   :class:`~torchrl.objectives.SoftUpdate` instead of the Trainer's ``FusedSoftUpdate`` (the same
   target parameters bit for bit), to price the fused target update.
@@ -34,6 +37,7 @@ Usage::
 from __future__ import annotations
 
 import argparse
+import contextlib
 import os
 import tempfile
 from pathlib import Path
@@ -42,6 +46,8 @@ import _common as C
 import _maac_loop_reference as loop_ref
 import torch
 from torch.nn import functional as F
+
+from torchrl_actor_attn.training.bfloat16 import bfloat16_gemms_in_float32
 
 GROUP = "agent"
 N_ACTIONS = 5
@@ -277,13 +283,22 @@ def main(argv: list[str] | None = None) -> dict:
         # The same two updates with bfloat16 matrix products (CPU autocast; AMX where the CPU has it).
         trainer_bf16 = build_package(n, args.hidden, args.n_heads, args.batch_size, args.threads, precision="bfloat16")
         ref_bf16 = loop_from_package(trainer_bf16)
+        # Without bfloat16 hardware the package computes the products in float32 (training/bfloat16.py);
+        # the loop gets the same products, and autocast's own fallback kernels are priced beside them.
+        in_float32 = trainer_bf16.maac_updater.bfloat16_gemms_in_float32
+        products = bfloat16_gemms_in_float32 if in_float32 else contextlib.nullcontext
 
         def loop_bf16():
-            with torch.autocast("cpu", dtype=torch.bfloat16):
+            with products(), torch.autocast("cpu", dtype=torch.bfloat16):
                 return ref_bf16.update(*ref_batch)
 
         contenders["package_bf16"] = lambda: trainer_bf16.update(batch)
         contenders["maac_loop_bf16"] = loop_bf16
+        if in_float32:
+            trainer_fallback = build_package(n, args.hidden, args.n_heads, args.batch_size, args.threads,
+                                             precision="bfloat16")
+            trainer_fallback.maac_updater.bfloat16_gemms_in_float32 = False
+            contenders["package_bf16_fallback_kernels"] = lambda: trainer_fallback.update(batch)
         # The same bf16 update with TorchRL's own SoftUpdate in place of FusedSoftUpdate (bit-identical).
         from torchrl.objectives import SoftUpdate
 

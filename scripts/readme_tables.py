@@ -123,7 +123,9 @@ def update_table(d: dict) -> str:
     names = {"package": "this package (MAACLoss + Adam + FusedSoftUpdate)",
              "package_bf16_torchrl_softupdate": "this package, bfloat16, TorchRL's SoftUpdate instead of FusedSoftUpdate", "maac_loop": "per-agent Python loop (original MAAC style)",
              "stock_sac_q2": "TorchRL DiscreteSACLoss + MultiAgentMLP, 2 Q-nets", "stock_sac_q1": "TorchRL DiscreteSACLoss + MultiAgentMLP, 1 Q-net",
-             "package_bf16": "this package, `precision=\"bfloat16\"` (autocast)", "maac_loop_bf16": "per-agent Python loop, bfloat16 autocast"}
+             "package_bf16": "this package, `precision=\"bfloat16\"` (autocast; products in float32 without bfloat16 hardware)",
+             "package_bf16_fallback_kernels": "this package, bfloat16, autocast's own fallback kernels (no bfloat16 hardware)",
+             "maac_loop_bf16": "per-agent Python loop, bfloat16 autocast (the package's products)"}
     for key, r in d["results"].items():
         rows.append(f"| {names.get(key, key)} | {1000 * r['cpu_s_median']:.1f} | {r['time_vs_package_cpu']:.2f} | "
                     f"{r['gflop_per_update']:.2f} | {r['achieved_gflops_cpu']:.1f} |")
