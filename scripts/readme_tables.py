@@ -135,11 +135,13 @@ def update_table(d: dict) -> str:
                 f"the package's update reaches {100 * mm['package_achieved_vs_1024_peak']:.0f}% of it."
                 + (f" The bfloat16 peak is {mm['matmul_1024_bf16_gflops']:.1f} GFLOP/s."
                    if "matmul_1024_bf16_gflops" in mm else ""))
-    rows.append("")
-    rows.append("| N | batch | loop / package (CPU time) |")
-    rows.append("| --- | --- | --- |")
-    for r in d["sweep_package_vs_loop"].values():
-        rows.append(f"| {r['n_agents']} | {r['batch_size']} | {r['loop_over_package_cpu']:.2f} |")
+    if d["sweep_package_vs_loop"]:
+        rows.append("")
+        rows.append("| N | batch | package CPU ms / update | loop / package (CPU time) |")
+        rows.append("| --- | --- | --- | --- |")
+        for r in d["sweep_package_vs_loop"].values():
+            rows.append(f"| {r['n_agents']} | {r['batch_size']} | {1000 * r['package']['cpu_s_median']:.1f} | "
+                        f"{r['loop_over_package_cpu']:.2f} |")
     return "\n".join(rows) + "\n"
 
 
@@ -331,7 +333,8 @@ def pretrained_table() -> str:
 BENCHES = {"bench_collection": collection_table, "bench_update": update_table, "bench_scaling": scaling_table,
            "bench_training": training_table, "bench_training_process": process_table,
            # The same benchmarks on a CPU without bfloat16 hardware (another session's machine).
-           "bench_update_avx2": update_table, "bench_training_avx2": training_table}
+           "bench_update_avx2": update_table, "bench_update_avx2_b256": update_table,
+           "bench_training_avx2": training_table}
 
 
 def bench_block() -> str:
