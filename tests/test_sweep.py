@@ -166,6 +166,20 @@ def test_max_runs_trains_the_first_runs_in_training_order_and_leaves_the_rest(tm
         launch(Sweep("a", ["ac-head", "c-head"], [0, 1], dict(TINY), root=root), max_runs=0)
 
 
+@pytest.mark.parametrize(("capability", "precision", "in_float32"),
+                         [("AVX2", "bfloat16", True), ("AVX512", "bfloat16", False), ("AVX2", "float32", False)])
+def test_a_local_launch_records_how_this_machine_computes(tmp_path, monkeypatch, capability, precision, in_float32):
+    # Which launch of a sweep trained with bfloat16 products in float32 (a CPU without bfloat16 hardware).
+    import torch
+
+    monkeypatch.setattr(torch.backends.cpu, "get_cpu_capability", lambda: capability)
+    monkeypatch.setattr(sweep_mod, "_run_local", lambda s, todo, jobs, threads, bar: {})
+    sweep = Sweep("a", ["ac-head"], [0], {**TINY, "precision": precision, "device": "cpu"}, root=tmp_path)
+    launch(sweep, progress=False)
+    record = json.loads((tmp_path / "a" / MANIFEST).read_text())["launches"][-1]
+    assert (record["cpu_capability"], record["bfloat16_gemms_in_float32"]) == (capability, in_float32)
+
+
 @pytest.mark.parametrize(("variant", "seed", "settings", "message"), [
     ("c-head", 1, {"batch_size": 64}, r"other settings: batch_size=64 \(sweep: 32\)"),
     ("a-head", 1, {}, r"is a-head seed 1, not in the grid"),

@@ -241,6 +241,19 @@ def write_manifest(sweep: Sweep, old: dict[str, Any] | None, launch: dict[str, A
     return atomic_write_text(sweep.folder / MANIFEST, json.dumps(manifest, indent=2) + "\n")
 
 
+def _host_arithmetic(sweep: Sweep) -> dict[str, Any]:
+    """What this machine's runs compute with: its CPU kernels, and whether bfloat16 products run in
+    float32 here (training/bfloat16.py), so that the manifest tells which launch trained how."""
+    import torch
+
+    from .training.bfloat16 import computes_bfloat16_in_float32
+    from .training.components import resolve_device
+
+    config = TrainConfig(**sweep.shared)
+    return {"cpu_capability": torch.backends.cpu.get_cpu_capability(),
+            "bfloat16_gemms_in_float32": computes_bfloat16_in_float32(config.precision, resolve_device(config.device))}
+
+
 def run_status(run: SweepRun, episodes: int) -> str:
     """``"finished"`` (``summary.json`` at the budget), ``"partial"`` (a config, maybe ``last.pt``) or ``"missing"``."""
     summary = run.run_dir / "summary.json"
@@ -431,7 +444,8 @@ def launch(
     write_manifest(sweep, old, {"command": command, "launcher": launcher, "jobs": jobs, "threads": threads,
                                 "ray_address": ray_address,
                                 "adopted": {r.name: str(src) for r, src in adopted.items()},
-                                "restored": sorted(r.name for r in restored), "max_runs": max_runs})
+                                "restored": sorted(r.name for r in restored), "max_runs": max_runs,
+                                **(_host_arithmetic(sweep) if launcher == "local" else {})})
     for run, source in {**adopted, **restored}.items():
         adopt_run(run, source)
     runs = sweep.runs()

@@ -13,6 +13,7 @@ _EXPORTS = {
     "build_components": "components",
     "clip_grad_norm_per_agent": "components",
     "bfloat16_gemms_in_float32": "bfloat16",
+    "computes_bfloat16_in_float32": "bfloat16",
     "has_fast_bfloat16": "bfloat16",
     "make_maac_updater": "components",
     "resolve_device": "components",

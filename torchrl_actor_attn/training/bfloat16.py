@@ -42,6 +42,18 @@ def has_fast_bfloat16(device: str | torch.device = "cpu") -> bool:
     return device.type == "cpu" and torch.backends.cpu.get_cpu_capability().startswith(("AVX512", "AMX"))
 
 
+def computes_bfloat16_in_float32(precision: str, device: str | torch.device = "cpu") -> bool:
+    """Whether training with ``precision`` on ``device`` computes its bfloat16 products in float32:
+    ``precision="bfloat16"`` on a CPU without bfloat16 hardware (see :func:`has_fast_bfloat16`).
+
+    Example:
+        >>> computes_bfloat16_in_float32("float32", "cpu")
+        False
+    """
+    device = torch.device(device)
+    return precision == "bfloat16" and device.type == "cpu" and not has_fast_bfloat16(device)
+
+
 def _all_bfloat16(*tensors: torch.Tensor) -> bool:
     return all(t.dtype == _BF16 for t in tensors)
 

@@ -17,7 +17,7 @@ from ..envs import make_simple_spread_env
 from ..modules.actor import make_policy
 from ..modules.critic import make_critic
 from ..objectives import MAACLoss
-from .bfloat16 import bfloat16_gemms_in_float32, has_fast_bfloat16
+from .bfloat16 import bfloat16_gemms_in_float32, computes_bfloat16_in_float32, has_fast_bfloat16
 from .config import _PRECISIONS, TrainConfig, check_device_spec
 
 
@@ -283,8 +283,7 @@ class MAACUpdater:
         self.device = self.critic_params[0].device
         # A CPU without bfloat16 hardware gets the same arithmetic from float32 products (at about
         # float32's speed instead of 0.13x of it); a GPU without it is only warned about.
-        self.bfloat16_gemms_in_float32 = (precision == "bfloat16" and self.device.type == "cpu"
-                                          and not has_fast_bfloat16(self.device))
+        self.bfloat16_gemms_in_float32 = computes_bfloat16_in_float32(precision, self.device)
         if precision == "bfloat16" and self.device.type != "cpu" and not has_fast_bfloat16(self.device):
             warnings.warn(f"precision='bfloat16' on {self.device} without bfloat16 support: the updates run "
                           "emulated and slower than with precision='float32'", RuntimeWarning, stacklevel=2)
