@@ -241,7 +241,7 @@ def write_manifest(sweep: Sweep, old: dict[str, Any] | None, launch: dict[str, A
     return atomic_write_text(sweep.folder / MANIFEST, json.dumps(manifest, indent=2) + "\n")
 
 
-def _host_arithmetic(sweep: Sweep) -> dict[str, Any]:
+def _host_arithmetic(config: TrainConfig) -> dict[str, Any]:
     """What this machine's runs compute with: its CPU kernels, and whether bfloat16 products run in
     float32 here (training/bfloat16.py), so that the manifest tells which launch trained how."""
     import torch
@@ -249,7 +249,6 @@ def _host_arithmetic(sweep: Sweep) -> dict[str, Any]:
     from .training.bfloat16 import computes_bfloat16_in_float32
     from .training.components import resolve_device
 
-    config = TrainConfig(**sweep.shared)
     return {"cpu_capability": torch.backends.cpu.get_cpu_capability(),
             "bfloat16_gemms_in_float32": computes_bfloat16_in_float32(config.precision, resolve_device(config.device))}
 
@@ -440,17 +439,17 @@ def launch(
     old, adopted, restored = _check_folder(sweep, adopt, restore)
     ray = _connect_ray(ray_address, cores) if launcher == "ray" else None
 
+    config = TrainConfig(**sweep.shared)
     sweep.folder.mkdir(parents=True, exist_ok=True)
     write_manifest(sweep, old, {"command": command, "launcher": launcher, "jobs": jobs, "threads": threads,
                                 "ray_address": ray_address,
                                 "adopted": {r.name: str(src) for r, src in adopted.items()},
                                 "restored": sorted(r.name for r in restored), "max_runs": max_runs,
-                                **(_host_arithmetic(sweep) if launcher == "local" else {})})
+                                **(_host_arithmetic(config) if launcher == "local" else {})})
     for run, source in {**adopted, **restored}.items():
         adopt_run(run, source)
     runs = sweep.runs()
-    budget = TrainConfig(**sweep.shared).episodes
-    before = {r.name: run_status(r, budget) for r in runs}
+    before = {r.name: run_status(r, config.episodes) for r in runs}
     todo = training_order(runs, before)
     bar = _bar(len(runs), len(runs) - len(todo), sweep.name, progress)
     todo = todo[:max_runs]

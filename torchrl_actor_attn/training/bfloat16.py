@@ -54,39 +54,31 @@ def computes_bfloat16_in_float32(precision: str, device: str | torch.device = "c
     return precision == "bfloat16" and device.type == "cpu" and not has_fast_bfloat16(device)
 
 
-def _all_bfloat16(*tensors: torch.Tensor) -> bool:
-    return all(t.dtype == _BF16 for t in tensors)
+def _product(op, shape: tuple[int, ...], *operands: torch.Tensor, **scalars):
+    """``op.out`` into a fresh ``shape`` tensor: in float32 on bfloat16 operands (then rounded once),
+    else on the operands as they are. The ``out=`` overload is not replaced, so it reaches the
+    native kernel (same values, same errors)."""
+    like = operands[-2]  # the first matrix: its device, and its dtype where not bfloat16
+    if all(t.dtype == _BF16 for t in operands):
+        upcast = [t.float() for t in operands]
+        return op.out(*upcast, **scalars, out=like.new_empty(shape, dtype=torch.float32)).to(_BF16)
+    return op.out(*operands, **scalars, out=like.new_empty(shape))
 
 
-# Each kernel: float32 on bfloat16 operands (then rounded), and anything else through the operator's
-# out= overload, which is not replaced and so reaches the native kernel (same values, same errors).
 def _mm(a, b):
-    if _all_bfloat16(a, b):
-        return _aten.mm.out(a.float(), b.float(), out=a.new_empty(a.shape[0], b.shape[1], dtype=torch.float32)).to(_BF16)
-    return _aten.mm.out(a, b, out=a.new_empty(a.shape[0], b.shape[1]))
+    return _product(_aten.mm, (a.shape[0], b.shape[1]), a, b)
 
 
 def _bmm(a, b):
-    shape = (a.shape[0], a.shape[1], b.shape[2])
-    if _all_bfloat16(a, b):
-        return _aten.bmm.out(a.float(), b.float(), out=a.new_empty(shape, dtype=torch.float32)).to(_BF16)
-    return _aten.bmm.out(a, b, out=a.new_empty(shape))
+    return _product(_aten.bmm, (a.shape[0], a.shape[1], b.shape[2]), a, b)
 
 
 def _addmm(c, a, b, *, beta=1, alpha=1):
-    shape = (a.shape[0], b.shape[1])
-    if _all_bfloat16(c, a, b):
-        out = a.new_empty(shape, dtype=torch.float32)
-        return _aten.addmm.out(c.float(), a.float(), b.float(), beta=beta, alpha=alpha, out=out).to(_BF16)
-    return _aten.addmm.out(c, a, b, beta=beta, alpha=alpha, out=a.new_empty(shape))
+    return _product(_aten.addmm, (a.shape[0], b.shape[1]), c, a, b, beta=beta, alpha=alpha)
 
 
 def _baddbmm(c, a, b, *, beta=1, alpha=1):
-    shape = (a.shape[0], a.shape[1], b.shape[2])
-    if _all_bfloat16(c, a, b):
-        out = a.new_empty(shape, dtype=torch.float32)
-        return _aten.baddbmm.out(c.float(), a.float(), b.float(), beta=beta, alpha=alpha, out=out).to(_BF16)
-    return _aten.baddbmm.out(c, a, b, beta=beta, alpha=alpha, out=a.new_empty(shape))
+    return _product(_aten.baddbmm, (a.shape[0], a.shape[1], b.shape[2]), c, a, b, beta=beta, alpha=alpha)
 
 
 # Every bfloat16 product of an update (forward and backward) is one of these (tested).
@@ -130,7 +122,7 @@ def bfloat16_gemms_in_float32() -> Iterator[None]:
         with _lock:
             _state["depth"] -= 1
             if _state["depth"] == 0:
-                _state.pop("library")._destroy()
+                _state["library"]._destroy()
                 _state["library"] = None
 
 
