@@ -132,7 +132,11 @@ def update_table(d: dict) -> str:
     mm = d["matmul"]
     rows.append("")
     rows.append(f"Measured single-thread matmul peak (1024x1024 @ 1024x1024): {mm['matmul_1024_gflops']:.0f} GFLOP/s; "
-                f"the package's update reaches {100 * mm['package_achieved_vs_1024_peak']:.0f}% of it."
+                f"the package's update reaches {100 * mm['package_achieved_vs_1024_peak']:.0f}% of it. Its "
+                f"{sum(mm['package_matmul_calls'].values())} matrix products, each timed alone at its own shape, "
+                f"take {1000 * mm['package_matmul_time_at_isolated_speed_s']:.1f} ms: "
+                f"{100 * mm['package_fraction_of_update_time_that_matmuls_need']:.0f}% of the update (the rest is "
+                "elementwise work, autograd and dispatch)."
                 + (f" The bfloat16 peak is {mm['matmul_1024_bf16_gflops']:.1f} GFLOP/s."
                    if "matmul_1024_bf16_gflops" in mm else ""))
     if d["sweep_package_vs_loop"]:
