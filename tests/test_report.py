@@ -16,6 +16,7 @@ from torchrl_actor_attn.report import (
     evaluate_checkpoint,
     markdown_tables,
     mean_ci,
+    ordering_lines,
     paired_difference,
     t_quantile,
     verdict,
@@ -200,6 +201,26 @@ def test_write_report_without_runs(tmp_path):
               "differences": [], "finished": 0, "references": {}, "curves": {}, "grid": {"seeds": [0]}}
     files = write_report(report, tmp_path)
     assert set(files) == {"json", "md"} and "Not finished: ac-head__s0." in files["md"].read_text()
+
+
+def test_orderings_judge_the_claimed_steps_by_their_paired_differences():
+    """Table II's claim is "not sharing is best": each sharing variant against no-share, whatever their
+    own order; a step stated the other way round from the difference gets the negated interval."""
+    def variant(table_ii, ours):
+        return {"paper": {"table_ii": table_ii}, "best": {"paper_mean_reward": {"mean": ours}}}
+
+    report = {"variants": {"ac-head": variant(-1.66, -1.70), "mlp-share": variant(-2.61, -1.80),
+                           "head-share": variant(-2.58, -1.60), "mlp-head-share": variant(-2.61, -1.90)},
+              "differences": [{"a": "mlp-share", "b": "ac-head", "mean": -0.1, "ci95": [-0.15, -0.05], "verdict": "holds"},
+                              {"a": "head-share", "b": "ac-head", "mean": 0.1, "ci95": None, "verdict": "one seed"}]}
+    lines = ordering_lines(report)
+    assert len(lines) == 4 and lines[2].startswith("- Table II — paper: no-share (= ac-head) > head-share > "
+                                                   "mlp-share = mlp-head-share; ours: head-share > no-share")
+    assert "no-share (= ac-head) > mlp-share: holds (ac-head - mlp-share +0.100 [0.050, 0.150])" in lines[2]
+    assert "no-share (= ac-head) > head-share: one seed (ac-head - head-share -0.100)" in lines[2]
+    assert "no-share (= ac-head) > mlp-head-share: no paired difference" in lines[2]
+    assert "head-share > mlp-share:" not in lines[2]  # not one of the paper's claims
+    assert ordering_lines({"variants": {}, "differences": []}) == []
 
 
 def test_training_minutes_of_runs_before_the_launch_record(tmp_path):

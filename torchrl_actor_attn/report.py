@@ -48,7 +48,12 @@ DIFFERENCES = (
     ("mlp-share", "ac-head", "sharing the actor's encoder"),
     ("head-share", "ac-head", "sharing the actor's attention head"),
     ("mlp-head-share", "ac-head", "sharing both"),
+    ("ac-head", "no-head", "both heads, against neither"),
 )
+#: The steps of each paper table's order that are its claims: Table I ranks all four placements
+#: of the heads (each adjacent pair of its order); Table II claims only that not sharing is best
+#: (its sharing variants are within 0.03 of each other, far inside seed noise).
+CLAIMED_STEPS = {"table_i": "adjacent", "table_ii": "best"}
 
 METRICS = ("paper_mean_reward", "collision_episodes", "final_coverage")
 #: Ours and MAAC: Tables III-IV compare them over seeds, and every seed's policy is kept.
@@ -401,6 +406,55 @@ def _ci(stat: dict, digits: int = 3) -> str:
     return "–" if stat.get("ci95") is None else f"[{_f(stat['ci95'][0], digits)}, {_f(stat['ci95'][1], digits)}]"
 
 
+def _order(values: dict[str, float], labels: dict[str, str]) -> str:
+    ranked = sorted(values, key=values.get, reverse=True)
+    return labels[ranked[0]] + "".join((" = " if f"{values[a]:.3f}" == f"{values[b]:.3f}" else " > ") + labels[b]
+                                       for a, b in zip(ranked, ranked[1:]))
+
+
+def ordering_lines(report: dict[str, Any]) -> list[str]:
+    """Each paper table's order of the variants beside ours (by mean over seeds), and for every step
+    the paper claims (:data:`CLAIMED_STEPS`), the verdict of its paired difference.
+
+    Example:
+        >>> best = lambda m: {"best": {"paper_mean_reward": {"mean": m}}}
+        >>> r = {"variants": {"c-head": {"paper": {"table_i": -1.59}, **best(-1.8)},
+        ...                   "ac-head": {"paper": {"table_i": -1.66}, **best(-1.7)}},
+        ...      "differences": [{"a": "ac-head", "b": "c-head", "ci95": [0.05, 0.15], "mean": 0.1,
+        ...                       "verdict": "reversed"}]}
+        >>> orders, steps = ordering_lines(r)[2].split(". ")
+        >>> print(orders)
+        - Table I — paper: c-head (MAAC) > ac-head (ours); ours: ac-head (ours) > c-head (MAAC)
+        >>> print(steps)
+        c-head (MAAC) > ac-head (ours): reversed (c-head - ac-head -0.100 [-0.150, -0.050]).
+    """
+    v = report["variants"]
+    diffs = {(d["a"], d["b"]): d for d in report["differences"]}
+    lines = []
+    for key, (title, rows) in TABLES.items():
+        labels = dict(_present(key, rows, v))
+        paper = {n: v[n]["paper"][key] for n in labels if key in v[n].get("paper", {})}
+        if len(paper) < 2:
+            continue
+        ours = {n: v[n]["best"]["paper_mean_reward"]["mean"] for n in paper}
+        ranked = sorted(paper, key=paper.get, reverse=True)
+        steps = zip(ranked, ranked[1:]) if CLAIMED_STEPS[key] == "adjacent" else ((ranked[0], n) for n in ranked[1:])
+        said = []
+        for hi, lo in steps:
+            d, sign = (diffs[(hi, lo)], 1) if (hi, lo) in diffs else (diffs.get((lo, hi)), -1)
+            if d is None:
+                said.append(f"{labels[hi]} > {labels[lo]}: no paired difference")
+                continue
+            ci = "" if d.get("ci95") is None else " [{:.3f}, {:.3f}]".format(*sorted(sign * x for x in d["ci95"]))
+            said.append(f"{labels[hi]} > {labels[lo]}: {d['verdict']} ({hi} - {lo} {sign * d['mean']:+.3f}{ci})")
+        lines.append(f"- {title.split(':')[0]} — paper: {_order(paper, labels)}; ours: {_order(ours, labels)}. "
+                     + "; ".join(said) + ".")
+    if lines:
+        lines = ["**The paper's orderings** (variants by mean over seeds; a step of the paper's order holds only "
+                 "where the 95% interval of its paired difference excludes 0 on the paper's side)", ""] + lines + [""]
+    return lines
+
+
 def markdown_tables(report: dict[str, Any]) -> str:
     """Tables I and II, the paired differences and the per-seed values, as Markdown.
 
@@ -437,6 +491,7 @@ def markdown_tables(report: dict[str, Any]) -> str:
             lines.append(f"| {d['a']} - {d['b']} | {d['claim']} | {d['n']} | {_f(d['mean'])} | {_ci(d)} | "
                          f"{_f(d['paper'], 2)} | {d.get('verdict', '-')} |")
         lines.append("")
+    lines += ordering_lines(report)
     coop = report.get("cooperation") or {}
     if coop.get("variants"):
         diff = coop.get("difference", {})
