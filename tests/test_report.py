@@ -212,7 +212,8 @@ def test_orderings_judge_the_claimed_steps_by_their_paired_differences():
     report = {"variants": {"ac-head": variant(-1.66, -1.70), "mlp-share": variant(-2.61, -1.80),
                            "head-share": variant(-2.58, -1.60), "mlp-head-share": variant(-2.61, -1.90)},
               "differences": [{"a": "mlp-share", "b": "ac-head", "mean": -0.1, "ci95": [-0.15, -0.05], "verdict": "holds"},
-                              {"a": "head-share", "b": "ac-head", "mean": 0.1, "ci95": None, "verdict": "one seed"}]}
+                              {"a": "head-share", "b": "ac-head", "mean": 0.1, "ci95": None, "verdict": "one seed"},
+                              {"a": "mlp-head-share", "b": "ac-head", "mean": None, "ci95": None, "verdict": "-"}]}
     lines = ordering_lines(report)
     assert len(lines) == 4 and lines[2].startswith("- Table II — paper: no-share (= ac-head) > head-share > "
                                                    "mlp-share = mlp-head-share; ours: head-share > no-share")

@@ -442,7 +442,7 @@ def ordering_lines(report: dict[str, Any]) -> list[str]:
         said = []
         for hi, lo in steps:
             d, sign = (diffs[(hi, lo)], 1) if (hi, lo) in diffs else (diffs.get((lo, hi)), -1)
-            if d is None:
+            if d is None or d.get("mean") is None:  # not in DIFFERENCES, or no seed in common
                 said.append(f"{labels[hi]} > {labels[lo]}: no paired difference")
                 continue
             ci = "" if d.get("ci95") is None else " [{:.3f}, {:.3f}]".format(*sorted(sign * x for x in d["ci95"]))
@@ -456,7 +456,7 @@ def ordering_lines(report: dict[str, Any]) -> list[str]:
 
 
 def markdown_tables(report: dict[str, Any]) -> str:
-    """Tables I and II, the paired differences and the per-seed values, as Markdown.
+    """Tables I and II, the paired differences, the paper's orderings and the per-seed values, as Markdown.
 
     Example:
         >>> r = {"sweep": "x", "budget_episodes": 8, "evaluation": {"episodes": 2, "seed": 0}, "pending": [],
