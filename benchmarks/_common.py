@@ -31,14 +31,14 @@ def command_line(script: str | None = None, argv: list[str] | None = None) -> st
     """How a benchmark was run, as a command for the repository root: ``python benchmarks/X.py ARGS``.
 
     Recorded commands are committed with the results, so neither the interpreter's path nor
-    absolute paths inside the repository go in (see ``torchrl_actor_attn.cli._portable_arg``).
+    absolute paths inside the repository go in (see ``torchrl_actor_attn._paths.portable_arg``).
     ``script`` defaults to ``sys.argv[0]`` and ``argv`` to ``sys.argv[1:]``.
     """
-    from torchrl_actor_attn.cli import _portable_arg
+    from torchrl_actor_attn._paths import portable_arg
 
     script = str(Path(sys.argv[0] if script is None else script).resolve())
     args = sys.argv[1:] if argv is None else list(argv)
-    return shlex.join(["python", _portable_arg(script, ROOT), *(_portable_arg(a, ROOT) for a in args)])
+    return shlex.join(["python", portable_arg(script, ROOT), *(portable_arg(a, ROOT) for a in args)])
 
 
 def machine_info(threads: int, script: str | None = None, argv: list[str] | None = None) -> dict:

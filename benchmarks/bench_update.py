@@ -100,7 +100,7 @@ def build_package(n_agents: int, hidden: int, n_heads: int, batch_size: int, thr
     from torchrl_actor_attn.training import TrainConfig, Trainer
 
     cfg = TrainConfig(learn_alpha=False, alpha=0.01, actor_loss_form="sample", n_agents=n_agents, hidden=hidden, n_heads=n_heads, batch_size=batch_size,
-                      threads=threads, seed=seed, progress=False, eval_every=0, precision=precision,
+                      num_envs=1, threads=threads, seed=seed, progress=False, eval_every=0, precision=precision,
                       run_dir=tempfile.mkdtemp(prefix="bench_update_"))
     return Trainer(cfg)
 

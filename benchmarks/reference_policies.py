@@ -28,8 +28,8 @@ import mpe2  # noqa: E402
 import torchrl  # noqa: E402
 
 from torchrl_actor_attn.envs import make_simple_spread_env  # noqa: E402
-from torchrl_actor_attn.evaluation import evaluate  # noqa: E402
-from torchrl_actor_attn.scripted import (  # noqa: E402
+from torchrl_actor_attn.evaluation.evaluator import evaluate  # noqa: E402
+from torchrl_actor_attn.modules.scripted import (  # noqa: E402
     AssignmentPolicy,
     NearestLandmarkPolicy,
     NoOpPolicy,
@@ -76,7 +76,7 @@ def main(argv: list[str] | None = None) -> dict:
         "n_agents": args.n_agents,
         "max_cycles": args.max_cycles,
         "metric": "paper_mean_reward = mean over agents and steps of -D - C_i - 1 "
-        "(= 2 * mean mpe2 reward - 1 at local_ratio 0.5); CI95 = mean +- 1.96 std / sqrt(episodes)",
+        "(= 2 * mean mpe2 reward - 1 at local_ratio 0.5); CI95 = t-interval over episodes",
         "versions": {
             "python": platform.python_version(),
             "torch": torch.__version__,

@@ -1,4 +1,4 @@
-"""Train an actor-attention variant on PettingZoo's simple_spread with MAAC's schedule, in one file.
+"""Train an actor-attention variant on PettingZoo's simple_spread (MAAC's recipe, the package's defaults), in one file.
 
 The whole recipe, top to bottom: the env, the policy and critic, ``MAACLoss`` with TD(0) targets,
 soft target updates, a TorchRL ``Collector``, a replay buffer, TensorBoard, evaluation and a
@@ -10,7 +10,7 @@ pieces and adds resume, periodic checkpoints and attention images at every evalu
 
 The run folder ``runs/simple_spread__<variant>__<seed>__<time>/`` holds the TensorBoard events
 (``tb/``, tags documented in ``torchrl_actor_attn.training.monitoring.SCALAR_TAGS``), ``best.pt``
-and ``last.pt`` (``torchrl_actor_attn.checkpoint.load_policy`` and ``actor-attn eval`` read them)
+and ``last.pt`` (``torchrl_actor_attn.load_policy`` and ``actor-attn eval`` read them)
 and ``summary.json``.
 """
 
@@ -47,11 +47,13 @@ from torchrl_actor_attn.training import (
     TensorboardLogger,
     TrainConfig,
     TrainingMonitor,
+    resolve_precision,
 )
 from torchrl_actor_attn.training.config import default_run_dir
 
-# The package's learning recipe: every default is read from TrainConfig (MAAC's schedule and sizes;
-# a learned alpha from 0.1 towards entropy 1.2 with the exact-expectation actor loss). Settings
+# The package's learning recipe: every default is read from TrainConfig (MAAC's sizes and schedule,
+# 12 envs and batch 256; a learned alpha from 0.1 towards entropy 1.2 with the exact-expectation
+# actor loss). Settings
 # not exposed as flags are used as TrainConfig.<name> below; edit those lines to change them.
 
 
@@ -124,6 +126,8 @@ def main(args: Args) -> dict:
     torch.manual_seed(args.seed)
     np.random.seed(args.seed)
     random.seed(args.seed)
+    # "auto" means bfloat16 only where the hardware has bfloat16 matrix units; saved resolved.
+    args = dataclasses.replace(args, precision=resolve_precision(args.precision))
     config = TrainConfig(**dataclasses.asdict(args))  # the full recipe, saved with every checkpoint
     run_dir = Path(args.run_dir) if args.run_dir else default_run_dir(config)
     config.run_dir = str(run_dir)

@@ -96,9 +96,9 @@ def shown_run_dir(run_dir: Path) -> tuple[str, str | None]:
     temporary folder, say): ``runs/<its name>``, where ``actor-attn train`` puts runs, with a note
     saying so; committed files carry no absolute machine paths.
     """
-    from torchrl_actor_attn.cli import _portable_arg
+    from torchrl_actor_attn._paths import portable_arg
 
-    shown = _portable_arg(str(run_dir.resolve()))
+    shown = portable_arg(str(run_dir.resolve()))
     if not Path(shown).is_absolute():
         return shown, None
     shown = f"runs/{run_dir.resolve().name}"

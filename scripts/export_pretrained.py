@@ -98,7 +98,7 @@ def build_provenance(name: str, checkpoint: Path, note: str | None, export: dict
 
 def verify(path: Path, sha256: str, evaluation: dict, episodes: int) -> list[float]:
     """Load the export back and replay its first ``episodes`` evaluation episodes; they must match exactly."""
-    from torchrl_actor_attn.evaluation import evaluate
+    from torchrl_actor_attn.evaluation.evaluator import evaluate
     from torchrl_actor_attn.pretrained import load_export
 
     policy, env, _ = load_export(path, sha256=sha256)
@@ -132,8 +132,8 @@ def main(argv: list[str] | None = None) -> int:
 def _export(args: argparse.Namespace, argv: list[str]) -> int:
     import torch
 
+    from torchrl_actor_attn._paths import portable_arg
     from torchrl_actor_attn.checkpoint import atomic_write_bytes, atomic_write_text
-    from torchrl_actor_attn.cli import _portable_arg
     from torchrl_actor_attn.pretrained import export_policy
 
     torch.set_num_threads(1)
@@ -141,7 +141,7 @@ def _export(args: argparse.Namespace, argv: list[str]) -> int:
         raise ValueError(f"name must be lower-case letters, digits and '-', '_', '.', got {args.name!r}")
     if not 1 <= args.check_episodes <= 100:
         raise ValueError(f"--check-episodes must be an int in [1, 100], got {args.check_episodes}")
-    command = shlex.join(["python", "scripts/export_pretrained.py", *(_portable_arg(a, ROOT) for a in argv)])
+    command = shlex.join(["python", "scripts/export_pretrained.py", *(portable_arg(a, ROOT) for a in argv)])
     with tempfile.TemporaryDirectory() as tmp:
         staged = Path(tmp) / f"{args.name}.pt"
         facts = export_policy(args.checkpoint, staged, args.name)

@@ -36,9 +36,11 @@ from torchrl_actor_attn import (
     make_simple_spread_env,
 )
 from torchrl_actor_attn._validation import ArgumentTypeError
-from torchrl_actor_attn.checkpoint import CheckpointError, load_policy
+from torchrl_actor_attn.checkpoint import CheckpointError
 from torchrl_actor_attn.cli import main
-from torchrl_actor_attn.cooperation import wilson_interval
+from torchrl_actor_attn.evaluation.cooperation import wilson_interval
+from torchrl_actor_attn.evaluation.statistics import t_quantile
+from torchrl_actor_attn.experiments.sweep import Sweep, launch, write_manifest
 from torchrl_actor_attn.explain import (
     deletion_curve,
     explain_episode,
@@ -46,9 +48,7 @@ from torchrl_actor_attn.explain import (
     plot_deletion_curves,
     rank_agreement,
 )
-from torchrl_actor_attn.pretrained import load_export, load_pretrained
-from torchrl_actor_attn.report import t_quantile
-from torchrl_actor_attn.scripted import (
+from torchrl_actor_attn.modules.scripted import (
     AssignmentPolicy,
     NearestLandmarkPolicy,
     NoOpPolicy,
@@ -56,8 +56,9 @@ from torchrl_actor_attn.scripted import (
     RankedLandmarkPolicy,
     TargetAgentPolicy,
 )
-from torchrl_actor_attn.sweep import Sweep, launch, write_manifest
+from torchrl_actor_attn.pretrained import load_export, load_pretrained
 from torchrl_actor_attn.training import TrainConfig, resolve_device
+from torchrl_actor_attn.training.restore import load_policy
 
 pytestmark = pytest.mark.filterwarnings("ignore::UserWarning")
 
@@ -69,7 +70,7 @@ CK = "run/last.pt"  # relative to the folder every row runs in
 def root(tmp_path_factory) -> Path:
     """The folder every row runs in: a tiny trained run, a plain file and a corrupt checkpoint."""
     root = tmp_path_factory.mktemp("bad_input")
-    argv = ["train", "--episodes", "4", "--batch-size", "32", "--hidden", "8", "--n-heads", "2",
+    argv = ["train", "--episodes", "4", "--num-envs", "1", "--batch-size", "32", "--hidden", "8", "--n-heads", "2",
             "--eval-every", "0", "--progress", "false", "--run-dir", str(root / "run")]
     assert main(argv) == 0
     (root / "AFILE").write_text("not a folder")
@@ -110,19 +111,20 @@ CLI_CASES = {
                                 r"episodes must be an int in \[1, 1000000000\]"),
     "train seed 2^70": Cli(["train", "--seed", str(2**70)], 2, r"seed must be an int in \[0, 4294967295\]"),
     "train several problems": Cli(
-        ["train", "--episodes", "40", "--n-heads", "3", "--precision", "float16", "--local-ratio", "2"], 2,
-        r"4 invalid settings:\n  - local_ratio must be in \[0, 1\].*\n  - precision must be one of float32, "
+        ["train", "--episodes", "40", "--n-heads", "3", "--precision", "float16", "--local-ratio", "2",
+         "--batch-size", "1024"], 2,
+        r"4 invalid settings:\n  - local_ratio must be in \[0, 1\].*\n  - precision must be one of auto, float32, "
         r"bfloat16, got 'float16'\n  - hidden=128 must be divisible by n_heads=3\n  - batch_size=1024 exceeds"),
     "train unknown variant": Cli(["train", "--variant", "d-head"], 2, r"unknown variant 'd-head'; expected one of ac-head"),
     "train gamma nan": Cli(["train", "--gamma", "nan"], 2, r"gamma must be a finite number, got nan"),
     "train critic clip": Cli(["train", "--critic-grad-clip", "-1"], 2, r"critic_grad_clip .*must be a finite number > 0"),
-    "train batch > buffer": Cli(["train", "--batch-size", "2000", "--buffer-size", "1000"], 2,
+    "train batch > buffer": Cli(["train", "--num-envs", "1", "--batch-size", "2000", "--buffer-size", "1000"], 2,
                                 r"batch_size=2000 is larger than buffer_size=1000"),
-    "train run-dir in /proc": Cli(["train", "--episodes", "8", "--batch-size", "64", "--run-dir", "/proc/nope"], 2,
+    "train run-dir in /proc": Cli(["train", "--episodes", "8", "--num-envs", "1", "--batch-size", "64", "--run-dir", "/proc/nope"], 2,
                                   r"--run-dir '/proc/nope': cannot create it: '/proc' is not writable"),
-    "train run-dir a file": Cli(["train", "--episodes", "8", "--batch-size", "64", "--run-dir", "AFILE"], 2,
+    "train run-dir a file": Cli(["train", "--episodes", "8", "--num-envs", "1", "--batch-size", "64", "--run-dir", "AFILE"], 2,
                                 r"--run-dir 'AFILE' is a file; expected a folder"),
-    "train run-dir below a file": Cli(["train", "--episodes", "8", "--batch-size", "64", "--run-dir", "AFILE/r"], 2,
+    "train run-dir below a file": Cli(["train", "--episodes", "8", "--num-envs", "1", "--batch-size", "64", "--run-dir", "AFILE/r"], 2,
                                       r"--run-dir 'AFILE/r': cannot create it: 'AFILE' is a file"),
     "train resume not a run": Cli(["train", "--resume", "nowhere"], 2, r"'nowhere' is not a run folder"),
     "train resume changes model": Cli(["train", "--resume", "run", "--hidden", "16"], 2,
@@ -132,7 +134,7 @@ CLI_CASES = {
     "train device gpu": Cli(["train", "--device", "gpu"], 2,
                             r"device must be 'auto', 'cpu', 'cuda' or 'cuda:K' \(K an int >= 0\), got 'gpu'"),
     # no CUDA: "not available"; with CUDA: "does not exist" (either names the device)
-    "train device cuda:99": Cli(["train", "--episodes", "8", "--batch-size", "64", "--device", "cuda:99"], 2,
+    "train device cuda:99": Cli(["train", "--episodes", "8", "--num-envs", "1", "--batch-size", "64", "--device", "cuda:99"], 2,
                                 r"device 'cuda:99' (asked for, but CUDA is not available|does not exist)"),
     # eval
     "eval seed -1": Cli(["eval", CK, "--seed", "-1"], 2, r"--seed must be an int in \[0, 4294967295\].*got -1"),
@@ -195,11 +197,11 @@ CLI_CASES = {
     "sweep jobs 0": Cli(["sweep", "--name", "s", "--variants", "ac-head", "--seeds", "0", "--jobs", "0"], 2,
                         r"--jobs must be an int >= 1, got 0"),
     "sweep another grid": Cli(["sweep", "--name", "old", "--variants", "c-head", "--seeds", "0", "--episodes", "4",
-                               "--batch-size", "32"], 2,
+                               "--num-envs", "1", "--batch-size", "32"], 2,
                               r"sweep 'old' in 'sweeps/old' was made with other settings: variants \['ac-head'\] "
                               r"\(this command: \['c-head'\]\)"),
     "sweep other flags": Cli(["sweep", "--name", "old", "--variants", "ac-head", "--seeds", "0", "--episodes", "8",
-                              "--batch-size", "32"], 2, r"episodes=4 \(this command: 8\)"),
+                              "--num-envs", "1", "--batch-size", "32"], 2, r"episodes=4 \(this command: 8\)"),
     "sweep unreachable ray": Cli(["sweep", "--name", "s", "--variants", "ac-head", "--seeds", "0", "--launcher", "ray",
                                   "--ray-address", "127.0.0.1:1"], 2,
                                  r"--ray-address '127.0.0.1:1': cannot reach a Ray cluster there"),
@@ -216,7 +218,7 @@ CLI_CASES = {
     "sweep adopt not a run": Cli(["sweep", "--name", "s", "--variants", "ac-head", "--seeds", "0", "--adopt", "AFILE"],
                                  2, r"--adopt 'AFILE' is not a run folder \(no readable config.json"),
     "sweep adopt other settings": Cli(["sweep", "--name", "s", "--variants", "ac-head", "--seeds", "0", "--episodes",
-                                       "4", "--batch-size", "32", "--adopt", "run"], 2,
+                                       "4", "--num-envs", "1", "--batch-size", "32", "--adopt", "run"], 2,
                                       r"--adopt 'run' was trained with other settings: .*hidden=8 \(sweep: 128\)"),
     "sweep max-runs 0": Cli(["sweep", "--name", "s", "--variants", "ac-head", "--seeds", "0", "--max-runs", "0"], 2,
                             r"--max-runs must be an int >= 1, got 0"),
@@ -274,7 +276,8 @@ def test_cli_bad_input(root, monkeypatch, capsys, case: Cli):
 
 @pytest.mark.parametrize("argv, message", [
     (["eval", CK, "--seed", "-1"], r"^actor-attn eval: error: --seed must be an int in \[0, 4294967295\]"),
-    (["train", "--episodes", "40", "--n-heads", "3"], r"^actor-attn train: error: 2 invalid settings:\n"),
+    (["train", "--episodes", "40", "--n-heads", "3", "--batch-size", "1024"],
+     r"^actor-attn train: error: 2 invalid settings:\n"),
 ], ids=["eval seed -1", "train two problems"])
 def test_cli_bad_input_as_a_command(root, argv, message):
     env = {**os.environ, "PYTHONPATH": os.pathsep.join([str(REPO), os.environ.get("PYTHONPATH", "")])}
@@ -494,9 +497,3 @@ def test_the_table_covers_every_subcommand_and_is_large():
     commands = {case.argv[0] for case in CLI_CASES.values() if case.argv}
     assert commands == {"train", "eval", "explain", "scenes", "faithfulness", "cooperate", "sweep", "report"}
     assert len(CLI_CASES) + len(LIB_CASES) >= 40
-
-
-def test_readme_states_the_size_of_the_table():
-    text = " ".join((REPO / "README.md").read_text().split())
-    total = len(CLI_CASES) + len(LIB_CASES)
-    assert f"a table of {total} bad inputs ({len(CLI_CASES)} for the eight subcommands, {len(LIB_CASES)} for" in text

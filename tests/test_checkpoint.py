@@ -23,7 +23,7 @@ from torchrl_actor_attn.checkpoint import (
 from torchrl_actor_attn.cli import main
 from torchrl_actor_attn.training import TrainConfig, Trainer, load_policy
 
-SMALL = {"episodes": 8, "batch_size": 64, "hidden": 16, "eval_every": 0, "progress": False}
+SMALL = {"episodes": 8, "batch_size": 64, "num_envs": 1, "hidden": 16, "eval_every": 0, "progress": False}
 
 
 def _config(run_dir: Path, **overrides) -> TrainConfig:

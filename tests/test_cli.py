@@ -18,13 +18,13 @@ import pytest
 
 from torchrl_actor_attn.checkpoint import load_checkpoint
 from torchrl_actor_attn.cli import build_parser, main
-from torchrl_actor_attn.evaluation import evaluate
+from torchrl_actor_attn.evaluation.evaluator import evaluate
 from torchrl_actor_attn.training import TrainConfig, load_policy
 from torchrl_actor_attn.training.monitoring import IMAGE_TAGS, SCALAR_TAGS
 from torchrl_actor_attn.variants import VARIANTS
 
 REPO = Path(__file__).resolve().parents[1]
-SMALL = ["--batch-size", "64", "--hidden", "16", "--eval-episodes", "1", "--progress", "false"]
+SMALL = ["--num-envs", "1", "--batch-size", "64", "--hidden", "16", "--eval-episodes", "1", "--progress", "false"]
 
 
 @pytest.fixture(scope="module")
@@ -106,7 +106,7 @@ def test_help_documents_every_setting(capsys):
 
 
 BAD_FLAGS = [
-    (["--batch-size", "2000", "--buffer-size", "1000"], "batch_size"),
+    (["--num-envs", "1", "--batch-size", "2000", "--buffer-size", "1000"], "batch_size"),
     (["--lr-actor", "0"], "lr_actor"),
     (["--lr-critic", "-0.1"], "lr_critic"),
     (["--episodes", "0"], "episodes"),
@@ -161,7 +161,7 @@ def _wait(predicate, proc, timeout: float, what: str):
 def test_kill_9_then_resume(tmp_path):
     every = 8
     run_dir, log = tmp_path / "run", tmp_path / "stderr.txt"
-    argv = ["train", "--episodes", "400", "--batch-size", "64", "--hidden", "16", "--checkpoint-every", str(every),
+    argv = ["train", "--episodes", "400", "--num-envs", "1", "--batch-size", "64", "--hidden", "16", "--checkpoint-every", str(every),
             "--log-every", "4", "--eval-every", "0", "--progress", "true", "--run-dir", str(run_dir)]
     env = {**os.environ, "PYTHONUNBUFFERED": "1", "OMP_NUM_THREADS": "1"}
     with open(log, "wb") as err:
@@ -211,7 +211,7 @@ def _tb_steps(run_dir: Path) -> dict[str, list[int]]:
     return {tag: [e.step for e in acc.Scalars(tag)] for tag in acc.Tags()["scalars"]}
 
 
-# -- README tags table ---------------------------------------------------------------------------
+# -- the tags table (docs/tensorboard.md) ---------------------------------------------------------
 
 
 def _tags_script():
@@ -263,11 +263,12 @@ def test_tags_table_check_as_a_command(tmp_path):
     assert result.returncode == 1 and "out of date" in result.stderr
 
 
-def test_readme_tags_table_is_current():
-    readme = REPO / "README.md"
-    if not readme.is_file() or "<!-- tags:start -->" not in readme.read_text():
-        return  # README has no tags block (yet): the generator is covered by the tests above
-    assert _tags_script().main(["--check", str(readme)]) == 0
+def test_docs_tags_tables_are_current():
+    pages = [p for p in [REPO / "README.md", *(REPO / "docs").rglob("*.md")]
+             if p.is_file() and "_build" not in p.parts and "<!-- tags:start -->" in p.read_text()]
+    assert pages, "no README.md or docs/ page shows the tags table"
+    for page in pages:
+        assert _tags_script().main(["--check", str(page)]) == 0, page
 
 
 # -- fast answers, clean errors, checks before work ------------------------------------------------
@@ -322,21 +323,21 @@ def test_real_bugs_keep_their_traceback(monkeypatch, tmp_path, capsys):
     def bug(args):
         raise TypeError("unsupported operand")  # a bug, not bad input
 
-    monkeypatch.setattr(cli, "_eval", bug)
+    monkeypatch.setattr(cli.evaluate, "run_eval", bug)
     with pytest.raises(TypeError, match="unsupported operand"):
         main(["eval", "x.pt"])
 
     def no_filename(args):
         raise OSError("device not ready")
 
-    monkeypatch.setattr(cli, "_eval", no_filename)
+    monkeypatch.setattr(cli.evaluate, "run_eval", no_filename)
     with pytest.raises(OSError, match="device not ready"):
         main(["eval", "x.pt"])
 
     def unreadable(args):
         open(tmp_path / "missing" / "file.txt")  # an OSError about a path: a clean message
 
-    monkeypatch.setattr(cli, "_eval", unreadable)
+    monkeypatch.setattr(cli.evaluate, "run_eval", unreadable)
     assert main(["eval", "x.pt"]) == 2
     assert "actor-attn eval: error:" in capsys.readouterr().err
 
@@ -350,13 +351,13 @@ def test_real_bugs_keep_their_traceback(monkeypatch, tmp_path, capsys):
     ["faithfulness", "CK", "--random-seed", "-1"],
 ])
 def test_arguments_and_output_paths_are_checked_before_any_work(run_dir, monkeypatch, capsys, argv):
-    import torchrl_actor_attn.checkpoint as checkpoint
-    import torchrl_actor_attn.evaluation as evaluation
+    import torchrl_actor_attn.evaluation.evaluator as evaluation
+    import torchrl_actor_attn.training.restore as restore
 
     def must_not_run(*args, **kwargs):
         raise AssertionError("work started before the arguments were checked")
 
-    monkeypatch.setattr(checkpoint, "load_policy", must_not_run)
+    monkeypatch.setattr(restore, "load_policy", must_not_run)
     monkeypatch.setattr(evaluation, "evaluate", must_not_run)
     argv = [str(run_dir / "last.pt") if a == "CK" else a for a in argv]
     assert main(argv) == 2
@@ -375,19 +376,20 @@ def test_unusable_run_dir_is_refused_before_training(tmp_path, monkeypatch, caps
     monkeypatch.setattr(trainer.Trainer, "__init__", lambda *a, **k: pytest.fail("Trainer built"))
     run = make_run_dir(tmp_path)
     before = sorted(tmp_path.rglob("*"))
-    assert main(["train", "--episodes", "8", "--batch-size", "64", "--run-dir", str(run)]) == 2
+    assert main(["train", "--episodes", "8", "--num-envs", "1", "--batch-size", "64", "--run-dir", str(run)]) == 2
     assert message in capsys.readouterr().err
     assert sorted(tmp_path.rglob("*")) == before
 
 
 def test_every_config_problem_is_reported_at_once(capsys):
-    argv = ["train", "--episodes", "40", "--n-heads", "3", "--precision", "float16", "--local-ratio", "2"]
+    argv = ["train", "--episodes", "40", "--n-heads", "3", "--precision", "float16", "--local-ratio", "2",
+            "--batch-size", "1024"]
     assert main(argv) == 2
     err = capsys.readouterr().err
     assert err.splitlines() == [
         "actor-attn train: error: 4 invalid settings:",
         "  - local_ratio must be in [0, 1], got 2.0",
-        "  - precision must be one of float32, bfloat16, got 'float16'",
+        "  - precision must be one of auto, float32, bfloat16, got 'float16'",
         "  - hidden=128 must be divisible by n_heads=3",
         "  - batch_size=1024 exceeds the whole budget of 1000 joint steps: no update would ever run",
     ]

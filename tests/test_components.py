@@ -22,9 +22,13 @@ from torchrl_actor_attn.training import (
     has_fast_bfloat16,
     make_maac_updater,
 )
-from torchrl_actor_attn.training.bfloat16 import _KERNELS, bfloat16_gemms_in_float32_active
+from torchrl_actor_attn.training.bfloat16 import (
+    _KERNELS,
+    bfloat16_gemms_in_float32_active,
+    resolve_precision,
+)
 
-CFG = dict(episodes=8, batch_size=64, hidden=16, eval_every=0, progress=False)
+CFG = dict(episodes=8, batch_size=64, num_envs=1, hidden=16, eval_every=0, progress=False)
 
 
 def _batch(n: int = 64, seed: int = 0) -> TensorDict:
@@ -57,7 +61,7 @@ def test_trainer_update_is_the_updater_built_by_hand(tmp_path):
     by_hand = MAACUpdater(
         loss, target, n_agents=3, lr_actor=cfg.lr_actor, lr_critic=cfg.lr_critic,
         critic_weight_decay=cfg.critic_weight_decay, lr_alpha=cfg.lr_alpha, actor_grad_clip=cfg.actor_grad_clip,
-        critic_grad_clip=cfg.critic_grad_clip, reward_norm=norm, precision=cfg.precision,
+        critic_grad_clip=cfg.critic_grad_clip, reward_norm=norm, precision=resolve_precision(cfg.precision),
     )
     for r in (trainer.reward_norm, norm):
         r.update(_batch(seed=9)["next", "agent", "reward"])

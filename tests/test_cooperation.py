@@ -18,7 +18,7 @@ from torchrl_actor_attn import (
     make_policy,
     make_simple_spread_env,
 )
-from torchrl_actor_attn.cooperation import (
+from torchrl_actor_attn.evaluation.cooperation import (
     AT_RADIUS,
     LANDMARK_SPACING,
     markdown_table,
@@ -27,7 +27,7 @@ from torchrl_actor_attn.cooperation import (
     wilson_interval,
 )
 from torchrl_actor_attn.explain.scenes import AT_RADIUS as SCENES_AT_RADIUS
-from torchrl_actor_attn.scripted import (
+from torchrl_actor_attn.modules.scripted import (
     NearestLandmarkPolicy,
     NoOpPolicy,
     RandomPolicy,
@@ -247,7 +247,7 @@ def test_result_is_exported_and_serialisable(env):
 
 
 def test_defaults_agree_with_the_cli_and_the_scene_finder():
-    assert cli.COOPERATE_SPACING == LANDMARK_SPACING and cli.COOPERATE_AT_RADIUS == AT_RADIUS == SCENES_AT_RADIUS
+    assert cli.evaluate.COOPERATE_SPACING == LANDMARK_SPACING and cli.evaluate.COOPERATE_AT_RADIUS == AT_RADIUS == SCENES_AT_RADIUS
 
 
 # -- the command ----------------------------------------------------------------------------------

@@ -22,9 +22,9 @@ import torch.serialization as serialization
 from tensordict import TensorDict
 
 from torchrl_actor_attn import evaluate, make_simple_spread_env
-from torchrl_actor_attn.checkpoint import load_checkpoint, load_critic, load_policy, save_checkpoint
-from torchrl_actor_attn.episodes import fork_devices, play_episode, policy_device
-from torchrl_actor_attn.scripted import NoOpPolicy
+from torchrl_actor_attn.checkpoint import load_checkpoint, save_checkpoint
+from torchrl_actor_attn.evaluation.episodes import fork_devices, play_episode, policy_device
+from torchrl_actor_attn.modules.scripted import NoOpPolicy
 from torchrl_actor_attn.training import (
     RewardNormalizer,
     TrainConfig,
@@ -36,12 +36,13 @@ from torchrl_actor_attn.training import (
 )
 from torchrl_actor_attn.training import components as components_module
 from torchrl_actor_attn.training import trainer as trainer_module
+from torchrl_actor_attn.training.restore import load_critic, load_policy
 
 pytestmark = pytest.mark.filterwarnings("ignore::UserWarning")
 
 REPO = Path(__file__).resolve().parents[1]
 META = torch.device("meta")
-TINY = dict(episodes=8, batch_size=64, hidden=16, n_heads=2, eval_every=4, eval_episodes=1, progress=False)
+TINY = dict(episodes=8, batch_size=64, num_envs=1, hidden=16, n_heads=2, eval_every=4, eval_episodes=1, progress=False)
 
 
 @pytest.fixture

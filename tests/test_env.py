@@ -416,12 +416,12 @@ def test_multiprocess_collector_with_factory():
 
 # ---------------------------------------------------------------------------------- upstream fact
 def test_pettingzoo_env_task_lookup_still_fails():
-    """README "why PettingZooWrapper": torchrl's PettingZooEnv cannot find mpe2's simple_spread.
+    """docs/environment.md, "why PettingZooWrapper": torchrl's PettingZooEnv cannot find mpe2's simple_spread.
 
     torchrl 0.14's lookup falls back to importing ``pettingzoo.mpe``, whose stub raises a plain
     ImportError that the fallback (catching ModuleNotFoundError only) lets through; with every
     PettingZoo extra installed the registry loads without MPE (RuntimeError). When this test
-    fails, the lookup works upstream: revisit the README section and envs/simple_spread.py.
+    fails, the lookup works upstream: revisit docs/environment.md and envs/simple_spread.py.
     """
     import warnings
 
@@ -441,6 +441,6 @@ def test_pettingzoo_env_task_lookup_still_fails():
     env.close()
     pytest.fail(
         'PettingZooEnv(task="simple_spread_v3") works now: torchrl fixed its MPE task lookup '
-        "upstream. Update the README section 'why PettingZooWrapper, not PettingZooEnv' and the "
+        "upstream. Update the manual's page docs/environment.md ('why PettingZooWrapper, not PettingZooEnv') and the "
         "docstring of torchrl_actor_attn/envs/simple_spread.py (and consider the stock path)."
     )

@@ -7,10 +7,10 @@ import torch
 from torchrl.testing.mocking_classes import CountingEnv
 
 from torchrl_actor_attn import make_policy, make_simple_spread_env
-from torchrl_actor_attn.episodes import play_episode
-from torchrl_actor_attn.evaluation import evaluate, world_metrics
+from torchrl_actor_attn.evaluation.episodes import play_episode
+from torchrl_actor_attn.evaluation.evaluator import evaluate, world_metrics
 from torchrl_actor_attn.explain import draw, explain_episode, scene_image
-from torchrl_actor_attn.scripted import NoOpPolicy
+from torchrl_actor_attn.modules.scripted import NoOpPolicy
 from torchrl_actor_attn.training import monitoring
 from torchrl_actor_attn.training.monitoring import TrainingMonitor, attention_matrix_image
 

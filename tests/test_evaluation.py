@@ -9,13 +9,14 @@ import math
 import numpy as np
 import pytest
 import torch
+from scipy import stats
 from tensordict.nn import TensorDictModule
 from torchrl.envs import StepCounter, TransformedEnv
 
 from torchrl_actor_attn.envs import make_simple_spread_env
-from torchrl_actor_attn.evaluation import EvaluationResult, evaluate, world_metrics
+from torchrl_actor_attn.evaluation.evaluator import EvaluationResult, evaluate, world_metrics
 from torchrl_actor_attn.modules.actor import make_policy
-from torchrl_actor_attn.scripted import (
+from torchrl_actor_attn.modules.scripted import (
     AssignmentPolicy,
     NearestLandmarkPolicy,
     NoOpPolicy,
@@ -147,7 +148,7 @@ def test_result_statistics_and_json(env):
     assert isinstance(r, EvaluationResult)
     x = np.array(r.episode_paper_mean_reward)
     assert r.paper_mean_reward_std == pytest.approx(x.std(ddof=1))
-    half = 1.96 * x.std(ddof=1) / 2
+    half = stats.t.ppf(0.975, 3) * x.std(ddof=1) / 2  # the t-interval over 4 episodes
     assert r.paper_mean_reward_ci95 == pytest.approx((x.mean() - half, x.mean() + half))
     d = json.loads(json.dumps(r.to_dict()))
     assert d["paper_mean_reward"] == r.paper_mean_reward and len(d["episode_paper_mean_reward"]) == 4

@@ -15,13 +15,14 @@ from pathlib import Path
 import pytest
 from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
 
-from torchrl_actor_attn.checkpoint import load_checkpoint, load_policy
+from torchrl_actor_attn.checkpoint import load_checkpoint
 from torchrl_actor_attn.training.monitoring import IMAGE_TAGS, SCALAR_TAGS
+from torchrl_actor_attn.training.restore import load_policy
 
 ROOT = Path(__file__).resolve().parents[1]
 SCRIPT = ROOT / "examples" / "train_simple_spread.py"
 # 4 episodes = 100 frames in 2 rounds of 50, 4 gradient steps each; logs and evaluations at 2 and 4.
-TINY = ["--episodes", "4", "--batch-size", "32", "--hidden", "16", "--steps-per-update", "50",
+TINY = ["--episodes", "4", "--num-envs", "1", "--batch-size", "32", "--hidden", "16", "--steps-per-update", "50",
         "--eval-every", "2", "--eval-episodes", "1", "--log-every", "2", "--no-progress"]
 
 

@@ -22,7 +22,8 @@ from torchrl_actor_attn import ActorAttentionNet, make_policy, make_simple_sprea
 from torchrl_actor_attn import explain as E
 from torchrl_actor_attn.checkpoint import save_checkpoint
 from torchrl_actor_attn.cli import main
-from torchrl_actor_attn.scripted import AssignmentPolicy
+from torchrl_actor_attn.modules.scripted import AssignmentPolicy
+from torchrl_actor_attn.training.restore import load_critic
 
 SHARING = [{}, {"share_encoder": True}, {"share_head": True}, {"share_encoder": True, "share_head": True}]
 
@@ -358,7 +359,7 @@ def checkpoint(tmp_path_factory):
     """A checkpoint as the trainer writes it (config, policy, MAAC loss state), with a perturbed critic."""
     from torchrl_actor_attn.training import TrainConfig, build_components
 
-    cfg = TrainConfig(hidden=16, n_heads=2, max_cycles=6, batch_size=8, episodes=1)
+    cfg = TrainConfig(hidden=16, n_heads=2, max_cycles=6, batch_size=8, num_envs=1, episodes=1)
     env, policy, critic, loss, _ = build_components(cfg)
     with torch.no_grad():
         for p in loss.qvalue_network_params.values(True, True):
@@ -371,7 +372,7 @@ def checkpoint(tmp_path_factory):
 def test_load_critic_gets_the_trained_parameters(checkpoint):
     path, loss = checkpoint
     env = make_simple_spread_env(max_cycles=6)
-    critic = E.load_critic(path, env)
+    critic = load_critic(path, env)
     trained = TensorDict.from_module(critic)
     stored = loss.qvalue_network_params[0]
     for key, value in stored.items(True, True):

@@ -173,7 +173,7 @@ def test_export_script_on_a_fresh_run_checks_commit_and_evaluation(tmp_path, exp
         pytest.skip("git is not installed")
     repo = tmp_path / "repo"
     run = repo / "results" / "learning" / "tiny"
-    assert main(["train", "--episodes", "4", "--batch-size", "32", "--hidden", "8", "--n-heads", "2",
+    assert main(["train", "--episodes", "4", "--num-envs", "1", "--batch-size", "32", "--hidden", "8", "--n-heads", "2",
                  "--eval-every", "2", "--eval-episodes", "1", "--progress", "false", "--run-dir", str(run)]) == 0
     assert main(["eval", str(run / "best.pt"), "--episodes", "4", "--out", str(run / "eval_best.json")]) == 0
     (run / "command.txt").write_text("actor-attn train --episodes 4 --hidden 8\n")
@@ -219,7 +219,7 @@ def test_export_policy_keeps_only_the_policy(tmp_path):
     from torchrl_actor_attn.cli import main as cli
 
     run = tmp_path / "run"
-    assert cli(["train", "--episodes", "2", "--batch-size", "8", "--hidden", "8", "--n-heads", "2",
+    assert cli(["train", "--episodes", "2", "--num-envs", "1", "--batch-size", "8", "--hidden", "8", "--n-heads", "2",
                 "--eval-every", "0", "--progress", "false", "--run-dir", str(run)]) == 0
     facts = export_policy(run / "last.pt", tmp_path / "x.pt", "x")
     assert facts["bytes"] < (run / "last.pt").stat().st_size / 2
@@ -328,15 +328,16 @@ def test_cli_policy_source_errors(tmp_path, monkeypatch, capsys, argv, message):
     assert list(tmp_path.iterdir()) == []
 
 
-# -- the README ---------------------------------------------------------------------------------------
+# -- the manual ---------------------------------------------------------------------------------------
 
 
 def _pretrained_section() -> str:
-    readme = (REPO / "README.md").read_text()
-    return readme.split("### Pretrained models", 1)[1].split("\n## ", 1)[0]
+    """The section "## Pretrained models" of the manual's quickstart (docs/quickstart.md)."""
+    page = (REPO / "docs" / "quickstart.md").read_text()
+    return page.split("## Pretrained models", 1)[1].split("\n## ", 1)[0]
 
 
-def test_readme_pretrained_section_has_the_generated_table_and_a_working_snippet():
+def test_manual_pretrained_section_has_the_generated_table_and_a_working_snippet():
     section = _pretrained_section()
     block = section.split("<!-- pretrained:start -->", 1)[1].split("<!-- pretrained:end -->", 1)[0]
     for name in NAMES:  # the block's freshness is tests/test_readme.py's drift check
@@ -344,5 +345,5 @@ def test_readme_pretrained_section_has_the_generated_table_and_a_working_snippet
     assert "actor-attn explain --pretrained ac-head" in section
     snippet = re.search(r"```python\n(.*?)```", section, re.S).group(1)
     ns: dict = {}
-    exec(compile(snippet, "README.md", "exec"), ns)  # its assert compares with the provenance
+    exec(compile(snippet, "docs/quickstart.md", "exec"), ns)  # its assert compares with the provenance
     assert ns["td"]["agent", "actor_attention"].shape == (3, 3)

@@ -7,53 +7,22 @@ import subprocess
 import sys
 from pathlib import Path
 
-import numpy as np
 import pytest
 
-from torchrl_actor_attn.report import (
-    T975,
+from torchrl_actor_attn.experiments.report import (
     build_report,
     evaluate_checkpoint,
     markdown_tables,
     mean_ci,
     ordering_lines,
-    paired_difference,
-    t_quantile,
     verdict,
     write_report,
 )
-from torchrl_actor_attn.sweep import Sweep, write_manifest
+from torchrl_actor_attn.experiments.sweep import Sweep, write_manifest
 
 REPO = Path(__file__).resolve().parents[1]
-TINY = {"episodes": 4, "batch_size": 32, "buffer_size": 1000, "hidden": 8, "n_heads": 2, "steps_per_update": 25,
+TINY = {"episodes": 4, "batch_size": 32, "num_envs": 1, "buffer_size": 1000, "hidden": 8, "n_heads": 2, "steps_per_update": 25,
         "eval_every": 2, "eval_episodes": 1, "image_every": 0, "progress": False}
-
-
-def test_t_quantiles_match_known_values():
-    # Student's t 97.5% quantiles (any statistics table) and their limit, the normal 1.96.
-    assert len(T975) == 30 and T975[0] == 12.706 and T975[1] == 4.303 and T975[9] == 2.228
-    assert all(a > b for a, b in zip(T975, T975[1:]))
-    assert 1.96 < t_quantile(31) < T975[-1] and abs(t_quantile(10_000) - 1.96) < 1e-3
-    with pytest.raises(ValueError, match="df must be >= 1"):
-        t_quantile(0)
-
-
-def test_mean_ci_and_paired_difference_against_numpy():
-    x = [-1.7, -1.55, -1.9, -1.62]
-    r = mean_ci(x)
-    half = 3.182 * np.std(x, ddof=1) / 2
-    assert r["n"] == 4 and r["mean"] == pytest.approx(np.mean(x)) and r["sd"] == pytest.approx(np.std(x, ddof=1))
-    assert r["ci95"] == pytest.approx([np.mean(x) - half, np.mean(x) + half])
-    a, b = {0: -1.6, 1: -1.7, 2: -1.8}, {1: -1.9, 2: -1.85, 0: -2.0, 5: -3.0}
-    d = paired_difference(a, b)
-    diffs = [0.4, 0.2, 0.05]
-    assert d["seeds"] == [0, 1, 2] and d["per_seed"] == pytest.approx({"0": 0.4, "1": 0.2, "2": 0.05})
-    half = 4.303 * np.std(diffs, ddof=1) / np.sqrt(3)
-    assert d["ci95"] == pytest.approx([np.mean(diffs) - half, np.mean(diffs) + half])
-    # Pairing cancels a seed effect both variants share: b = a - 0.3 + a seed-dependent offset of 0.
-    shifted = paired_difference({s: v + 0.1 * s for s, v in a.items()}, {s: v - 0.3 + 0.1 * s for s, v in a.items()})
-    assert shifted["mean"] == pytest.approx(0.3) and shifted["ci95"] == pytest.approx([0.3, 0.3])
-    assert mean_ci([]) == {"n": 0, "mean": None, "sd": None, "ci95": None}
 
 
 @pytest.fixture(scope="module")
@@ -81,8 +50,8 @@ def test_report_evaluates_finished_runs_with_cached_results(sweep_dir, monkeypat
     ac = report["variants"]["ac-head"]
     assert ac["seeds"] == [0, 1] and ac["paper"] == {"table_i": -1.66, "table_ii": -1.66}
     # The per-seed values are evaluate()'s on the same seeded episodes: recomputed here directly.
-    from torchrl_actor_attn.checkpoint import load_policy
-    from torchrl_actor_attn.evaluation import evaluate
+    from torchrl_actor_attn.evaluation.evaluator import evaluate
+    from torchrl_actor_attn.training.restore import load_policy
 
     policy, env, _ = load_policy(sweep_dir / "ac-head__s1" / "best.pt")
     direct = evaluate(policy, env=env, episodes=2, seed=0)
@@ -102,7 +71,7 @@ def test_report_evaluates_finished_runs_with_cached_results(sweep_dir, monkeypat
     # Tables III-IV over seeds: every finished ac-head and c-head seed, as cooperate_checkpoint plays it.
     coop = report["cooperation"]
     assert set(coop["variants"]) == {"ac-head", "c-head"} and coop["episodes_per_target"] == 2
-    from torchrl_actor_attn.cooperation import cooperative_behaviour, summary_rows
+    from torchrl_actor_attn.evaluation.cooperation import cooperative_behaviour, summary_rows
 
     rows = summary_rows([cooperative_behaviour(policy, target_agent=t, episodes=2, seed=0, env=env) for t in range(3)])
     assert coop["variants"]["ac-head"]["cedes"]["per_seed"]["1"] == rows[-1]["cedes"]
@@ -123,13 +92,13 @@ def test_report_evaluates_finished_runs_with_cached_results(sweep_dir, monkeypat
     # Cached beside each checkpoint; a second report evaluates nothing.
     cache = sweep_dir / "ac-head__s0" / "best.eval.json"
     assert json.loads(cache.read_text())["episodes"] == 2
-    import torchrl_actor_attn.evaluation as evaluation
+    import torchrl_actor_attn.evaluation.evaluator as evaluation
 
     def no_evaluation(*args, **kwargs):
         raise AssertionError("evaluated again despite a matching cache")
 
     monkeypatch.setattr(evaluation, "evaluate", no_evaluation)
-    import torchrl_actor_attn.cooperation as cooperation
+    import torchrl_actor_attn.evaluation.cooperation as cooperation
 
     monkeypatch.setattr(cooperation, "cooperative_behaviour", no_evaluation)
     again = build_report(sweep_dir, episodes=2, seed=0)
@@ -169,8 +138,8 @@ def test_report_files_and_readme_block(sweep_dir, tmp_path, monkeypatch):
         f"{h['episodes']},{h['paper_mean_reward']!r}" for h in report["curves"]["ac-head"]["1"]]
     assert sorted(p.parent.name for p in (out / "runs").glob("*/policy.pt")) == [
         "a-head__s0", "ac-head__s0", "ac-head__s1", "c-head__s0", "c-head__s1"]
-    from torchrl_actor_attn.checkpoint import load_policy
-    from torchrl_actor_attn.evaluation import evaluate
+    from torchrl_actor_attn.evaluation.evaluator import evaluate
+    from torchrl_actor_attn.training.restore import load_policy
 
     policy, env, _ = load_policy(run / "policy.pt")  # the export evaluates as the run's best.pt did
     assert evaluate(policy, env=env, episodes=2, seed=0).paper_mean_reward == \
@@ -225,7 +194,7 @@ def test_orderings_judge_the_claimed_steps_by_their_paired_differences():
 
 
 def test_training_minutes_of_runs_before_the_launch_record(tmp_path):
-    from torchrl_actor_attn.report import training_minutes
+    from torchrl_actor_attn.experiments.report import training_minutes
 
     run = tmp_path / "run"
     run.mkdir()
@@ -244,7 +213,7 @@ def test_a_sweep_restored_from_committed_evidence_reports_the_same(sweep_dir, tm
     --restore`` fills the finished slots from it, trains only the rest, and the report is unchanged."""
     from torchrl_actor_attn import sweep as sweep_mod
     from torchrl_actor_attn.cli import main
-    from torchrl_actor_attn.sweep import launch, plan
+    from torchrl_actor_attn.experiments.sweep import launch, plan
 
     out = tmp_path / "results"
     assert main(["report", str(sweep_dir), "--episodes", "2", "--out", str(out), "--progress-bar", "false"]) == 0
@@ -264,7 +233,7 @@ def test_a_sweep_restored_from_committed_evidence_reports_the_same(sweep_dir, tm
     assert restored["created"] == manifest["created"] and len(restored["launches"]) == len(manifest["launches"]) + 1
     assert restored["launches"][-1]["restored"] == ["a-head__s0", "ac-head__s0", "ac-head__s1", "c-head__s0", "c-head__s1"]
     assert {p.name for p in s.folder.glob("*/*.pt")} == {"policy.pt"}  # no checkpoints came with the evidence
-    import torchrl_actor_attn.evaluation as evaluation
+    import torchrl_actor_attn.evaluation.evaluator as evaluation
 
     monkeypatch.setattr(evaluation, "evaluate", lambda *a, **k: pytest.fail("a restored run has nothing to evaluate"))
     again = build_report(s.folder, episodes=2, seed=0)

@@ -22,12 +22,12 @@ import torch
 from torchrl_actor_attn.checkpoint import (
     CheckpointError,
     load_checkpoint,
-    load_policy,
     save_checkpoint,
 )
 from torchrl_actor_attn.cli import main
 from torchrl_actor_attn.training import TrainConfig, Trainer
 from torchrl_actor_attn.training.components import RewardNormalizer
+from torchrl_actor_attn.training.restore import load_policy
 from torchrl_actor_attn.training.trainer import TrainingDiverged
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -39,7 +39,7 @@ KILL_RUN = ["--episodes", "40", "--max-cycles", "5", "--steps-per-update", "10",
             "--eval-every", "10", "--eval-episodes", "1", "--image-every", "0", "--log-every", "4",
             "--checkpoint-every", "1000", "--checkpoint-minutes", "0.00001", "--progress", "false",
             "--seed", "3"]
-SMALL = dict(episodes=8, max_cycles=5, steps_per_update=10, hidden=8, n_heads=2, batch_size=8,
+SMALL = dict(episodes=8, max_cycles=5, steps_per_update=10, hidden=8, n_heads=2, batch_size=8, num_envs=1,
              eval_every=0, image_every=0, log_every=2, checkpoint_every=2, progress=False)
 
 
@@ -154,7 +154,7 @@ def test_kill_at_a_random_moment_then_resume_is_bit_exact(reference, tmp_path):
 _DIE_DURING = """
 import os, signal, sys
 import torchrl_actor_attn.checkpoint as ck
-import torchrl_actor_attn.evaluation as ev
+import torchrl_actor_attn.evaluation.evaluator as ev
 TARGET = {target!r}
 calls = [0]
 real_write, real_eval = ck.atomic_write_bytes, ev.evaluate

@@ -12,7 +12,7 @@ from torchrl.envs.utils import ExplorationType, set_exploration_type
 
 from torchrl_actor_attn.envs import ObservationLayout, make_simple_spread_env
 from torchrl_actor_attn.modules.actor import make_policy
-from torchrl_actor_attn.scripted import (
+from torchrl_actor_attn.modules.scripted import (
     AssignmentPolicy,
     NearestLandmarkPolicy,
     NoOpPolicy,
@@ -20,7 +20,7 @@ from torchrl_actor_attn.scripted import (
     TargetAgentPolicy,
     steer,
 )
-from torchrl_actor_attn.scripted import _assign as assign
+from torchrl_actor_attn.modules.scripted import _assign as assign
 
 KEY = ("agent", "action")
 

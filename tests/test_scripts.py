@@ -19,7 +19,7 @@ from torchrl_actor_attn.cli import main  # noqa: E402
 
 def test_time_to_quality_finds_the_first_evaluation_at_the_threshold(tmp_path):
     run = tmp_path / "run"
-    assert main(["train", "--episodes", "8", "--batch-size", "64", "--hidden", "16", "--eval-every", "4",
+    assert main(["train", "--episodes", "8", "--num-envs", "1", "--batch-size", "64", "--hidden", "16", "--eval-every", "4",
                  "--eval-episodes", "1", "--progress", "false", "--run-dir", str(run)]) == 0
     out = time_to_quality(run, [-100.0, 100.0])
     first = out["thresholds"]["-100.000"]

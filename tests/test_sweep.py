@@ -15,7 +15,7 @@ from pathlib import Path
 import pytest
 
 from torchrl_actor_attn import sweep as sweep_mod
-from torchrl_actor_attn.sweep import (
+from torchrl_actor_attn.experiments.sweep import (
     MANIFEST,
     Sweep,
     check_manifest,
@@ -26,8 +26,8 @@ from torchrl_actor_attn.sweep import (
 
 REPO = Path(__file__).resolve().parents[1]
 # Tiny runs: one episode per round, a checkpoint every 2 episodes, a few updates.
-TINY = {"episodes": 12, "batch_size": 32, "buffer_size": 1000, "hidden": 8, "n_heads": 2, "steps_per_update": 25,
-        "checkpoint_every": 2, "eval_every": 6, "eval_episodes": 1, "image_every": 0}
+TINY = {"episodes": 12, "batch_size": 32, "num_envs": 1, "buffer_size": 1000, "hidden": 8, "n_heads": 2, "steps_per_update": 25,
+        "checkpoint_every": 2, "eval_every": 6, "eval_episodes": 1, "image_every": 0, "precision": "float32"}
 TINY_FLAGS = [a for k, v in TINY.items() for a in ("--" + k.replace("_", "-"), str(v))]
 
 
@@ -106,7 +106,7 @@ def test_jobs_and_threads_split_the_cores(tmp_path, monkeypatch):
     monkeypatch.setattr(sweep_mod, "available_cores", lambda: 8)
     monkeypatch.setattr(sweep_mod, "_run_local", lambda s, todo, jobs, threads, bar: seen.append((jobs, threads)) or {})
     for i, (jobs, shared) in enumerate([(None, {}), (2, {}), (3, {}), (None, {"threads": 4})]):
-        result = launch(Sweep(f"j{i}", ["ac-head"], [0], {"episodes": 4, "batch_size": 32, **shared}, root=tmp_path),
+        result = launch(Sweep(f"j{i}", ["ac-head"], [0], {"episodes": 4, "batch_size": 32, "num_envs": 1, **shared}, root=tmp_path),
                         jobs=jobs, progress=False)
         assert result.ok
     assert seen == [(8, 1), (2, 4), (3, 2), (2, 4)]
@@ -212,7 +212,7 @@ def test_adopt_refuses_unfinished_runs_taken_slots_and_non_runs(tmp_path, monkey
 
 def test_dry_run_plans_without_writing(tmp_path, capsys):
     from torchrl_actor_attn.cli import main
-    from torchrl_actor_attn.sweep import plan
+    from torchrl_actor_attn.experiments.sweep import plan
 
     s = Sweep("p", ["ac-head", "c-head"], [0, 1], dict(TINY), root=tmp_path / "sweeps")
     s.folder.mkdir(parents=True)

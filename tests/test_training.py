@@ -23,7 +23,7 @@ from torchrl_actor_attn.variants import get_variant
 _SIZES = {k: 0 for k in ("compressedHistograms", "images", "audio", "scalars", "histograms", "tensors")}
 
 # The brief's tiny run: 12 episodes = 300 frames, 3 update rounds, an evaluation every 4 episodes.
-TINY = ["--batch-size", "64", "--hidden", "16", "--eval-every", "4", "--eval-episodes", "1",
+TINY = ["--num-envs", "1", "--batch-size", "64", "--hidden", "16", "--eval-every", "4", "--eval-episodes", "1",
         "--image-every", "1", "--log-every", "4", "--checkpoint-every", "4", "--progress", "false"]
 
 
@@ -199,7 +199,7 @@ def test_resume_refuses_a_folder_that_is_no_run(tmp_path, capsys):
 
 
 def test_resume_restores_the_trained_weights(tmp_path):
-    cfg = TrainConfig(episodes=8, batch_size=64, hidden=16, eval_every=0, progress=False,
+    cfg = TrainConfig(episodes=8, batch_size=64, num_envs=1, hidden=16, eval_every=0, progress=False,
                       run_dir=str(tmp_path / "run"))
     trainer = Trainer(cfg)
     trainer.run()
@@ -227,7 +227,7 @@ def _logits(policy) -> torch.Tensor:
 
 
 def test_load_policy_matches_trained_policy(tmp_path):
-    cfg = TrainConfig(episodes=8, batch_size=64, hidden=16, eval_every=4, eval_episodes=1,
+    cfg = TrainConfig(episodes=8, batch_size=64, num_envs=1, hidden=16, eval_every=4, eval_episodes=1,
                       image_every=0, progress=False, run_dir=str(tmp_path / "run"))
     trainer = Trainer(cfg)
     summary = trainer.run()
@@ -244,7 +244,7 @@ def test_load_policy_matches_trained_policy(tmp_path):
 
 
 BAD_CONFIGS = {
-    "batch_over_buffer": ({"batch_size": 128, "buffer_size": 64}, "batch_size"),
+    "batch_over_buffer": ({"batch_size": 128, "num_envs": 1, "buffer_size": 64}, "batch_size"),
     "lr_actor_zero": ({"lr_actor": 0.0}, "lr_actor"),
     "lr_critic_negative": ({"lr_critic": -1e-3}, "lr_critic"),
     "lr_alpha_nan": ({"lr_alpha": float("nan")}, "lr_alpha"),
@@ -274,7 +274,7 @@ BAD_CONFIGS = {
 def test_bad_config_refused_before_writing(tmp_path, name):
     overrides, word = BAD_CONFIGS[name]
     run_dir = tmp_path / "run"
-    cfg = TrainConfig(**{"episodes": 8, "batch_size": 64, "hidden": 16, "progress": False,
+    cfg = TrainConfig(**{"episodes": 8, "batch_size": 64, "num_envs": 1, "hidden": 16, "progress": False,
                          "run_dir": str(run_dir), **overrides})
     with pytest.raises(ValueError, match=word):
         cfg.validate()
@@ -299,7 +299,7 @@ def test_resume_after_a_checkpoint_inside_an_episode(tmp_path, monkeypatch):
     first round that ends on an episode boundary (30 and 25 meet every 150 frames, 6 episodes),
     where a resume is exact; the resumed run still ends with the full episode budget. (It used to
     checkpoint at episode 2, 10 frames into episode 3, and replay that episode.)"""
-    cfg = TrainConfig(episodes=12, steps_per_update=30, batch_size=32, hidden=16, eval_every=0,
+    cfg = TrainConfig(episodes=12, steps_per_update=30, batch_size=32, num_envs=1, hidden=16, eval_every=0,
                       checkpoint_every=2, log_every=2, progress=False, run_dir=str(tmp_path / "run"))
     real_save = Trainer.save
 
@@ -386,7 +386,7 @@ def test_bfloat16_updates_autocast_only_the_arithmetic(tmp_path):
     from tensordict import TensorDict
 
     def trainer(precision):
-        cfg = TrainConfig(episodes=8, batch_size=64, hidden=32, eval_every=0, progress=False,
+        cfg = TrainConfig(episodes=8, batch_size=64, num_envs=1, hidden=32, eval_every=0, progress=False,
                           precision=precision, run_dir=str(tmp_path / precision))
         return Trainer(cfg)
 

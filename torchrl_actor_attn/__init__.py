@@ -1,9 +1,11 @@
 """torchrl_actor_attn: explainable attention-based multi-agent RL (Itaya et al.) as TorchRL components.
 
-The package mirrors TorchRL's layout: :mod:`.envs` (the simple_spread env), :mod:`.modules` (the
-actor-attention policy and the critics), :mod:`.objectives` (:class:`MAACLoss`); around them
-:mod:`.training`, :mod:`.evaluation`, :mod:`.scripted` controllers, :mod:`.checkpoint`,
-:mod:`.explain` and the ``actor-attn`` command (:mod:`.cli`).
+The library mirrors TorchRL's layout, in layers that only import downwards (``tests/test_layering.py``):
+:mod:`.envs` (the env factories), :mod:`.modules` (the actor-attention policy, the critics, the
+scripted controllers), :mod:`.objectives` (:class:`MAACLoss`), :mod:`.evaluation` (episodes,
+:func:`evaluate`, the cooperation protocol, statistics), :mod:`.explain`, :mod:`.training` and
+:mod:`.pretrained`. The paper's experiments (:mod:`.experiments`: sweep, report) and the
+``actor-attn`` command (:mod:`.cli`) are applications on top of it.
 
 Names are imported on first use, so that ``import torchrl_actor_attn`` (and ``actor-attn --help``)
 does not pay for torch and TorchRL until something needs them.
@@ -36,15 +38,17 @@ _EXPORTS = {
     "VARIANTS": "variants",
     "Variant": "variants",
     "get_variant": "variants",
-    "evaluate": "evaluation",
-    "EvaluationResult": "evaluation",
-    "play_episode": "episodes",
+    "evaluate": "evaluation.evaluator",
+    "EvaluationResult": "evaluation.evaluator",
+    "play_episode": "evaluation.episodes",
     "load_pretrained": "pretrained",
     "available_pretrained": "pretrained",
     "pretrained_info": "pretrained",
     "resolve_device": "training.components",
-    "cooperative_behaviour": "cooperation",
-    "CooperationResult": "cooperation",
+    "load_policy": "training.restore",
+    "load_critic": "training.restore",
+    "cooperative_behaviour": "evaluation.cooperation",
+    "CooperationResult": "evaluation.cooperation",
 }
 
 __all__ = sorted(_EXPORTS)
@@ -60,6 +64,12 @@ _MOVED = {
     "critic": "modules.critic",
     "loss": "objectives.maac",
     "monitoring": "training.monitoring",
+    # moved in 0.2 (see CHANGELOG.md)
+    "episodes": "evaluation.episodes",
+    "cooperation": "evaluation.cooperation",
+    "scripted": "modules.scripted",
+    "sweep": "experiments.sweep",
+    "report": "experiments.report",
 }
 
 

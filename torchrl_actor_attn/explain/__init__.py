@@ -41,7 +41,6 @@ the observations).
 ``actor_attention[s - 1]``.
 """
 
-from ..checkpoint import load_critic
 from .draw import (
     AGENT_COLOR_NAMES,
     AGENT_COLORS,
@@ -59,6 +58,7 @@ from .faithfulness import (
     actor_net,
     deletion_curve,
     faithfulness,
+    faithfulness_report,
     leave_one_out_importance,
     plot_deletion_curves,
     rank_agreement,
@@ -82,9 +82,9 @@ __all__ = [
     "draw_attention_grid",
     "explain_episode",
     "faithfulness",
+    "faithfulness_report",
     "find_cooperative_scenes",
     "leave_one_out_importance",
-    "load_critic",
     "parse_steps",
     "plot_attention_over_time",
     "plot_deletion_curves",

@@ -5,12 +5,14 @@ from __future__ import annotations
 import contextlib
 import math
 import numbers
+import os
 from typing import Any
 
 import numpy as np
 import torch
 
 from .._validation import check_int
+from ..evaluation.statistics import bootstrap_ratio_ci
 from ..modules.actor import ActorAttentionNet
 from .record import explain_episode
 
@@ -151,15 +153,12 @@ def _mean_ci(values: torch.Tensor, block: int, *, resamples: int = 2000, seed: i
     ``block=1`` treats the states as independent.
     """
     x = values.double()
-    sums = torch.stack([c.sum() for c in x.split(block)])
-    sizes = torch.tensor([float(len(c)) for c in x.split(block)], dtype=torch.float64)
+    sums = [float(c.sum()) for c in x.split(block)]
+    sizes = [float(len(c)) for c in x.split(block)]
     mean = float(x.mean())
     if len(sums) < 2:
         return {"mean": mean, "ci95": [mean, mean], "blocks": len(sums)}
-    g = torch.Generator().manual_seed(seed)
-    pick = torch.randint(len(sums), (resamples, len(sums)), generator=g)
-    boot = sums[pick].sum(-1) / sizes[pick].sum(-1)
-    lo, hi = torch.quantile(boot, torch.tensor([0.025, 0.975], dtype=torch.float64)).tolist()
+    lo, hi = bootstrap_ratio_ci(sums, sizes, resamples=resamples, seed=seed)
     return {"mean": mean, "ci95": [lo, hi], "blocks": len(sums)}
 
 
@@ -547,3 +546,56 @@ def plot_deletion_curves(curves: dict[str, dict[str, Any]], path, *, dpi: int = 
         ax.legend(fontsize=7, loc="upper left")
     fig.tight_layout()
     return _save_png(_render(fig), path)
+
+
+def faithfulness_report(policy, env, *, states: int = 500, seed: int = 0, baseline: str = "mean",
+                        random_seed: int = 0, draws: int = 20, label: str = "trained",
+                        plot: str | os.PathLike | None = None) -> dict[str, Any]:
+    """The whole faithfulness suite of ``policy`` against a re-initialised actor, as one report.
+
+    :func:`faithfulness` (most- vs least-attended masking), :func:`rank_agreement` and
+    :func:`deletion_curve` on ``states`` states of the policy's own seeded episodes
+    (:func:`sample_states`), for the trained actor and for :func:`reinitialized_actor`; the CIs
+    resample whole episodes. With ``plot``, the deletion curves are drawn there
+    (:func:`plot_deletion_curves`) and the report names the file.
+
+    Args:
+        policy, env: the actor-attention policy and its env.
+        states, seed: states sampled from the deterministic episodes of seeds ``seed, seed+1, ...``.
+        baseline: the neutral observation of a masked agent, ``"mean"`` or ``"zeros"``.
+        random_seed: seed of the re-initialised actor and of the random attention rows/orders.
+        draws: random attention rows and random deletion orders per (state, agent).
+        label: the trained curve's name in the plot.
+    """
+    from ..envs.utils import env_max_cycles
+
+    sampled = sample_states(policy, env, states, seed)
+    fresh = reinitialized_actor(policy, random_seed)
+    common = {"states": sampled, "baseline": baseline}
+    extra = {"draws": draws, "random_seed": random_seed, "block": env_max_cycles(env) or 1}
+    trained, random = faithfulness(policy, **common), faithfulness(fresh, **common)
+    ranks = {"trained": rank_agreement(policy, **common, **extra),
+             "random_actor": rank_agreement(fresh, **common, **extra)}
+    deletion = {"trained": deletion_curve(policy, **common, **extra),
+                "random_actor": deletion_curve(fresh, **common, **extra)}
+    if plot is not None:
+        plot_deletion_curves({label: deletion["trained"], "re-initialised actor": deletion["random_actor"]}, plot)
+        deletion["plot"] = os.path.basename(os.fspath(plot))
+    return {
+        "states": states, "seed": seed, "baseline": baseline, "random_seed": random_seed, "draws": draws,
+        "method": "per (state, agent i): KL(pi_i(.|s) || pi_i(.|s with s_j replaced by the baseline in agent i's "
+                  "attention input only)) for j = most- and least-attended other agent; states from "
+                  "deterministic episodes of the trained policy (seeds seed, seed+1, ...)",
+        "trained": trained,
+        "random_actor": random,
+        "rank_agreement_method": "per (state, agent i): importance of each other agent j = the KL above with j alone "
+                                 "masked (leave-one-out); top-1 agreement (most-attended j is the most important; "
+                                 "1/k on k-way ties) and Kendall's tau-b between attention and importance over j != i; "
+                                 "mean over agents, then states, 95% bootstrap CI over episodes; random_attention: "
+                                 "the same importances against Dirichlet(1) attention rows (draws per pair)",
+        "rank_agreement": ranks,
+        "deletion_method": "per (state, agent i): the other agents masked cumulatively in agent i's attention input, "
+                           "most-attended first vs random orders (draws per pair); mean KL after each deletion; "
+                           "area between the curves over the deleted fraction, divided by the KL with all masked",
+        "deletion": deletion,
+    }

@@ -1,6 +1,6 @@
 """Record one seeded episode for explanation: :class:`ExplanationEpisode` and :func:`explain_episode`.
 
-The episode is played by :func:`~torchrl_actor_attn.episodes.play_episode`, the loop that
+The episode is played by :func:`~torchrl_actor_attn.evaluation.episodes.play_episode`, the loop that
 :func:`~torchrl_actor_attn.evaluation.evaluate` uses too: ``explain_episode(policy, env, seed)`` is
 episode 0 of ``evaluate(policy, env, seed=seed)`` (same reset, same torch seed, same actions).
 
@@ -21,7 +21,7 @@ import torch
 
 from .._validation import check_seed
 from ..envs.utils import env_group, env_world
-from ..episodes import play_episode
+from ..evaluation.episodes import play_episode
 
 # ---------------------------------------------------------------------------------------- record
 
@@ -186,11 +186,11 @@ def explain_episode(
     Args:
         policy: a TorchRL policy writing ``(group, "action")`` and ``(group, "actor_attention")``
             (:func:`~torchrl_actor_attn.make_policy` of a variant with an actor head, or a
-            :class:`~torchrl_actor_attn.scripted.TargetAgentPolicy` around one).
+            :class:`~torchrl_actor_attn.modules.scripted.TargetAgentPolicy` around one).
         env: a :func:`~torchrl_actor_attn.make_simple_spread_env` env (its mpe2 world is read).
         seed: reset seed (``env.reset(seed=seed)``, as :func:`~torchrl_actor_attn.evaluation.evaluate`
             seeds episode ``k`` with ``seed + k``); torch's RNG is seeded with it too, in a forked
-            RNG state, for sampled actions (see :func:`~torchrl_actor_attn.episodes.play_episode`).
+            RNG state, for sampled actions (see :func:`~torchrl_actor_attn.evaluation.episodes.play_episode`).
         steps: the steps (1-based) to draw by default; must lie within the episode.
         critic: optional attention critic (e.g. :func:`load_critic`); its attention is recorded at
             the actions taken.

@@ -122,7 +122,7 @@ def export_policy(checkpoint: str | os.PathLike, path: str | os.PathLike, name: 
 
 
 def load_export(path: str | os.PathLike, env=None, *, sha256: str | None = None, source: str | None = None):
-    """Rebuild the policy of an export file: ``(policy, env, config)``, like ``checkpoint.load_policy``.
+    """Rebuild the policy of an export file: ``(policy, env, config)``, like ``training.load_policy``.
 
     Args:
         path: an export written by :func:`export_policy`.
@@ -165,7 +165,7 @@ def load_export(path: str | os.PathLike, env=None, *, sha256: str | None = None,
             f"pretrained export {source!r} has format version {state.get('format_version')!r}; this version "
             f"reads {', '.join(map(str, SUPPORTED_FORMAT_VERSIONS))}"
         )
-    config = TrainConfig(**{k: v for k, v in state["config"].items() if k in TrainConfig.__dataclass_fields__})
+    config = TrainConfig.from_dict(state["config"], strict=False)
     if env is None:
         env = make_simple_spread_env(n_agents=config.n_agents, max_cycles=config.max_cycles,
                                      local_ratio=config.local_ratio)
@@ -180,7 +180,7 @@ def load_export(path: str | os.PathLike, env=None, *, sha256: str | None = None,
 
 
 def load_pretrained(name: str, env=None):
-    """A shipped trained policy, ready to run: ``(policy, env, config)``, like ``checkpoint.load_policy``.
+    """A shipped trained policy, ready to run: ``(policy, env, config)``, like ``training.load_policy``.
 
     Args:
         name: one of :func:`available_pretrained` (``"ac-head"``, ...); see :func:`pretrained_info`

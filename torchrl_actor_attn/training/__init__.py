@@ -1,4 +1,5 @@
-"""Training on simple_spread with MAAC's schedule: config, components, trainer, TensorBoard monitoring.
+"""Training on simple_spread with MAAC's recipe: config, components, trainer, TensorBoard monitoring,
+and the trained networks rebuilt from a run's checkpoint (:func:`load_policy`, :func:`load_critic`).
 
 Names are imported on first use (as in the top-level package), so that the CLI can read
 :class:`TrainConfig` for ``actor-attn --help`` without importing torch and TorchRL.
@@ -15,13 +16,15 @@ _EXPORTS = {
     "bfloat16_gemms_in_float32": "bfloat16",
     "computes_bfloat16_in_float32": "bfloat16",
     "has_fast_bfloat16": "bfloat16",
+    "resolve_precision": "bfloat16",
     "make_maac_updater": "components",
     "resolve_device": "components",
     "TensorboardLogger": "monitoring",
     "TrainingMonitor": "monitoring",
     "TrainConfig": "config",
     "Trainer": "trainer",
-    "load_policy": ".checkpoint",
+    "load_policy": "restore",
+    "load_critic": "restore",
 }
 
 __all__ = sorted(_EXPORTS)

@@ -42,6 +42,20 @@ def has_fast_bfloat16(device: str | torch.device = "cpu") -> bool:
     return device.type == "cpu" and torch.backends.cpu.get_cpu_capability().startswith(("AVX512", "AMX"))
 
 
+def resolve_precision(precision: str, device: str | torch.device = "cpu") -> str:
+    """The arithmetic ``precision`` means on ``device``: ``"auto"`` is ``"bfloat16"`` where the
+    device has bfloat16 matrix units (:func:`has_fast_bfloat16`: CUDA with bfloat16, AVX512/AMX
+    CPUs), else ``"float32"``; an explicit ``"float32"`` or ``"bfloat16"`` is kept.
+
+    Example:
+        >>> resolve_precision("float32"), resolve_precision("auto", "cpu") == ("bfloat16" if has_fast_bfloat16() else "float32")
+        ('float32', True)
+    """
+    if precision != "auto":
+        return precision
+    return "bfloat16" if has_fast_bfloat16(device) else "float32"
+
+
 def computes_bfloat16_in_float32(precision: str, device: str | torch.device = "cpu") -> bool:
     """Whether training with ``precision`` on ``device`` computes its bfloat16 products in float32:
     ``precision="bfloat16"`` on a CPU without bfloat16 hardware (see :func:`has_fast_bfloat16`).

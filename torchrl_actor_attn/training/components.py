@@ -17,8 +17,13 @@ from ..envs import make_simple_spread_env
 from ..modules.actor import make_policy
 from ..modules.critic import make_critic
 from ..objectives import MAACLoss
-from .bfloat16 import bfloat16_gemms_in_float32, computes_bfloat16_in_float32, has_fast_bfloat16
-from .config import _PRECISIONS, TrainConfig, check_device_spec
+from .bfloat16 import (
+    bfloat16_gemms_in_float32,
+    computes_bfloat16_in_float32,
+    has_fast_bfloat16,
+    resolve_precision,
+)
+from .config import PRECISIONS, TrainConfig, check_device_spec
 
 
 def resolve_device(device: str | torch.device = "auto") -> torch.device:
@@ -266,8 +271,9 @@ class MAACUpdater:
         if (isinstance(critic_weight_decay, bool) or not isinstance(critic_weight_decay, numbers.Real)
                 or not (math.isfinite(critic_weight_decay) and critic_weight_decay >= 0)):
             raise ValueError(f"critic_weight_decay must be a finite number >= 0, got {critic_weight_decay!r}")
-        if precision not in _PRECISIONS:
-            raise ValueError(f"precision must be one of {', '.join(_PRECISIONS)}, got {precision!r}")
+        if precision not in PRECISIONS:
+            raise ValueError(f"precision must be one of {', '.join(PRECISIONS)} (resolve 'auto' with "
+                             f"resolve_precision first), got {precision!r}")
         if reward_norm is not None and not isinstance(reward_norm, RewardNormalizer):
             raise ArgumentTypeError(f"reward_norm must be a RewardNormalizer or None, got {type(reward_norm).__name__}")
         self.loss, self.target_updater, self.reward_norm = loss, target_updater, reward_norm
@@ -275,7 +281,7 @@ class MAACUpdater:
         self.critic_grad_clip = (10.0 * self.n_agents if critic_grad_clip is None
                                  else check_positive(critic_grad_clip, "critic_grad_clip"))
         self.precision = precision
-        self._autocast_dtype = _PRECISIONS[precision]
+        self._autocast_dtype = torch.bfloat16 if precision == "bfloat16" else None  # None: no autocast
         reward = loss.tensor_keys.reward
         self.reward_key = ("next", *(reward if isinstance(reward, tuple) else (reward,)))
         self.critic_params = list(loss.qvalue_network_params.values(True, True))
@@ -360,7 +366,9 @@ def make_maac_updater(
     config: TrainConfig, loss, target_updater, reward_norm: RewardNormalizer | None = None
 ) -> MAACUpdater:
     """The :class:`MAACUpdater` of a :class:`TrainConfig` (its optimiser, clip, alpha and precision
-    settings); ``reward_norm`` is used only when ``config.normalize_rewards``."""
+    settings, ``"auto"`` precision resolved for the loss's device); ``reward_norm`` is used only
+    when ``config.normalize_rewards``."""
+    device = next(iter(loss.parameters())).device
     return MAACUpdater(
         loss,
         target_updater,
@@ -372,5 +380,5 @@ def make_maac_updater(
         actor_grad_clip=config.actor_grad_clip,
         critic_grad_clip=config.critic_grad_clip,
         reward_norm=reward_norm if config.normalize_rewards else None,
-        precision=config.precision,
+        precision=resolve_precision(config.precision, device),
     )

@@ -24,7 +24,17 @@ from ..variants import VARIANTS
 
 TASK = "simple_spread"
 
-_PRECISION_NAMES = ("float32", "bfloat16")
+#: The arithmetic a run trains with; ``"auto"`` (a config's default) is resolved to one of them when
+#: a run starts (:func:`~torchrl_actor_attn.training.bfloat16.resolve_precision`) and saved so.
+PRECISIONS = ("float32", "bfloat16")
+
+#: Named starting points for a config: explicit settings override them.
+#: ``"maac"``: MAAC's schedule (one env, batch 1024, float32), this package's defaults before 0.2.
+PRESETS: dict[str, dict[str, Any]] = {"maac": {"num_envs": 1, "batch_size": 1024, "precision": "float32"}}
+
+#: Settings a resumed run may change; the rest (its model and schedule) come from its config.json.
+RESUMABLE = ("episodes", "threads", "progress", "eval_every", "checkpoint_every", "checkpoint_minutes", "device",
+             "log_every")
 _DEVICE_SPEC = re.compile(r"auto|cpu|cuda(:[0-9]+)?")
 
 
@@ -51,16 +61,6 @@ def check_device_spec(device: object, name: str = "device") -> str:
     return device
 
 
-def __getattr__(name: str):
-    # ``_PRECISIONS`` (precision -> autocast dtype, None: no autocast) is built on first use, so
-    # that importing the config does not import torch.
-    if name == "_PRECISIONS":
-        import torch
-
-        return {"float32": None, "bfloat16": torch.bfloat16}
-    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
-
-
 def _f(default, help: str):
     """A config field with its one-line documentation (shown by ``actor-attn train --help``)."""
     return field(default=default, metadata={"help": help})
@@ -70,7 +70,10 @@ def _f(default, help: str):
 class TrainConfig:
     """Every setting of a training run. One line of doc per field.
 
-    MAAC's schedule and sizes (DESIGN §3), except the entropy settings: MAAC's fixed alpha = 0.01
+    MAAC's sizes and update schedule (DESIGN §3) with the collection and batch of the committed
+    sweep (12 envs stepped as one batch, batch 256: 2.3x faster per episode than MAAC's 1 env and
+    batch 1024; ``TrainConfig.preset("maac")`` or ``--preset maac`` restores those), and other
+    entropy settings than MAAC's: its fixed alpha = 0.01
     with the sampled actor loss collapsed the policy entropy within ~200 episodes and did not
     learn in the first 1,000 (results/learning/early_recipe_check.json); a learned alpha from 0.1
     towards entropy 1.2 with the exact-expectation actor loss did, and is the default.
@@ -86,7 +89,7 @@ class TrainConfig:
     hidden: int = _f(128, "hidden width of actor and critic")
     n_heads: int = _f(4, "critic attention heads")
     buffer_size: int = _f(1_000_000, "replay buffer capacity in joint steps")
-    batch_size: int = _f(1024, "transitions per gradient step")
+    batch_size: int = _f(256, "transitions per gradient step (MAAC: 1024)")
     steps_per_update: int = _f(100, "joint env steps collected between update rounds")
     updates_per_round: int = _f(4, "gradient steps per update round")
     lr_actor: float = _f(1e-3, "Adam learning rate of the actor")
@@ -113,10 +116,11 @@ class TrainConfig:
                                         "(at the same boundaries), so a kill loses a bounded amount of work")
     log_every: int = _f(100, "log training scalars every this many episodes")
     threads: int = _f(1, "torch intra-op threads")
-    num_envs: int = _f(1, "envs stepped as one batch by the collector (MAAC: 12 rollout threads); the "
-                          "episode budget is rounded up to a multiple of it")
-    precision: str = _f("float32", "arithmetic of the gradient updates: 'float32', or 'bfloat16' (autocast: "
-                                   "bfloat16 matrix products, float32 weights, optimiser and losses)")
+    num_envs: int = _f(12, "envs stepped as one batch by the collector (MAAC: 12 rollout threads, stepped one "
+                           "after the other); the episode budget is rounded up to a multiple of it")
+    precision: str = _f("auto", "arithmetic of the gradient updates: 'float32', 'bfloat16' (autocast: bfloat16 "
+                                "matrix products, float32 weights, optimiser and losses) or 'auto' (bfloat16 on "
+                                "CUDA or a CPU with bfloat16 matrix units, else float32; saved resolved)")
     device: str = _f("auto", "where policy, learner and replay buffer live: 'auto' (CUDA when present, else "
                              "CPU), 'cpu', 'cuda' or 'cuda:K'; the envs always step on the CPU")
     run_dir: str | None = _f(None, "run folder (default runs/<task>__<variant>__<seed>__<time>)")
@@ -130,11 +134,11 @@ class TrainConfig:
         cannot hide a more specific problem).
 
         Example:
-            >>> TrainConfig(episodes=40, n_heads=3, precision="float16").validate()
+            >>> TrainConfig(episodes=40, n_heads=3, batch_size=1024, precision="float16").validate()
             Traceback (most recent call last):
             ...
             ValueError: 3 invalid settings:
-              - precision must be one of float32, bfloat16, got 'float16'
+              - precision must be one of auto, float32, bfloat16, got 'float16'
               - hidden=128 must be divisible by n_heads=3
               - batch_size=1024 exceeds the whole budget of 1000 joint steps: no update would ever run
         """
@@ -185,8 +189,8 @@ class TrainConfig:
         for name in ("learn_alpha", "normalize_rewards", "progress"):
             if not isinstance(getattr(self, name), bool):
                 problems.append(f"{name} must be a bool, got {getattr(self, name)!r}")
-        if self.precision not in _PRECISION_NAMES:
-            problems.append(f"precision must be one of {', '.join(_PRECISION_NAMES)}, got {self.precision!r}")
+        if self.precision not in ("auto", *PRECISIONS):
+            problems.append(f"precision must be one of auto, {', '.join(PRECISIONS)}, got {self.precision!r}")
         check(check_device_spec, self.device)
         if self.run_dir is not None and not isinstance(self.run_dir, str):
             problems.append(f"run_dir must be a str or None, got {type(self.run_dir).__name__}")
@@ -209,6 +213,73 @@ class TrainConfig:
 
     def to_dict(self) -> dict[str, Any]:
         return dataclasses.asdict(self)
+
+    @classmethod
+    def from_dict(cls, settings: dict[str, Any], *, strict: bool = True) -> TrainConfig:
+        """The config of ``settings`` (e.g. a run's ``config.json``); unset fields keep their defaults.
+
+        Args:
+            settings: field name -> value.
+            strict: refuse names that are not fields (``ValueError``); ``False`` ignores them
+                (a checkpoint's config may carry keys of other versions).
+
+        Example:
+            >>> TrainConfig.from_dict({"variant": "c-head", "hidden": 64}).hidden
+            64
+            >>> TrainConfig.from_dict({"hiden": 64})
+            Traceback (most recent call last):
+            ...
+            ValueError: unknown train settings ['hiden']
+        """
+        if not isinstance(settings, dict):
+            raise TypeError(f"settings must be a dict, got {type(settings).__name__}")
+        names = {f.name for f in dataclasses.fields(cls)}
+        unknown = sorted(set(settings) - names)
+        if unknown and strict:
+            raise ValueError(f"unknown train settings {unknown}")
+        return cls(**{k: v for k, v in settings.items() if k in names})
+
+    @classmethod
+    def preset(cls, name: str, **overrides: Any) -> TrainConfig:
+        """The config of a named preset (:data:`PRESETS`), with ``overrides`` on top.
+
+        Example:
+            >>> c = TrainConfig.preset("maac", seed=3)
+            >>> c.num_envs, c.batch_size, c.precision, c.seed
+            (1, 1024, 'float32', 3)
+        """
+        if name not in PRESETS:
+            raise ValueError(f"unknown preset {name!r}; expected one of {', '.join(PRESETS)}")
+        return cls.from_dict({**PRESETS[name], **overrides})
+
+
+def resumed_config(run_dir: str | Path, overrides: dict[str, Any] | None = None) -> TrainConfig:
+    """The config that resumes the run in ``run_dir``: its own ``config.json``, never today's defaults.
+
+    Only the settings in :data:`RESUMABLE` (budget and runtime knobs) may be changed by
+    ``overrides``; a different value of any other setting is refused, so that a resumed run keeps
+    its model and schedule.
+
+    Raises:
+        ValueError: ``run_dir`` holds no readable ``config.json`` (``CheckpointError``), or an
+            override changes a setting that is not resumable.
+    """
+    import json
+
+    from ..checkpoint import CheckpointError
+
+    run_dir = Path(run_dir)
+    try:
+        saved = json.loads((run_dir / "config.json").read_text())
+    except FileNotFoundError:
+        raise CheckpointError(f"{str(run_dir)!r} is not a run folder (no config.json)") from None
+    except (OSError, ValueError) as err:
+        raise CheckpointError(f"{str(run_dir / 'config.json')!r} cannot be read: {err}") from err
+    overrides = dict(overrides or {})
+    refused = sorted(k for k, v in overrides.items() if k not in RESUMABLE and saved.get(k) != v)
+    if refused:
+        raise ValueError(f"cannot change {refused} when resuming; only {sorted(RESUMABLE)} may change")
+    return TrainConfig.from_dict({**saved, **overrides, "run_dir": str(run_dir)}, strict=False)
 
 
 def default_run_dir(config: TrainConfig) -> Path:

@@ -137,7 +137,7 @@ class TrainingMonitor:
 def attention_matrix_image(policy, env, seed: int, group: str = "agent") -> np.ndarray:
     """Play one deterministic episode and draw its actor-attention as ``HxWx3`` uint8 heatmaps.
 
-    The episode is :func:`~torchrl_actor_attn.episodes.play_episode` with ``seed``, the one that
+    The episode is :func:`~torchrl_actor_attn.evaluation.episodes.play_episode` with ``seed``, the one that
     ``evaluate(policy, env, seed=seed)`` plays first; it lasts the env's ``max_cycles`` (or until
     ``done``). See :func:`attention_matrices_image` for the drawing.
 
@@ -148,7 +148,7 @@ def attention_matrix_image(policy, env, seed: int, group: str = "agent") -> np.n
         >>> img.dtype.name, img.shape[-1]
         ('uint8', 3)
     """
-    from ..episodes import play_episode
+    from ..evaluation.episodes import play_episode
 
     key = (group, "actor_attention")
     att: list[torch.Tensor] = []

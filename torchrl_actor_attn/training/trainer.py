@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import math
 import random
@@ -32,6 +33,7 @@ from ..checkpoint import (
 )
 from ..envs import make_simple_spread_env
 from ..variants import get_variant
+from .bfloat16 import resolve_precision
 from .components import RewardNormalizer, build_components, make_maac_updater, resolve_device
 from .config import TrainConfig, default_run_dir
 from .monitoring import TensorboardLogger, TrainingMonitor
@@ -66,11 +68,11 @@ class Trainer:
 
     Example:
         >>> import tempfile
-        >>> cfg = TrainConfig(episodes=8, batch_size=64, eval_every=4, eval_episodes=1, hidden=16,
+        >>> cfg = TrainConfig(episodes=12, batch_size=64, eval_every=6, eval_episodes=1, hidden=16,
         ...                   progress=False, run_dir=tempfile.mkdtemp())
-        >>> summary = Trainer(cfg).run()
+        >>> summary = Trainer(cfg).run()  # 12 envs stepped as one batch: one episode of each
         >>> summary["episodes"], summary["updates"] > 0
-        (8, True)
+        (12, True)
     """
 
     def __init__(self, config: TrainConfig, *, resume: bool = False, overwrite: bool = False) -> None:
@@ -82,6 +84,8 @@ class Trainer:
             raise ValueError("resume and overwrite exclude each other: continue the run or replace it")
         torch.set_num_threads(config.threads)
         self.device = resolve_device(config.device)
+        if config.precision == "auto":  # saved resolved, so that the run resumes as it started
+            self.config = config = dataclasses.replace(config, precision=resolve_precision("auto", self.device))
         self.run_dir = Path(config.run_dir) if config.run_dir else default_run_dir(config)
         if not resume and not overwrite:
             existing = run_files(self.run_dir)
@@ -320,7 +324,7 @@ class Trainer:
         A resumed run whose budget is already reached changes nothing and returns
         ``{"already_finished": True, ...}`` with the checkpoint's counters.
         """
-        from ..evaluation import evaluate
+        from ..evaluation.evaluator import evaluate
 
         cfg = self.config
         if self._loaded and self.episodes >= cfg.episodes:

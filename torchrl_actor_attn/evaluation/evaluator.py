@@ -1,7 +1,7 @@
 """Seeded evaluation of any TorchRL policy on simple_spread: the paper's mean reward, returns, collisions, coverage.
 
 :func:`evaluate` plays ``episodes`` episodes one after the other with
-:func:`~torchrl_actor_attn.episodes.play_episode`; episode ``k`` is reset with seed ``seed + k``
+:func:`~torchrl_actor_attn.evaluation.episodes.play_episode`; episode ``k`` is reset with seed ``seed + k``
 (``env.reset(seed=seed + k)``, which seeds mpe2's spawn RNG), so every policy sees the same initial
 states for the same ``seed``, and episode 0 is the episode that
 :func:`~torchrl_actor_attn.explain.explain_episode` and the TensorBoard ``explain/*`` images show
@@ -22,23 +22,24 @@ landmarks:
 * coverage: fraction of landmarks with an agent within ``coverage_radius`` (0.1, mpe2's own
   capture radius of ``terminate_on_success``/``benchmark_data``) in the final state.
 
-The 95% confidence interval is the normal approximation ``mean +- 1.96 * std / sqrt(episodes)``
-with the sample standard deviation (``ddof=1``) of the per-episode values.
+The 95% confidence interval is the t-interval of the mean over episodes
+(:func:`~torchrl_actor_attn.evaluation.statistics.mean_ci`: ``mean +- t(0.975, episodes - 1) * sd
+/ sqrt(episodes)``, the sample standard deviation with ``ddof=1``); one episode gives ``(mean, mean)``.
 """
 
 from __future__ import annotations
 
-import math
 from dataclasses import asdict, dataclass, field
 
 import numpy as np
 import torch
 from torchrl.envs import EnvBase
 
-from ._validation import check_int, check_seed
-from .envs import make_simple_spread_env
-from .envs.utils import env_max_cycles, env_world
+from .._validation import check_int, check_seed
+from ..envs import make_simple_spread_env
+from ..envs.utils import env_max_cycles, env_world
 from .episodes import episode_action_key, fork_devices, play_episode, policy_device
+from .statistics import mean_ci
 
 __all__ = ["EvaluationResult", "evaluate", "world_metrics"]
 
@@ -107,7 +108,7 @@ class EvaluationResult:
 
         Example:
             >>> import json
-            >>> from torchrl_actor_attn.scripted import NoOpPolicy
+            >>> from torchrl_actor_attn.modules.scripted import NoOpPolicy
             >>> r = evaluate(NoOpPolicy(), episodes=1)
             >>> sorted(json.loads(json.dumps(r.to_dict())))[:3]
             ['all_covered_episodes', 'collision_episodes', 'collisions_after_spawn_per_episode']
@@ -178,7 +179,7 @@ def evaluate(
     Args:
         policy: any TorchRL policy for the env: a callable taking the env's tensordict and writing
             the env's action entry (``(group, "action")``), e.g. ``make_policy(env)``, a
-            :mod:`~torchrl_actor_attn.scripted` policy or a ``TargetAgentPolicy``. It is put in
+            :mod:`~torchrl_actor_attn.modules.scripted` policy or a ``TargetAgentPolicy``. It is put in
             eval mode for the call (and its mode restored) and run under ``torch.no_grad()``.
         env: the env; ``None`` builds ``make_simple_spread_env(n_agents, max_cycles)``. Must expose
             the mpe2 world (``env.world`` or a wrapped mpe2 PettingZoo env) and a single group.
@@ -197,7 +198,7 @@ def evaluate(
         an :class:`EvaluationResult` (see its attributes and the module docstring).
 
     Example:
-        >>> from torchrl_actor_attn.scripted import NoOpPolicy
+        >>> from torchrl_actor_attn.modules.scripted import NoOpPolicy
         >>> r = evaluate(NoOpPolicy(), episodes=2, seed=0)
         >>> r.episodes, r.n_agents, r.steps_per_episode
         (2, 3, 25.0)
@@ -267,7 +268,7 @@ def evaluate(
     team = returns.sum(axis=1)
     steps = np.asarray(per_episode["steps"], dtype=np.float64)
     mean = float(paper.mean())
-    half = 1.96 * _std(paper) / math.sqrt(episodes)
+    ci95 = mean_ci(paper)["ci95"] or [mean, mean]
     final_d = np.asarray(per_episode["final_d"])
     return EvaluationResult(
         episodes=episodes,
@@ -278,7 +279,7 @@ def evaluate(
         steps_per_episode=float(steps.mean()),
         paper_mean_reward=mean,
         paper_mean_reward_std=_std(paper),
-        paper_mean_reward_ci95=(mean - half, mean + half),
+        paper_mean_reward_ci95=tuple(ci95),
         mpe2_mean_reward=float(returns.sum() / (steps.sum() * env_agents)),
         return_per_agent=[float(x) for x in returns.mean(axis=0)],
         team_return=float(team.mean()),

@@ -30,8 +30,8 @@ from tensordict import TensorDictBase
 from torchrl.envs import EnvBase
 from torchrl.envs.utils import ExplorationType, set_exploration_type, step_mdp
 
-from ._validation import check_int, check_seed
-from .envs.utils import env_max_cycles
+from .._validation import check_int, check_seed
+from ..envs.utils import env_max_cycles
 
 __all__ = ["episode_action_key", "play_episode", "policy_device"]
 
@@ -43,7 +43,7 @@ def policy_device(policy) -> torch.device | None:
 
     Example:
         >>> from torchrl_actor_attn import make_policy, make_simple_spread_env
-        >>> from torchrl_actor_attn.scripted import NoOpPolicy
+        >>> from torchrl_actor_attn.modules.scripted import NoOpPolicy
         >>> policy_device(make_policy(make_simple_spread_env(), hidden=8)), policy_device(NoOpPolicy())
         (device(type='cpu'), None)
     """
@@ -73,7 +73,7 @@ def episode_action_key(policy, env: EnvBase) -> tuple[str, ...]:
 
     Example:
         >>> from torchrl_actor_attn import make_simple_spread_env
-        >>> from torchrl_actor_attn.scripted import NoOpPolicy
+        >>> from torchrl_actor_attn.modules.scripted import NoOpPolicy
         >>> episode_action_key(NoOpPolicy(), make_simple_spread_env(max_cycles=2))
         ('agent', 'action')
     """
@@ -107,7 +107,7 @@ def play_episode(
     Args:
         policy: a callable taking the env's tensordict and writing its action entry
             (``(group, "action")``), e.g. ``make_policy(env)`` or a
-            :mod:`~torchrl_actor_attn.scripted` policy. An ``nn.Module`` is put in eval mode for
+            :mod:`~torchrl_actor_attn.modules.scripted` policy. An ``nn.Module`` is put in eval mode for
             the episode and its mode restored afterwards.
         env: a single-group TorchRL env (e.g. :func:`~torchrl_actor_attn.make_simple_spread_env`).
         seed: reset seed (>= 0); with ``seed_torch`` torch's RNG is seeded with it too.

@@ -4,14 +4,15 @@
 :func:`~torchrl_actor_attn.evaluation.evaluate` on the same seeded episodes as the reference
 controllers (``seed`` 0, 100 episodes), caching each result beside its checkpoint
 (``best.eval.json``, reused while the checkpoint's hash, episodes and seed match).
-:func:`write_report` writes ``report.json``, ``report.md``, a bar chart per paper table and the
+:func:`write_report` writes ``report.json``, ``report.md``, an interval plot per paper table and the
 learning curves (from each run's ``last.pt`` history of evaluations during training).
 A run restored from committed evidence (``actor-attn sweep --restore``) has no checkpoints: its
 recorded evaluations and ``curve.csv`` stand in for them.
 
-Statistics are over seeds (one value per training run): the mean with a 95% t-interval
+Statistics are over seeds (one value per training run), from
+:mod:`~torchrl_actor_attn.evaluation.statistics`: the mean with a 95% t-interval
 (``mean +- t(0.975, n-1) * sd / sqrt(n)``), and for the paper's comparisons the per-seed paired
-difference with its t-interval. Nothing here needs scipy: :data:`T975` holds the quantiles.
+difference with its t-interval.
 
 Importing this module does not import torch (``scripts/readme_tables.py`` renders the tables).
 """
@@ -20,16 +21,12 @@ from __future__ import annotations
 
 import hashlib
 import json
-import math
 from pathlib import Path
 from typing import Any
 
-_FORMAT = "torchrl_actor_attn.sweep_report.1"
+from ..evaluation.statistics import mean_ci, paired_difference
 
-#: Two-sided 95% quantiles t(0.975, df) of Student's t for df = 1 .. 30.
-T975 = (12.706, 4.303, 3.182, 2.776, 2.571, 2.447, 2.365, 2.306, 2.262, 2.228,
-        2.201, 2.179, 2.160, 2.145, 2.131, 2.120, 2.110, 2.101, 2.093, 2.086,
-        2.080, 2.074, 2.069, 2.064, 2.060, 2.056, 2.052, 2.048, 2.045, 2.042)
+_FORMAT = "torchrl_actor_attn.sweep_report.1"
 
 #: The paper's tables: (title, [(variant, label)]); Table II's "no-share" is ac-head.
 TABLES = {
@@ -61,55 +58,6 @@ ALL_SEED_POLICIES = ("ac-head", "c-head")
 #: The total-row counts of Tables III-IV that the report compares over seeds.
 COOPERATION_METRICS = ("cooperative_actions", "collision_episodes", "conflicts", "cedes", "cede_rate")
 CHECKPOINTS = ("best", "last")
-
-
-def t_quantile(df: int) -> float:
-    """t(0.975, df); beyond the table, the normal quantile with its first Cornish-Fisher correction.
-
-    Example:
-        >>> t_quantile(1), t_quantile(30), round(t_quantile(120), 3)
-        (12.706, 2.042, 1.98)
-    """
-    if df < 1:
-        raise ValueError(f"df must be >= 1, got {df}")
-    if df <= len(T975):
-        return T975[df - 1]
-    z = 1.959964
-    return z + (z**3 + z) / (4 * df)
-
-
-def mean_ci(values: list[float]) -> dict[str, Any]:
-    """Mean, sample sd and 95% t-interval of ``values`` (``ci95`` is ``None`` for fewer than 2).
-
-    Example:
-        >>> r = mean_ci([1.0, 2.0, 3.0])
-        >>> r["n"], r["mean"], r["sd"], [round(x, 3) for x in r["ci95"]]
-        (3, 2.0, 1.0, [-0.484, 4.484])
-        >>> mean_ci([5.0])["ci95"] is None
-        True
-    """
-    n = len(values)
-    if n == 0:
-        return {"n": 0, "mean": None, "sd": None, "ci95": None}
-    mean = sum(values) / n
-    if n < 2:
-        return {"n": 1, "mean": mean, "sd": None, "ci95": None}
-    sd = math.sqrt(sum((x - mean) ** 2 for x in values) / (n - 1))
-    half = t_quantile(n - 1) * sd / math.sqrt(n)
-    return {"n": n, "mean": mean, "sd": sd, "ci95": [mean - half, mean + half]}
-
-
-def paired_difference(a: dict[int, float], b: dict[int, float]) -> dict[str, Any]:
-    """``a - b`` paired by seed (the seeds both have), with its t-interval.
-
-    Example:
-        >>> d = paired_difference({0: -1.6, 1: -1.7, 2: -1.5}, {0: -1.8, 1: -1.8, 2: -1.9, 3: -2.0})
-        >>> d["seeds"], round(d["mean"], 3), [round(x, 3) for x in d["ci95"]]
-        ([0, 1, 2], 0.233, [-0.146, 0.613])
-    """
-    seeds = sorted(set(a) & set(b))
-    per_seed = {s: a[s] - b[s] for s in seeds}
-    return {"seeds": seeds, "per_seed": {str(s): v for s, v in per_seed.items()}, **mean_ci(list(per_seed.values()))}
 
 
 def verdict(difference: dict[str, Any], paper: float | None) -> str:
@@ -173,7 +121,8 @@ def _cached_beside(checkpoint: str | Path, suffix: str, episodes: int, seed: int
         raise ValueError(f"run {checkpoint.parent.name!r} was restored without its checkpoints; its {cache.name} "
                          f"holds {old.get('episodes')} episodes from seed {old.get('seed')}, not {episodes} from "
                          f"{seed}: report it with those, or retrain it")
-    from .checkpoint import atomic_write_text, load_policy
+    from ..checkpoint import atomic_write_text
+    from ..training.restore import load_policy
 
     policy, env, config = load_policy(checkpoint)
     record = {"checkpoint": checkpoint.as_posix(), "checkpoint_sha256": digest, "variant": config.variant,
@@ -190,7 +139,7 @@ def evaluate_checkpoint(checkpoint: str | Path, episodes: int = 100, seed: int =
     evaluation was deterministic), and recomputed otherwise.
     """
     def compute(policy, env, config):
-        from .evaluation import evaluate
+        from ..evaluation.evaluator import evaluate
 
         result = evaluate(policy, env=env, episodes=episodes, seed=seed, deterministic=True)
         return {"command": f"actor-attn report (evaluate {Path(checkpoint).name}, {episodes} episodes from seed {seed})",
@@ -203,12 +152,12 @@ def cooperate_checkpoint(checkpoint: str | Path, episodes: int = 100, seed: int 
     """Tables III-IV of a checkpoint's policy (every agent as the target in turn, the default
     landmark spacing, arg-max actions), cached beside it as ``<stem>.cooperate.json``.
 
-    Returns the rows of :func:`~torchrl_actor_attn.cooperation.summary_rows` (per target and
+    Returns the rows of :func:`~torchrl_actor_attn.evaluation.cooperation.summary_rows` (per target and
     total) with the checkpoint's SHA-256; the cache is reused while hash, ``episodes`` and
     ``seed`` match.
     """
     def compute(policy, env, config):
-        from .cooperation import LANDMARK_SPACING, cooperative_behaviour, summary_rows
+        from ..evaluation.cooperation import LANDMARK_SPACING, cooperative_behaviour, summary_rows
 
         results = [cooperative_behaviour(policy, target_agent=t, episodes=episodes, seed=seed, env=env)
                    for t in range(config.n_agents)]
@@ -222,7 +171,7 @@ def cooperate_checkpoint(checkpoint: str | Path, episodes: int = 100, seed: int 
 def _history(run_dir: Path) -> list[dict[str, float]]:
     """The evaluations during training (episodes, eval_paper_mean_reward) that ``last.pt``
     records, else (a restored run) its ``curve.csv``."""
-    from .checkpoint import load_checkpoint
+    from ..checkpoint import load_checkpoint
 
     if not (run_dir / "last.pt").is_file():
         rows = (run_dir / "curve.csv").read_text().splitlines()[1:]
@@ -246,40 +195,49 @@ def training_minutes(run_dir: Path) -> float | None:
     return None if seconds is None else seconds / 60
 
 
-def _repo_file(name: str) -> Path | None:
-    """``results/<name>`` under the working directory, else in the package's checkout."""
-    for base in (Path("results"), Path(__file__).resolve().parents[1] / "results"):
-        if (base / name).is_file():
-            return base / name
-    return None
+def paper_reference() -> dict[str, Any]:
+    """The paper's published values (Tables I-IV), shipped as package data (``paper_reference.json``)."""
+    from importlib import resources
+
+    return json.loads(resources.files(__package__).joinpath("paper_reference.json").read_text())
 
 
 def paper_values() -> dict[str, dict[str, float]]:
-    """The paper's Tables I and II by variant (``results/paper_reference.json``'s ``by_variant``)."""
-    path = _repo_file("paper_reference.json")
-    return json.loads(path.read_text()).get("by_variant", {}) if path else {}
+    """The paper's Tables I and II by variant."""
+    return paper_reference()["tables_i_ii"]
 
 
 def paper_cooperation() -> dict[str, float]:
-    """The paper's Tables III-IV as ac-head - c-head differences of the totals over the three targets
-    (``results/cooperation/paper_tables.json``); only the counts it reports (no conflicts or cedes)."""
-    path = _repo_file("cooperation/paper_tables.json")
-    if path is None:
-        return {}
-    data = json.loads(path.read_text())
+    """The paper's Tables III-IV as ac-head - c-head differences of the totals over the three targets;
+    only the counts it reports (no conflicts or cedes)."""
+    data = paper_reference()["tables_iii_iv"]
     ours, maac = "ac-head (ours)", "c-head (MAAC)"
-    return {m: float(sum(data[m][ours]) - sum(data[m][maac])) for m in ("cooperative_actions", "collision_episodes")
-            if m in data}
+    return {m: float(sum(data[m][ours]) - sum(data[m][maac])) for m in ("cooperative_actions", "collision_episodes")}
 
 
-def reference_values() -> dict[str, float]:
-    """The reference controllers' paper_mean_reward on the same 100 episodes (``results/reference_policies.json``)."""
-    path = _repo_file("reference_policies.json")
-    if path is None:
-        return {}
-    data = json.loads(path.read_text())["results"]
-    return {k.replace("_", " "): v["paper_mean_reward"] for k, v in data.items() if k in (
-        "random", "nearest_landmark", "assignment")}
+#: The reference controllers of a report: (name in the report, controller class name, its kwargs).
+REFERENCE_CONTROLLERS = (("random", "RandomPolicy", {"seed": True}), ("nearest landmark", "NearestLandmarkPolicy", {}),
+                         ("assignment", "AssignmentPolicy", {}))
+
+
+def reference_values(n_agents: int = 3, max_cycles: int = 25, local_ratio: float = 0.5, episodes: int = 100,
+                     seed: int = 0) -> dict[str, float]:
+    """The reference controllers' paper_mean_reward on the report's own seeded episodes.
+
+    Played here (a few seconds), so that a report needs no file of the repository: the same
+    evaluator and episodes as every checkpoint (``benchmarks/reference_policies.py`` writes the
+    full table of them, ``results/reference_policies.json``).
+    """
+    from ..envs import make_simple_spread_env
+    from ..evaluation import evaluate
+    from ..modules import scripted
+
+    env = make_simple_spread_env(n_agents=n_agents, max_cycles=max_cycles, local_ratio=local_ratio)
+    values = {}
+    for name, cls, kwargs in REFERENCE_CONTROLLERS:
+        policy = getattr(scripted, cls)(**{k: seed for k in kwargs})
+        values[name] = evaluate(policy, env, episodes=episodes, seed=seed).paper_mean_reward
+    return values
 
 
 def build_report(sweep_dir: str | Path, episodes: int = 100, seed: int = 0, command: str | None = None,
@@ -377,7 +335,8 @@ def build_report(sweep_dir: str | Path, episodes: int = 100, seed: int = 0, comm
         "pending": pending,
         "variants": variants,
         "differences": differences,
-        "references": reference_values(),
+        "references": reference_values(manifest["config"]["n_agents"], manifest["config"]["max_cycles"],
+                                       manifest["config"]["local_ratio"], episodes, seed),
         "curves": curves,
         "cooperation": coop,
     }
@@ -529,13 +488,13 @@ def markdown_tables(report: dict[str, Any]) -> str:
 
 def write_report(report: dict[str, Any], out: str | Path) -> dict[str, Path]:
     """Write ``report.json``, ``report.md`` and the PNGs into ``out``; returns the files by kind."""
-    from .checkpoint import atomic_write_text
+    from ..checkpoint import atomic_write_text
     out = Path(out)
     files = {"json": atomic_write_text(out / "report.json", json.dumps(report, indent=2) + "\n")}
     md = [f"# Sweep `{report['sweep']}`", "", f"Command: `{report['command']}`", "", report["statistics"] + ".", "",
           markdown_tables(report)]
     for key in TABLES:
-        path = _bar_chart(report, key, out / f"report_{key}.png")
+        path = _interval_plot(report, key, out / f"report_{key}.png")
         if path is not None:
             files[f"{key}_png"] = path
             md += [f"![{key}]({path.name})", ""]
@@ -582,8 +541,8 @@ def write_run_evidence(sweep_dir: str | Path, report: dict[str, Any], out: str |
     CHECKPOINT; a ``policy.pt`` of a run no longer kept (another seed became its variant's best) is
     removed. Every file is written atomically; the run folders are only read.
     """
-    from .checkpoint import atomic_write_bytes, atomic_write_text
-    from .pretrained import export_policy
+    from ..checkpoint import atomic_write_bytes, atomic_write_text
+    from ..pretrained import export_policy
     from .sweep import MANIFEST, run_name
 
     sweep_dir, out = Path(sweep_dir), Path(out)
@@ -615,7 +574,7 @@ def _save(fig, path: Path) -> Path:
 
     import matplotlib.pyplot as plt
 
-    from .checkpoint import atomic_write_bytes
+    from ..checkpoint import atomic_write_bytes
 
     buf = io.BytesIO()
     fig.savefig(buf, format="png")
@@ -632,8 +591,22 @@ def _pyplot():
     return plt
 
 
-def _bar_chart(report: dict[str, Any], key: str, path: Path) -> Path | None:
-    """Means with t-intervals, each seed as a dot, the paper's value as a cross, the controllers as lines."""
+#: One colour per variant in every figure (matplotlib's tab10), so a variant is recognised across plots.
+VARIANT_COLORS = {"ac-head": "tab:blue", "c-head": "tab:orange", "a-head": "tab:green", "no-head": "tab:red",
+                  "mlp-share": "tab:purple", "head-share": "tab:brown", "mlp-head-share": "tab:pink"}
+#: The reference controllers' lines: grey, told apart by their dashes (colours belong to the variants).
+_REFERENCE_STYLES = ((0, (1, 1)), "--", "-.")
+
+
+def _references(ax, report: dict[str, Any]) -> None:
+    for (name, value), ls in zip(report["references"].items(), _REFERENCE_STYLES):
+        ax.axhline(value, ls=ls, lw=0.9, color="0.45", label=f"{name} ({value:.2f})")
+
+
+def _interval_plot(report: dict[str, Any], key: str, path: Path) -> Path | None:
+    """Per variant: the mean over seeds with its 95% t-interval, each seed as a dot, the paper's
+    value as a black cross; the reference controllers as grey lines. The axis spans the data, not
+    zero: the differences between variants are what the figure is for."""
     title, rows = TABLES[key]
     v = report["variants"]
     present = _present(key, rows, v)
@@ -643,18 +616,19 @@ def _bar_chart(report: dict[str, Any], key: str, path: Path) -> Path | None:
     fig, ax = plt.subplots(figsize=(7, 4), dpi=110)
     for i, (name, _label) in enumerate(present):
         stat = v[name]["best"]["paper_mean_reward"]
+        color = VARIANT_COLORS.get(name, "tab:gray")
         err = None if stat["ci95"] is None else [[stat["mean"] - stat["ci95"][0]], [stat["ci95"][1] - stat["mean"]]]
-        ax.bar(i, stat["mean"], yerr=err, capsize=4, color="tab:blue", alpha=0.6)
+        ax.errorbar(i, stat["mean"], yerr=err, fmt="o", ms=7, capsize=5, lw=1.6, color=color)
         seeds = list(stat["per_seed"].values())
-        ax.plot([i] * len(seeds), seeds, "o", color="tab:blue", ms=3)
+        ax.plot([i + 0.18] * len(seeds), seeds, "o", color=color, ms=3, alpha=0.6)
         if key in v[name]["paper"]:
-            ax.plot(i, v[name]["paper"][key], "x", color="k", ms=8, label="paper" if i == 0 else None)
-    for (name, value), color in zip(report["references"].items(), ("tab:red", "tab:green", "tab:purple")):
-        ax.axhline(value, ls="--", lw=0.8, color=color, label=f"{name} ({value:.2f})")
+            ax.plot(i, v[name]["paper"][key], "x", color="k", ms=8, mew=1.5, label="paper" if i == 0 else None)
+    _references(ax, report)
     ax.set_xticks(range(len(present)), [label for _, label in present], fontsize=8)
+    ax.set_xlim(-0.5, len(present) - 0.5)
     ax.set_ylabel("paper_mean_reward (best.pt)")
-    ax.set_title(f"{title}: mean over seeds, 95% t-interval", fontsize=9)
-    ax.legend(fontsize=7, loc="lower right")
+    ax.set_title(f"{title}: mean over seeds with 95% t-interval, seeds as dots", fontsize=9)
+    ax.legend(fontsize=7, loc="best")
     ax.grid(alpha=0.3, axis="y")
     fig.tight_layout()
     return _save(fig, path)
@@ -675,10 +649,10 @@ def _curves(report: dict[str, Any], path: Path) -> Path | None:
         table = [[next(h["paper_mean_reward"] for h in hist if h["episodes"] == e) for hist in per_seed.values()]
                  for e in common]
         mean = [sum(row) / len(row) for row in table]
-        line, = ax.plot(common, mean, label=f"{variant} ({len(per_seed)} seeds)")
-        ax.fill_between(common, [min(r) for r in table], [max(r) for r in table], color=line.get_color(), alpha=0.2)
-    for (name, value), color in zip(report["references"].items(), ("tab:red", "tab:green", "tab:purple")):
-        ax.axhline(value, ls="--", lw=0.8, color=color, label=f"{name} ({value:.2f})")
+        color = VARIANT_COLORS.get(variant, "tab:gray")
+        ax.plot(common, mean, color=color, label=f"{variant} ({len(per_seed)} seeds)")
+        ax.fill_between(common, [min(r) for r in table], [max(r) for r in table], color=color, alpha=0.2)
+    _references(ax, report)
     ax.set_xlabel("training episodes")
     ax.set_ylabel("eval paper_mean_reward during training")
     ax.set_title("learning curves: mean over seeds, band = min..max", fontsize=9)

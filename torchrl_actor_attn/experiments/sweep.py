@@ -30,15 +30,15 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from ._checks import check_int, check_output_dir, check_seed
-from .training.config import TrainConfig
-from .variants import VARIANTS
+from .._checks import check_int, check_output_dir, check_seed
+from ..training.config import TrainConfig, check_device_spec
+from ..variants import VARIANTS
 
 MANIFEST = "sweep.json"
 LOG = "train.log"  # each run's stdout and stderr, appended by every launch
 LOCK = ".sweep.lock"  # held by the process training the run (a second one waits, then gives up)
 LAUNCHERS = ("local", "ray")
-_FORMAT = "torchrl_actor_attn.sweep.1"
+_FORMAT = "torchrl_actor_attn.experiments.sweep.1"
 # Set per run by the sweep, never shared.
 PER_RUN = ("variant", "seed", "run_dir")
 # Per-launch knobs: a rerun may change them (as ``train --resume`` may), so they are no part of
@@ -131,10 +131,24 @@ class Sweep:
         per_run = sorted(set(self.shared) & set(PER_RUN))
         if per_run:
             raise ValueError(f"the sweep sets {per_run} per run; use --variants/--seeds (and --name for the folder)")
+        if self.shared.get("precision", "auto") == "auto":
+            # One arithmetic for every run of the grid, whichever machine trains it: the launcher's.
+            from ..training.bfloat16 import resolve_precision
+            from ..training.components import resolve_device
+
+            device = resolve_device(check_device_spec(self.shared.get("device", "auto"), "--device"))
+            self._precision = resolve_precision("auto", device)
         # Settings that hold for every run; the variant and seed are the grid's own and valid.
-        TrainConfig(**{**self.shared, "variant": self.variants[0], "seed": self.seeds[0]}).validate()
+        TrainConfig.from_dict({**self.settings, "variant": self.variants[0], "seed": self.seeds[0]}).validate()
         self.root = Path(self.root)
         return self
+
+    @property
+    def settings(self) -> dict[str, Any]:
+        """The shared settings every run trains with: ``shared``, with ``precision="auto"`` resolved
+        (by :meth:`validate`) on the launching machine, so that the grid has one arithmetic."""
+        precision = getattr(self, "_precision", None)
+        return {**self.shared, "precision": precision} if precision else dict(self.shared)
 
     @property
     def folder(self) -> Path:
@@ -146,16 +160,25 @@ class Sweep:
 
     def identity(self) -> dict[str, Any]:
         """What a rerun under the same name must match: the grid and the resolved shared config."""
-        resolved = TrainConfig(**self.shared).to_dict()
+        resolved = TrainConfig.from_dict(self.settings).to_dict()
         config = {k: v for k, v in resolved.items() if k not in PER_RUN + RUNTIME}
         return {"grid": {"variants": list(self.variants), "seeds": list(self.seeds)}, "config": config}
+
+    def worker_task(self, run: SweepRun, threads: int) -> dict[str, Any]:
+        """What a worker needs to train ``run``: the new run's full config (a run with a
+        ``config.json`` resumes from its own instead), the runtime knobs and, for ``command.txt``,
+        the ``actor-attn train`` command that does the same by hand."""
+        config = TrainConfig.from_dict({**self.settings, "variant": run.variant, "seed": run.seed,
+                                        "run_dir": str(run.run_dir), "threads": threads, "progress": False})
+        return {"config": config.to_dict(), "runtime": {"threads": threads, "progress": False},
+                "command": shlex.join(["actor-attn", *self.train_argv(run, threads)])}
 
     def train_argv(self, run: SweepRun, threads: int) -> list[str]:
         """The ``actor-attn train`` arguments that start ``run``, or resume it if it has a config."""
         runtime = ["--threads", str(threads), "--progress", "false"]
         if (run.run_dir / "config.json").is_file():
             return ["train", "--resume", str(run.run_dir), *runtime]
-        flags = [a for k, v in sorted(self.shared.items()) if k not in RUNTIME for a in _flag(k, v)]
+        flags = [a for k, v in sorted(self.settings.items()) if k not in RUNTIME for a in _flag(k, v)]
         return ["train", "--run-dir", str(run.run_dir), "--variant", run.variant, "--seed", str(run.seed),
                 *flags, *runtime]
 
@@ -225,7 +248,7 @@ def provenance() -> dict[str, Any]:
 
 def write_manifest(sweep: Sweep, old: dict[str, Any] | None, launch: dict[str, Any]) -> Path:
     """Write (or extend with one more launch) the sweep's ``sweep.json``, atomically."""
-    from .checkpoint import atomic_write_text
+    from ..checkpoint import atomic_write_text
 
     info = {**provenance(), "time": time.strftime("%Y-%m-%dT%H:%M:%S%z"), **launch}
     if old is None:
@@ -246,8 +269,8 @@ def _host_arithmetic(config: TrainConfig) -> dict[str, Any]:
     float32 here (training/bfloat16.py), so that the manifest tells which launch trained how."""
     import torch
 
-    from .training.bfloat16 import computes_bfloat16_in_float32
-    from .training.components import resolve_device
+    from ..training.bfloat16 import computes_bfloat16_in_float32
+    from ..training.components import resolve_device
 
     return {"cpu_capability": torch.backends.cpu.get_cpu_capability(),
             "bfloat16_gemms_in_float32": computes_bfloat16_in_float32(config.precision, resolve_device(config.device))}
@@ -308,7 +331,7 @@ def adopt_run(run: SweepRun, source: str | Path) -> None:
     """
     import shutil
 
-    from .checkpoint import atomic_write_text
+    from ..checkpoint import atomic_write_text
 
     config = json.loads((Path(source) / "config.json").read_text())
     tmp = run.run_dir.with_name(f".{run.name}.adopting")
@@ -439,7 +462,7 @@ def launch(
     old, adopted, restored = _check_folder(sweep, adopt, restore)
     ray = _connect_ray(ray_address, cores) if launcher == "ray" else None
 
-    config = TrainConfig(**sweep.shared)
+    config = TrainConfig.from_dict(sweep.settings)
     sweep.folder.mkdir(parents=True, exist_ok=True)
     write_manifest(sweep, old, {"command": command, "launcher": launcher, "jobs": jobs, "threads": threads,
                                 "ray_address": ray_address,
@@ -498,7 +521,7 @@ def plan(sweep: Sweep, adopt: list[str | Path] = (), restore: str | Path | None 
     """
     sweep.validate()
     _, adopted, restored = _check_folder(sweep, adopt, restore)
-    budget = TrainConfig(**sweep.shared).episodes
+    budget = TrainConfig.from_dict(sweep.settings).episodes
     runs = sweep.runs()
     copied = {**{r: "adopt" for r in adopted}, **{r: "restore" for r in restored}}
     status = {r.name: "finished" if r in copied else run_status(r, budget) for r in runs}
@@ -515,7 +538,10 @@ def _bar(total: int, done: int, name: str, enabled: bool):
 
 
 def _worker_command(sweep: Sweep, run: SweepRun, threads: int) -> list[str]:
-    return [sys.executable, "-m", "torchrl_actor_attn.sweep", str(run.run_dir), *sweep.train_argv(run, threads)]
+    """``python -m torchrl_actor_attn.experiments.sweep RUN_DIR TASK``: TASK is the run as JSON
+    (the new run's config, the runtime knobs, the equivalent ``actor-attn train`` command)."""
+    return [sys.executable, "-m", "torchrl_actor_attn.experiments.sweep", str(run.run_dir),
+            json.dumps(sweep.worker_task(run, threads))]
 
 
 def _thread_env(threads: int) -> dict[str, str]:
@@ -664,11 +690,13 @@ def _run_ray(ray, sweep: Sweep, todo: list[SweepRun], jobs: int, threads: int, b
 
 
 def _worker(argv: list[str]) -> int:
-    """``python -m torchrl_actor_attn.sweep RUN_DIR train ...``: lock RUN_DIR, then ``actor-attn train ...``."""
+    """``python -m torchrl_actor_attn.experiments.sweep RUN_DIR TASK``: lock RUN_DIR, then train the
+    run of TASK (:meth:`Sweep.worker_task`) with the training API, or resume it from its own
+    ``config.json``. Exit status as ``actor-attn train``: 0 done, 2 bad input, 3 diverged."""
     import fcntl
 
     _die_with_parent()
-    run_dir, train_argv = Path(argv[0]), argv[1:]
+    run_dir, task = Path(argv[0]), json.loads(argv[1])
     run_dir.mkdir(parents=True, exist_ok=True)
     with open(run_dir / LOCK, "w") as lock:
         deadline = time.monotonic() + 60
@@ -683,9 +711,24 @@ def _worker(argv: list[str]) -> int:
                     return 2
                 time.sleep(1)
         # The lock is held; a crash or kill releases it with the file descriptor.
-        from .cli import main
+        from ..training import Trainer
+        from ..training.config import resumed_config
+        from ..training.trainer import TrainingDiverged
 
-        return main(train_argv)
+        try:
+            if (run_dir / "config.json").is_file():
+                trainer = Trainer(resumed_config(run_dir, task["runtime"]), resume=True)
+            else:
+                trainer = Trainer(TrainConfig.from_dict(task["config"]))
+            print(f"run folder: {trainer.run_dir}", flush=True)
+            print(json.dumps(trainer.run(command=task["command"]), indent=2))
+        except TrainingDiverged as err:
+            print(f"actor-attn train: error: {err}", file=sys.stderr)
+            return 3
+        except ValueError as err:
+            print(f"actor-attn train: error: {err}", file=sys.stderr)
+            return 2
+        return 0
 
 
 if __name__ == "__main__":

@@ -2,7 +2,7 @@
 
 :func:`cooperative_behaviour` plays ``episodes`` seeded episodes of simple_spread in which every
 agent except ``target_agent`` is driven by the rule "go to the nearest landmark"
-(:class:`~torchrl_actor_attn.scripted.NearestLandmarkPolicy`) and the target by the policy under
+(:class:`~torchrl_actor_attn.modules.scripted.NearestLandmarkPolicy`) and the target by the policy under
 test, and counts what the target did. The protocol, exactly:
 
 * **Start state** of episode ``k`` (reset seed ``s = seed + k``): a numpy generator
@@ -22,9 +22,9 @@ test, and counts what the target did. The protocol, exactly:
   the fraction measured on the episodes played).
 * **Policies**: ``policy`` is any TorchRL policy for the env (a learned actor or a scripted
   controller) writing the action entry for all agents; only the target's action is used
-  (:class:`~torchrl_actor_attn.scripted.TargetAgentPolicy`). Deterministic by default (argmax of a
+  (:class:`~torchrl_actor_attn.modules.scripted.TargetAgentPolicy`). Deterministic by default (argmax of a
   ``ProbabilisticActor``), as in :func:`~torchrl_actor_attn.evaluation.evaluate`; torch's RNG is
-  seeded with ``s`` inside a fork for every episode (:func:`~torchrl_actor_attn.episodes.play_episode`).
+  seeded with ``s`` inside a fork for every episode (:func:`~torchrl_actor_attn.evaluation.episodes.play_episode`).
 * **"Ends at" a landmark**: within ``at_radius`` (default :data:`AT_RADIUS` = 0.15, an agent's
   radius: the landmark lies under the agent's disc, as in :mod:`~torchrl_actor_attn.explain.scenes`)
   in the state after the last step.
@@ -46,20 +46,21 @@ test, and counts what the target did. The protocol, exactly:
 
 from __future__ import annotations
 
-import math
+import json
 from dataclasses import asdict, dataclass, field
 from typing import Any
 
 import numpy as np
 from torchrl.envs import EnvBase
 
-from ._validation import check_int, check_positive, check_seed
-from .envs import make_simple_spread_env
-from .envs.simple_spread import SimpleSpreadEnv
-from .envs.utils import env_max_cycles
+from .._validation import check_int, check_positive, check_seed
+from ..envs import make_simple_spread_env
+from ..envs.simple_spread import SimpleSpreadEnv
+from ..envs.utils import env_max_cycles
+from ..modules.scripted import NearestLandmarkPolicy, TargetAgentPolicy
 from .episodes import episode_action_key, play_episode
-from .evaluation import world_metrics
-from .scripted import NearestLandmarkPolicy, TargetAgentPolicy
+from .evaluator import world_metrics
+from .statistics import wilson_interval
 
 __all__ = [
     "AGENT_COLOURS",
@@ -80,34 +81,6 @@ AT_RADIUS = 0.15
 LANDMARK_SPACING = 0.3 + 2 * AT_RADIUS
 #: Layout draws per episode before giving up (a spacing no layout can meet would loop forever).
 MAX_LAYOUT_DRAWS = 10_000
-
-
-def wilson_interval(successes: int, trials: int, z: float = 1.96) -> tuple[float, float]:
-    """Wilson score interval of a binomial proportion (95% for ``z = 1.96``); ``(0, 1)`` for 0 trials.
-
-    Unlike the normal approximation it stays inside ``[0, 1]`` and is not degenerate at 0 or
-    ``trials`` successes, which matters here: a cede rate is often near 0 or 1 with few conflicts.
-
-    Example:
-        >>> [round(x, 4) for x in wilson_interval(0, 10)]
-        [0.0, 0.2775]
-        >>> [round(x, 4) for x in wilson_interval(5, 10)]
-        [0.2366, 0.7634]
-    """
-    successes = check_int(successes, "successes", 0)
-    trials = check_int(trials, "trials", 0)
-    if successes > trials:
-        raise ValueError(f"successes={successes} exceeds trials={trials}")
-    if trials == 0:
-        return (0.0, 1.0)
-    p = successes / trials
-    denom = 1 + z * z / trials
-    centre = (p + z * z / (2 * trials)) / denom
-    half = z * math.sqrt(p * (1 - p) / trials + z * z / (4 * trials * trials)) / denom
-    # The bounds at 0 and ``trials`` successes are exactly 0 and 1; say so instead of 0.9999999999999999.
-    low = 0.0 if successes == 0 else max(0.0, centre - half)
-    high = 1.0 if successes == trials else min(1.0, centre + half)
-    return (low, high)
 
 
 def spaced_start(
@@ -201,7 +174,7 @@ class CooperationResult:
         """Plain JSON-serialisable dict; ``records=False`` leaves the per-episode records out.
 
         Example:
-            >>> from torchrl_actor_attn.scripted import NoOpPolicy
+            >>> from torchrl_actor_attn.modules.scripted import NoOpPolicy
             >>> r = cooperative_behaviour(NoOpPolicy(), target_agent=0, episodes=1)
             >>> sorted(r.to_dict(records=False))[:4]
             ['at_nearest', 'at_no_landmark', 'at_radius', 'cede_rate']
@@ -254,7 +227,7 @@ def cooperative_behaviour(
 
     Args:
         policy: any TorchRL policy for the env writing ``(group, "action")`` for all agents (e.g.
-            ``load_policy(...)[0]`` or a :mod:`~torchrl_actor_attn.scripted` controller); only
+            ``load_policy(...)[0]`` or a :mod:`~torchrl_actor_attn.modules.scripted` controller); only
             ``target_agent``'s action is used, the other agents go to their nearest landmark.
         target_agent: index of the agent driven by ``policy`` (0 red, 1 green, 2 blue).
         episodes: number of episodes (>= 1); episode ``k`` uses reset seed ``seed + k``.
@@ -275,7 +248,7 @@ def cooperative_behaviour(
             the policy does not write the env's action entry.
 
     Example:
-        >>> from torchrl_actor_attn.scripted import NearestLandmarkPolicy
+        >>> from torchrl_actor_attn.modules.scripted import NearestLandmarkPolicy
         >>> r = cooperative_behaviour(NearestLandmarkPolicy(), target_agent=0, episodes=3)
         >>> r.episodes, r.cedes, r.conflicts >= r.cedes
         (3, 0, True)
@@ -419,7 +392,7 @@ def summary_rows(results: list[CooperationResult]) -> list[dict[str, Any]]:
     recomputed from the summed counts.
 
     Example:
-        >>> from torchrl_actor_attn.scripted import NoOpPolicy
+        >>> from torchrl_actor_attn.modules.scripted import NoOpPolicy
         >>> rows = summary_rows([cooperative_behaviour(NoOpPolicy(), target_agent=t, episodes=2) for t in (0, 1)])
         >>> [(r["target"], r["episodes"], r["cooperative_actions"]) for r in rows]
         [('red (agent_0)', 2, 0), ('green (agent_1)', 2, 0), ('total', 4, 0)]
@@ -446,7 +419,7 @@ def markdown_table(rows: list[dict[str, Any]]) -> str:
     """:func:`summary_rows` as a markdown table (rows: target agents and total).
 
     Example:
-        >>> from torchrl_actor_attn.scripted import NoOpPolicy
+        >>> from torchrl_actor_attn.modules.scripted import NoOpPolicy
         >>> print(markdown_table(summary_rows([cooperative_behaviour(NoOpPolicy(), target_agent=0, episodes=2)])))
         ... # doctest: +NORMALIZE_WHITESPACE
         | target agent | episodes | cooperative actions | collision episodes | conflicts | cedes | cede rate [95% CI] |
@@ -470,3 +443,75 @@ def format_rate(rate: float | None, ci: tuple[float, float] | list[float]) -> st
         ('0.62 [0.51, 0.74]', '– [0.00, 1.00]')
     """
     return f"{'–' if rate is None else f'{rate:.2f}'} [{ci[0]:.2f}, {ci[1]:.2f}]"
+
+
+def cooperation_report(policy, env, *, targets: list[int] | None = None, episodes: int = 100, seeds=(0,),
+                       landmark_spacing: float = LANDMARK_SPACING, at_radius: float = AT_RADIUS,
+                       deterministic: bool = True, description: dict[str, Any] | None = None,
+                       command: str | None = None) -> dict[str, Any]:
+    """Tables III-IV for ``policy``: :func:`cooperative_behaviour` for every target agent and seed
+    block, the :func:`summary_rows` and the settings, as one JSON-ready report.
+
+    Args:
+        policy, env: the policy under test and its env (as :func:`cooperative_behaviour`).
+        targets: target agents (default: every agent of ``env``).
+        episodes: episodes per target and seed block; ``seeds``: each block's first reset seed.
+        landmark_spacing, at_radius, deterministic: as :func:`cooperative_behaviour`.
+        description: what the report says the policy is (``{"label": ...}``); ``command``: how it was made.
+
+    Raises:
+        ValueError: a target that is not an agent of ``env``.
+    """
+    n_agents = env.n_agents
+    targets = list(range(n_agents)) if targets is None else list(targets)
+    if not targets or min(targets) < 0 or max(targets) >= n_agents:
+        bad = max(targets) if targets and max(targets) >= n_agents else min(targets, default=None)
+        raise ValueError(f"--targets must be agents of the env, in [0, {n_agents - 1}], got {bad}")
+    seeds = list(seeds)
+    results = [cooperative_behaviour(policy, target_agent=t, episodes=episodes, seed=s, landmark_spacing=landmark_spacing,
+                                     env=env, at_radius=at_radius, deterministic=deterministic)
+               for t in targets for s in seeds]
+    return {
+        "command": command, "policy": description or {"label": "policy"},
+        "settings": {"targets": targets, "episodes": episodes, "seeds": seeds, "landmark_spacing": landmark_spacing,
+                     "at_radius": at_radius, "deterministic": deterministic, "n_agents": n_agents,
+                     "max_cycles": results[0].max_cycles,
+                     # Every target plays the same start states: the first target's draws say it all.
+                     "layout_acceptance": len(seeds) * episodes
+                     / sum(rec["layout_draws"] for r in results[: len(seeds)] for rec in r.records)},
+        "rows": summary_rows(results),
+        "results": [r.to_dict() for r in results],
+    }
+
+
+def report_json(report: dict) -> str:
+    """``report`` as indented JSON, except that every per-episode record takes one line (a file a
+    third the size, and a diff shows which episodes changed).
+
+    Example:
+        >>> print(report_json({"results": [{"seed": 0, "records": [{"a": [1, 2]}]}]}))
+        {
+          "results": [
+            {
+              "seed": 0,
+              "records": [
+                {"a": [1, 2]}
+              ]
+            }
+          ]
+        }
+    """
+    records = {}
+    results = []
+    for result in report.get("results", []):
+        result = dict(result)
+        tokens = []
+        for rec in result.get("records", []):
+            tokens.append(f"@record{len(records)}@")
+            records[tokens[-1]] = json.dumps(rec)
+        result["records"] = tokens
+        results.append(result)
+    text = json.dumps({**report, "results": results}, indent=2)
+    for token, line in records.items():
+        text = text.replace(f'"{token}"', line, 1)
+    return text

@@ -41,7 +41,7 @@ from tensordict.nn import TensorDictModule, TensorDictModuleBase
 from tensordict.utils import NestedKey
 from torch import nn
 
-from ._validation import check_positive
+from .._validation import check_positive
 
 __all__ = [
     "AssignmentPolicy",
@@ -484,7 +484,7 @@ class RankedLandmarkPolicy(TensorDictModule):
     ``rank=0`` is "the nearest landmark at the start" (unlike :class:`NearestLandmarkPolicy`, the
     goal is not re-evaluated as agents move); ``rank=1`` (the default) deliberately leaves its
     nearest landmark to someone else and takes the second-nearest: the always-ceding reference of
-    :func:`~torchrl_actor_attn.cooperation.cooperative_behaviour`. The goal must be remembered, so
+    :func:`~torchrl_actor_attn.evaluation.cooperation.cooperative_behaviour`. The goal must be remembered, so
     the policy is *stateful*: it latches every agent's goal on the first observation of an
     episode, recognised by the landmarks' absolute positions (own position + relative landmark,
     from agent 0's observation), which never move within a simple_spread episode and differ

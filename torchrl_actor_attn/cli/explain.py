@@ -1,0 +1,165 @@
+"""``actor-attn explain`` (Fig. 4 of one episode), ``scenes`` (cooperative scenes found and drawn)
+and ``faithfulness`` (is the actor-attention the policy's reason?)."""
+
+from __future__ import annotations
+
+import argparse
+import json
+
+from .._checks import (
+    MAX_EPISODES,
+    check_int,
+    check_output_dir,
+    check_output_file,
+    check_positive,
+    check_seed,
+)
+from ._common import (
+    add_policy_arguments,
+    check_policy_source,
+    command_line,
+    default_policy_output,
+    load_critic_from_args,
+    load_policy_from_args,
+    no_critic_note,
+)
+
+
+def add_parsers(sub) -> None:
+    ex = sub.add_parser("explain", help="Fig. 4 of one seeded episode: PNG grid, GIF, attention-over-time plot")
+    add_policy_arguments(ex)
+    ex.add_argument("--seed", type=int, default=0, help="reset seed of the episode")
+    ex.add_argument("--steps", default="1-4", help="steps (columns) of the grid, e.g. 1-4 or 1,5,9")
+    ex.add_argument("--out", default="explain", help="output folder")
+    ex.add_argument("--no-critic", action="store_true", help="do not record the critic's attention")
+    ex.add_argument("--no-gif", action="store_true", help="skip the GIF")
+    ex.set_defaults(func=run_explain)
+    sc = sub.add_parser("scenes", help="find and draw cooperative scenes (Table III criterion) in seeded episodes")
+    add_policy_arguments(sc)
+    sc.add_argument("--episodes", type=int, default=200, help="episodes to scan (seeds seed .. seed+episodes-1)")
+    sc.add_argument("--seed", type=int, default=0, help="first reset seed")
+    sc.add_argument("--top", type=int, default=3, help="scenes to draw")
+    sc.add_argument("--steps", default="1-4", help="steps (columns) of each grid")
+    sc.add_argument("--at-radius", type=float, default=0.15, help="distance within which an agent is at a landmark")
+    sc.add_argument("--out", default="scenes", help="output folder")
+    sc.set_defaults(func=run_scenes)
+    fa = sub.add_parser("faithfulness", help="does masking the most-attended agent change the policy more? (JSON)")
+    add_policy_arguments(fa)
+    fa.add_argument("--states", type=int, default=500, help="states sampled from the policy's seeded episodes")
+    fa.add_argument("--seed", type=int, default=0, help="first episode seed")
+    fa.add_argument("--baseline", choices=["mean", "zeros"], default="mean", help="neutral observation of a masked agent")
+    fa.add_argument("--random-seed", type=int, default=0,
+                    help="seed of the re-initialised actor (sanity check) and of the random attention rows/orders")
+    fa.add_argument("--draws", type=int, default=20,
+                    help="random attention rows and random deletion orders per (state, agent)")
+    fa.add_argument("--out", default=None,
+                    help="JSON output path (default: beside the checkpoint, or NAME.faithfulness.json); "
+                         "the deletion-curve PNG goes beside it")
+    fa.set_defaults(func=run_faithfulness)
+
+
+def run_explain(args: argparse.Namespace) -> int:
+    check_policy_source(args)
+    seed = check_seed(args.seed, "--seed")
+    out = check_output_dir(args.out, "--out")
+
+    from ..explain import explain_episode, parse_steps, write_explanation
+
+    steps = parse_steps(args.steps)
+    policy, env, config, source = load_policy_from_args(args)
+    critic = None if args.no_critic else load_critic_from_args(args, env)
+    episode = explain_episode(policy, env, seed, steps, critic=critic)
+    meta = {**source, "variant": config.variant, "command": command_line(args)}
+    files = write_explanation(episode, out, f"seed{seed}", gif=not args.no_gif, meta=meta,
+                              title=f"{config.variant}, seed {seed}: actor-attention")
+    for kind, path in files.items():
+        print(f"{kind}: {path}")
+    if not args.no_critic:
+        no_critic_note(args)
+    return 0
+
+
+def run_scenes(args: argparse.Namespace) -> int:
+    check_policy_source(args)
+    check_int(args.episodes, "--episodes", 1, MAX_EPISODES)
+    check_seed(args.seed, "--seed")
+    check_int(args.top, "--top", 1)
+    check_positive(args.at_radius, "--at-radius")
+    out = check_output_dir(args.out, "--out")
+
+    from ..checkpoint import atomic_write_text
+    from ..explain import (
+        explain_episode,
+        find_cooperative_scenes,
+        parse_steps,
+        write_explanation,
+    )
+
+    steps = parse_steps(args.steps)
+    policy, env, config, source = load_policy_from_args(args)
+    critic = load_critic_from_args(args, env)
+    every = find_cooperative_scenes(policy, env, args.episodes, args.seed, at_radius=args.at_radius,
+                                    one_per_episode=False)
+    best: dict[int, object] = {}
+    for scene in every:  # sorted by score: the first scene of an episode is its best
+        best.setdefault(scene.seed, scene)
+    ranked = sorted(best.values(), key=lambda s: s.score)[: args.top]
+    report = {
+        **source, "variant": config.variant, "command": command_line(args),
+        "episodes": args.episodes, "seed": args.seed, "at_radius": args.at_radius,
+        "criterion": "target ends within at_radius of a landmark other than its nearest at the start; "
+                     "another agent ends within at_radius of that nearest one (deterministic policy, all agents learned)",
+        "episodes_with_scene": len(best),
+        "cooperative_actions_per_agent": [sum(s.target == i for s in every) for i in range(env.n_agents)],
+        "scenes": [],
+    }
+    for rank, scene in enumerate(ranked, 1):
+        episode = explain_episode(policy, env, scene.seed, steps, critic=critic)
+        files = write_explanation(episode, out, f"scene{rank}_seed{scene.seed}_agent{scene.target}",
+                                  title=f"scene {rank}, {scene.describe()}",
+                                  meta={"scene": scene.to_dict(), "command": report["command"]})
+        report["scenes"].append({"rank": rank, **scene.to_dict(), "files": files})
+        print(f"scene {rank} (score {scene.score:.3f}): {scene.describe()} -> {files['grid']}")
+    atomic_write_text(out / "scenes.json", json.dumps(report, indent=2))
+    print(f"{len(best)} of {args.episodes} episodes have a cooperative scene; written: {out / 'scenes.json'}")
+    no_critic_note(args)
+    return 0
+
+
+def run_faithfulness(args: argparse.Namespace) -> int:
+    check_policy_source(args)
+    check_int(args.states, "--states", 1)
+    check_seed(args.seed, "--seed")
+    check_seed(args.random_seed, "--random-seed")
+    check_int(args.draws, "--draws", 1)
+    out = check_output_file(args.out or default_policy_output(args, ".faithfulness.json"), "--out")
+    if out.suffix.lower() == ".png":
+        raise ValueError(f"--out {str(out)!r}: the deletion-curve plot goes to the same name with .png; "
+                         "give the JSON file another suffix")
+    plot = check_output_file(out.with_suffix(".png"), "--out (its .png plot)")
+
+    from ..checkpoint import atomic_write_text
+    from ..explain import faithfulness_report
+
+    policy, env, config, source = load_policy_from_args(args)
+    suite = faithfulness_report(policy, env, states=args.states, seed=args.seed, baseline=args.baseline,
+                                random_seed=args.random_seed, draws=args.draws,
+                                label=f"trained ({config.variant})", plot=plot)
+    report = {**source, "variant": config.variant, "command": command_line(args), **suite}
+    trained, random = report["trained"], report["random_actor"]
+    ranks, deletion = report["rank_agreement"], report["deletion"]
+    atomic_write_text(out, json.dumps(report, indent=2))
+    for name, r in (("trained", trained), ("random actor", random)):
+        print(f"{name}: masking the most-attended agent changes the policy more in "
+              f"{r['fraction_most_greater']:.3f} of {r['pairs']} (state, agent) pairs; mean KL most "
+              f"{r['mean_kl_most']:.4g}, least {r['mean_kl_least']:.4g} (ratio {r['ratio_of_means']:.3g}, "
+              f"median per-pair ratio {r['median_ratio']:.3g})")
+    for name, key in (("trained", "trained"), ("random actor", "random_actor")):
+        r, dc = ranks[key], deletion[key]
+        lo, hi = r["top1"]["ci95"]
+        print(f"{name}: top-1 agreement of attention with leave-one-out importance {r['top1']['mean']:.3f} "
+              f"[{lo:.3f}, {hi:.3f}] (chance {r['chance_top1']:.3f}; random attention "
+              f"{r['random_attention']['top1']['mean']:.3f}), Kendall tau {r['kendall_tau']['mean']:.3f}; "
+              f"deletion area between curves {dc['area_between']:.3f}")
+    print(f"written: {out}, {plot}")
+    return 0
