@@ -319,3 +319,16 @@ def test_unreachable_ray_address_fails_before_anything_starts(tmp_path):
     with pytest.raises(ValueError, match=r"--ray-address '127.0.0.1:1': cannot reach a Ray cluster there"):
         launch(Sweep("u", ["ac-head"], [0], root=tmp_path), launcher="ray", ray_address="127.0.0.1:1")
     assert not (tmp_path / "u").exists()
+
+
+def test_the_committed_sweep_evidence_is_restorable_by_this_version(tmp_path):
+    # The manifest and run folders under results/ are files of an older version: a new one must
+    # still read them (format strings are file formats, not module paths), or no sweep goes on.
+    from torchrl_actor_attn.experiments.sweep import check_restorable
+
+    evidence = REPO / "results" / "sweeps" / "paper"
+    manifest = json.loads((evidence / MANIFEST).read_text())
+    sweep = Sweep("paper", manifest["grid"]["variants"], manifest["grid"]["seeds"], manifest["shared"],
+                  root=tmp_path).validate()
+    _, runs = check_restorable(sweep, evidence)
+    assert len(runs) == len(manifest["grid"]["variants"]) * len(manifest["grid"]["seeds"])

@@ -598,9 +598,14 @@ VARIANT_COLORS = {"ac-head": "tab:blue", "c-head": "tab:orange", "a-head": "tab:
 _REFERENCE_STYLES = ((0, (1, 1)), "--", "-.")
 
 
-def _references(ax, report: dict[str, Any]) -> None:
+def _references(ax, report: dict[str, Any], span: tuple[float, float] | None = None) -> None:
+    """The controllers' lines; with ``span`` (the data's y-range), one far outside it is named in
+    the legend only, so that it does not squash the differences the figure is about."""
     for (name, value), ls in zip(report["references"].items(), _REFERENCE_STYLES):
-        ax.axhline(value, ls=ls, lw=0.9, color="0.45", label=f"{name} ({value:.2f})")
+        if span is not None and not span[0] - 0.5 * (span[1] - span[0]) <= value <= span[1] + 0.5 * (span[1] - span[0]):
+            ax.plot([], [], ls=ls, lw=0.9, color="0.45", label=f"{name} ({value:.2f}, off the axis)")
+        else:
+            ax.axhline(value, ls=ls, lw=0.9, color="0.45", label=f"{name} ({value:.2f})")
 
 
 def _interval_plot(report: dict[str, Any], key: str, path: Path) -> Path | None:
@@ -614,8 +619,11 @@ def _interval_plot(report: dict[str, Any], key: str, path: Path) -> Path | None:
         return None
     plt = _pyplot()
     fig, ax = plt.subplots(figsize=(7, 4), dpi=110)
+    shown: list[float] = []
     for i, (name, _label) in enumerate(present):
         stat = v[name]["best"]["paper_mean_reward"]
+        shown += [stat["mean"], *(stat["ci95"] or []), *stat["per_seed"].values()]
+        shown += [v[name]["paper"][key]] if key in v[name]["paper"] else []
         color = VARIANT_COLORS.get(name, "tab:gray")
         err = None if stat["ci95"] is None else [[stat["mean"] - stat["ci95"][0]], [stat["ci95"][1] - stat["mean"]]]
         ax.errorbar(i, stat["mean"], yerr=err, fmt="o", ms=7, capsize=5, lw=1.6, color=color)
@@ -623,7 +631,7 @@ def _interval_plot(report: dict[str, Any], key: str, path: Path) -> Path | None:
         ax.plot([i + 0.18] * len(seeds), seeds, "o", color=color, ms=3, alpha=0.6)
         if key in v[name]["paper"]:
             ax.plot(i, v[name]["paper"][key], "x", color="k", ms=8, mew=1.5, label="paper" if i == 0 else None)
-    _references(ax, report)
+    _references(ax, report, (min(shown), max(shown)))
     ax.set_xticks(range(len(present)), [label for _, label in present], fontsize=8)
     ax.set_xlim(-0.5, len(present) - 0.5)
     ax.set_ylabel("paper_mean_reward (best.pt)")

@@ -38,7 +38,7 @@ MANIFEST = "sweep.json"
 LOG = "train.log"  # each run's stdout and stderr, appended by every launch
 LOCK = ".sweep.lock"  # held by the process training the run (a second one waits, then gives up)
 LAUNCHERS = ("local", "ray")
-_FORMAT = "torchrl_actor_attn.experiments.sweep.1"
+_FORMAT = "torchrl_actor_attn.sweep.1"  # a file format: kept when the module moved
 # Set per run by the sweep, never shared.
 PER_RUN = ("variant", "seed", "run_dir")
 # Per-launch knobs: a rerun may change them (as ``train --resume`` may), so they are no part of
