@@ -1,20 +1,25 @@
-"""Regenerate the README's generated blocks from the files under results/ (and the tags table).
+"""Regenerate the generated blocks of the README and the manual (docs/) from the files under results/.
 
-Usage::
+Usage (from the repository root)::
 
-    python scripts/readme_tables.py --write README.md   # rewrite every block in place
-    python scripts/readme_tables.py --check README.md   # exit 1 if a block is out of date
+    python scripts/readme_tables.py --write             # rewrite every block of README.md and docs/**/*.md
+    python scripts/readme_tables.py --check             # exit 1 if a block there is out of date
+    python scripts/readme_tables.py --write README.md docs/results.md   # only these files
 
 Blocks are delimited by ``<!-- NAME:start -->`` / ``<!-- NAME:end -->`` lines; NAME is one of
-``tags``, ``results:reference``, ``results:learning``, ``results:tables``, ``results:faithfulness``,
-``results:cooperation``, ``bench``, ``pretrained`` (from the provenance files
-``torchrl_actor_attn/pretrained/*.json``). Nothing in them is typed by hand.
+``tags``, ``results:headline``, ``results:reference``, ``results:learning``, ``results:tables``,
+``results:faithfulness``, ``results:cooperation``, ``bench``, ``pretrained`` (from the provenance
+files ``torchrl_actor_attn/pretrained/*.json``). Nothing in them is typed by hand. The generators
+write links relative to the repository root; in a file below it (``docs/results.md``) they are
+rebased to be relative to that file.
 """
 
 from __future__ import annotations
 
 import argparse
 import json
+import os
+import re
 import sys
 from pathlib import Path
 
@@ -367,7 +372,7 @@ def tables_block() -> str:
         return ("_Not yet run._ The sweep behind these tables has not been run yet; the tables appear here once "
                 "`results/sweeps/<NAME>/report.json` is committed:\n\n"
                 f"```\n{PAPER_SWEEP}\nactor-attn report sweeps/paper --out results/sweeps/paper\n```\n")
-    from torchrl_actor_attn.report import markdown_tables
+    from torchrl_actor_attn.experiments.report import markdown_tables
 
     parts = []
     for path in reports:
@@ -376,36 +381,113 @@ def tables_block() -> str:
     return "\n".join(parts)
 
 
-BLOCKS = {"tags": tags_table, "pretrained": pretrained_table, "results:tables": tables_block, "results:cooperation": cooperation_table, "results:faithfulness": faithfulness_table, "results:reference": reference_table, "results:learning": learning_table,
+def headline_block() -> str:
+    """The README's short results table: per variant of the committed sweep reports, the mean over
+    seeds with its 95% t-interval beside the paper's value."""
+    reports = sorted((RESULTS / "sweeps").glob("*/report.json")) if (RESULTS / "sweeps").is_dir() else []
+    if not reports:
+        return "_Not yet run._ The headline table appears here once `results/sweeps/<NAME>/report.json` is committed.\n"
+    from torchrl_actor_attn.experiments.report import TABLES
+
+    parts = []
+    for path in reports:
+        report = json.loads(path.read_text())
+        variants, seen = report["variants"], set()
+        rows = ["| variant | paper's table | seeds | paper_mean_reward, mean [95% CI] | paper |",
+                "| --- | --- | --- | --- | --- |"]
+        for key, (_, table_rows) in TABLES.items():
+            for name, label in table_rows:
+                if name not in variants or name in seen:
+                    continue
+                seen.add(name)
+                stat = variants[name]["best"]["paper_mean_reward"]
+                ci = "" if stat.get("ci95") is None else f" [{_fmt(stat['ci95'][0])}, {_fmt(stat['ci95'][1])}]"
+                tables = "/".join(k.split("_")[1].upper() for k in TABLES if variants[name]["paper"].get(k) is not None)
+                rows.append(f"| {label} | {tables or '–'} | {stat['n']} | **{_fmt(stat['mean'])}**{ci} | "
+                            f"{_fmt(variants[name]['paper'].get(key), 2)} |")
+        ev = report["evaluation"]
+        rows += ["", f"Sweep `{report['sweep']}` (`{path.as_posix()}`): {report['finished']} finished runs of "
+                     f"{report['budget_episodes']} episodes; `best.pt` of each run on {ev['episodes']} seeded episodes "
+                     f"from seed {ev['seed']}, mean over seeds with a 95% t-interval. mpe2 physics, not the paper's "
+                     "original MPE: rewards are not comparable one to one."]
+        parts.append("\n".join(rows) + "\n")
+    return "\n".join(parts)
+
+
+BLOCKS = {"tags": tags_table, "pretrained": pretrained_table, "results:headline": headline_block, "results:tables": tables_block, "results:cooperation": cooperation_table, "results:faithfulness": faithfulness_table, "results:reference": reference_table, "results:learning": learning_table,
           "bench": bench_block}
 
+# A Markdown link or image target: ](target) or ](target "title").
+_LINK = re.compile(r"\]\(([^)\s]+)")
 
-def render(text: str) -> str:
+
+def rebase_links(text: str, prefix: str) -> str:
+    """Prefix the repository-relative link targets in ``text`` with ``prefix`` (``"../"`` for a file in
+    docs/); URLs, anchors and absolute targets are left alone.
+
+    >>> rebase_links("[png](results/a.png) [u](https://x.org/a) [s](#top)", "../")
+    '[png](../results/a.png) [u](https://x.org/a) [s](#top)'
+    """
+    if not prefix:
+        return text
+
+    def fix(m: re.Match) -> str:
+        target = m.group(1)
+        if re.match(r"[a-zA-Z][a-zA-Z0-9+.-]*:", target) or target.startswith(("#", "/")):
+            return m.group(0)
+        return "](" + prefix + target
+
+    return _LINK.sub(fix, text)
+
+
+def render(text: str, prefix: str = "") -> str:
+    """``text`` with every generated block it has rewritten; ``prefix`` rebases the blocks' links."""
     for name, make in BLOCKS.items():
         start, end = f"<!-- {name}:start -->", f"<!-- {name}:end -->"
         i, j = text.find(start), text.find(end)
         if i < 0 or j < i:
             continue
-        text = text[: i + len(start)] + "\n" + make() + text[j:]
+        text = text[: i + len(start)] + "\n" + rebase_links(make(), prefix) + text[j:]
     return text
+
+
+def link_prefix(path: Path) -> str:
+    """What turns a link relative to the working directory (the repository root) into one relative to
+    ``path``: ``""`` for README.md, ``"../"`` for docs/results.md."""
+    rel = Path(os.path.relpath(Path.cwd(), path.resolve().parent)).as_posix()
+    return "" if rel == "." else rel + "/"
+
+
+def default_files() -> list[Path]:
+    """README.md and every Markdown page of the manual (docs/, without its build folder)."""
+    files = [Path("README.md")] if Path("README.md").is_file() else []
+    if Path("docs").is_dir():
+        files += sorted(p for p in Path("docs").rglob("*.md") if "_build" not in p.parts)
+    return files
 
 
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     group = parser.add_mutually_exclusive_group(required=True)
-    group.add_argument("--write", type=Path)
-    group.add_argument("--check", type=Path)
+    group.add_argument("--write", type=Path, nargs="*", metavar="FILE",
+                       help="rewrite the blocks of these Markdown files (default: README.md and docs/**/*.md)")
+    group.add_argument("--check", type=Path, nargs="*", metavar="FILE",
+                       help="exit 1 if a block of these files is out of date (default: as for --write)")
     args = parser.parse_args(argv)
-    path = args.write or args.check
-    text = path.read_text()
-    new = render(text)
-    if args.write:
-        path.write_text(new)
-        return 0
-    if new != text:
+    paths = args.write if args.write is not None else args.check
+    paths = paths or default_files()
+    stale = []
+    for path in paths:
+        text = path.read_text()
+        new = render(text, link_prefix(path))
+        if args.write is not None:
+            if new != text:
+                path.write_text(new)
+        elif new != text:
+            stale.append(path)
+    for path in stale:
         print(f"{path}: generated blocks are out of date; run scripts/readme_tables.py --write {path}", file=sys.stderr)
-        return 1
-    return 0
+    return 1 if stale else 0
 
 
 if __name__ == "__main__":

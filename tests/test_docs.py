@@ -1,5 +1,6 @@
-"""The docs cannot go stale silently: README layout table == package files; no machine paths in
-committed text; recorded commands are repository-relative."""
+"""The docs cannot go stale silently: the manual's layout table (docs/layout.md) == package files;
+every public module has an API page; no machine paths in committed text; recorded commands are
+repository-relative."""
 
 from __future__ import annotations
 
@@ -16,11 +17,11 @@ PACKAGE = "torchrl_actor_attn"
 
 
 # ---------------------------------------------------------------------------------- layout table
-def layout_table(readme: str) -> dict[str, str]:
-    """``{module path: concept}`` from the first table of the README's "## Layout" section."""
-    match = re.search(r"^## Layout\n(.*?)(?=^## )", readme, flags=re.S | re.M)
-    assert match, 'README.md has no "## Layout" section followed by another "## " section'
-    rows = [line for line in match.group(1).splitlines() if line.startswith("|")]
+def layout_table(page: str) -> dict[str, str]:
+    """``{module path: concept}`` from the first table (its consecutive ``|`` lines) of a page."""
+    match = re.search(r"^\| module \| concept \|\n(?:^\|.*\n?)*", page, flags=re.M)
+    assert match, 'the page has no "| module | concept |" table'
+    rows = match.group(0).splitlines()
     assert rows[:2] == ["| module | concept |", "| --- | --- |"], rows[:2]
     table = {}
     for line in rows[2:]:
@@ -34,20 +35,39 @@ def layout_table(readme: str) -> dict[str, str]:
 
 
 def test_layout_table_parser_catches_drift():
-    readme = "## Layout\n\n| module | concept |\n| --- | --- |\n| `a/b.py` | thing |\n| `a/c.py` | other |\n\n## Next\n"
+    readme = "# Layout\n\n| module | concept |\n| --- | --- |\n| `a/b.py` | thing |\n| `a/c.py` | other |\n\nmore | text\n"
     assert layout_table(readme) == {"a/b.py": "thing", "a/c.py": "other"}
+    with pytest.raises(AssertionError, match="no"):
+        layout_table("# Layout\n\nnothing\n")
     with pytest.raises(AssertionError, match="twice"):
         layout_table(readme.replace("a/c.py", "a/b.py"))
     with pytest.raises(AssertionError, match="bad layout row"):
         layout_table(readme.replace("| `a/c.py` | other |", "| a/c | other |"))
 
 
-def test_readme_layout_table_lists_every_module_and_nothing_else():
-    listed = set(layout_table((ROOT / "README.md").read_text()))
+def test_layout_table_lists_every_module_and_nothing_else():
+    listed = set(layout_table((ROOT / "docs" / "layout.md").read_text()))
     on_disk = {p.relative_to(ROOT).as_posix() for p in (ROOT / PACKAGE).rglob("*.py")}
     missing, stale = sorted(on_disk - listed), sorted(listed - on_disk)
-    assert not missing, f'modules missing from the README "## Layout" table: {missing}'
-    assert not stale, f'README "## Layout" table lists modules that do not exist: {stale}'
+    assert not missing, f"modules missing from the layout table (docs/layout.md): {missing}"
+    assert not stale, f"the layout table (docs/layout.md) lists modules that do not exist: {stale}"
+
+
+# ---------------------------------------------------------------------------------- API reference
+def test_every_public_module_has_an_api_page():
+    """Each module of the package outside ``_private`` ones is ``automodule``'d on a page of docs/api/,
+    and every ``automodule`` there names a module that exists."""
+    documented = set(re.findall(r"^\.\. automodule:: ([\w.]+)", "".join(
+        p.read_text() for p in (ROOT / "docs" / "api").glob("*.md")), flags=re.M))
+    modules = set()
+    for path in (ROOT / PACKAGE).rglob("*.py"):
+        parts = path.relative_to(ROOT).with_suffix("").parts
+        parts = parts[:-1] if parts[-1] == "__init__" else parts
+        if not any(part.startswith("_") for part in parts):
+            modules.add(".".join(parts))
+    missing, stale = sorted(modules - documented), sorted(documented - modules)
+    assert not missing, f"public modules without an API page (docs/api/*.md): {missing}"
+    assert not stale, f"docs/api/ documents modules that do not exist: {stale}"
 
 
 # ---------------------------------------------------------------------------------- machine paths
@@ -69,8 +89,10 @@ def test_absolute_path_finder():
 
 
 def committed_text_files(*paths: str) -> dict[str, str]:
+    """The text files under ``paths`` that git tracks or would add (not ignored), by name."""
     try:
-        out = subprocess.run(["git", "ls-files", "-z", "--", *paths], cwd=ROOT, capture_output=True, check=True)
+        out = subprocess.run(["git", "ls-files", "-z", "--cached", "--others", "--exclude-standard", "--", *paths],
+                             cwd=ROOT, capture_output=True, check=True)
     except (OSError, subprocess.CalledProcessError):
         pytest.skip("not a git checkout")
     files = {}
@@ -88,9 +110,10 @@ def committed_text_files(*paths: str) -> dict[str, str]:
     return files
 
 
-def test_committed_results_readme_and_benchmarks_hold_no_absolute_paths():
-    files = committed_text_files("results", "README.md", "benchmarks")
+def test_committed_results_readme_docs_and_benchmarks_hold_no_absolute_paths():
+    files = committed_text_files("results", "README.md", "docs", "benchmarks")
     assert "README.md" in files and any(n.startswith("results/") for n in files)
+    assert "docs/index.md" in files and "docs/conf.py" in files
     found = {name: paths for name, text in files.items() if (paths := absolute_paths(text))}
     assert not found, f"absolute machine paths in committed files (record repository-relative paths): {found}"
 
@@ -117,7 +140,7 @@ def test_cli_records_paths_inside_the_working_directory_relative_to_it(tmp_path,
 
     monkeypatch.chdir(tmp_path)
     run = tmp_path / "runs" / "r"
-    assert main(["train", "--episodes", "2", "--batch-size", "8", "--hidden", "8", "--eval-every", "0",
+    assert main(["train", "--episodes", "2", "--num-envs", "1", "--batch-size", "8", "--hidden", "8", "--eval-every", "0",
                  "--progress", "false", "--run-dir", str(run)]) == 0
     command = (run / "command.txt").read_text()
     assert command.strip().endswith("--run-dir runs/r"), command
@@ -129,7 +152,7 @@ def test_collect_run_writes_no_machine_paths(tmp_path, monkeypatch):
     from torchrl_actor_attn.cli import main
 
     run = tmp_path / "elsewhere" / "myrun"
-    assert main(["train", "--episodes", "4", "--batch-size", "8", "--hidden", "8", "--eval-every", "2",
+    assert main(["train", "--episodes", "4", "--num-envs", "1", "--batch-size", "8", "--hidden", "8", "--eval-every", "2",
                  "--eval-episodes", "1", "--progress", "false", "--run-dir", str(run)]) == 0
     sys.path.insert(0, str(ROOT / "scripts"))
     try:

@@ -1,6 +1,7 @@
-"""The README's generated blocks (tags, results, benchmarks) match the files they come from, and its
-TorchRL snippet runs and trains."""
+"""The generated blocks (tags, results, benchmarks) of the README and the manual (docs/) match the
+files they come from, and the manual's TorchRL snippet runs and trains."""
 
+import importlib.util
 import re
 import subprocess
 import sys
@@ -11,11 +12,72 @@ import pytest
 ROOT = Path(__file__).resolve().parents[1]
 
 
-def test_readme_generated_blocks_are_current():
-    proc = subprocess.run(
-        [sys.executable, "scripts/readme_tables.py", "--check", "README.md"], cwd=ROOT, capture_output=True, text=True
-    )
+def _tables_script():
+    spec = importlib.util.spec_from_file_location("readme_tables", ROOT / "scripts" / "readme_tables.py")
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
+
+
+def _files_with_blocks() -> list[str]:
+    """README.md and every page of the manual that holds a generated block."""
+    pages = [ROOT / "README.md", *sorted(p for p in (ROOT / "docs").rglob("*.md") if "_build" not in p.parts)]
+    return [p.relative_to(ROOT).as_posix() for p in pages if re.search(r"<!-- [\w:-]+:start -->", p.read_text())]
+
+
+def test_generated_blocks_are_current():
+    """Every file with a generated block, README.md and docs/ alike, is up to date; the script's
+    default file set (no arguments) is exactly those files and more."""
+    files = _files_with_blocks()
+    assert "README.md" in files and any(f.startswith("docs/") for f in files), files
+    proc = subprocess.run([sys.executable, "scripts/readme_tables.py", "--check", *files], cwd=ROOT,
+                          capture_output=True, text=True)
     assert proc.returncode == 0, proc.stderr
+    proc = subprocess.run([sys.executable, "scripts/readme_tables.py", "--check"], cwd=ROOT, capture_output=True,
+                          text=True)
+    assert proc.returncode == 0, proc.stderr
+
+
+def test_every_generated_block_is_shown_somewhere():
+    """A block moved between files is not lost: each generator's block is in the README or the manual."""
+    text = "".join((ROOT / f).read_text() for f in _files_with_blocks())
+    missing = [name for name in _tables_script().BLOCKS if f"<!-- {name}:start -->" not in text]
+    assert not missing, f"generated blocks in no file: {missing}"
+
+
+def test_tables_script_writes_and_checks_several_files_with_links_relative_to_each(tmp_path, monkeypatch):
+    script = _tables_script()
+    monkeypatch.chdir(tmp_path)
+    monkeypatch.setitem(script.BLOCKS, "x", lambda: "[png](results/a.png) [web](https://x.org/a) [here](#top)\n")
+    (tmp_path / "docs" / "sub").mkdir(parents=True)
+    block = "<!-- x:start -->\nstale\n<!-- x:end -->\n"
+    files = {"README.md": "", "docs/a.md": "../", "docs/sub/b.md": "../../"}
+    for name in files:
+        (tmp_path / name).write_text("# t\n\n" + block)
+    (tmp_path / "docs" / "plain.md").write_text("# no block\n")
+    assert script.main(["--check"]) == 1
+    assert script.main(["--write"]) == 0
+    assert script.main(["--check"]) == 0
+    for name, prefix in files.items():
+        assert (tmp_path / name).read_text() == (
+            f"# t\n\n<!-- x:start -->\n[png]({prefix}results/a.png) [web](https://x.org/a) [here](#top)\n"
+            "<!-- x:end -->\n"), name
+    assert (tmp_path / "docs" / "plain.md").read_text() == "# no block\n"
+    (tmp_path / "docs" / "a.md").write_text("# t\n\n" + block)
+    assert script.main(["--check", "README.md"]) == 0  # only the files named
+    assert script.main(["--check", "README.md", "docs/a.md"]) == 1
+
+
+def test_readme_headline_table_is_the_sweep_report():
+    import json
+
+    block = (ROOT / "README.md").read_text().split("<!-- results:headline:start -->", 1)[1]
+    block = block.split("<!-- results:headline:end -->", 1)[0]
+    report = json.loads((ROOT / "results" / "sweeps" / "paper" / "report.json").read_text())
+    for name, variant in report["variants"].items():
+        stat = variant["best"]["paper_mean_reward"]
+        lo, hi = stat["ci95"]
+        assert f"**{stat['mean']:.3f}** [{lo:.3f}, {hi:.3f}]" in block, name
 
 
 def test_committed_sweep_reports_carry_their_run_evidence():
@@ -23,8 +85,8 @@ def test_committed_sweep_reports_carry_their_run_evidence():
     clone sees only what git tracks: an ignore rule that swallows it fails here)."""
     import json
 
-    from torchrl_actor_attn.report import kept_policies
-    from torchrl_actor_attn.sweep import run_name
+    from torchrl_actor_attn.experiments.report import kept_policies
+    from torchrl_actor_attn.experiments.sweep import run_name
 
     tracked = set(subprocess.run(["git", "ls-files", "results/sweeps"], cwd=ROOT, capture_output=True, text=True,
                                  check=True).stdout.split())
@@ -43,37 +105,38 @@ def test_committed_sweep_reports_carry_their_run_evidence():
         assert missing == [], f"not tracked by git: {missing[:5]}"
 
 
-def test_ci_runs_the_readme_test_command():
+def test_ci_runs_the_readme_test_command_and_builds_the_manual():
     readme = (ROOT / "README.md").read_text()
-    ci = (ROOT / ".ci" / "run").read_text()
-    assert ".venv/bin/python -m pytest" in readme
-    assert ".venv/bin/python -m pytest" in ci and "scripts/setup.sh" in ci
+    ci = (ROOT / ".ci" / "run").read_text().splitlines()
+    test = re.search(r"^(\.venv/bin/python -m pytest[^#\n]*?)\s*(#|$)", readme, re.M)
+    assert test, "README.md shows no test command"
+    assert test.group(1) in ci and "bash scripts/setup.sh" in ci
+    assert ".venv/bin/python -m sphinx -W -b html docs docs/_build/html" in ci
 
 
 def _readme_snippet() -> str:
-    """The python block under "## In your own TorchRL code"."""
-    readme = (ROOT / "README.md").read_text()
-    section = readme.split("## In your own TorchRL code", 1)[1].split("\n## ", 1)[0]
-    match = re.search(r"```python\n(.*?)```", section, re.S)
-    assert match, "no python block under '## In your own TorchRL code'"
+    """The first python block of the manual's page "In your own TorchRL code" (docs/torchrl.md)."""
+    page = (ROOT / "docs" / "torchrl.md").read_text()
+    match = re.search(r"```python\n(.*?)```", page, re.S)
+    assert match, "no python block in docs/torchrl.md"
     return match.group(1)
 
 
 @pytest.mark.filterwarnings("ignore::UserWarning")
-def test_readme_torchrl_snippet_trains():
+def test_manual_torchrl_snippet_trains():
     import torch
 
     code, n = re.subn(r"total_frames=[\d_]+", "total_frames=300", _readme_snippet())
     assert n == 1, "the snippet's total_frames=... was not found"
     setup, loop = code.split("\nfor ", 1)
     ns: dict = {}
-    exec(compile(setup, "README.md", "exec"), ns)
+    exec(compile(setup, "docs/torchrl.md", "exec"), ns)
     loss = ns["loss"]
     before = {k: v.detach().clone() for k, v in loss.named_parameters()}
     assert "log_alpha" in before  # the default loss learns alpha
     outs = []
     loss.register_forward_hook(lambda module, args, out: outs.append(out.detach()))
-    exec(compile("for " + loop, "README.md", "exec"), ns)
+    exec(compile("for " + loop, "docs/torchrl.md", "exec"), ns)
     assert len(outs) == 3  # one update per collected batch of 100 frames
     for out in outs:
         for key, value in out.items():

@@ -105,3 +105,20 @@ def test_iqm_bootstrap_and_probability_of_improvement():
     assert probability_of_improvement([1.0, 2.0], [3.0, 4.0]) == 0.0
     # Ties count one half: P = (1 + 0.5 + 0 + 0.5) / 4
     assert probability_of_improvement([2.0, 1.0], [1.0, 2.0]) == pytest.approx(0.5)
+
+
+def test_paired_power_matches_a_simulation_and_the_seed_count_inverts_it():
+    from torchrl_actor_attn.evaluation.statistics import min_detectable_difference, paired_power, seeds_needed
+
+    rng = np.random.default_rng(0)
+    sd, n, delta = 0.1, 6, 0.12
+    diffs = rng.normal(delta, sd, size=(20_000, n))
+    t = diffs.mean(1) / (diffs.std(1, ddof=1) / np.sqrt(n))
+    simulated = np.mean(np.abs(t) > stats.t.ppf(0.975, n - 1))
+    assert paired_power(sd, n, delta) == pytest.approx(simulated, abs=0.01)
+    assert paired_power(1.0, 10, 1.0) == pytest.approx(0.8031, abs=5e-4)  # G*Power's paired t, d = 1
+    needed = seeds_needed(sd, 0.07)
+    assert paired_power(sd, needed, 0.07) >= 0.8 > paired_power(sd, needed - 1, 0.07)
+    mde = min_detectable_difference(sd, needed)
+    assert mde <= 0.07 < min_detectable_difference(sd, needed - 1)
+    assert min_detectable_difference(sd, 1) is None and seeds_needed(sd, 0.0) is None

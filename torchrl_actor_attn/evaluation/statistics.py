@@ -197,3 +197,71 @@ def probability_of_improvement(a: Sequence[float], b: Sequence[float]) -> float:
     if len(x) == 0 or len(y) == 0:
         raise ValueError("probability of improvement needs values on both sides")
     return float(stats.mannwhitneyu(x, y, alternative="two-sided").statistic / (len(x) * len(y)))
+
+
+# -- power of the paired t-test: how many seeds a difference needs ---------------------------------
+
+
+def paired_power(sd: float, n: int, delta: float, alpha: float = 1 - CONFIDENCE) -> float:
+    """Power of the two-sided paired t-test at level ``alpha`` to detect a true mean difference
+    ``delta`` with ``n`` pairs whose differences have standard deviation ``sd`` (noncentral t).
+
+    Example:
+        >>> round(paired_power(sd=1.0, n=10, delta=1.0), 3)
+        0.803
+    """
+    if n < 2:
+        return 0.0
+    if sd <= 0:
+        return 1.0 if delta != 0 else alpha
+    df, crit = n - 1, t_quantile(n - 1, 1 - alpha)
+    nc = abs(delta) * math.sqrt(n) / sd
+    # P(|T| > crit) for T = (Z + nc) / sqrt(V / df), V ~ chi2(df): integrated over V, because
+    # scipy's noncentral t returns NaN far in its tail (df = 1 needs nc ~ 40 for power 0.8).
+    from scipy.integrate import quad
+
+    def given(v: float) -> float:
+        c = crit * math.sqrt(v / df)
+        return (stats.norm.sf(c - nc) + stats.norm.cdf(-c - nc)) * stats.chi2.pdf(v, df)
+
+    return float(min(1.0, quad(given, 0, math.inf, limit=200)[0]))
+
+
+def min_detectable_difference(sd: float, n: int, power: float = 0.8, alpha: float = 1 - CONFIDENCE) -> float | None:
+    """The smallest true difference the paired t-test detects with ``power`` at ``n`` pairs
+    (``None`` below 2 pairs); with ``sd = 0`` every difference is detected.
+
+    Example:
+        >>> round(min_detectable_difference(sd=1.0, n=10), 3)
+        0.996
+    """
+    if n < 2:
+        return None
+    if sd <= 0:
+        return 0.0
+    from scipy.optimize import brentq
+
+    return float(brentq(lambda d: paired_power(sd, n, d, alpha) - power, 1e-12 * sd, 1000 * sd, xtol=1e-9 * sd))
+
+
+def seeds_needed(sd: float, delta: float, power: float = 0.8, alpha: float = 1 - CONFIDENCE,
+                 most: int = 10_000) -> int | None:
+    """The fewest pairs (seeds) with which the paired t-test detects ``delta`` with ``power``, given
+    differences of standard deviation ``sd``; ``None`` if ``delta`` is 0 or more than ``most`` are needed.
+
+    Example:
+        >>> seeds_needed(sd=1.0, delta=1.0), seeds_needed(sd=1.0, delta=0.0)
+        (10, None)
+    """
+    if delta == 0:
+        return None
+    if sd <= 0:
+        return 2
+    n = 2
+    while paired_power(sd, n, delta, alpha) < power:
+        n = n + 1 if n < 64 else int(n * 1.1) + 1  # powers rise monotonically in n
+        if n > most:
+            return None
+    while n > 2 and paired_power(sd, n - 1, delta, alpha) >= power:  # the coarse steps above 64
+        n -= 1
+    return n
