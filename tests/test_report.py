@@ -123,7 +123,7 @@ def test_report_files_and_readme_block(sweep_dir, tmp_path, monkeypatch):
     md = (out / "report.md").read_text()
     assert "**Table I: where the attention heads are**" in md and "| ac-head - c-head |" in md
     assert "Table II" not in md  # no sharing variant in this sweep
-    for name in ("report_table_i.png", "report_curves.png"):
+    for name in ("report_table_i.png", "report_curves.png", "report_profile.png"):
         assert (out / name).read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
     assert not (out / "report_table_ii.png").exists()
     # Each finished run's evidence beside the report; policies of every ac-head/c-head seed, best seed otherwise.
@@ -256,3 +256,33 @@ def test_a_sweep_restored_from_committed_evidence_reports_the_same(sweep_dir, tm
         plan(Sweep("rep", manifest["grid"]["variants"], [0, 1, 2], s.shared, root=tmp_path / "other"), restore=out)
     with pytest.raises(ValueError, match="is not a sweep's evidence"):
         plan(s, restore=tmp_path / "nothing")
+
+
+def _per_seed(values):
+    return {str(s): v for s, v in enumerate(values)}
+
+
+def test_add_statistics_reads_only_per_seed_values_and_judges_power():
+    """IQM and bootstrap intervals per variant; per comparison a bootstrap interval, Welch, P(a > b)
+    and the power of the paired test, which detects smaller differences with more seeds."""
+    from torchrl_actor_attn.experiments.report import add_statistics, robust_lines
+
+    def report(n):  # b spread over seeds; a - b = 0.1 + 0.03 * (-1, 0, 1, -1, 0, 1, ...)
+        b = [-1.8 + 0.02 * ((7 * s) % 5 - 2) for s in range(n)]
+        a = [y + 0.1 + 0.03 * (s % 3 - 1) for s, y in enumerate(b)]
+        variants = {name: {"best": {"paper_mean_reward": {"per_seed": _per_seed(x), "n": n, "mean": sum(x) / n,
+                                                          "ci95": None}}} for name, x in (("x", a), ("y", b))}
+        diff = {"a": "x", "b": "y", "claim": "c", "paper": -0.07, "n": n, "verdict": "holds",
+                "mean": sum(p - q for p, q in zip(a, b)) / n, "ci95": [0.01, 0.2]}
+        return add_statistics({"variants": variants, "differences": [diff]})
+
+    small, large = report(3), report(9)
+    robust = large["variants"]["x"]["best"]["paper_mean_reward"]["robust"]
+    assert robust["n"] == 9 and robust["iqm_ci95"][0] < robust["iqm"] < robust["iqm_ci95"][1]
+    d_small, d_large = small["differences"][0], large["differences"][0]
+    assert d_large["p_improvement"] > 0.75 and d_large["welch"]["p"] < 0.01
+    assert d_large["bootstrap_ci95"][0] > 0  # the 0.1 gap, resolved at 9 seeds
+    assert d_large["power"]["mde"] < d_small["power"]["mde"]
+    assert d_large["power"]["seeds_for_paper"] > 3  # a 0.07 gap at this spread needs more than 3 seeds
+    text = "\n".join(robust_lines(large))
+    assert "| x - y | 9 |" in text and "**Verdicts**" in text and "excludes the paper's -0.07" in text

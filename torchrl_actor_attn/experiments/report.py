@@ -12,7 +12,11 @@ recorded evaluations and ``curve.csv`` stand in for them.
 Statistics are over seeds (one value per training run), from
 :mod:`~torchrl_actor_attn.evaluation.statistics`: the mean with a 95% t-interval
 (``mean +- t(0.975, n-1) * sd / sqrt(n)``), and for the paper's comparisons the per-seed paired
-difference with its t-interval.
+difference with its t-interval. :func:`add_statistics` adds what Agarwal et al. (2021) and Colas
+et al. (2018) ask for, from the per-seed values alone: the interquartile mean and bootstrap
+intervals, a bootstrap interval of each paired difference, Welch's test, the probability of
+improvement, and the power of the paired test (the smallest difference it detects at the seeds
+present, and the seeds it needs for the paper's difference).
 
 Importing this module does not import torch (``scripts/readme_tables.py`` renders the tables).
 """
@@ -24,7 +28,16 @@ import json
 from pathlib import Path
 from typing import Any
 
-from ..evaluation.statistics import mean_ci, paired_difference
+from ..evaluation.statistics import (
+    bootstrap_ci,
+    iqm,
+    mean_ci,
+    min_detectable_difference,
+    paired_difference,
+    probability_of_improvement,
+    seeds_needed,
+    welch_test,
+)
 
 _FORMAT = "torchrl_actor_attn.sweep_report.1"
 
@@ -80,6 +93,86 @@ def verdict(difference: dict[str, Any], paper: float | None) -> str:
     if lo <= 0 <= hi:
         return "not resolved"
     return "holds" if (lo > 0) == (paper > 0) else "reversed"
+
+
+#: The power the report's seed counts are for (Colas et al. 2018 use 0.8), at the 95% level.
+POWER = 0.8
+
+
+def robust_summary(per_seed: dict[str, float]) -> dict[str, Any]:
+    """IQM and percentile-bootstrap intervals over seeds of one variant (``None`` below 2 seeds).
+
+    With one task the stratified bootstrap of rliable is the plain bootstrap over runs.
+
+    Example:
+        >>> r = robust_summary({"0": -1.8, "1": -1.7, "2": -1.9, "3": -1.75})
+        >>> round(r["iqm"], 3), r["n"], all(lo < hi for lo, hi in (r["iqm_ci95"], r["mean_bootstrap_ci95"]))
+        (-1.775, 4, True)
+    """
+    x = list(per_seed.values())
+    return {"n": len(x), "iqm": iqm(x), "iqm_ci95": _listed(bootstrap_ci(x, iqm)),
+            "mean_bootstrap_ci95": _listed(bootstrap_ci(x))}
+
+
+def _listed(ci: tuple[float, float] | None) -> list[float] | None:
+    return None if ci is None else list(ci)  # as JSON reads it back, so a rebuilt report compares equal
+
+
+def difference_statistics(a: dict[str, float], b: dict[str, float], paper: float | None) -> dict[str, Any]:
+    """Beside a paired difference ``a - b`` (per-seed values of two variants): its bootstrap
+    interval, Welch's unpaired test, P(a > b) over runs, and the paired test's power.
+
+    ``power``: ``mde`` is the smallest true difference detected with probability :data:`POWER` at
+    the seeds both have (from the sd of the per-seed differences); ``seeds_for_paper`` and
+    ``seeds_for_observed`` the seeds the test needs for the paper's difference and for the mean
+    seen here (``None``: no such difference, or more than 10,000 seeds).
+
+    Example:
+        >>> d = difference_statistics({"0": -1.7, "1": -1.6, "2": -1.8}, {"0": -1.8, "1": -1.8, "2": -1.85}, 0.1)
+        >>> d["p_improvement"], d["power"]["seeds_for_paper"] > 3
+        (0.8888888888888888, True)
+    """
+    seeds = sorted(set(a) & set(b), key=int)
+    diffs = [a[s] - b[s] for s in seeds]
+    sd = mean_ci(diffs)["sd"]
+    mean = sum(diffs) / len(diffs) if diffs else None
+    power = {"power": POWER, "mde": None, "seeds_for_paper": None, "seeds_for_observed": None}
+    if sd is not None:
+        power.update(mde=min_detectable_difference(sd, len(diffs), POWER),
+                     seeds_for_paper=None if paper is None else seeds_needed(sd, paper, POWER),
+                     seeds_for_observed=seeds_needed(sd, mean, POWER))
+    return {"bootstrap_ci95": _listed(bootstrap_ci(diffs)) if len(diffs) > 1 else None,
+            "welch": welch_test(list(a.values()), list(b.values())),
+            "p_improvement": probability_of_improvement(list(a.values()), list(b.values())),
+            "power": power}
+
+
+def add_statistics(report: dict[str, Any]) -> dict[str, Any]:
+    """Add :func:`robust_summary` to every variant's best.pt reward and :func:`difference_statistics`
+    to every paired difference (of rewards, and of Tables III-IV's counts), in place; returns ``report``.
+
+    It reads only the per-seed values already in the report, so a committed report can be brought
+    up to date without evaluating anything again.
+    """
+    v = report["variants"]
+    for entry in v.values():
+        entry["best"]["paper_mean_reward"]["robust"] = robust_summary(entry["best"]["paper_mean_reward"]["per_seed"])
+    for d in report["differences"]:
+        d.update(difference_statistics(v[d["a"]]["best"]["paper_mean_reward"]["per_seed"],
+                                       v[d["b"]]["best"]["paper_mean_reward"]["per_seed"], d["paper"]))
+    coop = report.get("cooperation") or {}
+    for m, d in coop.get("difference", {}).items():
+        a, b = (coop["variants"][name][m]["per_seed"] for name in ALL_SEED_POLICIES)
+        d.update(difference_statistics(a, b, d.get("paper")))
+    report["statistics"] = _STATISTICS
+    return report
+
+
+_STATISTICS = ("per variant: mean over seeds with a 95% t-interval (n - 1 degrees of freedom), and the "
+               "interquartile mean (IQM) with 95% percentile-bootstrap intervals of IQM and mean; "
+               "differences: a - b per seed (paired), mean with a 95% t-interval and a bootstrap interval, "
+               "Welch's unpaired test, P(a > b) over runs, and the paired t-test's power "
+               f"(the difference it detects with probability {POWER} at the seeds present, the seeds it needs)")
 
 
 # -- evaluation with a cache beside the checkpoint -------------------------------------------
@@ -319,7 +412,7 @@ def build_report(sweep_dir: str | Path, episodes: int = 100, seed: int = 0, comm
             for m in COOPERATION_METRICS:
                 d = paired_difference(a[m], b[m])
                 coop["difference"][m] = {**d, "paper": paper_coop.get(m), "verdict": verdict(d, paper_coop.get(m))}
-    return {
+    return add_statistics({
         "format": _FORMAT,
         "sweep": manifest["name"],
         "command": command,
@@ -329,8 +422,7 @@ def build_report(sweep_dir: str | Path, episodes: int = 100, seed: int = 0, comm
                        "note": "the same seeded episodes as results/reference_policies.json when seed is 0 "
                                "and episodes 100; 'best' is best.pt, the paper's choice (the best evaluation "
                                "during training), 'last' is last.pt"},
-        "statistics": "per variant: mean over seeds with a 95% t-interval (n - 1 degrees of freedom); "
-                      "differences: a - b per seed (paired), mean with a 95% t-interval",
+        "statistics": _STATISTICS,
         "finished": len(finished),
         "pending": pending,
         "variants": variants,
@@ -339,7 +431,7 @@ def build_report(sweep_dir: str | Path, episodes: int = 100, seed: int = 0, comm
                                        manifest["config"]["local_ratio"], episodes, seed),
         "curves": curves,
         "cooperation": coop,
-    }
+    })
 
 
 def _paper_of(paper: dict, variant: str) -> float | None:
@@ -414,6 +506,89 @@ def ordering_lines(report: dict[str, Any]) -> list[str]:
     return lines
 
 
+def _interval(ci, digits: int = 3) -> str:
+    return "–" if ci is None else f"[{_f(ci[0], digits)}, {_f(ci[1], digits)}]"
+
+
+def _seeds(n: int | None, paper: float | None) -> str:
+    return "–" if paper is None else (f"{n}" if n is not None else "> 10,000")
+
+
+def _comparison_row(name: str, d: dict, digits: int = 3) -> str:
+    power, welch = d.get("power", {}), d.get("welch", {})
+    return (f"| {name} | {d['n']} | {_f(d['mean'], digits)} | {_ci(d, digits)} | "
+            f"{_interval(d.get('bootstrap_ci95'), digits)} | {_f(welch.get('p'), 3)} | {_f(d.get('p_improvement'), 2)} | "
+            f"{_f(power.get('mde'), digits)} | {_f(d.get('paper'), 2)} | {_seeds(power.get('seeds_for_paper'), d.get('paper'))} | "
+            f"{d.get('verdict', '-')} |")
+
+
+_COMPARISON_HEADER = ["| a - b | seeds | mean | 95% t-CI | 95% bootstrap CI | Welch p | P(a > b) | detectable (power 0.8) "
+                      "| paper | seeds for the paper's difference | paper's sign |",
+                      "| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |"]
+
+
+def robust_lines(report: dict[str, Any]) -> list[str]:
+    """The tables of :func:`add_statistics` (empty for a report without them) and one plain
+    sentence per paper comparison: what it claims, what the seeds say, and what more seeds would do.
+
+    Example:
+        >>> r = {"variants": {}, "differences": [{"a": "x", "b": "y", "claim": "c", "n": 3, "mean": 0.06,
+        ...      "ci95": [-0.08, 0.2], "bootstrap_ci95": [0.03, 0.12], "welch": {"p": 0.2}, "p_improvement": 0.8,
+        ...      "power": {"mde": 0.25, "seeds_for_paper": 14, "seeds_for_observed": 17}, "paper": -0.07,
+        ...      "verdict": "not resolved"}]}
+        >>> print(robust_lines(r)[-2])  # doctest: +NORMALIZE_WHITESPACE
+        - x - y (c): the paper has -0.07; here +0.060 [-0.080, 0.200] over 3 seeds: not resolved. At 3 seeds the
+        paired t-test detects a true difference of 0.250 with power 0.8; the difference seen here would need
+        17 seeds to be resolved, the paper's 14 (at the spread of these seeds).
+    """
+    v, lines = report["variants"], []
+    robust = {n: e["best"]["paper_mean_reward"].get("robust") for n, e in v.items()}
+    if any(robust.values()):
+        lines += ["**Robust statistics over seeds** (best.pt paper_mean_reward; bootstrap: 5,000 percentile "
+                  "resamples of the runs; with 3 seeds a bootstrap interval is narrower than it should be)", "",
+                  "| variant | seeds | mean | 95% t-CI | 95% bootstrap CI of the mean | IQM | 95% bootstrap CI of the IQM |",
+                  "| --- | --- | --- | --- | --- | --- | --- |"]
+        for name, r in robust.items():
+            stat = v[name]["best"]["paper_mean_reward"]
+            lines.append(f"| {name} | {stat['n']} | {_f(stat['mean'])} | {_ci(stat)} | "
+                         f"{_interval(r['mean_bootstrap_ci95'])} | {_f(r['iqm'])} | {_interval(r['iqm_ci95'])} |")
+        lines.append("")
+    diffs = [d for d in report["differences"] if "power" in d]
+    coop = {m: d for m, d in ((report.get("cooperation") or {}).get("difference") or {}).items() if "power" in d}
+    if diffs:
+        lines += ["**The paper's comparisons, re-judged** (best.pt paper_mean_reward, a - b per seed; "
+                  "*detectable*: the smallest true difference the paired t-test finds with probability 0.8 at "
+                  "these seeds; the verdict is the t-interval's)", "", *_COMPARISON_HEADER]
+        lines += [_comparison_row(f"{d['a']} - {d['b']}", d) for d in diffs] + [""]
+    if coop:
+        pair = " - ".join(ALL_SEED_POLICIES)
+        lines += [f"**Tables III-IV's comparisons, re-judged** ({pair} per seed, totals over the target agents)",
+                  "", *(h.replace("a - b", "count") for h in _COMPARISON_HEADER)]
+        lines += [_comparison_row(m.replace("_", " "), d, 2 if m == "cede_rate" else 1) for m, d in coop.items()] + [""]
+    if diffs:
+        lines += ["**Verdicts**", ""] + [_verdict_sentence(d) for d in diffs] + [""]
+    return lines
+
+
+def _verdict_sentence(d: dict[str, Any]) -> str:
+    """One comparison in words: the paper's value, ours with its t-interval and verdict, whether the
+    interval rules out the paper's size of effect, and the seeds a power-0.8 test would need."""
+    power, paper = d["power"], d.get("paper")
+    said = (f"- {d['a']} - {d['b']} ({d['claim']}): the paper has {_f(paper, 2)}; here {d['mean']:+.3f} {_ci(d)} "
+            f"over {d['n']} seeds: {d['verdict']}.")
+    if paper is not None and d.get("ci95") is not None and not d["ci95"][0] <= paper <= d["ci95"][1]:
+        said += f" The interval excludes the paper's {paper:+.2f}: these seeds rule out an effect that large."
+    if power.get("mde") is not None:
+        said += f" At {d['n']} seeds the paired t-test detects a true difference of {power['mde']:.3f} with power {POWER}"
+        observed = power.get("seeds_for_observed")
+        said += ("; the difference seen here would need "
+                 + (f"{observed} seeds" if observed is not None else "more than 10,000 seeds") + " to be resolved")
+        if paper is not None and power.get("seeds_for_paper") is not None:
+            said += f", the paper's {power['seeds_for_paper']}"
+        said += " (at the spread of these seeds)."
+    return said
+
+
 def markdown_tables(report: dict[str, Any]) -> str:
     """Tables I and II, the paired differences, the paper's orderings and the per-seed values, as Markdown.
 
@@ -450,6 +625,7 @@ def markdown_tables(report: dict[str, Any]) -> str:
             lines.append(f"| {d['a']} - {d['b']} | {d['claim']} | {d['n']} | {_f(d['mean'])} | {_ci(d)} | "
                          f"{_f(d['paper'], 2)} | {d.get('verdict', '-')} |")
         lines.append("")
+    lines += robust_lines(report)
     lines += ordering_lines(report)
     coop = report.get("cooperation") or {}
     if coop.get("variants"):
@@ -498,6 +674,10 @@ def write_report(report: dict[str, Any], out: str | Path) -> dict[str, Path]:
         if path is not None:
             files[f"{key}_png"] = path
             md += [f"![{key}]({path.name})", ""]
+    path = _profile(report, out / "report_profile.png")
+    if path is not None:
+        files["profile_png"] = path
+        md += ["![performance profile](report_profile.png)", ""]
     path = _curves(report, out / "report_curves.png")
     if path is not None:
         files["curves_png"] = path
@@ -638,6 +818,36 @@ def _interval_plot(report: dict[str, Any], key: str, path: Path) -> Path | None:
     ax.set_title(f"{title}: mean over seeds with 95% t-interval, seeds as dots", fontsize=9)
     ax.legend(fontsize=7, loc="best")
     ax.grid(alpha=0.3, axis="y")
+    fig.tight_layout()
+    return _save(fig, path)
+
+
+def _profile(report: dict[str, Any], path: Path) -> Path | None:
+    """The performance profile of rliable (Agarwal et al. 2021): per variant, the fraction of its
+    runs whose best.pt reward exceeds each threshold tau, with the reference controllers' values
+    as vertical lines. A curve above another everywhere is better at every quantile."""
+    import numpy as np
+
+    per = {n: np.asarray(list(e["best"]["paper_mean_reward"]["per_seed"].values())) for n, e in report["variants"].items()}
+    if not per:
+        return None
+    everything = np.concatenate(list(per.values()))
+    pad = 0.05 * (everything.max() - everything.min() or 1.0)
+    tau = np.linspace(everything.min() - pad, everything.max() + pad, 400)
+    plt = _pyplot()
+    fig, ax = plt.subplots(figsize=(7, 4), dpi=110)
+    for name, x in per.items():
+        ax.step(tau, (x[None, :] > tau[:, None]).mean(axis=1), where="post", color=VARIANT_COLORS.get(name, "tab:gray"),
+                label=f"{name} ({len(x)} seeds)")
+    for (name, value), ls in zip(report["references"].items(), _REFERENCE_STYLES):
+        if tau[0] <= value <= tau[-1]:
+            ax.axvline(value, ls=ls, lw=0.9, color="0.45", label=f"{name} ({value:.2f})")
+    ax.set_xlabel("tau: best.pt paper_mean_reward")
+    ax.set_ylabel("fraction of runs with reward > tau")
+    ax.set_ylim(-0.03, 1.03)
+    ax.set_title("performance profile over seeds (rliable's run-score distribution)", fontsize=9)
+    ax.legend(fontsize=7, loc="lower left")
+    ax.grid(alpha=0.3)
     fig.tight_layout()
     return _save(fig, path)
 
