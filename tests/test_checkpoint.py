@@ -195,7 +195,7 @@ def test_checkpoint_with_missing_parts_is_refused(runs, tmp_path):
     state = load_checkpoint(runs["ac-head"] / "last.pt")
     del state["critic_optim"]
     run_dir = tmp_path / "run"
-    save_checkpoint(run_dir / "last.pt", {k: v for k, v in state.items() if k != "format_version"})
+    save_checkpoint(run_dir / "last.pt", {k: v for k, v in state.items() if k not in ("format_version", "checksums")})
     with pytest.raises(CheckpointError, match="does not fit this model"):
         Trainer(_config(run_dir), resume=True)
 

@@ -226,7 +226,7 @@ def test_a_sweep_restored_from_committed_evidence_reports_the_same(sweep_dir, tm
             "ac-head__s0", "ac-head__s1", "c-head__s0", "c-head__s1", "a-head__s0")}}
     assert not s.folder.exists()  # a plan writes nothing
     todo_seen = []
-    monkeypatch.setattr(sweep_mod, "_run_local", lambda s, todo, jobs, threads, bar: todo_seen.append(todo) or {})
+    monkeypatch.setattr(sweep_mod, "_run_local", lambda s, todo, jobs, threads, bar, *_: todo_seen.append(todo) or {})
     result = launch(s, progress=False, restore=out)
     assert [r.name for r in todo_seen[0]] == ["a-head__s1"] and result.before["ac-head__s0"] == "finished"
     restored = json.loads((s.folder / "sweep.json").read_text())

@@ -79,6 +79,7 @@ def _comparable(path: Path) -> dict:
     checkpoints happened)."""
     state = load_checkpoint(path)
     state["config"].pop("run_dir")
+    state.pop("checksums")  # of the whole state, run_dir and timing included
     timing = state.pop("timing")
     assert timing["trained_s"] > 0 and timing["launches"] >= 1
     buffer = state.pop("buffer")
@@ -89,8 +90,13 @@ def _comparable(path: Path) -> dict:
 def _assert_clean_run_folder(run_dir: Path) -> None:
     stray = [p.name for p in run_dir.rglob("*") if p.name.endswith(".tmp")]
     assert stray == [], stray
-    named = {f"chunk_{c[0]:06d}.pt" for c in load_checkpoint(run_dir / "last.pt")["buffer"]["chunks"]}
-    assert {p.name for p in (run_dir / "buffer").iterdir()} == named
+    assert {p.name for p in (run_dir / "buffer").iterdir()} == _named_chunks(run_dir)
+
+
+def _named_chunks(run_dir: Path) -> set[str]:
+    """The chunk files last.pt and prev.pt (the checkpoint before it) name."""
+    return {f"chunk_{c[0]:06d}.pt" for name in ("last.pt", "prev.pt") if (run_dir / name).exists()
+            for c in load_checkpoint(run_dir / name)["buffer"]["chunks"]}
 
 
 def _tb_steps(run_dir: Path) -> dict[str, list[int]]:
@@ -209,8 +215,8 @@ def test_resumed_buffer_is_the_ring_buffer_row_for_row(tmp_path):
         assert torch.equal(a[key], b[key]), key
     # chunks wholly overwritten by the ring are deleted and no longer named
     chunks = load_checkpoint(tmp_path / "run" / "last.pt")["buffer"]["chunks"]
-    assert all(start + rows > 40 - 16 for _, start, rows in chunks)
-    assert len(list((tmp_path / "run" / "buffer").iterdir())) == len(chunks)
+    assert all(start + rows > 40 - 16 for _, start, rows, _sha in chunks)
+    assert {p.name for p in (tmp_path / "run" / "buffer").iterdir()} == _named_chunks(tmp_path / "run")
 
 
 def test_chunks_and_temporaries_left_by_a_kill_are_removed_on_resume(tmp_path):
@@ -374,7 +380,7 @@ def test_format_1_run_folder_resumes_with_a_warning(tmp_path):
     cfg = TrainConfig(**{**SMALL, "episodes": 4, "run_dir": str(run_dir)})
     Trainer(cfg).run()
     state = load_checkpoint(run_dir / "last.pt")
-    old = {k: v for k, v in state.items() if k not in ("buffer", "env", "loop", "format_version")}
+    old = {k: v for k, v in state.items() if k not in ("buffer", "env", "loop", "format_version", "checksums")}
     torch.save({"format_version": 1, **old}, run_dir / "last.pt")  # as the first version wrote it
     with pytest.warns(RuntimeWarning, match="format 1.*empty buffer.*not exactly"):
         resumed = Trainer(TrainConfig(**{**cfg.to_dict(), "episodes": 8}), resume=True)
@@ -386,7 +392,7 @@ def test_format_1_run_folder_resumes_with_a_warning(tmp_path):
 def test_future_format_says_what_it_found(tmp_path):
     path = tmp_path / "x.pt"
     torch.save({"format_version": 99, "config": {}}, path)
-    with pytest.raises(CheckpointError, match=r"found format 99, supported formats 1, 2"):
+    with pytest.raises(CheckpointError, match=r"found format 99, supported formats 1, 2, 3"):
         load_checkpoint(path)
 
 
@@ -420,3 +426,117 @@ def test_a_run_killed_after_its_final_checkpoint_gets_its_summary_on_resume(tmp_
     assert (run_dir / "last.pt").read_bytes() == last
     summary = json.loads((run_dir / "summary.json").read_text())
     assert summary["episodes"] == SMALL["episodes"] and summary["wall_clock_s"] is None
+
+
+# -- preemption: stop signals, the run lock, checksums and the previous checkpoint ----------------
+
+
+@pytest.mark.parametrize("sig", [signal.SIGTERM, signal.SIGINT, signal.SIGUSR1])
+def test_a_stop_signal_checkpoints_exits_75_and_resumes_bit_exact(reference, tmp_path, sig):
+    """The signal at a random moment: the run writes last.pt at the next episode boundary, exits
+    with 75 and says how to continue; the resumed run equals the uninterrupted one."""
+    delay = random.Random(time.time_ns()).uniform(0.0, 1.0)
+    run_dir = tmp_path / "run"
+    proc = subprocess.Popen(_cli("train", *KILL_RUN, "--run-dir", str(run_dir)), env=_env(),
+                            stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
+    deadline = time.monotonic() + 120
+    while not (run_dir / "last.pt").exists() and proc.poll() is None and time.monotonic() < deadline:
+        time.sleep(0.01)
+    time.sleep(delay)
+    proc.send_signal(sig)
+    err = proc.communicate(timeout=120)[1]
+    print(f"{sig.name} after {delay:.3f} s: exit {proc.returncode}")
+    if proc.returncode != 0:  # 0: the signal came after the run had finished its loop
+        assert proc.returncode == 75, err[-2000:]
+        assert f"{sig.name} received: checkpointed at episode" in err and "--resume" in err
+        assert load_checkpoint(run_dir / "last.pt")["counters"]["episodes"] < 40
+    _resume_and_compare(run_dir, reference)
+
+
+_HOLD_LOCK = """
+import sys, time
+from torchrl_actor_attn.training.run_lock import RunLock
+with RunLock(sys.argv[1], command="actor-attn train --the-holder"):
+    print("locked", flush=True)
+    time.sleep(60)
+"""
+
+
+def test_a_locked_run_folder_is_refused_naming_the_holder_and_a_stale_lock_is_taken_over(tmp_path, capsys):
+    run_dir = tmp_path / "run"
+    Trainer(TrainConfig(**{**SMALL, "episodes": 4, "run_dir": str(run_dir)})).run()
+    before = {p.name: p.read_bytes() for p in run_dir.iterdir() if p.is_file() and p.name != ".lock"}
+    holder = subprocess.Popen([sys.executable, "-c", _HOLD_LOCK, str(run_dir)], env=_env(), stdout=subprocess.PIPE,
+                              text=True)
+    try:
+        assert holder.stdout.readline().strip() == "locked"
+        capsys.readouterr()
+        assert main(["train", "--resume", str(run_dir), "--episodes", "8"]) == 2
+        err = capsys.readouterr().err
+        assert f"is in use by pid {holder.pid} on host" in err and "actor-attn train --the-holder" in err
+        assert "Traceback" not in err
+    finally:
+        holder.kill()  # SIGKILL: it cannot release the lock, and its record stays in the file
+        holder.wait()
+    assert {p.name: p.read_bytes() for p in run_dir.iterdir() if p.is_file() and p.name != ".lock"} == before
+    assert json.loads((run_dir / ".lock").read_text())["pid"] == holder.pid
+    with pytest.warns(RuntimeWarning, match=f"took over the stale lock of pid {holder.pid}"):
+        assert main(["train", "--resume", str(run_dir), "--episodes", "8"]) == 0
+    assert load_checkpoint(run_dir / "last.pt")["counters"]["episodes"] == 8
+    assert (run_dir / ".lock").read_text() == ""  # released cleanly
+
+
+def test_two_trainers_set_up_on_one_folder_cannot_both_train_it(tmp_path):
+    """The second one loaded last.pt before the first trained on: it must not train from the old state."""
+    run_dir = tmp_path / "run"
+    Trainer(TrainConfig(**{**SMALL, "episodes": 4, "run_dir": str(run_dir)})).run()
+    cfg = TrainConfig(**{**SMALL, "episodes": 8, "run_dir": str(run_dir)})
+    first, second = Trainer(cfg, resume=True), Trainer(cfg, resume=True)
+    first.run()
+    with pytest.raises(CheckpointError, match="changed after this run loaded it"):
+        second.run()
+    assert load_checkpoint(run_dir / "last.pt")["counters"]["episodes"] == 8
+
+
+def _flip(path: Path, n: int = 64) -> None:
+    data = bytearray(path.read_bytes())
+    middle = len(data) // 2
+    data[middle:middle + n] = bytes(b ^ 0xFF for b in data[middle:middle + n])
+    path.write_bytes(bytes(data))
+
+
+@pytest.mark.parametrize("damage", ["flipped chunk", "flipped last.pt", "truncated last.pt", "no last.pt"])
+def test_a_damaged_last_checkpoint_falls_back_to_the_previous_one(tmp_path, damage):
+    """SHA-256 of the state and of every chunk, checked on resume; prev.pt takes over with a
+    warning, the damaged file is kept aside, and the run goes on to its budget."""
+    run_dir = tmp_path / "run"
+    cfg = TrainConfig(**{**SMALL, "run_dir": str(run_dir)})
+    Trainer(cfg).run()
+    last, prev = (load_checkpoint(run_dir / n) for n in ("last.pt", "prev.pt"))
+    assert prev["counters"]["episodes"] < last["counters"]["episodes"] == 8
+    newest = run_dir / "buffer" / f"chunk_{last['buffer']['chunks'][-1][0]:06d}.pt"
+    assert newest.name not in {f"chunk_{c[0]:06d}.pt" for c in prev["buffer"]["chunks"]}
+    if damage == "flipped chunk":
+        _flip(newest)
+    elif damage == "flipped last.pt":
+        _flip(run_dir / "last.pt")
+    elif damage == "truncated last.pt":
+        (run_dir / "last.pt").write_bytes((run_dir / "last.pt").read_bytes()[:1000])
+    else:
+        (run_dir / "last.pt").unlink()
+    with pytest.warns(RuntimeWarning, match="resuming from the previous checkpoint"):
+        resumed = Trainer(TrainConfig(**{**cfg.to_dict(), "episodes": 12}), resume=True)
+    assert resumed.episodes == prev["counters"]["episodes"]
+    assert len(list(run_dir.glob("last.damaged-*.pt"))) == (damage != "no last.pt")
+    assert resumed.run()["episodes"] == 12
+    _assert_clean_run_folder(run_dir)
+
+
+def test_a_chunk_both_checkpoints_need_is_refused_by_name(tmp_path):
+    run_dir = tmp_path / "run"
+    Trainer(TrainConfig(**{**SMALL, "run_dir": str(run_dir)})).run()
+    oldest = run_dir / "buffer" / f"chunk_{load_checkpoint(run_dir / 'prev.pt')['buffer']['chunks'][0][0]:06d}.pt"
+    _flip(oldest)
+    with pytest.raises(CheckpointError, match=f"no usable checkpoint.*{oldest.name}.* is damaged"):
+        Trainer(TrainConfig(**{**SMALL, "episodes": 12, "run_dir": str(run_dir)}), resume=True)
+    assert (run_dir / "last.pt").exists()  # nothing moved aside when neither is usable

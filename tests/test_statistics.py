@@ -108,7 +108,11 @@ def test_iqm_bootstrap_and_probability_of_improvement():
 
 
 def test_paired_power_matches_a_simulation_and_the_seed_count_inverts_it():
-    from torchrl_actor_attn.evaluation.statistics import min_detectable_difference, paired_power, seeds_needed
+    from torchrl_actor_attn.evaluation.statistics import (
+        min_detectable_difference,
+        paired_power,
+        seeds_needed,
+    )
 
     rng = np.random.default_rng(0)
     sd, n, delta = 0.1, 6, 0.12

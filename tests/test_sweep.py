@@ -104,7 +104,7 @@ def test_manifest_refuses_another_grid_or_other_settings(tmp_path):
 def test_jobs_and_threads_split_the_cores(tmp_path, monkeypatch):
     seen = []
     monkeypatch.setattr(sweep_mod, "available_cores", lambda: 8)
-    monkeypatch.setattr(sweep_mod, "_run_local", lambda s, todo, jobs, threads, bar: seen.append((jobs, threads)) or {})
+    monkeypatch.setattr(sweep_mod, "_run_local", lambda s, todo, jobs, threads, bar, *_: seen.append((jobs, threads)) or {})
     for i, (jobs, shared) in enumerate([(None, {}), (2, {}), (3, {}), (None, {"threads": 4})]):
         result = launch(Sweep(f"j{i}", ["ac-head"], [0], {"episodes": 4, "batch_size": 32, "num_envs": 1, **shared}, root=tmp_path),
                         jobs=jobs, progress=False)
@@ -131,7 +131,7 @@ def _finished_run(folder: Path, variant: str, seed: int, **settings) -> Path:
 
 def test_adopt_copies_a_matching_finished_run_into_its_slot(tmp_path, monkeypatch):
     todo_seen = []
-    monkeypatch.setattr(sweep_mod, "_run_local", lambda s, todo, jobs, threads, bar: todo_seen.append(todo) or {})
+    monkeypatch.setattr(sweep_mod, "_run_local", lambda s, todo, jobs, threads, bar, *_: todo_seen.append(todo) or {})
     source = _finished_run(tmp_path / "runs" / "mine", "c-head", 1, threads=2)  # threads are no setting
     before = _hashes(source)
     s = Sweep("a", ["ac-head", "c-head"], [0, 1], dict(TINY), root=tmp_path / "sweeps")
@@ -150,7 +150,7 @@ def test_max_runs_trains_the_first_runs_in_training_order_and_leaves_the_rest(tm
     from torchrl_actor_attn.cli import main
 
     todo_seen = []
-    monkeypatch.setattr(sweep_mod, "_run_local", lambda s, todo, jobs, threads, bar: todo_seen.append(todo) or {})
+    monkeypatch.setattr(sweep_mod, "_run_local", lambda s, todo, jobs, threads, bar, *_: todo_seen.append(todo) or {})
     root = tmp_path / "sweeps"
     _finished_run(root / "a" / "ac-head__s0", "ac-head", 0)
     argv = ["sweep", "--name", "a", "--variants", "ac-head", "c-head", "--seeds", "0", "1", "--root", str(root),
@@ -173,7 +173,7 @@ def test_a_local_launch_records_how_this_machine_computes(tmp_path, monkeypatch,
     import torch
 
     monkeypatch.setattr(torch.backends.cpu, "get_cpu_capability", lambda: capability)
-    monkeypatch.setattr(sweep_mod, "_run_local", lambda s, todo, jobs, threads, bar: {})
+    monkeypatch.setattr(sweep_mod, "_run_local", lambda s, todo, jobs, threads, bar, *_: {})
     sweep = Sweep("a", ["ac-head"], [0], {**TINY, "precision": precision, "device": "cpu"}, root=tmp_path)
     launch(sweep, progress=False)
     record = json.loads((tmp_path / "a" / MANIFEST).read_text())["launches"][-1]
@@ -194,7 +194,7 @@ def test_adopt_refuses_a_run_that_is_not_the_sweeps(tmp_path, variant, seed, set
 
 
 def test_adopt_refuses_unfinished_runs_taken_slots_and_non_runs(tmp_path, monkeypatch):
-    monkeypatch.setattr(sweep_mod, "_run_local", lambda s, todo, jobs, threads, bar: {})
+    monkeypatch.setattr(sweep_mod, "_run_local", lambda s, todo, jobs, threads, bar, *_: {})
     s = Sweep("a", ["c-head"], [1], dict(TINY), root=tmp_path / "sweeps")
     unfinished = _finished_run(tmp_path / "u", "c-head", 1)
     (unfinished / "summary.json").write_text(json.dumps({"episodes": 6}))
@@ -332,3 +332,121 @@ def test_the_committed_sweep_evidence_is_restorable_by_this_version(tmp_path):
                   root=tmp_path).validate()
     _, runs = check_restorable(sweep, evidence)
     assert len(runs) == len(manifest["grid"]["variants"]) * len(manifest["grid"]["seeds"])
+
+
+# -- preemption: a stopped sweep, a preempted worker, a lost Ray worker ---------------------------
+
+
+def _worker_pids(run_dir: Path) -> list[int]:
+    """The pids of the worker processes training ``run_dir`` (from /proc: Linux)."""
+    pids = []
+    for proc in Path("/proc").iterdir():
+        try:
+            cmdline = (proc / "cmdline").read_bytes().split(b"\0")
+        except OSError:
+            continue
+        if b"torchrl_actor_attn.experiments.sweep" in cmdline and str(run_dir).encode() in cmdline:
+            pids.append(int(proc.name))
+    return pids
+
+
+def _wait_for(condition, proc, what: str, timeout: float = 240) -> None:
+    deadline = time.monotonic() + timeout
+    while not condition():
+        assert proc.poll() is None, f"the sweep ended before {what}: {proc.stderr.read()}"
+        assert time.monotonic() < deadline, f"timed out waiting for {what}"
+        time.sleep(0.02)
+
+
+def _final_state(root: Path, run: str) -> dict:
+    from torchrl_actor_attn.checkpoint import load_checkpoint
+
+    state = load_checkpoint(root / "k" / run / "last.pt")
+    return {"counters": state["counters"], "history": state["history"], "loss": state["loss"]}
+
+
+def _same(a: dict, b: dict) -> bool:
+    import torch
+
+    return a["counters"] == b["counters"] and a["history"] == b["history"] and all(
+        torch.equal(v, b["loss"][k]) for k, v in a["loss"].items())
+
+
+@pytest.fixture(scope="module")
+def straight_sweep(tmp_path_factory) -> Path:
+    root = tmp_path_factory.mktemp("straight")
+    subprocess.run(_sweep_command(root, jobs=2), cwd=root, env=_env(), check=True, timeout=600, capture_output=True)
+    return root
+
+
+@pytest.mark.skipif(not Path("/proc").is_dir(), reason="finds the worker processes in /proc")
+@pytest.mark.filterwarnings("ignore::UserWarning")
+def test_sigterm_to_the_sweep_checkpoints_its_workers_and_a_preempted_worker_is_requeued(straight_sweep, tmp_path):
+    """SIGTERM to the sweep: its workers checkpoint, it exits 75; the same command resumes them.
+    SIGTERM to one worker alone: the sweep starts it again at once (it resumes). Both runs end
+    bit-exact with the uninterrupted sweep's."""
+    cmd = _sweep_command(tmp_path, jobs=2)
+    runs = [tmp_path / "k" / r for r in ("ac-head__s0", "c-head__s0")]
+    proc = subprocess.Popen(cmd, cwd=tmp_path, env=_env(), stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    _wait_for(lambda: all((r / "last.pt").exists() for r in runs), proc, "both runs checkpointed")
+    proc.send_signal(signal.SIGTERM)
+    out, err = proc.communicate(timeout=120)
+    assert proc.returncode == 75, err[-2000:]
+    assert "SIGTERM received: the running workers checkpointed and stopped" in err
+    stopped = [r for r in runs if not (r / "summary.json").exists()]
+    assert stopped, "both runs finished before the signal: the machine is too fast for this test"
+    for r in stopped:
+        assert "SIGUSR1 received: checkpointed at episode" in (r / "train.log").read_text()
+    # Again; this time preempt one worker alone while it trains.
+    proc = subprocess.Popen(cmd, cwd=tmp_path, env=_env(), stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    target = stopped[0]
+    _wait_for(lambda: bool(_worker_pids(target)), proc, "the worker of " + target.name)
+    time.sleep(0.5)
+    for pid in _worker_pids(target):
+        os.kill(pid, signal.SIGTERM)
+    out, err = proc.communicate(timeout=300)
+    assert proc.returncode == 0, err[-2000:]
+    if (target / "train.log").read_text().count("SIGTERM received") == 1:  # it was still training
+        assert f"preempted by a signal and resumed: {target.name} (1x)" in out
+    for r in runs:
+        assert _same(_final_state(tmp_path, r.name), _final_state(straight_sweep, r.name)), r.name
+
+
+@pytest.mark.skipif(not Path("/proc").is_dir(), reason="finds the worker processes in /proc")
+@pytest.mark.filterwarnings("ignore::UserWarning")
+def test_ray_retries_a_run_whose_worker_process_is_killed(straight_sweep, tmp_path, monkeypatch):
+    """kill -9 the Ray worker process running a task mid-run: Ray runs the task again, which
+    resumes from last.pt, and the run ends bit-exact with the uninterrupted sweep's."""
+    import threading
+
+    ray = pytest.importorskip("ray", reason="Ray is not installed (pip install 'torchrl-actor-attn[ray]')")
+    monkeypatch.chdir(tmp_path)
+    monkeypatch.setenv("PYTHONPATH", _env()["PYTHONPATH"])
+    run_dir = Path("k") / "ac-head__s0"
+    killed = []
+
+    def kill_the_ray_worker():
+        deadline = time.monotonic() + 240
+        while time.monotonic() < deadline and not killed:
+            if (tmp_path / run_dir / "last.pt").exists():
+                for pid in _worker_pids(run_dir):
+                    ray_worker = int(Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()[1])
+                    os.kill(ray_worker, signal.SIGKILL)  # its training child dies with it (PDEATHSIG)
+                    killed.append(ray_worker)
+            time.sleep(0.02)
+
+    ray.init(num_cpus=2, include_dashboard=False, log_to_driver=False)
+    try:
+        s = Sweep("k", ["ac-head", "c-head"], [0], dict(TINY), root=Path("."))
+        killer = threading.Thread(target=kill_the_ray_worker, daemon=True)
+        killer.start()
+        result = launch(s, launcher="ray", jobs=2, progress=False, command="actor-attn sweep ...")
+        killer.join(timeout=5)
+    finally:
+        ray.shutdown()
+    assert killed, "the run finished before its worker could be killed"
+    assert result.ok, result.failed
+    log = (tmp_path / run_dir / "train.log").read_text()
+    assert log.count("# ") >= 2  # started twice: the retry resumed it
+    for run in ("ac-head__s0", "c-head__s0"):
+        assert _same(_final_state(tmp_path, run), _final_state(straight_sweep, run)), run

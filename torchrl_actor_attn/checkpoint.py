@@ -25,6 +25,12 @@ Why not ``torchrl.checkpoint`` (torchrl 0.14.1: ``Checkpoint``, ``CheckpointRota
   as a one-line error), and the env-side state (mpe2's spawn RNGs, the lockstep boundary) needs
   custom code either way.
 
+Integrity: ``last.pt`` records the SHA-256 of every buffer chunk it names and of its own model
+state (:func:`state_sha256`); a resume verifies both before using anything. Writing a new
+``last.pt`` first keeps the one it replaces as ``prev.pt`` (a hard link, so that some good
+checkpoint is on disk at every moment), and the chunks either one names stay; a ``last.pt`` that
+fails its checks is moved aside and the run resumes from ``prev.pt`` with a warning.
+
 What is kept: ``weights_only`` loading (a file carrying code is refused), truncated or foreign
 files raise :class:`CheckpointError`, and format-1 ``last.pt`` files (before the replay buffer
 was saved) still load; resuming one warns that it restarts with an empty buffer, so it continues
@@ -33,6 +39,8 @@ but not exactly.
 
 from __future__ import annotations
 
+import hashlib
+import json
 import os
 import re
 import tempfile
@@ -41,8 +49,9 @@ from typing import Any
 
 import torch
 
-FORMAT_VERSION = 2
-SUPPORTED_FORMATS = (1, 2)  # 1: no replay buffer, no env RNG states (loadable, resumes inexactly)
+FORMAT_VERSION = 3
+# 1: no replay buffer, no env RNG states (loadable, resumes inexactly); 2: no checksums.
+SUPPORTED_FORMATS = (1, 2, 3)
 _CHUNK_FORMAT = "torchrl_actor_attn.buffer_chunk.1"
 
 
@@ -157,6 +166,75 @@ def load_checkpoint(
     return state
 
 
+def file_sha256(path: str | os.PathLike) -> str:
+    """The SHA-256 of a file's bytes, read in 1 MiB blocks.
+
+    Example:
+        >>> import tempfile, pathlib
+        >>> p = pathlib.Path(tempfile.mkdtemp()) / "x"
+        >>> _ = p.write_bytes(b"abc")
+        >>> file_sha256(p)[:16]
+        'ba7816bf8f01cfea'
+    """
+    h = hashlib.sha256()
+    with open(path, "rb") as f:
+        for block in iter(lambda: f.read(1 << 20), b""):
+            h.update(block)
+    return h.hexdigest()
+
+
+def state_sha256(state: Any) -> str:
+    """A SHA-256 of nested dicts/lists of tensors and plain values: every tensor's dtype, shape and
+    bytes, every key, in a fixed order. Equal states (bit for bit) give equal digests.
+
+    Example:
+        >>> a = {"w": torch.ones(2), "step": 3}
+        >>> state_sha256(a) == state_sha256({"step": 3, "w": torch.ones(2)}), state_sha256(a) == state_sha256({"w": torch.zeros(2), "step": 3})
+        (True, False)
+    """
+    h = hashlib.sha256()
+
+    def walk(x: Any) -> None:
+        if isinstance(x, torch.Tensor):
+            t = x.detach().cpu().contiguous()
+            h.update(f"T{t.dtype}{tuple(t.shape)}".encode())
+            h.update(t.reshape(-1).view(torch.uint8).numpy().tobytes())
+        elif isinstance(x, dict):
+            h.update(b"{")
+            for k in sorted(x, key=repr):
+                h.update(repr(k).encode())
+                walk(x[k])
+            h.update(b"}")
+        elif isinstance(x, (list, tuple)):
+            h.update(b"[")
+            for v in x:
+                walk(v)
+            h.update(b"]")
+        else:
+            h.update(json.dumps(x, default=repr).encode())
+
+    walk(state)
+    return h.hexdigest()
+
+
+def backup_previous(path: str | os.PathLike, backup: str | os.PathLike) -> Path | None:
+    """Make ``backup`` the file now at ``path`` (a hard link, or a copy where links are not
+    supported), atomically; ``None`` if there is no file at ``path``."""
+    path, backup = Path(path), Path(backup)
+    if not path.is_file():
+        return None
+    tmp = backup.with_name(f".{backup.name}.{os.getpid()}.link.tmp")
+    tmp.unlink(missing_ok=True)
+    try:
+        os.link(path, tmp)
+    except OSError:
+        import shutil
+
+        shutil.copy2(path, tmp)
+    os.replace(tmp, backup)
+    return backup
+
+
 def load_state_dict_checked(module, state: dict[str, Any], path: str | os.PathLike, what: str) -> None:
     """``module.load_state_dict(state)``, refusing a mismatch in one line that names it.
 
@@ -211,13 +289,23 @@ def write_buffer_chunk(path: str | os.PathLike, start: int, rows) -> Path:
     return atomic_write_bytes(path, lambda f: torch.save(payload, f))
 
 
-def read_buffer_chunk(path: str | os.PathLike, start: int, rows: int):
-    """Read a chunk written by :func:`write_buffer_chunk`, checking it holds rows ``start`` to ``start + rows``."""
-    from tensordict import TensorDict
-
+def check_buffer_chunk(path: str | os.PathLike, sha256: str | None) -> None:
+    """Refuse a chunk that is missing or whose bytes are not those ``last.pt`` recorded."""
     path = Path(path)
     if not path.is_file():
         raise CheckpointError(f"replay-buffer chunk {str(path)!r} named by last.pt does not exist")
+    if sha256 is not None and file_sha256(path) != sha256:
+        raise CheckpointError(f"replay-buffer chunk {str(path)!r} is damaged: its SHA-256 is not the one "
+                              "the checkpoint recorded")
+
+
+def read_buffer_chunk(path: str | os.PathLike, start: int, rows: int, sha256: str | None = None):
+    """Read a chunk written by :func:`write_buffer_chunk`, checking it holds rows ``start`` to
+    ``start + rows`` (and, given ``sha256``, that its bytes are those recorded)."""
+    from tensordict import TensorDict
+
+    path = Path(path)
+    check_buffer_chunk(path, sha256)
     try:
         payload = torch.load(path, map_location="cpu", weights_only=True)
     except Exception as err:
@@ -236,8 +324,9 @@ def read_buffer_chunk(path: str | os.PathLike, start: int, rows: int):
 
 # -- a run folder's own files ---------------------------------------------------------------
 
-_RUN_FILES = ("config.json", "last.pt", "best.pt", "summary.json", "command.txt")
-_TEMP_NAME = re.compile(r"^\.(config\.json|last\.pt|best\.pt|summary\.json|chunk_\d{6}\.pt|[^/]*\.eval\.json)\..+\.tmp$")
+_RUN_FILES = ("config.json", "last.pt", "prev.pt", "best.pt", "summary.json", "command.txt")
+_TEMP_NAME = re.compile(
+    r"^\.(config\.json|last\.pt|prev\.pt|best\.pt|summary\.json|chunk_\d{6}\.pt|[^/]*\.eval\.json)\..+\.tmp$")
 
 
 def clean_stale_temporaries(run_dir: str | os.PathLike) -> list[Path]:

@@ -28,7 +28,10 @@ package (ac-head, c-head; its provenance in torchrl_actor_attn/pretrained/NAME.j
 output files of a pretrained policy go to the working directory.
 
 Bad arguments and unusable files exit with status 2 and one "actor-attn <command>: error:" line
-naming the problem, before any work is done or anything is written.
+naming the problem, before any work is done or anything is written. train exits with 3 when the
+run diverged (non-finite loss), and with 75 after SIGTERM, SIGINT or SIGUSR1: it wrote last.pt at
+the next episode boundary, and --resume continues it exactly. A run folder is locked while it
+trains: a second train of the same folder is refused, naming the process that holds it.
 
 example:
   actor-attn explain --pretrained ac-head --seed 3 --out explain

@@ -87,6 +87,14 @@ def run_sweep(args: argparse.Namespace) -> int:
           f"{counts['partial']} resumed, {counts['missing']} started"
           f"{f', {left} left for a later launch (--max-runs)' if left else ''}), {result.jobs} at a time with "
           f"{result.threads} thread(s) each, in {result.folder}")
+    if result.requeued:
+        print("preempted by a signal and resumed: " + ", ".join(f"{n} ({k}x)" for n, k in result.requeued.items()))
+    if result.interrupted:
+        from ..training.preemption import INTERRUPTED_EXIT_CODE
+
+        print(f"actor-attn sweep: {result.interrupted} received: the running workers checkpointed and stopped; "
+              "the same command resumes them", file=sys.stderr)
+        return INTERRUPTED_EXIT_CODE
     for name, code in result.failed.items():
         print(f"actor-attn sweep: error: run {name} failed (exit {code}); see {result.folder / name / 'train.log'}",
               file=sys.stderr)

@@ -42,6 +42,7 @@ def run(args: argparse.Namespace) -> int:
 
     from ..training import Trainer
     from ..training.config import resumed_config
+    from ..training.preemption import INTERRUPTED_EXIT_CODE, TrainingInterrupted
     from ..training.trainer import TrainingDiverged
 
     if args.resume:
@@ -54,6 +55,9 @@ def run(args: argparse.Namespace) -> int:
     except TrainingDiverged as err:
         print(f"actor-attn train: error: {err}", file=sys.stderr)
         return 3
+    except TrainingInterrupted as err:  # checkpointed: a scheduler may requeue it with --resume
+        print(f"actor-attn train: {err}", file=sys.stderr)
+        return INTERRUPTED_EXIT_CODE
     if summary.get("already_finished"):
         print(f"already finished at {summary['episodes']} episodes (budget {summary['budget']}); nothing "
               f"changed. Pass --episodes above {summary['episodes']} to continue it.")

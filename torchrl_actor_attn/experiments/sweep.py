@@ -23,6 +23,7 @@ import json
 import os
 import re
 import shlex
+import signal
 import subprocess
 import sys
 import time
@@ -32,11 +33,15 @@ from typing import Any
 
 from .._checks import check_int, check_output_dir, check_seed
 from ..training.config import TrainConfig, check_device_spec
+from ..training.preemption import INTERRUPTED_EXIT_CODE, StopRequest, TrainingInterrupted
 from ..variants import VARIANTS
 
 MANIFEST = "sweep.json"
 LOG = "train.log"  # each run's stdout and stderr, appended by every launch
-LOCK = ".sweep.lock"  # held by the process training the run (a second one waits, then gives up)
+#: A worker preempted by a stop signal (it checkpointed) is started again, at most this many times in one launch.
+REQUEUES = 3
+#: Ray starts a run's task again (it resumes from its last.pt) when its worker process dies, this many times.
+RAY_RETRIES = 3
 LAUNCHERS = ("local", "ray")
 _FORMAT = "torchrl_actor_attn.sweep.1"  # a file format: kept when the module moved
 # Set per run by the sweep, never shared.
@@ -406,6 +411,10 @@ class SweepResult:
     threads: int
     jobs: int
     trained: list[str] = field(default_factory=list)
+    #: The stop signal that ended the launch early (its workers checkpointed), or None.
+    interrupted: str | None = None
+    #: Runs whose worker was preempted by a signal and started again (resuming), with how often.
+    requeued: dict[str, int] = field(default_factory=dict)
 
     @property
     def ok(self) -> bool:
@@ -476,14 +485,16 @@ def launch(
     todo = training_order(runs, before)
     bar = _bar(len(runs), len(runs) - len(todo), sweep.name, progress)
     todo = todo[:max_runs]
+    result = SweepResult(sweep.folder, before, {}, threads, jobs, [r.name for r in todo])
     try:
-        if ray is not None:
-            failed = _run_ray(ray, sweep, todo, jobs, threads, bar)
-        else:
-            failed = _run_local(sweep, todo, jobs, threads, bar)
+        with StopRequest() as stop:
+            if ray is not None:
+                _run_ray(ray, sweep, todo, jobs, threads, bar, result, stop)
+            else:
+                _run_local(sweep, todo, jobs, threads, bar, result, stop)
     finally:
         bar.close()
-    return SweepResult(sweep.folder, before, failed, threads, jobs, [r.name for r in todo])
+    return result
 
 
 def _check_folder(sweep: Sweep, adopt, restore) -> tuple[dict[str, Any] | None, dict[SweepRun, str | Path],
@@ -566,7 +577,6 @@ def _die_with_parent() -> None:
     """
     try:
         import ctypes
-        import signal
 
         ctypes.CDLL(None, use_errno=True).prctl(1, signal.SIGKILL)  # PR_SET_PDEATHSIG
     except (OSError, AttributeError):  # not Linux: the run lock still prevents two trainers
@@ -575,29 +585,55 @@ def _die_with_parent() -> None:
         os._exit(1)  # the launcher died before the line above took effect
 
 
-def _run_local(sweep: Sweep, todo: list[SweepRun], jobs: int, threads: int, bar) -> dict[str, int]:
-    pending, active, failed = list(todo), {}, {}
+#: Worker exits that mean "preempted": checkpointed on a signal, or killed by one before its trainer ran.
+PREEMPTED = (INTERRUPTED_EXIT_CODE, -signal.SIGTERM, -signal.SIGINT, -signal.SIGUSR1)
+
+
+def _finished(run: SweepRun, code: int, result: SweepResult, pending: list[SweepRun], stop: StopRequest, bar) -> None:
+    """A worker's exit: done, failed, or preempted by a signal (requeued unless the sweep itself is stopping)."""
+    if code in PREEMPTED and stop.signal_name is None and result.requeued.get(run.name, 0) < REQUEUES:
+        result.requeued[run.name] = result.requeued.get(run.name, 0) + 1
+        pending.insert(0, run)  # it checkpointed: the same worker command resumes it
+        return
+    if code != 0 and stop.signal_name is not None:
+        return  # stopped with the sweep (checkpointed, or killed before its trainer started): a later launch resumes it
+    if code != 0:
+        result.failed[run.name] = code
+        bar.set_postfix(failed=len(result.failed))
+    bar.update(1)
+
+
+def _run_local(sweep: Sweep, todo: list[SweepRun], jobs: int, threads: int, bar, result: SweepResult,
+               stop: StopRequest) -> None:
+    """Worker processes, ``jobs`` at a time. A stop signal to the sweep is passed on to its workers
+    as SIGUSR1 (they checkpoint at their next episode boundary and exit); none is started after it.
+
+    SIGUSR1, not the signal itself: a scheduler's SIGTERM or a terminal's Ctrl-C often reaches the
+    workers too, and a second signal of the same kind would stop a worker at once, unsaved."""
+    pending, active, forwarded = list(todo), {}, False
     try:
         while pending or active:
-            while pending and len(active) < jobs:
+            while pending and len(active) < jobs and stop.signal_name is None:
                 run = pending.pop(0)
                 active[run.name] = (run, _start(_worker_command(sweep, run, threads), run.run_dir / LOG, threads))
+            if stop.signal_name is not None and not forwarded:
+                result.interrupted, forwarded = stop.signal_name, True
+                pending.clear()
+                for _run, proc in active.values():
+                    proc.send_signal(signal.SIGUSR1)
+            if not active:
+                break
             time.sleep(0.2)
-            for name, (_run, proc) in list(active.items()):
+            for name, (run, proc) in list(active.items()):
                 code = proc.poll()
-                if code is None:
-                    continue
-                del active[name]
-                if code != 0:
-                    failed[name] = code
-                    bar.set_postfix(failed=len(failed))
-                bar.update(1)
+                if code is not None:
+                    del active[name]
+                    _finished(run, code, result, pending, stop, bar)
     finally:
-        for _run, proc in active.values():  # interrupted (Ctrl-C): stop the workers; they resume later
+        for _run, proc in active.values():  # an error here: stop the workers; they resume later
             proc.terminate()
         for _run, proc in active.values():
             proc.wait()
-    return failed
 
 
 # -- Ray ---------------------------------------------------------------------------------------
@@ -658,12 +694,18 @@ def _ray_train(cmd: list[str], log_path: str, cwd: str, env: dict[str, str]) -> 
     return proc.wait()
 
 
-def _run_ray(ray, sweep: Sweep, todo: list[SweepRun], jobs: int, threads: int, bar) -> dict[str, int]:
-    task = ray.remote(num_cpus=threads, max_retries=0)(_ray_train)
-    pending, active, failed = list(todo), {}, {}
+def _run_ray(ray, sweep: Sweep, todo: list[SweepRun], jobs: int, threads: int, bar, result: SweepResult,
+             stop: StopRequest) -> None:
+    """One Ray task per run. A task whose worker process dies (killed, node lost) is retried by Ray
+    up to :data:`RAY_RETRIES` times, and the new attempt resumes the run from its ``last.pt``."""
+    task = ray.remote(num_cpus=threads, max_retries=RAY_RETRIES)(_ray_train)
+    pending, active = list(todo), {}
     cwd = os.getcwd()
     try:
         while pending or active:
+            if stop.signal_name is not None:  # the tasks' own workers get no signal: cancel (they resume later)
+                result.interrupted = stop.signal_name
+                break
             while pending and len(active) < jobs:
                 run = pending.pop(0)
                 ref = task.remote(_worker_command(sweep, run, threads), str(run.run_dir / LOG), cwd,
@@ -674,43 +716,40 @@ def _run_ray(ray, sweep: Sweep, todo: list[SweepRun], jobs: int, threads: int, b
                 run = active.pop(ref)
                 try:
                     code = ray.get(ref)
-                except Exception:  # the task itself died (node lost): the run resumes on a rerun
+                except Exception:  # retries spent (or the task could not run): the run resumes on a rerun
                     code = -1
-                if code != 0:
-                    failed[run.name] = code
-                    bar.set_postfix(failed=len(failed))
-                bar.update(1)
+                _finished(run, code, result, pending, stop, bar)
     finally:
         for ref in active:
             ray.cancel(ref, force=True)
-    return failed
 
 
 # -- the worker process --------------------------------------------------------------------------
 
 
 def _worker(argv: list[str]) -> int:
-    """``python -m torchrl_actor_attn.experiments.sweep RUN_DIR TASK``: lock RUN_DIR, then train the
-    run of TASK (:meth:`Sweep.worker_task`) with the training API, or resume it from its own
-    ``config.json``. Exit status as ``actor-attn train``: 0 done, 2 bad input, 3 diverged."""
-    import fcntl
-
+    """``python -m torchrl_actor_attn.experiments.sweep RUN_DIR TASK``: lock RUN_DIR (waiting up
+    to a minute for a previous holder to let go), then train the run of TASK
+    (:meth:`Sweep.worker_task`) with the training API, or resume it from its own ``config.json``.
+    Exit status as ``actor-attn train``: 0 done, 2 bad input, 3 diverged, 75 stopped by a signal
+    (checkpointed)."""
     _die_with_parent()
-    run_dir, task = Path(argv[0]), json.loads(argv[1])
-    run_dir.mkdir(parents=True, exist_ok=True)
-    with open(run_dir / LOCK, "w") as lock:
-        deadline = time.monotonic() + 60
-        while True:
-            try:
-                fcntl.flock(lock, fcntl.LOCK_EX | fcntl.LOCK_NB)
-                break
-            except BlockingIOError:
-                if time.monotonic() > deadline:
-                    print(f"actor-attn sweep: error: another process trains {str(run_dir)!r} (it holds "
-                          f"{LOCK}); stop it or wait for it", file=sys.stderr)
-                    return 2
-                time.sleep(1)
-        # The lock is held; a crash or kill releases it with the file descriptor.
+    with StopRequest() as early:  # a signal before the trainer takes over: stop before training
+        code = _worker_run(Path(argv[0]), json.loads(argv[1]), early)
+    return code
+
+
+def _worker_run(run_dir: Path, task: dict[str, Any], early: StopRequest) -> int:
+    from ..training.run_lock import RunLock, RunLocked
+
+    try:
+        lock = RunLock(run_dir, wait=60, command=task["command"])
+        lock.acquire()
+    except RunLocked as err:
+        print(f"actor-attn sweep: error: {err}", file=sys.stderr)
+        return 2
+    # The lock is held; a crash or kill releases it with the file descriptor.
+    try:
         from ..training import Trainer
         from ..training.config import resumed_config
         from ..training.trainer import TrainingDiverged
@@ -720,15 +759,23 @@ def _worker(argv: list[str]) -> int:
                 trainer = Trainer(resumed_config(run_dir, task["runtime"]), resume=True)
             else:
                 trainer = Trainer(TrainConfig.from_dict(task["config"]))
+            if early.signal_name is not None:
+                print(f"actor-attn train: {early.signal_name} received before training; nothing changed", file=sys.stderr)
+                return INTERRUPTED_EXIT_CODE
             print(f"run folder: {trainer.run_dir}", flush=True)
             print(json.dumps(trainer.run(command=task["command"]), indent=2))
         except TrainingDiverged as err:
             print(f"actor-attn train: error: {err}", file=sys.stderr)
             return 3
+        except TrainingInterrupted as err:
+            print(f"actor-attn train: {err}", file=sys.stderr)
+            return INTERRUPTED_EXIT_CODE
         except ValueError as err:
             print(f"actor-attn train: error: {err}", file=sys.stderr)
             return 2
         return 0
+    finally:
+        lock.release()
 
 
 if __name__ == "__main__":

@@ -5,6 +5,7 @@ from __future__ import annotations
 import dataclasses
 import json
 import math
+import os
 import random
 import time
 import warnings
@@ -20,15 +21,20 @@ from torchrl.envs import RewardSum, TransformedEnv
 from torchrl.envs.utils import ExplorationType
 
 from ..checkpoint import (
+    FORMAT_VERSION,
     CheckpointError,
     atomic_write_text,
+    backup_previous,
+    check_buffer_chunk,
     clean_stale_temporaries,
     clear_run_files,
+    file_sha256,
     load_checkpoint,
     load_state_dict_checked,
     read_buffer_chunk,
     run_files,
     save_checkpoint,
+    state_sha256,
     write_buffer_chunk,
 )
 from ..envs import make_simple_spread_env
@@ -37,6 +43,8 @@ from .bfloat16 import resolve_precision
 from .components import RewardNormalizer, build_components, make_maac_updater, resolve_device
 from .config import TrainConfig, default_run_dir
 from .monitoring import TensorboardLogger, TrainingMonitor
+from .preemption import StopRequest, TrainingInterrupted
+from .run_lock import RunLock
 
 BUFFER_DIR = "buffer"  # the replay buffer's chunk files, inside the run folder
 
@@ -126,11 +134,13 @@ class Trainer:
         self._loop: dict[str, Any] = {}
         self._finished_returns: list[torch.Tensor] = []
         self._checkpoint_episodes: int | None = None  # episodes of the last good last.pt
+        self._saved_chunks: list[list] = []  # the chunks the last.pt on disk names (prev.pt's after the next save)
+        self._loaded_from: tuple[Path, int, int] | None = None  # (file, mtime_ns, size) that resume read
         self._loaded = self._restart = False
         if resume:
-            last = self.run_dir / "last.pt"
-            if last.exists():
-                self._load(last)
+            last, prev = self.run_dir / "last.pt", self.run_dir / "prev.pt"
+            if last.exists() or prev.exists():
+                self._load(self._usable_checkpoint(last, prev))
             elif (self.run_dir / "config.json").is_file():
                 self._restart = True  # killed before its first checkpoint: start again with the same config
             else:
@@ -208,9 +218,54 @@ class Trainer:
             "loop": {**self._loop, "finished_returns": returns},
         }
 
-    def _load(self, path: Path) -> None:
+    def _verified(self, path: Path) -> dict[str, Any]:
+        """``path`` loaded, with its recorded checksums (format 3) verified: its state, and the
+        replay-buffer chunks it names; :class:`CheckpointError` names what is damaged."""
         expect = {k: getattr(self.config, k) for k in ("variant", "n_agents", "hidden", "n_heads", "num_qvalue_nets")}
         state = load_checkpoint(path, expect=expect)
+        checksums = state.pop("checksums", None)
+        if checksums is not None:
+            if state_sha256(state) != checksums.get("state_sha256"):
+                raise CheckpointError(f"checkpoint {str(path)!r} is damaged: its state's SHA-256 is not the one "
+                                      "recorded when it was written")
+            for index, _start, _rows, sha in (state.get("buffer") or {}).get("chunks", []):
+                check_buffer_chunk(self._chunk_path(index), sha)
+        return state
+
+    def _usable_checkpoint(self, last: Path, prev: Path) -> dict[str, Any]:
+        """The state of ``last.pt``, or of ``prev.pt`` if ``last.pt`` is missing or damaged (the
+        damaged file is kept beside it, renamed, with a warning): nothing is dropped silently."""
+        try:
+            if last.exists():
+                state = self._verified(last)
+                self._note_loaded(last)
+                return state
+            problem = f"{str(last)!r} does not exist (killed while replacing it?)"
+        except CheckpointError as err:
+            if not prev.exists():
+                raise
+            problem = str(err)
+        try:
+            state = self._verified(prev)
+        except CheckpointError as err:
+            raise CheckpointError(f"no usable checkpoint in {str(self.run_dir)!r}: {problem}; and the previous "
+                                  f"one: {err}") from err
+        aside = None
+        if last.exists():
+            aside = last.with_name(f"last.damaged-{time.strftime('%Y%m%d-%H%M%S')}.pt")
+            os.replace(last, aside)
+        warnings.warn(f"{problem}; resuming from the previous checkpoint {str(prev)!r} (episode "
+                      f"{state['counters']['episodes']})" + (f"; the damaged file is kept as {str(aside)!r}" if aside else ""),
+                      RuntimeWarning, stacklevel=3)
+        self._note_loaded(prev)
+        return state
+
+    def _note_loaded(self, path: Path) -> None:
+        st = path.stat()
+        self._loaded_from = (path, st.st_mtime_ns, st.st_size)
+
+    def _load(self, state: dict[str, Any]) -> None:
+        path = self._loaded_from[0] if self._loaded_from else self.run_dir / "last.pt"
         try:
             load_state_dict_checked(self.loss, state["loss"], path, "model")
             self.maac_updater.load_state_dict(state)
@@ -242,6 +297,7 @@ class Trainer:
             )
             return
         self._load_buffer(state["buffer"], path)
+        self._saved_chunks = [list(c) for c in self._chunks]
         self._env_rng = None if state.get("env") is None else json.loads(state["env"]["spawn_rng"])
         loop = dict(state.get("loop") or {})
         returns = loop.pop("finished_returns", None)
@@ -259,12 +315,12 @@ class Trainer:
         self._next_chunk = int(record["next_chunk"])
         covered = first
         self.buffer._writer._cursor = first % cap  # where row `first` was written
-        for index, start, n in self._chunks:
+        for index, start, n, *sha in self._chunks:  # format 2 chunks carry no SHA-256
             if start + n <= first:
                 continue
             if start > covered:
                 raise CheckpointError(f"{str(path)!r}: replay-buffer rows {covered}..{start - 1} are in no chunk")
-            data = read_buffer_chunk(self._chunk_path(index), start, n)
+            data = read_buffer_chunk(self._chunk_path(index), start, n, *sha)
             data = data[covered - start:]
             self.buffer.extend(data)
             covered = start + n
@@ -285,22 +341,35 @@ class Trainer:
         if self._rows > start:
             index = self._next_chunk
             positions = torch.arange(start, self._rows) % cap
-            write_buffer_chunk(self._chunk_path(index), start, self.buffer.storage.get(positions))
-            self._chunks.append([index, start, self._rows - start])
+            chunk = write_buffer_chunk(self._chunk_path(index), start, self.buffer.storage.get(positions))
+            self._chunks.append([index, start, self._rows - start, file_sha256(chunk)])
             self._next_chunk = index + 1
-        # Chunks wholly overwritten by the ring are no longer named (their files go after last.pt).
-        obsolete = [c for c in self._chunks if c[1] + c[2] <= self._rows - cap]
-        self._chunks = [c for c in self._chunks if c not in obsolete]
-        path = save_checkpoint(self.run_dir / name, self.state_dict())
+        # Chunks wholly overwritten by the ring are no longer named by the new last.pt.
+        self._chunks = [c for c in self._chunks if c[1] + c[2] > self._rows - cap]
+        state = self.state_dict()
+        state["checksums"] = {"state_sha256": state_sha256({"format_version": FORMAT_VERSION, **state})}
+        last = self.run_dir / name
+        backup_previous(last, self.run_dir / "prev.pt")  # the checkpoint this one replaces stays usable
+        path = save_checkpoint(last, state)
         self._checkpoint_episodes = self.episodes
-        for index, _, _ in obsolete:
-            self._chunk_path(index).unlink(missing_ok=True)
+        # Chunk files go once neither last.pt nor prev.pt (the last.pt before) names them.
+        keep = {self._chunk_path(c[0]).name for c in self._chunks + self._saved_chunks}
+        self._saved_chunks = [list(c) for c in self._chunks]
+        for p in (self.run_dir / BUFFER_DIR).glob("chunk_*.pt"):
+            if p.name not in keep:
+                p.unlink(missing_ok=True)
         return path
 
     def _clean_run_folder(self) -> None:
-        """Remove what a kill left: temp files, and chunk files last.pt does not name."""
+        """Remove what a kill left: temp files, and chunk files neither last.pt nor prev.pt names."""
         clean_stale_temporaries(self.run_dir)
         valid = {self._chunk_path(c[0]).name for c in self._chunks}
+        prev = self.run_dir / "prev.pt"
+        if prev.is_file():
+            try:
+                valid |= {self._chunk_path(c[0]).name for c in (load_checkpoint(prev).get("buffer") or {}).get("chunks", [])}
+            except CheckpointError:
+                pass  # a damaged prev.pt protects nothing
         folder = self.run_dir / BUFFER_DIR
         if folder.is_dir():
             for p in folder.glob("chunk_*.pt"):
@@ -323,7 +392,30 @@ class Trainer:
 
         A resumed run whose budget is already reached changes nothing and returns
         ``{"already_finished": True, ...}`` with the checkpoint's counters.
+
+        The run folder is locked for the whole run (:class:`~torchrl_actor_attn.training.run_lock.RunLock`:
+        a second process is refused, naming the holder). SIGTERM, SIGINT or SIGUSR1 make it write
+        ``last.pt`` at the next episode boundary and raise
+        :class:`~torchrl_actor_attn.training.preemption.TrainingInterrupted` (see that module).
         """
+        self.run_dir.mkdir(parents=True, exist_ok=True)
+        with RunLock(self.run_dir, command=command), StopRequest() as stop:
+            self._check_unchanged()
+            return self._run(command, stop)
+
+    def _check_unchanged(self) -> None:
+        """Under the lock: refuse if another process changed the folder since this Trainer looked at it."""
+        if self._loaded_from is not None:
+            path, mtime, size = self._loaded_from
+            st = path.stat() if path.exists() else None
+            if st is None or (st.st_mtime_ns, st.st_size) != (mtime, size):
+                raise CheckpointError(f"{str(path)!r} changed after this run loaded it (another process trained "
+                                      "it meanwhile?); resume again to continue from the new checkpoint")
+        elif not (self.resume or self.overwrite) and (self.run_dir / "config.json").exists():
+            raise ValueError(f"run folder {str(self.run_dir)!r} got a run after this one was set up (another "
+                             "process?); continue it with --resume or choose another --run-dir")
+
+    def _run(self, command: str | None, stop: StopRequest) -> dict[str, Any]:
         from ..evaluation.evaluator import evaluate
 
         cfg = self.config
@@ -335,7 +427,6 @@ class Trainer:
                 atomic_write_text(summary_file, json.dumps(summary, indent=2))
             return {"already_finished": True, "run_dir": str(self.run_dir), "episodes": self.episodes,
                     "frames": self.frames, "updates": self.updates, "budget": cfg.episodes}
-        self.run_dir.mkdir(parents=True, exist_ok=True)
         if self.overwrite:
             clear_run_files(self.run_dir)
         elif self._restart:  # killed before its first checkpoint: drop its partial logs and chunks
@@ -465,6 +556,7 @@ class Trainer:
                 finished = self.frames >= total_frames
                 if boundary and not finished and (
                     self.episodes >= next_ckpt or time.monotonic() - last_save >= cfg.checkpoint_minutes * 60
+                    or stop.signal_name is not None
                 ):
                     if self.episodes >= next_ckpt:
                         next_ckpt = (self.episodes // cfg.checkpoint_every + 1) * cfg.checkpoint_every
@@ -472,6 +564,11 @@ class Trainer:
                     self._loop = {"next_log": next_log, "log_every": cfg.log_every, "next_eval": next_eval,
                                   "eval_every": cfg.eval_every, "next_ckpt": next_ckpt,
                                   "checkpoint_every": cfg.checkpoint_every}
+                    if stop.signal_name is not None:  # asked to stop: this boundary's checkpoint is the last
+                        logger.experiment.flush()
+                        path = self.save("last.pt")
+                        logger.experiment.close()
+                        raise TrainingInterrupted(stop.signal_name, self.episodes, path)
                     self.save("last.pt")
                     last_save = time.monotonic()
                 round_start = time.perf_counter()
