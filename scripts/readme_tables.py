@@ -34,6 +34,14 @@ def _fmt(x, digits=3):
     return "–" if x is None else f"{x:.{digits}f}"
 
 
+PAPER_DATA = "torchrl_actor_attn/experiments/paper_reference.json"
+
+
+def _paper() -> dict:
+    """The paper's published values, from the package data the report reads too (one copy)."""
+    return json.loads((Path(__file__).resolve().parents[1] / PAPER_DATA).read_text())
+
+
 def reference_table() -> str:
     path = RESULTS / "reference_policies.json"
     if not path.is_file():
@@ -48,12 +56,10 @@ def reference_table() -> str:
                     f"{_fmt(r['final_coverage'], 2)} |")
     rows.append("")
     rows.append(f"Command: `{data['command']}` (seed {data['seed']}, {data['episodes']} episodes, N={data['n_agents']}).")
-    paper = RESULTS / "paper_reference.json"
-    if paper.is_file():
-        ref = json.loads(paper.read_text())
-        values = ", ".join(f"{k} {v:.2f}" for k, v in ref["paper_mean_reward"].items())
-        rows.append("")
-        rows.append(f"The paper's Table I (original MPE physics, not mpe2): {values} — `results/paper_reference.json`.")
+    values = ", ".join(f"{k} {v:.2f}" for k, v in _paper()["paper_mean_reward_by_label"]["table_i"].items())
+    rows.append("")
+    rows.append(f"The paper's Table I (original MPE physics, not mpe2): {values} — package data, "
+                f"`{PAPER_DATA}`.")
     return "\n".join(rows) + "\n"
 
 
@@ -216,7 +222,7 @@ def _cooperation_runs() -> list[tuple[str, dict]]:
     """``(column label, report)`` of every ``actor-attn cooperate`` report: checkpoints (MAAC's c-head
     first, as in the paper), then the scripted references."""
     folder = RESULTS / "cooperation"
-    reports = [json.loads(p.read_text()) for p in sorted(folder.glob("*.json")) if p.name != "paper_tables.json"]
+    reports = [json.loads(p.read_text()) for p in sorted(folder.glob("*.json"))]
 
     def key(d):
         pol = d["policy"]
@@ -240,20 +246,18 @@ def cooperation_table() -> str:
     runs = _cooperation_runs()
     if not runs:
         return "_(no results/cooperation/*.json yet)_\n"
-    paper_path = RESULTS / "cooperation" / "paper_tables.json"
-    paper = json.loads(paper_path.read_text()) if paper_path.is_file() else None
+    paper = _paper()["tables_iii_iv"]
     targets = [r["target"] for r in runs[0][1]["rows"]]
     out = []
     for title, key in (("Table III — cooperative actions (target ends at a landmark other than its nearest at the start)",
                         "cooperative_actions"),
                        ("Table IV — episodes with a collision after the first step (spawn overlaps apart)",
                         "collision_episodes")):
-        head = ["target agent"] + [f"paper: {k}" for k in (paper[key] if paper else {})] + [label for label, _ in runs]
+        head = ["target agent"] + [f"paper: {k}" for k in paper[key]] + [label for label, _ in runs]
         rows = [f"**{title}**", "", "| " + " | ".join(head) + " |", "|" + " --- |" * len(head)]
         for i, target in enumerate(targets):
             cells = [target]
-            if paper:
-                cells += [str(v[i]) if i < len(v) else str(sum(v)) for v in paper[key].values()]
+            cells += [str(v[i]) if i < len(v) else str(sum(v)) for v in paper[key].values()]
             for _, d in runs:
                 row = d["rows"][i]
                 cells.append(f"{row[key]} / {row['episodes']}")
@@ -281,6 +285,30 @@ def cooperation_table() -> str:
                f"{'arg-max' if s0['deterministic'] else 'sampled'} actions, {s0['max_cycles']} steps. Commands "
                f"(JSON, per-episode records and a markdown table in `results/cooperation/`):\n\n{commands}")
     return "\n\n".join(out) + "\n"
+
+
+def quickstart_table(d: dict) -> str:
+    """The quickstart's train command, timed, and the defaults against ``--preset maac``."""
+    rows = ["| command | resolved settings | wall clock | training loop, episodes/min |", "| --- | --- | --- | --- |"]
+    runs = ([d["quickstart"]] if "quickstart" in d else []) + [r for pair in d["short_runs"] for r in pair.values()]
+    for r in runs:
+        settings = ", ".join(f"{k} {v}" for k, v in r["resolved"].items())
+        rows.append(f"| `{r['command']}` | {settings} | **{r['minutes']:.1f} min** | {r['episodes_per_min']:.0f} |")
+    ratio = d["preset_maac_over_defaults"]
+    rows += ["", f"`--preset maac` (MAAC's schedule, the 0.1 defaults) takes {ratio['median']:.2f}x the training-loop "
+                 "time of the defaults, measured in the same run."]
+    return "\n".join(rows) + "\n"
+
+
+def quickstart_block() -> str:
+    path = RESULTS / "bench_quickstart.json"
+    if not path.is_file():
+        return "_(no results/bench_quickstart.json yet)_\n"
+    d = json.loads(path.read_text())
+    q = d.get("quickstart")
+    head = "" if q is None else (f"Measured: `{q['command']}` took **{q['minutes']:.1f} min** on this project's "
+                                 f"2-core machine ({_machine(d['machine'])}; `{path.as_posix()}`).\n\n")
+    return head + quickstart_table(d)
 
 
 def training_table(d: dict) -> str:
@@ -341,6 +369,7 @@ def pretrained_table() -> str:
 
 BENCHES = {"bench_collection": collection_table, "bench_update": update_table, "bench_scaling": scaling_table,
            "bench_training": training_table, "bench_training_process": process_table,
+           "bench_quickstart": quickstart_table,
            # The same benchmarks on a CPU without bfloat16 hardware (another session's machine).
            "bench_update_avx2": update_table, "bench_update_avx2_b256": update_table,
            "bench_training_avx2": training_table}
@@ -415,7 +444,7 @@ def headline_block() -> str:
 
 
 BLOCKS = {"tags": tags_table, "pretrained": pretrained_table, "results:headline": headline_block, "results:tables": tables_block, "results:cooperation": cooperation_table, "results:faithfulness": faithfulness_table, "results:reference": reference_table, "results:learning": learning_table,
-          "bench": bench_block}
+          "bench": bench_block, "quickstart": quickstart_block}
 
 # A Markdown link or image target: ](target) or ](target "title").
 _LINK = re.compile(r"\]\(([^)\s]+)")

@@ -34,6 +34,8 @@ _EXPORTS = {
     "ObservationLayout": "envs.layout",
     "SimpleSpreadEnv": "envs.simple_spread",
     "make_simple_spread_env": "envs.factory",
+    "make_env": "envs.scenarios",
+    "list_scenarios": "envs.scenarios",
     "MAACLoss": "objectives.maac",
     "VARIANTS": "variants",
     "Variant": "variants",
