@@ -22,7 +22,7 @@ import torch.serialization as serialization
 from tensordict import TensorDict
 
 from torchrl_actor_attn import evaluate, make_simple_spread_env
-from torchrl_actor_attn.checkpoint import load_checkpoint, save_checkpoint
+from torchrl_actor_attn.checkpoint import file_sha256, load_checkpoint, save_checkpoint, seal
 from torchrl_actor_attn.evaluation.episodes import fork_devices, play_episode, policy_device
 from torchrl_actor_attn.modules.scripted import NoOpPolicy
 from torchrl_actor_attn.training import (
@@ -358,9 +358,11 @@ def test_a_run_written_on_cuda_resumes_on_the_cpu(no_cuda, run_dir, tmp_path):
     state = load_checkpoint(copy / "last.pt")
     state["rng"]["cuda"] = torch.zeros(16, dtype=torch.uint8)  # a GPU run's generator state, ignored here
     with saving_as_cuda():
-        save_checkpoint(copy / "last.pt", {k: v for k, v in state.items() if k != "format_version"})
         for chunk in (copy / "buffer").glob("chunk_*.pt"):  # the replay rows too
             torch.save(torch.load(chunk, weights_only=True), chunk)
+        for entry in state["buffer"]["chunks"]:  # as a GPU run records them: the SHA-256 of its own files
+            entry[3] = file_sha256(copy / "buffer" / f"chunk_{entry[0]:06d}.pt")
+        save_checkpoint(copy / "last.pt", seal(state))
     with pytest.raises(RuntimeError, match="CUDA"):
         torch.load(next((copy / "buffer").glob("chunk_*.pt")), weights_only=True)
     cfg = TrainConfig(**{**TINY, "eval_every": 0, "episodes": 12}, device="cpu", run_dir=str(copy))

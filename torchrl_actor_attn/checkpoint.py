@@ -217,6 +217,35 @@ def state_sha256(state: Any) -> str:
     return h.hexdigest()
 
 
+def seal(state: dict[str, Any]) -> dict[str, Any]:
+    """``state`` with ``checksums``: the :func:`state_sha256` of what :func:`save_checkpoint` will
+    write (the format version included), for :func:`check_seal` on loading."""
+    body = {k: v for k, v in state.items() if k not in ("checksums", "format_version")}
+    return {**body, "checksums": {"state_sha256": state_sha256({"format_version": FORMAT_VERSION, **body})}}
+
+
+def check_seal(state: dict[str, Any], path: str | os.PathLike) -> dict[str, Any]:
+    """``state`` (as loaded) without its ``checksums``, refusing one whose state is not the one
+    sealed; a state without checksums (format 2 and before) passes unchecked.
+
+    Example:
+        >>> state = {"format_version": FORMAT_VERSION, **seal({"w": torch.ones(2)})}
+        >>> sorted(check_seal(state, "x.pt"))
+        ['format_version', 'w']
+        >>> state["w"][0] = 2.0
+        >>> check_seal(state, "x.pt")
+        Traceback (most recent call last):
+        ...
+        torchrl_actor_attn.checkpoint.CheckpointError: checkpoint 'x.pt' is damaged: its state's SHA-256 is not the one recorded when it was written
+    """
+    checksums = state.get("checksums")
+    body = {k: v for k, v in state.items() if k != "checksums"}
+    if checksums is not None and state_sha256(body) != checksums.get("state_sha256"):
+        raise CheckpointError(f"checkpoint {str(path)!r} is damaged: its state's SHA-256 is not the one "
+                              "recorded when it was written")
+    return body
+
+
 def backup_previous(path: str | os.PathLike, backup: str | os.PathLike) -> Path | None:
     """Make ``backup`` the file now at ``path`` (a hard link, or a copy where links are not
     supported), atomically; ``None`` if there is no file at ``path``."""

@@ -15,6 +15,9 @@ class Variant:
         critic_head: the critic is MAAC's attention critic (otherwise a centralised MLP).
         share_encoder: all agents share the actor's observation encoder ("MLP").
         share_head: all agents share the actor's attention head.
+        uniform_actor: the actor-attention is fixed at ``1/(N-1)`` on every other agent (MAAC's
+            "uniform" ablation applied to the actor), with the same parameters and code path.
+        uniform_critic: the critic's attention is fixed at ``1/(N-1)`` ("MAAC (Uniform)").
     """
 
     name: str
@@ -22,6 +25,8 @@ class Variant:
     critic_head: bool
     share_encoder: bool = False
     share_head: bool = False
+    uniform_actor: bool = False
+    uniform_critic: bool = False
 
 
 VARIANTS: dict[str, Variant] = {
@@ -36,6 +41,9 @@ VARIANTS: dict[str, Variant] = {
         Variant("mlp-share", actor_head=True, critic_head=True, share_encoder=True),
         Variant("head-share", actor_head=True, critic_head=True, share_head=True),
         Variant("mlp-head-share", actor_head=True, critic_head=True, share_encoder=True, share_head=True),
+        # MAAC's uniform-attention control (Iqbal & Sha 2019): every weight 1/(N-1).
+        Variant("c-uniform", actor_head=False, critic_head=True, uniform_critic=True),
+        Variant("ac-uniform", actor_head=True, critic_head=True, uniform_actor=True, uniform_critic=True),
     )
 }
 
@@ -49,7 +57,7 @@ def get_variant(variant: str | Variant) -> Variant:
         >>> get_variant("nope")
         Traceback (most recent call last):
         ...
-        ValueError: unknown variant 'nope'; expected one of ac-head, c-head, a-head, no-head, mlp-share, head-share, mlp-head-share
+        ValueError: unknown variant 'nope'; expected one of ac-head, c-head, a-head, no-head, mlp-share, head-share, mlp-head-share, c-uniform, ac-uniform
     """
     if isinstance(variant, Variant):
         return variant

@@ -58,7 +58,8 @@ def reinitialized_actor(policy, seed: int = 0) -> ActorAttentionNet:
     with torch.random.fork_rng(devices=[]):
         torch.manual_seed(seed)
         fresh = ActorAttentionNet(net.n_agents, net.obs_dim, net.n_actions, hidden=net.hidden, head=True,
-                                  share_encoder=net.share_encoder, share_head=net.share_head)
+                                  share_encoder=net.share_encoder, share_head=net.share_head,
+                                  uniform=net.uniform)
     return fresh
 
 

@@ -47,6 +47,8 @@ class ActorAttentionNet(nn.Module):
         head: whether the actor has an attention head.
         share_encoder: one encoder ``E`` for all agents ("mlp-share").
         share_head: one attention head (``W^q, W^k, W^v``) for all agents ("head-share").
+        uniform: fix the attention at ``1/(N-1)`` on every other agent (the uniform control): the
+            query is multiplied by zero, so the parameters and the code path stay the same.
 
     Forward:
         ``observation [*B, n_agents, obs_dim]`` -> ``(logits [*B, n_agents, n_actions],
@@ -83,6 +85,7 @@ class ActorAttentionNet(nn.Module):
         head: bool = True,
         share_encoder: bool = False,
         share_head: bool = False,
+        uniform: bool = False,
     ) -> None:
         super().__init__()
         check_n_agents(n_agents)
@@ -90,11 +93,12 @@ class ActorAttentionNet(nn.Module):
             (obs_dim, "obs_dim"), (n_actions, "n_actions"), (hidden, "hidden"), (attend_dim, "attend_dim")
         ):
             check_positive_int(value, name)
-        if not head and (share_encoder or share_head):
-            raise ValueError("share_encoder/share_head need the attention head (head=True)")
+        if not head and (share_encoder or share_head or uniform):
+            raise ValueError("share_encoder/share_head/uniform need the attention head (head=True)")
         self.n_agents, self.obs_dim, self.n_actions, self.hidden = n_agents, obs_dim, n_actions, hidden
         self.attend_dim = attend_dim
         self.head, self.share_encoder, self.share_head = head, share_encoder, share_head
+        self.uniform = bool(uniform)
         if not head:
             self.policy = AgentMLP(n_agents, [obs_dim, hidden, hidden, n_actions])
             return
@@ -142,6 +146,8 @@ class ActorAttentionNet(nn.Module):
             e_own = act(self.encoder.forward_agent_major(obs))
             e_oth = act(self.encoder.forward_agent_major(seen))
         q = self.query.forward_agent_major(e_own)  # [N, *B, d]
+        if self.uniform:  # zero scores: softmax gives exactly 1/(N-1), with the same graph
+            q = q * 0.0
         # Keys and values in one product: [W_k | W_v], the key part with a zero bias.
         w_kv = torch.cat([scale_grad(self.key.weight, self.key.grad_scale),
                           scale_grad(self.value.weight, self.value.grad_scale)], dim=-1)
@@ -192,7 +198,8 @@ class ActorAttention(CheckedModule):
         logits_key: output key of the action logits; defaults to ``(group, "logits")``.
         attention_key: output key of the actor-attention; defaults to ``(group, "actor_attention")``.
             Not written when ``head=False``.
-        **net_kwargs: ``hidden``, ``attend_dim``, ``head``, ``share_encoder``, ``share_head`` of the network.
+        **net_kwargs: ``hidden``, ``attend_dim``, ``head``, ``share_encoder``, ``share_head``, ``uniform``
+            of the network.
 
     Example:
         >>> from tensordict import TensorDict
@@ -275,6 +282,7 @@ def make_policy(env, variant: str | Variant = "ac-head", *, hidden: int = 128, g
         head=v.actor_head,
         share_encoder=v.share_encoder,
         share_head=v.share_head,
+        uniform=v.uniform_actor,
     )
     return ProbabilisticActor(
         module,

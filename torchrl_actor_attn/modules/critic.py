@@ -43,7 +43,9 @@ class AttentionCriticNet(nn.Module):
 
     As in MAAC, the gradients of the parts that receive every agent's loss (the shared heads and
     the state-action encoders, which feed the other agents' keys and values) are scaled by
-    ``1/n_agents`` (``scale_shared_grads``).
+    ``1/n_agents`` (``scale_shared_grads``). With ``uniform=True`` every attention weight is
+    ``1/(N-1)`` (MAAC's "uniform" control): the queries are multiplied by zero, so the logits are
+    zero and the parameters and code path stay those of the attention critic.
 
     Forward:
         ``(observation [*B, N, obs_dim], action [*B, N] int)`` -> ``(action_value [*B, N, n_actions],
@@ -67,6 +69,7 @@ class AttentionCriticNet(nn.Module):
         n_heads: int = 4,
         attend_dim: int | None = None,
         scale_shared_grads: bool = True,
+        uniform: bool = False,
     ) -> None:
         super().__init__()
         check_n_agents(n_agents)
@@ -80,6 +83,7 @@ class AttentionCriticNet(nn.Module):
         self.n_agents, self.obs_dim, self.n_actions = n_agents, obs_dim, n_actions
         self.hidden, self.n_heads, self.attend_dim = hidden, n_heads, attend_dim
         self.grad_scale = 1.0 / n_agents if scale_shared_grads else 1.0
+        self.uniform = bool(uniform)
         self.state_action_encoder = AgentLinear(n_agents, obs_dim + n_actions, hidden, grad_scale=self.grad_scale)
         self.state_encoder = AgentLinear(n_agents, obs_dim, hidden)
         # Shared heads, stacked [n_heads, hidden, attend_dim] and applied with one einsum each.
@@ -117,6 +121,8 @@ class AttentionCriticNet(nn.Module):
         wv = scale_grad(self.head_value, s).movedim(0, 1).flatten(1)
         bv = scale_grad(self.head_value_bias, s).flatten()
         q = (s_enc @ wq).unflatten(-1, (n_heads, d))  # [N, *B, H, d]
+        if self.uniform:  # zero logits: the masked softmax gives exactly 1/(N-1)
+            q = q * 0.0
         kv = torch.addmm(torch.cat([torch.zeros_like(bv), bv]), sa_enc.flatten(0, -2), torch.cat([wk, wv], dim=1))
         k, v = kv.view(*sa_enc.shape[:-1], 2, n_heads, d).unbind(-3)
         v = act(v)
@@ -291,5 +297,6 @@ def make_critic(
     v = get_variant(variant)
     group, n_agents, obs_dim, n_actions = env_dims(env, group)
     if v.critic_head:
-        return AttentionCritic(n_agents, obs_dim, n_actions, group=group, hidden=hidden, n_heads=n_heads)
+        return AttentionCritic(n_agents, obs_dim, n_actions, group=group, hidden=hidden, n_heads=n_heads,
+                               uniform=v.uniform_critic)
     return MLPCritic(n_agents, obs_dim, n_actions, group=group, hidden=hidden)

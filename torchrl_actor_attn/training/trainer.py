@@ -21,11 +21,11 @@ from torchrl.envs import RewardSum, TransformedEnv
 from torchrl.envs.utils import ExplorationType
 
 from ..checkpoint import (
-    FORMAT_VERSION,
     CheckpointError,
     atomic_write_text,
     backup_previous,
     check_buffer_chunk,
+    check_seal,
     clean_stale_temporaries,
     clear_run_files,
     file_sha256,
@@ -34,7 +34,7 @@ from ..checkpoint import (
     read_buffer_chunk,
     run_files,
     save_checkpoint,
-    state_sha256,
+    seal,
     write_buffer_chunk,
 )
 from ..envs import make_simple_spread_env
@@ -222,14 +222,9 @@ class Trainer:
         """``path`` loaded, with its recorded checksums (format 3) verified: its state, and the
         replay-buffer chunks it names; :class:`CheckpointError` names what is damaged."""
         expect = {k: getattr(self.config, k) for k in ("variant", "n_agents", "hidden", "n_heads", "num_qvalue_nets")}
-        state = load_checkpoint(path, expect=expect)
-        checksums = state.pop("checksums", None)
-        if checksums is not None:
-            if state_sha256(state) != checksums.get("state_sha256"):
-                raise CheckpointError(f"checkpoint {str(path)!r} is damaged: its state's SHA-256 is not the one "
-                                      "recorded when it was written")
-            for index, _start, _rows, sha in (state.get("buffer") or {}).get("chunks", []):
-                check_buffer_chunk(self._chunk_path(index), sha)
+        state = check_seal(load_checkpoint(path, expect=expect), path)
+        for index, _start, _rows, *sha in (state.get("buffer") or {}).get("chunks", []):  # format 2: no SHA-256
+            check_buffer_chunk(self._chunk_path(index), *sha)
         return state
 
     def _usable_checkpoint(self, last: Path, prev: Path) -> dict[str, Any]:
@@ -346,8 +341,7 @@ class Trainer:
             self._next_chunk = index + 1
         # Chunks wholly overwritten by the ring are no longer named by the new last.pt.
         self._chunks = [c for c in self._chunks if c[1] + c[2] > self._rows - cap]
-        state = self.state_dict()
-        state["checksums"] = {"state_sha256": state_sha256({"format_version": FORMAT_VERSION, **state})}
+        state = seal(self.state_dict())
         last = self.run_dir / name
         backup_previous(last, self.run_dir / "prev.pt")  # the checkpoint this one replaces stays usable
         path = save_checkpoint(last, state)
