@@ -102,7 +102,7 @@ class Sweep:
         >>> Sweep("demo", ["ac-head", "d-head"], [0]).validate()
         Traceback (most recent call last):
         ...
-        ValueError: unknown variant 'd-head' in --variants; expected one of ac-head, c-head, a-head, no-head, mlp-share, head-share, mlp-head-share
+        ValueError: unknown variant 'd-head' in --variants; expected one of ac-head, c-head, a-head, no-head, mlp-share, head-share, mlp-head-share, c-uniform, ac-uniform
     """
 
     name: str
