@@ -43,24 +43,26 @@ from torch.utils._python_dispatch import TorchDispatchMode
 GROUP = "agent"
 
 
-def build(n_agents: int, hidden: int = 128, n_heads: int = 4, seed: int = 0):
-    """``(actor_net, critic_net, loss, update)`` for N agents, with ``TrainConfig``'s defaults."""
+def build(n_agents: int, hidden: int = 128, n_heads: int = 4, seed: int = 0, variant: str = "ac-head"):
+    """``(actor_net, critic_net, loss, update)`` of ``variant`` for N agents, with ``TrainConfig``'s defaults."""
     from torchrl.modules import ProbabilisticActor
     from torchrl.objectives import SoftUpdate, ValueEstimators
 
-    from torchrl_actor_attn import ActorAttention, AttentionCritic, MAACLoss
+    from torchrl_actor_attn import ActorAttention, AttentionCritic, MAACLoss, MLPCritic, get_variant
     from torchrl_actor_attn.training import TrainConfig, clip_grad_norm_per_agent
 
+    v = get_variant(variant)
     torch.manual_seed(seed)
     cfg = TrainConfig()
     obs_dim = obs_dim_for(n_agents)
     actor = ProbabilisticActor(
-        ActorAttention(n_agents, obs_dim, N_ACTIONS, group=GROUP, hidden=hidden),
+        ActorAttention(n_agents, obs_dim, N_ACTIONS, group=GROUP, hidden=hidden, head=v.actor_head),
         in_keys={"logits": (GROUP, "logits")}, out_keys=[(GROUP, "action")],
         distribution_class=torch.distributions.Categorical, return_log_prob=True,
         log_prob_key=(GROUP, "action_log_prob"),
     )
-    critic = AttentionCritic(n_agents, obs_dim, N_ACTIONS, group=GROUP, hidden=hidden, n_heads=n_heads)
+    critic = (AttentionCritic(n_agents, obs_dim, N_ACTIONS, group=GROUP, hidden=hidden, n_heads=n_heads)
+              if v.critic_head else MLPCritic(n_agents, obs_dim, N_ACTIONS, group=GROUP, hidden=hidden))
     loss = MAACLoss(actor, critic, num_qvalue_nets=cfg.num_qvalue_nets, alpha_init=cfg.alpha,
                     actor_loss_form=cfg.actor_loss_form)
     loss.make_value_estimator(ValueEstimators.TD0, gamma=cfg.gamma)

@@ -287,6 +287,34 @@ def cooperation_table() -> str:
     return "\n\n".join(out) + "\n"
 
 
+def critic_scaling_table(d: dict) -> str:
+    """Update time and peak memory against N, attention critic vs MLP critic; collection steps/s."""
+    ns = d["config"]["n_agents"]
+    rows = ["| critic | batch | " + " | ".join(f"N={n}: ms / +MB" for n in ns) + " | fitted k (time ~ N^k) |",
+            "| --- | --- |" + " --- |" * len(ns) + " --- |"]
+    for key, r in d["update"].items():
+        variant, batch = key.split("@")
+        cells = [f"{r['per_n'][str(n)]['update_ms']:.1f} / {r['per_n'][str(n)]['peak_mb_above_start']:.0f}" for n in ns]
+        rows.append(f"| {d['config']['variants'][variant]} (`{variant}`) | {batch} | " + " | ".join(cells)
+                    + f" | **{r['exponent']:.2f}** |")
+    for batch in d["config"]["batch_sizes"]:
+        att, mlp = (d["update"][f"{v}@{batch}"]["per_n"] for v in ("c-head", "no-head"))
+        slower = [n for n in ns if mlp[str(n)]["update_ms"] > att[str(n)]["update_ms"]]
+        rows.append("")
+        rows.append(f"Batch {batch}: the MLP critic's update is the slower one from N = {slower[0]} on "
+                    f"({mlp[str(ns[-1])]['update_ms'] / att[str(ns[-1])]['update_ms']:.1f}x at N = {ns[-1]})."
+                    if slower else f"Batch {batch}: the MLP critic's update is the faster one at every N measured.")
+    envs = d["config"]["env_agents"]
+    rows += ["", "| collector worker processes | " + " | ".join(f"N={n} steps/s" for n in envs) + " |",
+             "| --- |" + " --- |" * len(envs)]
+    for workers, per in d["collection"].items():
+        rows.append(f"| {workers} | " + " | ".join(f"{per[str(n)]['steps_per_s']:.0f}" for n in envs) + " |")
+    rows += ["", "One MAAC update (CPU time, 1 thread, median) and the peak resident memory it added, each in a "
+                 "fresh process; joint env steps per second of TorchRL's `Collector` (0 workers) and "
+                 "`MultiSyncCollector` with the ac-head policy.", "", "![update cost against N](results/bench_critic_scaling.png)"]
+    return "\n".join(rows) + "\n"
+
+
 def quickstart_table(d: dict) -> str:
     """The quickstart's train command, timed, and the defaults against ``--preset maac``."""
     rows = ["| command | resolved settings | wall clock | training loop, episodes/min |", "| --- | --- | --- | --- |"]
@@ -369,7 +397,7 @@ def pretrained_table() -> str:
 
 BENCHES = {"bench_collection": collection_table, "bench_update": update_table, "bench_scaling": scaling_table,
            "bench_training": training_table, "bench_training_process": process_table,
-           "bench_quickstart": quickstart_table,
+           "bench_quickstart": quickstart_table, "bench_critic_scaling": critic_scaling_table,
            # The same benchmarks on a CPU without bfloat16 hardware (another session's machine).
            "bench_update_avx2": update_table, "bench_update_avx2_b256": update_table,
            "bench_training_avx2": training_table}

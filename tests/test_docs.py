@@ -73,7 +73,7 @@ def test_every_public_module_has_an_api_page():
 # ---------------------------------------------------------------------------------- machine paths
 # An absolute path: POSIX (/x/y), home-relative (~/x) or Windows (C:\x), at a word boundary.
 _ABSOLUTE = re.compile(r"""(?:^|[\s"'`(=\[,:;])((?:/|~/|[A-Za-z]:\\)[\w.~+-]+(?:[/\\][\w.~+-]*)+)""", re.M)
-_ALLOWED = {"/proc/cpuinfo"}  # the kernel's interface, the same on every Linux machine
+_ALLOWED = {"/proc/cpuinfo", "/proc/self/status"}  # the kernel's interface, the same on every Linux machine
 
 
 def absolute_paths(text: str) -> list[str]:
