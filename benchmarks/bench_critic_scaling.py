@@ -24,6 +24,7 @@ from __future__ import annotations
 import argparse
 import json
 import os
+import statistics
 import subprocess
 import sys
 import time
@@ -57,8 +58,7 @@ def child(variant: str, n: int, batch_size: int, reps: int) -> dict:
         update(batch)
         times.append(time.process_time() - c0)
     _, peak = _rss_peak_kb()
-    times.sort()
-    return {"update_ms": 1e3 * times[len(times) // 2], "update_ms_min": 1e3 * times[0],
+    return {"update_ms": 1e3 * statistics.median(times), "update_ms_min": 1e3 * min(times),
             "peak_mb_above_start": (peak - rss_before) / 1024, "reps": reps}
 
 
@@ -168,7 +168,7 @@ def main() -> None:
                 sps = collection(n, workers, args.frames)
                 collect.setdefault(str(workers), {}).setdefault(str(n), []).append(sps)
                 print(f"collect N={n} workers={workers}: {sps:.0f} steps/s", flush=True)
-    collect = {w: {n: {"steps_per_s": sorted(v)[len(v) // 2] if len(v) % 2 else sum(v) / len(v), "runs": v}
+    collect = {w: {n: {"steps_per_s": statistics.median(v), "runs": v}
                    for n, v in per.items()} for w, per in collect.items()}
     info["load_average_at_end"] = list(os.getloadavg())
     result = {"benchmark": "bench_critic_scaling", "machine": info,

@@ -328,13 +328,13 @@ def check_buffer_chunk(path: str | os.PathLike, sha256: str | None) -> None:
                               "the checkpoint recorded")
 
 
-def read_buffer_chunk(path: str | os.PathLike, start: int, rows: int, sha256: str | None = None):
+def read_buffer_chunk(path: str | os.PathLike, start: int, rows: int):
     """Read a chunk written by :func:`write_buffer_chunk`, checking it holds rows ``start`` to
-    ``start + rows`` (and, given ``sha256``, that its bytes are those recorded)."""
+    ``start + rows`` (its bytes are checked against the recorded SHA-256 by :func:`check_buffer_chunk`)."""
     from tensordict import TensorDict
 
     path = Path(path)
-    check_buffer_chunk(path, sha256)
+    check_buffer_chunk(path, None)
     try:
         payload = torch.load(path, map_location="cpu", weights_only=True)
     except Exception as err:

@@ -132,16 +132,14 @@ def difference_statistics(a: dict[str, float], b: dict[str, float], paper: float
         >>> d["p_improvement"], d["power"]["seeds_for_paper"] > 3
         (0.8888888888888888, True)
     """
-    seeds = sorted(set(a) & set(b), key=int)
-    diffs = [a[s] - b[s] for s in seeds]
-    sd = mean_ci(diffs)["sd"]
-    mean = sum(diffs) / len(diffs) if diffs else None
+    paired = paired_difference({int(s): v for s, v in a.items()}, {int(s): v for s, v in b.items()})
+    diffs, sd, mean = list(paired["per_seed"].values()), paired["sd"], paired["mean"]
     power = {"power": POWER, "mde": None, "seeds_for_paper": None, "seeds_for_observed": None}
     if sd is not None:
         power.update(mde=min_detectable_difference(sd, len(diffs), POWER),
                      seeds_for_paper=None if paper is None else seeds_needed(sd, paper, POWER),
                      seeds_for_observed=seeds_needed(sd, mean, POWER))
-    return {"bootstrap_ci95": _listed(bootstrap_ci(diffs)) if len(diffs) > 1 else None,
+    return {"bootstrap_ci95": _listed(bootstrap_ci(diffs)),
             "welch": welch_test(list(a.values()), list(b.values())),
             "p_improvement": probability_of_improvement(list(a.values()), list(b.values())),
             "power": power}

@@ -260,7 +260,7 @@ class Trainer:
         self._loaded_from = (path, st.st_mtime_ns, st.st_size)
 
     def _load(self, state: dict[str, Any]) -> None:
-        path = self._loaded_from[0] if self._loaded_from else self.run_dir / "last.pt"
+        path = self._loaded_from[0]  # set by _usable_checkpoint, which made ``state``
         try:
             load_state_dict_checked(self.loss, state["loss"], path, "model")
             self.maac_updater.load_state_dict(state)
@@ -310,12 +310,12 @@ class Trainer:
         self._next_chunk = int(record["next_chunk"])
         covered = first
         self.buffer._writer._cursor = first % cap  # where row `first` was written
-        for index, start, n, *sha in self._chunks:  # format 2 chunks carry no SHA-256
+        for index, start, n, *_sha in self._chunks:  # their SHA-256 was checked by _verified
             if start + n <= first:
                 continue
             if start > covered:
                 raise CheckpointError(f"{str(path)!r}: replay-buffer rows {covered}..{start - 1} are in no chunk")
-            data = read_buffer_chunk(self._chunk_path(index), start, n, *sha)
+            data = read_buffer_chunk(self._chunk_path(index), start, n)
             data = data[covered - start:]
             self.buffer.extend(data)
             covered = start + n
