@@ -7,8 +7,13 @@ docstrings through napoleon). Generated tables in the pages come from ``scripts/
 from __future__ import annotations
 
 import sys
+import warnings
 from importlib import metadata
 from pathlib import Path
+
+# torchrl's PettingZoo wrapper says on import that PettingZoo's Atari modules are missing (not used
+# here): a UserWarning printed by Python, not a Sphinx warning, so it only clutters the build log.
+warnings.filterwarnings("ignore", message="PettingZoo failed to load all modules")
 
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))  # the package from this checkout, installed or not
