@@ -27,7 +27,7 @@ def test_every_scenario_passes_check_env_specs_and_is_seeded(scenario):
     ("simple_adversary", {"adversary": (1, 8, 5), "agent": (2, 10, 5)}),
     ("simple_speaker_listener", {"speaker": (1, 3, 3), "listener": (1, 11, 5)}),
     ("simple_world_comm", {"leadadversary": (1, 34, 20), "adversary": (3, 34, 5), "agent": (2, 28, 5)}),
-    ("collect_treasure", {"collector": (6, 86, 5), "deposit": (2, 84, 5)}),
+    ("collect_treasure", {"collectors": (6, 86, 5), "deposits": (2, 84, 5)}),
 ])
 def test_groups_of_the_heterogeneous_scenarios(scenario, groups):
     """Each group: (agents, observation width, actions), as TorchRL's wrapper groups them."""

@@ -4,7 +4,9 @@
 and batched fast paths the training uses); every other scenario is mpe2's own ``parallel_env``
 with discrete actions, wrapped by TorchRL's
 :class:`~torchrl.envs.PettingZooWrapper` (``categorical_actions=True``), whose ``group_map``
-puts agents of one kind into one group (``simple_tag``: ``adversary`` and ``agent``).
+puts agents of one kind into one group (``simple_tag``: ``adversary`` and ``agent``;
+``collect_treasure``: ``collectors`` and ``deposits``, renamed from mpe2's ``collector``, which
+would clash with the ``("collector", "traj_ids")`` entry of TorchRL's collectors).
 Scenario arguments pass through to mpe2 and are checked against its signature first, so a typo
 is named instead of failing deep inside mpe2.
 """
@@ -126,7 +128,13 @@ def make_env(scenario: str = "simple_spread", *, seed: int | None = None, max_cy
 
     pz_env = module.parallel_env(max_cycles=max_cycles, continuous_actions=False,
                                  render_mode="rgb_array" if render else None, **scenario_kwargs)
-    env = PettingZooWrapper(pz_env, categorical_actions=True, use_mask=False, device=device)
+    group_map = None
+    if name == "collect_treasure":
+        # TorchRL's collectors write ("collector", "traj_ids"): a group named "collector" (mpe2's
+        # agents collector_0, ...) would clash with it, so both groups get a plural name.
+        group_map = {f"{kind}s": [a for a in pz_env.possible_agents if a.startswith(kind)]
+                     for kind in ("collector", "deposit")}
+    env = PettingZooWrapper(pz_env, categorical_actions=True, use_mask=False, device=device, group_map=group_map)
     if seed is not None:
         env.set_seed(seed)
     return env

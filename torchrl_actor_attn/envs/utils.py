@@ -96,24 +96,48 @@ def env_group(env: EnvBase) -> str:
 
 
 def env_dims(env, group: str | None = None) -> tuple[str, int, int, int]:
-    """``(group, n_agents, obs_dim, n_actions)`` read from a multi-agent env's specs."""
-    group_map = getattr(env, "group_map", None)
-    if not group_map:
-        raise TypeError(f"expected a multi-agent TorchRL env with a group_map, got {type(env).__name__}")
+    """``(group, n_agents, obs_dim, n_actions)`` read from a multi-agent env's specs (one group, >= 2 agents)."""
+    group_map = _group_map(env)
     if group is None:
         if len(group_map) != 1:
             raise ValueError(f"the env has several agent groups {list(group_map)}; pass group=")
         group = next(iter(group_map))
+    dims = group_dims(env, group)
+    check_n_agents(dims[1])
+    return (group, *dims)
+
+
+def group_dims(env, group: str) -> tuple[int, int, int]:
+    """``(n_agents, obs_dim, n_actions)`` of one agent group, read from the env's specs.
+
+    Raises:
+        ValueError: ``group`` is not in the env, or its observation is not a flat per-agent vector
+            at ``(group, "observation")``, or its actions are not discrete (the message names the group).
+
+    Example:
+        >>> from torchrl_actor_attn.envs import make_env
+        >>> group_dims(make_env("simple_tag"), "agent")
+        (1, 14, 5)
+    """
+    group_map = _group_map(env)
     if group not in group_map:
         raise ValueError(f"unknown group {group!r}; the env has {list(group_map)}")
     n_agents = len(group_map[group])
-    check_n_agents(n_agents)
     obs_spec = env.observation_spec.get((group, "observation"), None)
     # Batched envs add leading dims ([num_envs, n_agents, obs_dim]); the last two are per joint step.
     if obs_spec is None or len(obs_spec.shape) < 2 or obs_spec.shape[-2] != n_agents:
         raise ValueError(f"the env needs a flat per-agent observation at {(group, 'observation')!r}")
-    action_spec = env.full_action_spec[group, "action"]
-    n_actions = getattr(action_spec.space, "n", None)
+    action_spec = env.full_action_spec.get((group, "action"), None)
+    n_actions = getattr(getattr(action_spec, "space", None), "n", None)
     if n_actions is None:
-        raise ValueError(f"actions at {(group, 'action')!r} must be discrete, got {type(action_spec).__name__}")
-    return group, n_agents, int(obs_spec.shape[-1]), int(n_actions)
+        kind = "no action spec" if action_spec is None else type(action_spec).__name__
+        raise ValueError(f"actions of group {group!r} at {(group, 'action')!r} must be discrete (categorical), "
+                         f"got {kind}: the actor-attention policy and MAAC's critic are for discrete actions")
+    return n_agents, int(obs_spec.shape[-1]), int(n_actions)
+
+
+def _group_map(env) -> dict:
+    group_map = getattr(env, "group_map", None)
+    if not group_map:
+        raise TypeError(f"expected a multi-agent TorchRL env with a group_map, got {type(env).__name__}")
+    return group_map

@@ -3,8 +3,10 @@
 from __future__ import annotations
 
 import math
+from collections.abc import Mapping
 
 import torch
+from tensordict.nn import ProbabilisticTensorDictModule, ProbabilisticTensorDictSequential
 from tensordict.utils import NestedKey
 from torch import nn
 from torchrl.modules import ProbabilisticActor
@@ -19,6 +21,7 @@ from .._validation import (
 from ..envs.utils import env_dims
 from ..variants import Variant, get_variant
 from .agent_layers import AgentLinear, AgentMLP, agent_major_linear, others_index, scale_grad
+from .groups import AgentGroups, AgentGroupSpec, CrossGroupModule, group_specs
 
 
 class ActorAttentionNet(nn.Module):
@@ -247,6 +250,91 @@ class _DropNone(nn.Module):
         return logits if attention is None else (logits, attention)
 
 
+class CrossGroupActorAttentionNet(nn.Module):
+    """:class:`~torchrl_actor_attn.modules.ActorAttentionNet` over the agents of every group.
+
+    Forward:
+        one observation ``[*B, n_g, obs_dim_g]`` per group -> the logits ``[*B, n_g, n_actions_g]``
+        of every group, then (with a head) the actor-attention ``[*B, n_g, N]`` of every group.
+
+    Args:
+        group_map: group name -> :class:`AgentGroupSpec`.
+        **net_kwargs: ``hidden``, ``attend_dim``, ``head``, ``share_encoder``, ``share_head``,
+            ``uniform`` of :class:`~torchrl_actor_attn.modules.ActorAttentionNet`.
+
+    Example:
+        >>> net = CrossGroupActorAttentionNet({"adversary": AgentGroupSpec(3, 16, 5),
+        ...                                    "agent": AgentGroupSpec(1, 14, 5)}, hidden=16)
+        >>> logits_adv, logits_prey, att_adv, att_prey = net(torch.randn(2, 3, 16), torch.randn(2, 1, 14))
+        >>> att_prey.shape, att_prey[:, 0, 3].tolist()  # the prey ranks the 3 adversaries, not itself
+        (torch.Size([2, 1, 4]), [0.0, 0.0])
+    """
+
+    def __init__(self, group_map: Mapping[str, AgentGroupSpec], **net_kwargs) -> None:
+        super().__init__()
+        self.groups = AgentGroups(group_map)
+        g = self.groups
+        self.net = ActorAttentionNet(g.n_agents, g.block_width, g.max_actions, **net_kwargs)
+
+    @property
+    def head(self) -> bool:
+        """Whether the actor has an attention head (and returns the actor-attention)."""
+        return self.net.head
+
+    def forward(self, *observations: torch.Tensor) -> tuple[torch.Tensor, ...]:
+        self.groups.check_observations(observations)
+        logits, attention = self.net._compute(self.groups.block(observations), None)
+        logits = [part[..., :n] for part, n in zip(self.groups.split(logits, -2), self.groups.n_actions)]
+        if attention is None:
+            return tuple(logits)
+        return (*logits, *self.groups.split(attention, -2))
+
+
+class CrossGroupActorAttention(CrossGroupModule):
+    """TensorDict wrapper of :class:`CrossGroupActorAttentionNet`: every group's observation in,
+    every group's ``(group, "logits")`` and ``(group, "actor_attention")`` out.
+
+    Example:
+        >>> from tensordict import TensorDict
+        >>> actor = CrossGroupActorAttention({"adversary": AgentGroupSpec(3, 16, 5),
+        ...                                   "agent": AgentGroupSpec(1, 14, 5)}, hidden=16)
+        >>> td = actor(TensorDict({("adversary", "observation"): torch.randn(2, 3, 16),
+        ...                        ("agent", "observation"): torch.randn(2, 1, 14)}, [2]))
+        >>> td["agent", "actor_attention"].shape, actor.groups.agents()[3]
+        (torch.Size([2, 1, 4]), ('agent', 0))
+    """
+
+    def __init__(self, group_map: Mapping[str, AgentGroupSpec], **net_kwargs) -> None:
+        net = CrossGroupActorAttentionNet(group_map, **net_kwargs)
+        names = net.groups.names
+        out_keys = [(g, "logits") for g in names]
+        if net.head:
+            out_keys += [(g, "actor_attention") for g in names]
+        super().__init__(net, in_keys=[net.groups.obs_key(g) for g in names], out_keys=out_keys)
+
+
+def make_cross_group_policy(module: CrossGroupActorAttention) -> ProbabilisticTensorDictSequential:
+    """The probabilistic policy of a :class:`CrossGroupActorAttention`: a categorical over each group's
+    logits, writing ``(group, "action")`` and ``(group, "action_log_prob")`` for every group.
+
+    Its ``get_dist`` is a :class:`~tensordict.nn.CompositeDistribution` with one ``Categorical`` per
+    ``(group, "action")`` (``return_composite=True``); ``module.groups`` is the agent order.
+    """
+    samplers = [
+        ProbabilisticTensorDictModule(
+            in_keys={"logits": (g, "logits")},
+            out_keys=[module.groups.action_key(g)],
+            distribution_class=torch.distributions.Categorical,
+            return_log_prob=True,
+            log_prob_key=(g, "action_log_prob"),
+        )
+        for g in module.groups.names
+    ]
+    policy = ProbabilisticTensorDictSequential(module, *samplers, return_composite=True)
+    policy.groups = module.groups
+    return policy
+
+
 def make_policy(env, variant: str | Variant = "ac-head", *, hidden: int = 128, group: str | None = None) -> ProbabilisticActor:
     """Build the actor of a paper variant for a TorchRL multi-agent env with discrete actions.
 
@@ -257,11 +345,16 @@ def make_policy(env, variant: str | Variant = "ac-head", *, hidden: int = 128, g
     ``DETERMINISTIC``) that writes ``(group, "action")``, ``(group, "action_log_prob")``,
     ``(group, "logits")`` and, with an actor head, ``(group, "actor_attention")``.
 
+    An env with several groups and no ``group`` gets one actor across them all
+    (:class:`CrossGroupActorAttention` in :func:`make_cross_group_policy`): it writes those keys
+    for every group, and each agent attends over every agent of every group.
+
     Args:
         env: a TorchRL env, e.g. :func:`torchrl_actor_attn.make_simple_spread_env`.
         variant: a name from :data:`torchrl_actor_attn.VARIANTS` or a :class:`Variant`.
         hidden: hidden width of every layer.
-        group: agent group to control (required when the env has several).
+        group: the one agent group to control; ``None`` for the env's only group or, in an env with
+            several, all of them (each agent attends over every agent of every group).
 
     Example:
         >>> from torchrl_actor_attn import make_simple_spread_env
@@ -270,20 +363,18 @@ def make_policy(env, variant: str | Variant = "ac-head", *, hidden: int = 128, g
         >>> td = policy(env.reset())
         >>> td["agent", "action"].shape, td["agent", "actor_attention"].shape
         (torch.Size([3]), torch.Size([3, 3]))
+        >>> from torchrl_actor_attn.envs import make_env
+        >>> td = make_policy(make_env("simple_tag", seed=0), hidden=16)(make_env("simple_tag", seed=0).reset())
+        >>> td["adversary", "action"].shape, td["agent", "actor_attention"].shape
+        (torch.Size([3]), torch.Size([1, 4]))
     """
     v = get_variant(variant)
+    net_kwargs = dict(hidden=hidden, head=v.actor_head, share_encoder=v.share_encoder, share_head=v.share_head,
+                      uniform=v.uniform_actor)
+    if group is None and len(getattr(env, "group_map", None) or {}) > 1:
+        return make_cross_group_policy(CrossGroupActorAttention(group_specs(env), **net_kwargs))
     group, n_agents, obs_dim, n_actions = env_dims(env, group)
-    module = ActorAttention(
-        n_agents,
-        obs_dim,
-        n_actions,
-        group=group,
-        hidden=hidden,
-        head=v.actor_head,
-        share_encoder=v.share_encoder,
-        share_head=v.share_head,
-        uniform=v.uniform_actor,
-    )
+    module = ActorAttention(n_agents, obs_dim, n_actions, group=group, **net_kwargs)
     return ProbabilisticActor(
         module,
         in_keys={"logits": (group, "logits")},

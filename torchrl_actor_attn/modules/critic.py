@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import math
+from collections.abc import Mapping
 
 import torch
 from tensordict.utils import NestedKey
@@ -24,6 +25,7 @@ from .agent_layers import (
     scale_grad,
     zero_diagonal,
 )
+from .groups import AgentGroups, AgentGroupSpec, CrossGroupModule, group_specs
 
 
 def one_hot(actions: torch.Tensor, n_actions: int, dtype: torch.dtype) -> torch.Tensor:
@@ -281,12 +283,104 @@ class MLPCritic(_CriticModule):
         )
 
 
+class CrossGroupCriticNet(nn.Module):
+    """MAAC's attention critic (or the centralised MLP critic) over the agents of every group.
+
+    Forward:
+        one observation ``[*B, n_g, obs_dim_g]`` per group, then one action ``[*B, n_g]`` per group
+        -> the Q-values ``[*B, n_g, n_actions_g]`` of every group; the attention critic then
+        returns every group's attention ``[*B, n_g, n_heads, N]`` and then its attention logits.
+
+    Args:
+        group_map: group name -> :class:`AgentGroupSpec`.
+        attention: MAAC's attention critic (:class:`~torchrl_actor_attn.modules.AttentionCriticNet`)
+            or, with ``False``, the centralised MLP critic (:class:`~torchrl_actor_attn.modules.CentralisedMLPCriticNet`).
+        **net_kwargs: keywords of that network (``hidden``; ``n_heads``, ``uniform``, ... of the attention critic).
+
+    Example:
+        >>> net = CrossGroupCriticNet({"a": AgentGroupSpec(2, 6, 5), "b": AgentGroupSpec(1, 3, 2)}, hidden=16, n_heads=2)
+        >>> q_a, q_b, att_a, att_b, _, _ = net(torch.randn(4, 2, 6), torch.randn(4, 1, 3),
+        ...                                    torch.randint(5, (4, 2)), torch.randint(2, (4, 1)))
+        >>> q_a.shape, q_b.shape, att_b.shape
+        (torch.Size([4, 2, 5]), torch.Size([4, 1, 2]), torch.Size([4, 1, 2, 3]))
+    """
+
+    def __init__(self, group_map: Mapping[str, AgentGroupSpec], *, attention: bool = True, **net_kwargs) -> None:
+        super().__init__()
+        self.groups = AgentGroups(group_map)
+        g = self.groups
+        network = AttentionCriticNet if attention else CentralisedMLPCriticNet
+        self.net = network(g.n_agents, g.max_obs_dim, g.max_actions, **net_kwargs)
+        self.attention = attention
+        self.n_actions = g.max_actions  # MAACLoss reads it (e.g. for target_entropy="auto")
+
+    def forward(self, *inputs: torch.Tensor) -> tuple[torch.Tensor, ...]:
+        k = len(self.groups)
+        if len(inputs) != 2 * k:
+            raise ValueError(f"expected an observation and an action per group {self.groups.names} "
+                             f"({2 * k} tensors), got {len(inputs)}")
+        observations = inputs[:k]
+        self.groups.check_observations(observations)
+        action = self.groups.check_actions(inputs[k:], tuple(observations[0].shape[:-2]))
+        observation = self.groups.pad(observations)
+        if not self.attention:
+            return self._per_group(self.net(observation, action))
+        q_values, attention, logits = self.net._compute(observation, action)
+        return (*self._per_group(q_values), *self.groups.split(attention, -3), *self.groups.split(logits, -3))
+
+    def _per_group(self, q_values: torch.Tensor) -> tuple[torch.Tensor, ...]:
+        return tuple(part[..., :n] for part, n in zip(self.groups.split(q_values, -2), self.groups.n_actions))
+
+
+class CrossGroupAttentionCritic(CrossGroupModule):
+    """TensorDict wrapper of :class:`CrossGroupCriticNet` with MAAC's attention: writes every group's
+    ``(group, "action_value")``, ``(group, "critic_attention")`` and ``(group, "critic_attention_logits")``.
+
+    Example:
+        >>> from tensordict import TensorDict
+        >>> critic = CrossGroupAttentionCritic({"a": AgentGroupSpec(2, 6, 5), "b": AgentGroupSpec(1, 3, 2)},
+        ...                                    hidden=16, n_heads=2)
+        >>> td = critic(TensorDict({("a", "observation"): torch.randn(4, 2, 6), ("b", "observation"): torch.randn(4, 1, 3),
+        ...                         ("a", "action"): torch.randint(5, (4, 2)), ("b", "action"): torch.randint(2, (4, 1))}, [4]))
+        >>> td["b", "action_value"].shape, td["a", "critic_attention"].shape
+        (torch.Size([4, 1, 2]), torch.Size([4, 2, 2, 3]))
+    """
+
+    _ATTENTION = True
+
+    def __init__(self, group_map: Mapping[str, AgentGroupSpec], **net_kwargs) -> None:
+        net = CrossGroupCriticNet(group_map, attention=self._ATTENTION, **net_kwargs)
+        names = net.groups.names
+        outs = ("action_value", "critic_attention", "critic_attention_logits") if self._ATTENTION else ("action_value",)
+        super().__init__(
+            net,
+            in_keys=[net.groups.obs_key(g) for g in names] + [net.groups.action_key(g) for g in names],
+            out_keys=[(g, out) for out in outs for g in names],
+        )
+
+
+class CrossGroupMLPCritic(CrossGroupAttentionCritic):
+    """TensorDict wrapper of :class:`CrossGroupCriticNet` without attention (the "no critic head"
+    ablation): writes every group's ``(group, "action_value")``.
+
+    Example:
+        >>> critic = CrossGroupMLPCritic({"a": AgentGroupSpec(2, 6, 5), "b": AgentGroupSpec(1, 3, 2)}, hidden=16)
+        >>> critic.out_keys
+        [('a', 'action_value'), ('b', 'action_value')]
+    """
+
+    _ATTENTION = False
+
+
 def make_critic(
     env, variant: str | Variant = "ac-head", *, hidden: int = 128, n_heads: int = 4, group: str | None = None
-) -> AttentionCritic | MLPCritic:
+) -> AttentionCritic | MLPCritic | CheckedModule:
     """Build the critic of a paper variant for a multi-agent env, sized from its specs.
 
-    Variants with a critic head get :class:`AttentionCritic`; the others :class:`MLPCritic`.
+    Variants with a critic head get :class:`AttentionCritic`; the others :class:`MLPCritic`. An env
+    with several agent groups and no ``group`` gets the critic over all of them
+    (:class:`~torchrl_actor_attn.modules.critic.CrossGroupAttentionCritic` or
+    :class:`~torchrl_actor_attn.modules.critic.CrossGroupMLPCritic`).
 
     Example:
         >>> from torchrl_actor_attn import make_simple_spread_env
@@ -295,6 +389,10 @@ def make_critic(
         ('AttentionCritic', 'MLPCritic')
     """
     v = get_variant(variant)
+    if group is None and len(getattr(env, "group_map", None) or {}) > 1:
+        if v.critic_head:
+            return CrossGroupAttentionCritic(group_specs(env), hidden=hidden, n_heads=n_heads, uniform=v.uniform_critic)
+        return CrossGroupMLPCritic(group_specs(env), hidden=hidden)
     group, n_agents, obs_dim, n_actions = env_dims(env, group)
     if v.critic_head:
         return AttentionCritic(n_agents, obs_dim, n_actions, group=group, hidden=hidden, n_heads=n_heads,

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 from dataclasses import dataclass
+from types import SimpleNamespace
 
 import torch
 from tensordict import TensorDict, TensorDictBase
@@ -15,6 +16,10 @@ from .._validation import check_positive, get_entry
 from .recipe import ACTOR_LOSS_FORM, ALPHA_INIT, FIXED_ALPHA, MAAC_RECIPE, TARGET_ENTROPY
 
 _ACTOR_LOSS_FORMS = ("sample", "expectation")
+# The keys every agent group has its own of.
+_GROUP_KEYS = ("action", "action_value", "reward", "done", "terminated", "logits", "actor_attention",
+               "critic_attention", "critic_attention_logits")
+_TD_ENTRIES = ("reward", "done", "terminated")
 _REDUCTIONS = ("mean", "sum", "none")
 
 # Always in the output; the two attention entropies only when the modules write attention.
@@ -183,14 +188,21 @@ class MAACLoss(DiscreteSACLoss):
         self.actor_loss_form = actor_loss_form
         self.attention_reg = attention_reg
         self.logits_reg = logits_reg
-        if group is None:
+        # Modules across several agent groups (CrossGroup* in modules/actor.py, modules/critic.py) name their groups; the loss
+        # then reads and writes (group, key) for each, with the tensor keys as the leaf names.
+        cross = getattr(qvalue_network, "groups", None)
+        self._groups = None if cross is None else list(cross.names)
+        if self._groups is not None:
+            if group is not None:
+                raise ValueError(f"group={group!r} given, but the critic spans the groups {self._groups}")
+            if list(getattr(getattr(actor_network, "groups", None), "names", [])) != self._groups:
+                raise ValueError(f"the critic spans the groups {self._groups}; the actor must span the same "
+                                 "groups in the same order (make_policy(env) on the same env)")
+        elif group is None:
             out_key = qvalue_network.out_keys[0]
             group = out_key[0] if isinstance(out_key, tuple) and len(out_key) > 1 else None
         if group is not None:
-            self.set_keys(**{name: (group, name) for name in (
-                "action", "value", "action_value", "reward", "done", "terminated", "log_prob",
-                "logits", "actor_attention", "critic_attention", "critic_attention_logits",
-            )})
+            self.set_keys(**{name: (group, name) for name in _GROUP_KEYS + ("value", "log_prob")})
         self._set_out_keys()
 
     @classmethod
@@ -216,15 +228,31 @@ class MAACLoss(DiscreteSACLoss):
 
     # -- keys ----------------------------------------------------------------------------------
 
-    def _writes(self, module, key: NestedKey) -> bool:
-        return key in module.out_keys
+    @property
+    def group_keys(self) -> list:
+        """The keys of each agent group (``action``, ``reward``, ``action_value``, ... as attributes):
+        the tensor keys themselves for one group; ``(group, leaf)`` per group for modules across groups."""
+        return list(self._group_keys)
+
+    def _writes(self, module, name: str) -> bool:
+        return all(getattr(keys, name) in module.out_keys for keys in self._group_keys)
 
     def _set_out_keys(self) -> None:
         """``out_keys`` = exactly what :meth:`forward` writes (it depends on the modules' out_keys)."""
+        if getattr(self, "_groups", None) is None:  # one group: the tensor keys themselves
+            self._group_keys = [self.tensor_keys]
+        else:
+            for name in _GROUP_KEYS:
+                if not isinstance(getattr(self.tensor_keys, name), str):
+                    raise ValueError(f"with modules across agent groups the loss reads (group, {name}) of every "
+                                     f"group: set_keys({name}=...) takes a leaf name, got "
+                                     f"{getattr(self.tensor_keys, name)!r}")
+            self._group_keys = [SimpleNamespace(**{name: (g, getattr(self.tensor_keys, name)) for name in _GROUP_KEYS})
+                                for g in self._groups]
         keys = list(_ALWAYS_OUT)
-        if self._writes(self.actor_network, self.tensor_keys.actor_attention):
+        if self._writes(self.actor_network, "actor_attention"):
             keys.append("actor_attention_entropy")
-        if self._writes(self.qvalue_network, self.tensor_keys.critic_attention):
+        if self._writes(self.qvalue_network, "critic_attention"):
             keys.append("critic_attention_entropy")
         self.out_keys = keys
 
@@ -236,26 +264,31 @@ class MAACLoss(DiscreteSACLoss):
 
     # -- helpers -------------------------------------------------------------------------------
 
-    def _policy(self, tensordict: TensorDictBase, params) -> tuple[torch.Tensor, torch.Tensor, TensorDictBase]:
-        """Run the actor on a copy: ``(action sample, log-probs [*B, N, A], actor outputs)``."""
+    def _policy(self, tensordict: TensorDictBase, params) -> tuple[list, list, TensorDictBase]:
+        """Run the actor on a copy: per group ``(action samples, log-probs [*B, n, A])``, and its outputs."""
         td = tensordict.select(*self.actor_network.in_keys, strict=False).clone(False)
         missing = [k for k in self.actor_network.in_keys if k not in td.keys(True)]
         if missing:
             raise ValueError(f"MAACLoss: the batch lacks the actor's input keys {missing}")
         with params.to_module(self.actor_network, preserve_module_state=False):
-            dist = self.actor_network.get_dist(td)
+            if self._groups is None:
+                dists = [self.actor_network.get_dist(td)]
+            else:  # the cross-group module writes every group's logits, then one categorical per group
+                self.actor_network.module[0](td)
+                dists = [sampler.get_dist(td) for sampler in self.actor_network.module[1:]]
         # Losses reduce in float32 even when the modules run under bfloat16 autocast.
-        log_probs = torch.log_softmax(dist.logits.float(), dim=-1)
+        log_probs = [torch.log_softmax(dist.logits.float(), dim=-1) for dist in dists]
         with torch.no_grad():
-            action = dist.sample()
-        return action, log_probs, td
+            actions = [dist.sample() for dist in dists]
+        return actions, log_probs, td
 
-    def _critic(self, tensordict: TensorDictBase, action: torch.Tensor | None, params) -> TensorDictBase:
+    def _critic(self, tensordict: TensorDictBase, actions: list | None, params) -> TensorDictBase:
         """All Q-nets on (observations, actions): outputs with a leading ``num_qvalue_nets`` dim."""
         td = tensordict.select(*self.qvalue_network.in_keys, strict=False)
-        if action is not None:
+        if actions is not None:
             td = td.clone(False)
-            td.set(self.tensor_keys.action, action)
+            for keys, action in zip(self._group_keys, actions):
+                td.set(keys.action, action)
         missing = [k for k in self.qvalue_network.in_keys if k not in td.keys(True)]
         if missing:
             raise ValueError(f"MAACLoss: the batch lacks the critic's input keys {missing}")
@@ -269,8 +302,9 @@ class MAACLoss(DiscreteSACLoss):
         # Float32 Q-values, so that the losses reduce in float32 under bfloat16 autocast too. The
         # attention outputs are cast where they are used (most calls do not use them, and casting
         # their strided views costs more than the products that made them).
-        key = self.tensor_keys.action_value
-        return out.set(key, out.get(key).float())
+        for keys in self._group_keys:
+            out.set(keys.action_value, out.get(keys.action_value).float())
+        return out
 
     @staticmethod
     def _gather(values: torch.Tensor, action: torch.Tensor) -> torch.Tensor:
@@ -279,10 +313,10 @@ class MAACLoss(DiscreteSACLoss):
         return values.gather(-1, index).squeeze(-1)
 
     @staticmethod
-    def _row_entropy(attention: torch.Tensor) -> torch.Tensor:
-        """Mean entropy of attention rows (``0 log 0 = 0``; the zero diagonal adds nothing)."""
-        attention = attention.float()
-        return -(attention * attention.clamp_min(1e-12).log()).sum(-1).mean()
+    def _row_entropy(attentions: list[torch.Tensor]) -> torch.Tensor:
+        """Mean entropy of the attention rows of every group (``0 log 0 = 0``; the zero diagonal adds nothing)."""
+        rows = [-(a.float() * a.float().clamp_min(1e-12).log()).sum(-1) for a in attentions]
+        return rows[0].mean() if len(rows) == 1 else torch.cat([r.flatten() for r in rows]).mean()
 
     def _reduce(self, per_sample: torch.Tensor, tensordict: TensorDictBase | None = None) -> torch.Tensor:
         """``reduction`` over the batch of a ``[*B]`` term; priority weights when ``tensordict`` is given."""
@@ -292,91 +326,110 @@ class MAACLoss(DiscreteSACLoss):
     # -- losses --------------------------------------------------------------------------------
 
     def _compute_target(self, tensordict: TensorDictBase) -> torch.Tensor:
-        """TD(0) target ``[*B, N, 1]`` with sampled next actions for all agents."""
-        entries = {}
-        for name in ("reward", "done", "terminated"):
-            # TorchRL's value estimator would fail deep inside (reward) or silently fall back
-            # from a missing terminated to done, which would stop bootstrapping at truncation.
-            key = getattr(self.tensor_keys, name)
-            key = ("next", *key) if isinstance(key, tuple) else ("next", key)
-            entries[key] = get_entry(tensordict, key, "MAACLoss")
+        """TD(0) target ``[*B, N, 1]`` with sampled next actions for all agents (all groups' agents in order)."""
+        return _cat(self._compute_targets(tensordict), -2)
+
+    def _compute_targets(self, tensordict: TensorDictBase) -> list[torch.Tensor]:
+        """Per group, the TD(0) target ``[*B, n, 1]`` with sampled next actions for all agents."""
+        # TorchRL's value estimator would fail deep inside (reward) or silently fall back from a
+        # missing terminated to done, which would stop bootstrapping at truncation: named here.
+        entries = [{_next(getattr(keys, name)): get_entry(tensordict, _next(getattr(keys, name)), "MAACLoss")
+                    for name in _TD_ENTRIES} for keys in self._group_keys]
         for key in self.actor_network.in_keys:  # the next observations (named with "next")
-            get_entry(tensordict, ("next", *key) if isinstance(key, tuple) else ("next", key), "MAACLoss")
+            get_entry(tensordict, _next(key), "MAACLoss")
         with torch.no_grad():
             next_td = tensordict.get("next")
             actor_params = self.target_actor_network_params if self.delay_actor else self.actor_network_params
-            next_action, next_log_probs, _ = self._policy(next_td, actor_params)
-            next_q = self._critic(next_td, next_action, self.target_qvalue_network_params)
-            next_q = self._gather(next_q.get(self.tensor_keys.action_value), next_action).min(0).values
-            next_value = next_q - self._alpha * self._gather(next_log_probs, next_action)
-            expected = (*next_value.shape, 1)
-            for key, entry in entries.items():
-                if tuple(entry.shape) != expected:
-                    raise ValueError(
-                        f"MAACLoss: {key!r} must have shape [*batch, n_agents, 1] = {expected}, "
-                        f"got {tuple(entry.shape)}"
-                    )
-            td = tensordict.clone(False)
-            td.set(("next", self.tensor_keys.value), next_value.unsqueeze(-1))
-            return self.value_estimator.value_estimate(td)
+            next_actions, next_log_probs, _ = self._policy(next_td, actor_params)
+            next_q_td = self._critic(next_td, next_actions, self.target_qvalue_network_params)
+            targets = []
+            for keys, group_entries, next_action, next_log_prob in zip(
+                self._group_keys, entries, next_actions, next_log_probs
+            ):
+                next_q = self._gather(next_q_td.get(keys.action_value), next_action).min(0).values
+                next_value = (next_q - self._alpha * self._gather(next_log_prob, next_action)).unsqueeze(-1)
+                for key, entry in group_entries.items():
+                    if tuple(entry.shape) != tuple(next_value.shape):
+                        raise ValueError(
+                            f"MAACLoss: {key!r} must have shape [*batch, n_agents, 1] = {tuple(next_value.shape)}, "
+                            f"got {tuple(entry.shape)}"
+                        )
+                if self._groups is None:
+                    td = tensordict.clone(False)
+                    td.set(("next", self.tensor_keys.value), next_value)
+                    targets.append(self.value_estimator.value_estimate(td))
+                else:  # the estimator reads its own keys: this group's entries under them
+                    own = self.value_estimator.tensor_keys
+                    td = TensorDict({_next(getattr(own, name)): entry for name, entry in
+                                     zip(_TD_ENTRIES, group_entries.values())}, batch_size=tensordict.batch_size)
+                    targets.append(self.value_estimator.value_estimate(td, next_value=next_value))
+            return targets
 
     def qvalue_loss(self, tensordict: TensorDictBase) -> tuple[torch.Tensor, dict[str, torch.Tensor]]:
-        target = self._compute_target(tensordict).squeeze(-1)  # [*B, N]
+        targets = self._compute_targets(tensordict)
         out = self._critic(tensordict, None, self.qvalue_network_params)
-        action = tensordict.get(self.tensor_keys.action)
-        if action.shape != target.shape:
-            raise ValueError(
-                f"MAACLoss: action {self.tensor_keys.action!r} has shape {tuple(action.shape)}, expected "
-                f"{tuple(target.shape)} (one index per agent)"
-            )
-        chosen = self._gather(out.get(self.tensor_keys.action_value), action)  # [K, *B, N]
-        td_loss = distance_loss(chosen, target.expand_as(chosen), loss_function=self.loss_function)
-        td_loss = td_loss.sum(0).sum(-1)  # summed over Q-nets and agents: [*B]
-        metadata = {"td_error": (chosen - target).abs().detach().max(0).values, "q_value": chosen.detach().mean()}
-        logits = out.get(self.tensor_keys.critic_attention_logits, None)
-        reg = torch.zeros_like(td_loss)
-        if logits is not None and self.attention_reg:
-            logits = logits.float()
-            n_others = logits.shape[-1] - 1
-            # MAAC: 1e-3 * mean over batch and the other agents of logit**2, per head and agent;
-            # per sample: summed over Q-nets, agents and heads, so that the batch mean is MAAC's.
-            per_head = (logits**2).sum(-1) / n_others  # [K, *B, N, heads]
-            reg = self.attention_reg * per_head.sum((-1, -2)).sum(0)
-        reg = self._reduce(reg)
+        td_losses, td_errors, chosen_values, regs, attentions = [], [], [], [], []
+        for keys, target in zip(self._group_keys, targets):
+            target = target.squeeze(-1)  # [*B, n]
+            action = tensordict.get(keys.action)
+            if action.shape != target.shape:
+                raise ValueError(
+                    f"MAACLoss: action {keys.action!r} has shape {tuple(action.shape)}, expected "
+                    f"{tuple(target.shape)} (one index per agent)"
+                )
+            chosen = self._gather(out.get(keys.action_value), action)  # [K, *B, n]
+            td_loss = distance_loss(chosen, target.expand_as(chosen), loss_function=self.loss_function)
+            td_losses.append(td_loss.sum(0).sum(-1))  # summed over Q-nets and agents: [*B]
+            td_errors.append((chosen - target).abs().detach().max(0).values)
+            chosen_values.append(chosen.detach())
+            logits = out.get(keys.critic_attention_logits, None)
+            if logits is not None and self.attention_reg:
+                logits = logits.float()
+                n_others = logits.shape[-1] - 1
+                # MAAC: 1e-3 * mean over batch and the other agents of logit**2, per head and agent;
+                # per sample: summed over Q-nets, agents and heads, so that the batch mean is MAAC's.
+                per_head = (logits**2).sum(-1) / n_others  # [K, *B, n, heads]
+                regs.append(self.attention_reg * per_head.sum((-1, -2)).sum(0))
+            if self._writes(self.qvalue_network, "critic_attention"):
+                attentions.append(get_entry(out, keys.critic_attention, "MAACLoss (critic output)").detach())
+        td_loss = _sum(td_losses)
+        reg = self._reduce(_sum(regs) if regs else torch.zeros_like(td_loss))
         loss = self._reduce(td_loss, tensordict) + reg
-        metadata["critic_attention_reg"] = reg.detach()
-        if self._writes(self.qvalue_network, self.tensor_keys.critic_attention):
-            attention = get_entry(out, self.tensor_keys.critic_attention, "MAACLoss (critic output)")
-            metadata["critic_attention_entropy"] = self._row_entropy(attention.detach())
+        metadata = {"td_error": _cat(td_errors, -1), "q_value": _cat(chosen_values, -1).mean(),
+                    "critic_attention_reg": reg.detach()}
+        if attentions:
+            metadata["critic_attention_entropy"] = self._row_entropy(attentions)
         return loss, metadata
 
     def actor_loss(self, tensordict: TensorDictBase) -> tuple[torch.Tensor, dict[str, torch.Tensor]]:
-        action, log_probs, actor_out = self._policy(tensordict, self.actor_network_params)
-        probs = log_probs.exp()
+        actions, log_probs, actor_out = self._policy(tensordict, self.actor_network_params)
         with torch.no_grad():
-            q_all = self._critic(tensordict, action, self._cached_detached_qvalue_params)
-            q_all = q_all.get(self.tensor_keys.action_value).min(0).values  # [*B, N, A]
+            q_td = self._critic(tensordict, actions, self._cached_detached_qvalue_params)
         alpha = self._alpha
-        if self.actor_loss_form == "sample":
-            log_pi = self._gather(log_probs, action)
-            baseline = (probs.detach() * q_all).sum(-1)
-            advantage = self._gather(q_all, action) - baseline
-            per_agent = log_pi * (alpha * log_pi - advantage).detach()
-        else:
-            per_agent = (probs * (alpha * log_probs - q_all)).sum(-1)
-        per_sample = per_agent.sum(-1)  # [*B]
-        metadata = {"log_prob": (probs * log_probs).sum(-1).detach()}
-        raw_logits = actor_out.get(self.tensor_keys.logits, None)
-        reg = torch.zeros_like(per_sample)
-        if raw_logits is not None and self.logits_reg:
-            # MAAC: 1e-3 * mean of logits**2 per agent; per sample: mean over actions, sum over agents.
-            reg = self.logits_reg * (raw_logits.float() ** 2).mean(-1).sum(-1)
-        reg = self._reduce(reg)
+        per_agent, neg_entropy, regs, attentions = [], [], [], []
+        for keys, action, log_prob in zip(self._group_keys, actions, log_probs):
+            probs = log_prob.exp()
+            q_all = q_td.get(keys.action_value).min(0).values  # [*B, n, A]
+            if self.actor_loss_form == "sample":
+                log_pi = self._gather(log_prob, action)
+                baseline = (probs.detach() * q_all).sum(-1)
+                advantage = self._gather(q_all, action) - baseline
+                per_agent.append(log_pi * (alpha * log_pi - advantage).detach())
+            else:
+                per_agent.append((probs * (alpha * log_prob - q_all)).sum(-1))
+            neg_entropy.append((probs * log_prob).sum(-1).detach())
+            raw_logits = actor_out.get(keys.logits, None)
+            if raw_logits is not None and self.logits_reg:
+                # MAAC: 1e-3 * mean of logits**2 per agent; per sample: mean over actions, sum over agents.
+                regs.append(self.logits_reg * (raw_logits.float() ** 2).mean(-1).sum(-1))
+            if self._writes(self.actor_network, "actor_attention"):
+                attentions.append(get_entry(actor_out, keys.actor_attention, "MAACLoss (actor output)").detach())
+        per_sample = _cat(per_agent, -1).sum(-1)  # [*B]
+        reg = self._reduce(_sum(regs) if regs else torch.zeros_like(per_sample))
         loss = self._reduce(per_sample, tensordict) + reg
-        metadata["actor_logits_reg"] = reg.detach()
-        if self._writes(self.actor_network, self.tensor_keys.actor_attention):
-            attention = get_entry(actor_out, self.tensor_keys.actor_attention, "MAACLoss (actor output)")
-            metadata["actor_attention_entropy"] = self._row_entropy(attention.detach())
+        metadata = {"log_prob": _cat(neg_entropy, -1), "actor_logits_reg": reg.detach()}
+        if attentions:
+            metadata["actor_attention_entropy"] = self._row_entropy(attentions)
         return loss, metadata
 
     @dispatch
@@ -403,3 +456,21 @@ class MAACLoss(DiscreteSACLoss):
             "target_actor_network_params", "target_qvalue_network_params",
         )
         return td_out
+
+
+def _cat(parts: list[torch.Tensor], dim: int) -> torch.Tensor:
+    """``parts`` joined along the agent dim ``dim`` (the one part of a single group as it is)."""
+    return parts[0] if len(parts) == 1 else torch.cat(parts, dim=dim)
+
+
+def _sum(parts: list[torch.Tensor]) -> torch.Tensor:
+    """The groups' terms added in order (the one term of a single group as it is)."""
+    total = parts[0]
+    for part in parts[1:]:
+        total = total + part
+    return total
+
+
+def _next(key: NestedKey) -> tuple:
+    """``key`` under ``"next"``."""
+    return ("next", *key) if isinstance(key, tuple) else ("next", key)

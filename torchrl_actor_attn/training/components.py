@@ -207,7 +207,8 @@ class MAACUpdater:
             ``actor_network_params`` / ``qvalue_network_params``) with its value estimator set.
         target_updater: the loss's target updater (e.g. :class:`~torchrl.objectives.SoftUpdate`),
             stepped after every gradient step (MAAC).
-        n_agents: agents of the group; the actor gradient is clipped per agent.
+        n_agents: agents of the group (of all groups, for modules across groups); the actor
+            gradient is clipped per agent.
         lr_actor: Adam learning rate of the actor.
         lr_critic: Adam learning rate of the critic.
         critic_weight_decay: Adam weight decay of the critic (>= 0).
@@ -282,8 +283,9 @@ class MAACUpdater:
                                  else check_positive(critic_grad_clip, "critic_grad_clip"))
         self.precision = precision
         self._autocast_dtype = torch.bfloat16 if precision == "bfloat16" else None  # None: no autocast
-        reward = loss.tensor_keys.reward
-        self.reward_key = ("next", *(reward if isinstance(reward, tuple) else (reward,)))
+        # Every group's reward (one group: the loss's reward key); normalised over all agents together.
+        rewards = [keys.reward for keys in getattr(loss, "group_keys", [loss.tensor_keys])]
+        self.reward_keys = [("next", *(r if isinstance(r, tuple) else (r,))) for r in rewards]
         self.critic_params = list(loss.qvalue_network_params.values(True, True))
         self.actor_params = list(loss.actor_network_params.values(True, True))
         self.device = self.critic_params[0].device
@@ -317,7 +319,13 @@ class MAACUpdater:
         if batch.device is not None and batch.device != self.device:
             batch = batch.to(self.device)
         if self.reward_norm is not None:
-            batch.set(self.reward_key, self.reward_norm(batch.get(self.reward_key)))
+            if len(self.reward_keys) == 1:
+                batch.set(self.reward_keys[0], self.reward_norm(batch.get(self.reward_keys[0])))
+            else:
+                parts = [batch.get(key) for key in self.reward_keys]
+                normalised = self.reward_norm(torch.cat(parts, dim=-2)).split([p.shape[-2] for p in parts], dim=-2)
+                for key, part in zip(self.reward_keys, normalised):
+                    batch.set(key, part)
         dtype = self._autocast_dtype
         # The backward pass's products are bfloat16 too: it runs inside the float32-products context.
         products = bfloat16_gemms_in_float32() if self.bfloat16_gemms_in_float32 else contextlib.nullcontext()
