@@ -25,11 +25,12 @@ def _cell(text: str) -> str:
 
 def tags_table() -> str:
     """The markdown table ``tag | meaning`` of every scalar and image tag the trainer writes."""
-    from torchrl_actor_attn.training.monitoring import IMAGE_TAGS, SCALAR_TAGS
+    from torchrl_actor_attn.training.monitoring import IMAGE_TAGS, SCALAR_TAGS, SCENARIO_TAGS
 
     rows = ["| tag | meaning |", "| --- | --- |"]
     rows += [f"| `{tag}` | {_cell(meaning)} |" for tag, meaning in SCALAR_TAGS.items()]
     rows += [f"| `{tag}` | image: {_cell(meaning)} |" for tag, meaning in IMAGE_TAGS.items()]
+    rows += [f"| `{tag}` | other scenarios than simple_spread: {_cell(meaning)} |" for tag, meaning in SCENARIO_TAGS.items()]
     return "\n".join(rows) + "\n"
 
 

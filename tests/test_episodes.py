@@ -121,7 +121,7 @@ def test_play_episode_bad_input(setup):
         play_episode(policy, env, 0, on_step=[])
     with pytest.raises(ValueError, match="pass max_steps="):
         play_episode(policy, CountingEnv(), 0)  # no max_cycles to read
-    with pytest.raises(ValueError, match="single agent group"):
+    with pytest.raises(ValueError, match=r"the env expects \['action'\]"):  # a single-agent env without groups
         play_episode(policy, CountingEnv(), 0, max_steps=3)
     with pytest.raises(ValueError, match="expects"):
         play_episode(NoOpPolicy(group="agents"), env, 0)

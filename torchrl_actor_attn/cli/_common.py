@@ -28,6 +28,19 @@ def parse_bool(text: str) -> bool:
     raise argparse.ArgumentTypeError(f"expected true/false, got {text!r}")
 
 
+def parse_json_object(text: str) -> dict[str, Any]:
+    """A JSON object given on the command line, e.g. ``'{"num_adversaries": 2}'``."""
+    import json
+
+    try:
+        value = json.loads(text)
+    except ValueError as err:
+        raise argparse.ArgumentTypeError(f"expected a JSON object such as '{{\"N\": 4}}', got {text!r} ({err})") from None
+    if not isinstance(value, dict):
+        raise argparse.ArgumentTypeError(f"expected a JSON object such as '{{\"N\": 4}}', got {text!r}")
+    return value
+
+
 def parse_optional_float(text: str) -> float | None:
     return None if text.lower() == "none" else float(text)
 
@@ -41,13 +54,15 @@ def add_config_arguments(parser: argparse.ArgumentParser, skip: tuple[str, ...] 
         hint = hints[f.name]
         if hint is bool:
             kind = parse_bool
+        elif typing.get_origin(hint) is dict:
+            kind = parse_json_object
         elif typing.get_origin(hint) in (typing.Union, types.UnionType):
             kind = parse_optional_float if float in typing.get_args(hint) else str
         else:
             kind = hint
         parser.add_argument(
             "--" + f.name.replace("_", "-"), dest=f.name, type=kind, default=None,
-            help=f"{f.metadata['help']} (default: {f.default})",
+            help=f"{f.metadata['help']} (default: {f.default_factory() if f.default is dataclasses.MISSING else f.default})",
         )
     parser.add_argument("--preset", choices=sorted(PRESETS), default=None,
                         help="start from a named set of settings, under any flag given: "
@@ -117,12 +132,13 @@ def default_policy_output(args: argparse.Namespace, suffix: str) -> Path:
     return Path(args.checkpoint).with_suffix(suffix)
 
 
-def load_policy_from_args(args: argparse.Namespace):
+def load_policy_from_args(args: argparse.Namespace, *, simple_spread_only: str | None = None):
     """The policy a subcommand runs: ``(policy, env, config, source)`` from CHECKPOINT or ``--pretrained``.
 
     ``source`` is what the reports record: ``{"checkpoint": PATH}`` or
     ``{"checkpoint": None, "pretrained": NAME}``. Wire a new subcommand with
-    :func:`add_policy_arguments` and this function.
+    :func:`add_policy_arguments` and this function. ``simple_spread_only``: the command's name,
+    for a command that measures simple_spread only; a checkpoint of another scenario is refused.
     """
     check_policy_source(args)
     if args.pretrained is not None:
@@ -137,6 +153,9 @@ def load_policy_from_args(args: argparse.Namespace):
         raise CheckpointError(f"checkpoint {args.checkpoint!r} does not exist; for the shipped model of that "
                               f"name use --pretrained {args.checkpoint}")
     policy, env, config = load_policy(args.checkpoint)
+    if simple_spread_only and config.scenario != "simple_spread":
+        raise ValueError(f"actor-attn {simple_spread_only} works on simple_spread runs; {args.checkpoint!r} trained on "
+                         f"{config.scenario!r} (actor-attn eval measures every scenario)")
     return policy, env, config, {"checkpoint": str(args.checkpoint)}
 
 

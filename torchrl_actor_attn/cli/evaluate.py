@@ -61,8 +61,19 @@ def run_eval(args: argparse.Namespace) -> int:
 
     from ..checkpoint import atomic_write_text
     from ..evaluation.evaluator import evaluate
+    from ..evaluation.returns import evaluate_returns
 
     policy, env, config, source = load_policy_from_args(args)
+    if config.scenario != "simple_spread":  # no paper metric: every group's return
+        result = evaluate_returns(policy, env, episodes=episodes, seed=seed, deterministic=not args.sample)
+        report = {**source, "variant": config.variant, "scenario": config.scenario,
+                  "scenario_kwargs": config.scenario_kwargs, "command": command_line(args), **result.to_dict()}
+        atomic_write_text(out, json.dumps(report, indent=2))
+        groups = ", ".join(f"{g} {r:.3f}" for g, r in result.group_return.items())
+        print(f"{config.variant} on {config.scenario}: mean return {result.mean_return:.3f} "
+              f"(± {result.mean_return_std:.3f} over {result.episodes} episodes); per group: {groups}")
+        print(f"written: {out}")
+        return 0
     result = evaluate(policy, env=env, episodes=episodes, seed=seed, deterministic=not args.sample)
     report = {**source, "variant": config.variant,
               "command": command_line(args), **result.to_dict()}
@@ -103,7 +114,7 @@ def _target_policy(args: argparse.Namespace):
             "noop": lambda: NoOpPolicy(),
         }[scripted]()
         return policy, env, {"label": f"scripted {scripted}", "scripted": scripted}
-    policy, env, config, source = load_policy_from_args(args)
+    policy, env, config, source = load_policy_from_args(args, simple_spread_only="cooperate")
     checkpoint = None if source["checkpoint"] is None else str(source["checkpoint"])
     return policy, env, {**source, "label": config.variant, "checkpoint": checkpoint, "variant": config.variant,
                          "n_agents": config.n_agents}

@@ -66,7 +66,7 @@ def run_explain(args: argparse.Namespace) -> int:
     from ..explain import explain_episode, parse_steps, write_explanation
 
     steps = parse_steps(args.steps)
-    policy, env, config, source = load_policy_from_args(args)
+    policy, env, config, source = load_policy_from_args(args, simple_spread_only="explain")
     critic = None if args.no_critic else load_critic_from_args(args, env)
     episode = explain_episode(policy, env, seed, steps, critic=critic)
     meta = {**source, "variant": config.variant, "command": command_line(args)}
@@ -96,7 +96,7 @@ def run_scenes(args: argparse.Namespace) -> int:
     )
 
     steps = parse_steps(args.steps)
-    policy, env, config, source = load_policy_from_args(args)
+    policy, env, config, source = load_policy_from_args(args, simple_spread_only="scenes")
     critic = load_critic_from_args(args, env)
     every = find_cooperative_scenes(policy, env, args.episodes, args.seed, at_radius=args.at_radius,
                                     one_per_episode=False)
@@ -141,7 +141,7 @@ def run_faithfulness(args: argparse.Namespace) -> int:
     from ..checkpoint import atomic_write_text
     from ..explain import faithfulness_report
 
-    policy, env, config, source = load_policy_from_args(args)
+    policy, env, config, source = load_policy_from_args(args, simple_spread_only="faithfulness")
     suite = faithfulness_report(policy, env, states=args.states, seed=args.seed, baseline=args.baseline,
                                 random_seed=args.random_seed, draws=args.draws,
                                 label=f"trained ({config.variant})", plot=plot)

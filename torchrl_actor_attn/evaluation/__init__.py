@@ -10,6 +10,9 @@ from .._lazy import lazy_exports
 _EXPORTS = {
     "play_episode": "episodes",
     "episode_action_key": "episodes",
+    "episode_action_keys": "episodes",
+    "ReturnsResult": "returns",
+    "evaluate_returns": "returns",
     "policy_device": "episodes",
     "EvaluationResult": "evaluator",
     "evaluate": "evaluator",

@@ -33,7 +33,7 @@ from torchrl.envs.utils import ExplorationType, set_exploration_type, step_mdp
 from .._validation import check_int, check_seed
 from ..envs.utils import env_max_cycles
 
-__all__ = ["episode_action_key", "play_episode", "policy_device"]
+__all__ = ["episode_action_key", "episode_action_keys", "play_episode", "policy_device"]
 
 Callback = Callable[[TensorDictBase], None]
 
@@ -91,6 +91,30 @@ def episode_action_key(policy, env: EnvBase) -> tuple[str, ...]:
     return action_key
 
 
+def episode_action_keys(policy, env: EnvBase) -> list[tuple[str, ...]]:
+    """Every group's action entry ``(group, "action")`` of the env, checked against what ``policy`` writes.
+
+    Raises:
+        TypeError: ``env`` is not a TorchRL env.
+        ValueError: the policy's ``out_keys`` miss one of the env's action entries.
+
+    Example:
+        >>> from torchrl_actor_attn import make_policy
+        >>> from torchrl_actor_attn.envs import make_env
+        >>> env = make_env("simple_tag", max_cycles=2)
+        >>> episode_action_keys(make_policy(env, hidden=8), env)
+        [('adversary', 'action'), ('agent', 'action')]
+    """
+    if not isinstance(env, EnvBase):
+        raise TypeError(f"env must be a torchrl EnvBase, got {type(env).__name__}")
+    action_keys = list(env.action_keys)
+    policy_out = getattr(policy, "out_keys", None)
+    missing = [k for k in action_keys if policy_out is not None and k not in list(policy_out)]
+    if missing:
+        raise ValueError(f"policy writes {list(policy_out)} but the env expects {action_keys} (missing {missing})")
+    return action_keys
+
+
 def play_episode(
     policy,
     env: EnvBase,
@@ -109,7 +133,8 @@ def play_episode(
             (``(group, "action")``), e.g. ``make_policy(env)`` or a
             :mod:`~torchrl_actor_attn.modules.scripted` policy. An ``nn.Module`` is put in eval mode for
             the episode and its mode restored afterwards.
-        env: a single-group TorchRL env (e.g. :func:`~torchrl_actor_attn.make_simple_spread_env`).
+        env: a TorchRL env (e.g. :func:`~torchrl_actor_attn.make_simple_spread_env`, or any scenario of
+            :func:`~torchrl_actor_attn.envs.make_env`: the policy writes every group's action).
         seed: reset seed (>= 0); with ``seed_torch`` torch's RNG is seeded with it too.
         deterministic: ``ExplorationType.DETERMINISTIC`` (argmax of a ``ProbabilisticActor``) if
             ``True``, else ``ExplorationType.RANDOM`` (sampling).
@@ -158,7 +183,7 @@ def play_episode(
             raise ValueError(f"cannot read the episode length of {type(env).__name__}; pass max_steps=")
     else:
         horizon = check_int(max_steps, "max_steps", 1)
-    action_key = episode_action_key(policy, env)
+    action_keys = episode_action_keys(policy, env)
 
     module = policy if isinstance(policy, torch.nn.Module) else None
     was_training = module.training if module is not None else False
@@ -184,8 +209,9 @@ def play_episode(
                 td = out if out is not None else td
                 if td.device != env_td.device and env_td.device is not None:
                     td = td.to(env_td.device)
-                if td.get(action_key, None) is None:
-                    raise ValueError(f"policy did not write the env's action entry {action_key!r}")
+                for action_key in action_keys:
+                    if td.get(action_key, None) is None:
+                        raise ValueError(f"policy did not write the env's action entry {action_key!r}")
                 td = env.step(td)
                 steps += 1
                 if on_step is not None:

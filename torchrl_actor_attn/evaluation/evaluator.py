@@ -103,6 +103,11 @@ class EvaluationResult:
     coverage_radius: float
     episode_paper_mean_reward: list[float] = field(default_factory=list, repr=False)
 
+    @property
+    def score(self) -> float:
+        """What training keeps the best checkpoint by: :attr:`paper_mean_reward`."""
+        return self.paper_mean_reward
+
     def to_dict(self) -> dict:
         """Plain JSON-serialisable dict (tuples become lists).
 

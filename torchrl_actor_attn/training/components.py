@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import contextlib
+import functools
 import math
 import numbers
 import warnings
@@ -13,7 +14,7 @@ from tensordict import TensorDictBase
 from torchrl.objectives import SoftUpdate, ValueEstimators
 
 from .._validation import ArgumentTypeError, check_int, check_positive
-from ..envs import make_simple_spread_env
+from ..envs import make_env, make_simple_spread_env
 from ..modules.actor import make_policy
 from ..modules.critic import make_critic
 from ..objectives import MAACLoss
@@ -23,7 +24,7 @@ from .bfloat16 import (
     has_fast_bfloat16,
     resolve_precision,
 )
-from .config import PRECISIONS, TrainConfig, check_device_spec
+from .config import PRECISIONS, TASK, TrainConfig, check_device_spec
 
 
 def resolve_device(device: str | torch.device = "auto") -> torch.device:
@@ -126,6 +127,36 @@ def clip_grad_norm_per_agent(params: list[torch.nn.Parameter], max_norm: float, 
     return norms
 
 
+def make_training_env(config: TrainConfig, *, seed: int | None = None, num_envs: int | None = None):
+    """The env of a config's scenario: simple_spread through its lean (``num_envs > 1``: batched) env,
+    any other mpe2 scenario through :func:`~torchrl_actor_attn.envs.make_env`
+    (``num_envs > 1``: TorchRL's :class:`~torchrl.envs.SerialEnv` of them, seeded ``seed, seed + 1, ...``).
+
+    Example:
+        >>> env = make_training_env(TrainConfig(scenario="simple_tag", scenario_kwargs={"num_adversaries": 2}))
+        >>> {g: len(a) for g, a in env.group_map.items()}
+        {'adversary': 2, 'agent': 1}
+    """
+    if config.scenario == TASK:
+        return make_simple_spread_env(n_agents=config.n_agents, max_cycles=config.max_cycles,
+                                      local_ratio=config.local_ratio, seed=seed, num_envs=num_envs,
+                                      **config.scenario_kwargs)
+    if num_envs is None or num_envs == 1:
+        return make_env(config.scenario, seed=seed, max_cycles=config.max_cycles, **config.scenario_kwargs)
+    from torchrl.envs import SerialEnv
+
+    env = SerialEnv(num_envs, functools.partial(make_env, config.scenario, max_cycles=config.max_cycles,
+                                                **config.scenario_kwargs))
+    if seed is not None:
+        env.set_seed(seed)
+    return env
+
+
+def env_agents(env) -> int:
+    """The number of agents of all the env's groups together."""
+    return sum(len(agents) for agents in env.group_map.values())
+
+
 def build_components(config: TrainConfig, env=None, device: str | torch.device | None = None):
     """``(env, policy, critic, loss, target_updater)`` for a config; the pieces a user could build by hand.
 
@@ -140,9 +171,7 @@ def build_components(config: TrainConfig, env=None, device: str | torch.device |
         ({'cpu'}, device(type='cpu'))
     """
     device = resolve_device(config.device if device is None else device)
-    env = env or make_simple_spread_env(
-        n_agents=config.n_agents, max_cycles=config.max_cycles, local_ratio=config.local_ratio, seed=config.seed
-    )
+    env = env or make_training_env(config, seed=config.seed)
     # Moved before the loss is built, so that the loss's functional parameters are these very
     # tensors (the collector's policy and the loss's actor share weights, no copy to sync).
     policy = make_policy(env, config.variant, hidden=config.hidden).to(device)
@@ -371,16 +400,17 @@ class MAACUpdater:
 
 
 def make_maac_updater(
-    config: TrainConfig, loss, target_updater, reward_norm: RewardNormalizer | None = None
+    config: TrainConfig, loss, target_updater, reward_norm: RewardNormalizer | None = None,
+    n_agents: int | None = None,
 ) -> MAACUpdater:
     """The :class:`MAACUpdater` of a :class:`TrainConfig` (its optimiser, clip, alpha and precision
     settings, ``"auto"`` precision resolved for the loss's device); ``reward_norm`` is used only
-    when ``config.normalize_rewards``."""
+    when ``config.normalize_rewards``; ``n_agents``: all groups' agents (default ``config.n_agents``)."""
     device = next(iter(loss.parameters())).device
     return MAACUpdater(
         loss,
         target_updater,
-        n_agents=config.n_agents,
+        n_agents=config.n_agents if n_agents is None else n_agents,
         lr_actor=config.lr_actor,
         lr_critic=config.lr_critic,
         critic_weight_decay=config.critic_weight_decay,

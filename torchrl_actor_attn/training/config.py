@@ -23,6 +23,11 @@ from ..objectives.recipe import ACTOR_LOSS_FORM, ALPHA_INIT, FIXED_ALPHA, TARGET
 from ..variants import VARIANTS
 
 TASK = "simple_spread"
+#: The scenarios of :func:`torchrl_actor_attn.envs.make_env` (``envs/scenarios.py``; a test keeps the
+#: two lists equal), named here so that ``actor-attn train --help`` needs no import of mpe2 or torch.
+SCENARIO_NAMES = ("collect_treasure", "simple", "simple_adversary", "simple_crypto", "simple_formation", "simple_line",
+                  "simple_push", "simple_reference", "simple_speaker_listener", "simple_spread", "simple_tag",
+                  "simple_world_comm")
 
 #: The arithmetic a run trains with; ``"auto"`` (a config's default) is resolved to one of them when
 #: a run starts (:func:`~torchrl_actor_attn.training.bfloat16.resolve_precision`) and saved so.
@@ -83,6 +88,11 @@ class TrainConfig:
     variant: str = _f("ac-head", "model variant: " + ", ".join(VARIANTS))
     seed: int = _f(0, "seed of torch, numpy, python and the envs")
     episodes: int = _f(100_000, "training budget in episodes (the paper: 100,000)")
+    scenario: str = _f(TASK, "mpe2 scenario: " + ", ".join(SCENARIO_NAMES) + " (agent groups: every agent "
+                             "attends over every agent of every group)")
+    scenario_kwargs: dict[str, Any] = field(default_factory=dict, metadata={"help": (
+        "the scenario's own arguments as a JSON object, e.g. '{\"num_adversaries\": 2}' for simple_tag "
+        "(simple_spread's N and local_ratio are --n-agents and --local-ratio)")})
     n_agents: int = _f(3, "agents (and landmarks) in simple_spread")
     max_cycles: int = _f(25, "steps per episode")
     local_ratio: float = _f(0.5, "weight of the local (collision) reward in mpe2's reward")
@@ -205,11 +215,38 @@ class TrainConfig:
                 "joint steps: no update would ever run"
             )
         check(check_positive, self.checkpoint_minutes, "checkpoint_minutes")
+        problems.extend(self._scenario_problems())
         if len(problems) == 1:
             raise type_errors[0] if type_errors else ValueError(problems[0])
         if problems:
             raise ValueError(f"{len(problems)} invalid settings:\n" + "\n".join(f"  - {p}" for p in problems))
         return self
+
+    def _scenario_problems(self) -> list[str]:
+        if self.scenario not in SCENARIO_NAMES:
+            return [f"unknown scenario {self.scenario!r}; the mpe2 scenarios are: {', '.join(SCENARIO_NAMES)}"]
+        kwargs = self.scenario_kwargs
+        if not isinstance(kwargs, dict) or not all(isinstance(k, str) for k in kwargs):
+            return [f"scenario_kwargs must be a dict of argument name -> value, got {kwargs!r}"]
+        problems = []
+        own = {"N": "n_agents", "local_ratio": "local_ratio", "max_cycles": "max_cycles"}
+        for name in sorted(set(kwargs) & set(own)):
+            if name != "max_cycles" and self.scenario != TASK:
+                continue
+            problems.append(f"scenario_kwargs {name!r}: set it with --{own[name].replace('_', '-')} ({own[name]}=)")
+        if self.scenario != TASK and (self.n_agents, self.local_ratio) != (3, 0.5):
+            problems.append(f"n_agents and local_ratio are simple_spread's; scenario {self.scenario!r} takes its own "
+                            "arguments in scenario_kwargs")
+        if not kwargs:
+            return problems
+        # mpe2 (and torch) are imported only to check given arguments: a bad flag answers without them.
+        from ..envs.scenarios import scenario_arguments
+
+        unknown = sorted(set(kwargs) - set(scenario_arguments(self.scenario)) - set(own))
+        if unknown:
+            problems.append(f"scenario {self.scenario!r} takes no argument {', '.join(map(repr, unknown))}; it takes: "
+                            f"{', '.join(sorted(set(scenario_arguments(self.scenario)) - set(own)))}")
+        return problems
 
     def to_dict(self) -> dict[str, Any]:
         return dataclasses.asdict(self)
@@ -283,4 +320,4 @@ def resumed_config(run_dir: str | Path, overrides: dict[str, Any] | None = None)
 
 
 def default_run_dir(config: TrainConfig) -> Path:
-    return Path("runs") / f"{TASK}__{config.variant}__{config.seed}__{time.strftime('%Y%m%d-%H%M%S')}"
+    return Path("runs") / f"{config.scenario}__{config.variant}__{config.seed}__{time.strftime('%Y%m%d-%H%M%S')}"

@@ -37,6 +37,15 @@ SCALAR_TAGS: dict[str, str] = {
     "perf/frames_per_s": "joint env steps per second since the run (or resume) started",
     "perf/updates_per_s": "gradient steps per second since the run (or resume) started",
 }
+#: The tags of a run on another scenario than simple_spread: no paper reward, no world metrics, but
+#: every group's return (``<group>`` is a group of the env's ``group_map``; ``group_return`` tags only
+#: with several groups). The loss, attention and perf tags of :data:`SCALAR_TAGS` are written too.
+SCENARIO_TAGS: dict[str, str] = {
+    "train/group_return/<group>": "mean episode return of the group's agents, episodes finished since the last log",
+    "eval/mean_return": "mean episode return over all agents of the evaluation episodes (deterministic policy); the best checkpoint's score",
+    "eval/mean_return_std": "its standard deviation over episodes",
+    "eval/group_return/<group>": "mean episode return of the group's agents over the evaluation episodes",
+}
 IMAGE_TAGS: dict[str, str] = {
     "explain/actor_attention": "actor-attention matrices (first step and episode mean) of the evaluation episode with reset seed `eval_seed`, the one `explain/scene` shows, every `image_every` evaluations",
     "explain/scene": "Fig. 4 grid of one deterministic evaluation episode, reset seed `eval_seed` (rows: target agents, columns: steps 1-4; arrows from the target to each other agent, width proportional to its actor-attention, value written on it), every `image_every` evaluations",
@@ -95,9 +104,11 @@ class TrainingMonitor:
     Steps are training episodes, so a resumed run continues its curves.
     """
 
-    def __init__(self, logger, group: str) -> None:
+    def __init__(self, logger, group: str, groups: dict[str, int] | None = None) -> None:
         self.logger = logger
         self.group = group
+        # Several groups: each group's return gets its own tags too (GROUP_TAGS).
+        self.groups = dict(groups) if groups and len(groups) > 1 else None
 
     def log_losses(self, losses: TensorDictBase, step: int) -> None:
         for key, tag in _LOSS_TAGS.items():
@@ -107,15 +118,25 @@ class TrainingMonitor:
 
     def log_train(self, returns: torch.Tensor, max_cycles: int, local_ratio: float, step: int,
                   frames_per_s: float, updates_per_s: float) -> None:
-        """``returns``: ``[episodes, n_agents]`` mpe2 returns of the episodes finished since the last log."""
+        """``returns``: ``[episodes, n_agents]`` mpe2 returns of the episodes finished since the last log
+        (all groups' agents in order); ``local_ratio=None``: no paper reward (a scenario other than simple_spread)."""
         self.logger.log_scalar("train/episode_return", float(returns.mean()), step=step)
         self.logger.log_scalar("train/team_return", float(returns.sum(-1).mean()), step=step)
+        if self.groups:
+            for group, part in zip(self.groups, returns.split(list(self.groups.values()), dim=-1)):
+                self.logger.log_scalar(f"train/group_return/{group}", float(part.mean()), step=step)
         if local_ratio == 0.5:
             self.logger.log_scalar("train/paper_mean_reward", float(2 * returns.mean() / max_cycles - 1), step=step)
         self.logger.log_scalar("perf/frames_per_s", frames_per_s, step=step)
         self.logger.log_scalar("perf/updates_per_s", updates_per_s, step=step)
 
     def log_eval(self, result, step: int) -> None:
+        if hasattr(result, "group_return"):  # evaluate_returns (a scenario other than simple_spread)
+            self.logger.log_scalar("eval/mean_return", float(result.mean_return), step=step)
+            self.logger.log_scalar("eval/mean_return_std", float(result.mean_return_std), step=step)
+            for group, value in result.group_return.items():
+                self.logger.log_scalar(f"eval/group_return/{group}", float(value), step=step)
+            return
         for name in ("paper_mean_reward", "paper_mean_reward_std", "collision_episodes",
                      "spawn_overlap_episodes", "final_coverage"):
             self.logger.log_scalar(f"eval/{name}", float(getattr(result, name)), step=step)

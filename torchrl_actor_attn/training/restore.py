@@ -11,11 +11,10 @@ import os
 import torch
 
 from ..checkpoint import CheckpointError, load_checkpoint, load_state_dict_checked
-from ..envs import make_simple_spread_env
 from ..modules.actor import make_policy
 from ..modules.critic import make_critic
 from ..variants import get_variant
-from .components import resolve_device
+from .components import make_training_env, resolve_device
 from .config import TrainConfig
 
 
@@ -50,9 +49,7 @@ def load_policy(checkpoint: str | os.PathLike, env=None, *, device: str | torch.
     target = _target_device(device)
     state = load_checkpoint(checkpoint, map_location=target)
     config = TrainConfig.from_dict(state["config"], strict=False)
-    env = env or make_simple_spread_env(
-        n_agents=config.n_agents, max_cycles=config.max_cycles, local_ratio=config.local_ratio
-    )
+    env = env or make_training_env(config)
     policy = make_policy(env, config.variant, hidden=config.hidden).to(target)
     try:
         load_state_dict_checked(policy, state.get("policy"), checkpoint, f"{config.variant!r} policy")

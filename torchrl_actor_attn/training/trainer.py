@@ -1,4 +1,4 @@
-"""Training on simple_spread with MAAC's schedule: collector, replay buffer, MAAC loss, TensorBoard, checkpoints."""
+"""Training with MAAC's schedule on simple_spread (or any mpe2 scenario): collector, replay buffer, MAAC loss, TensorBoard, checkpoints."""
 
 from __future__ import annotations
 
@@ -37,11 +37,17 @@ from ..checkpoint import (
     seal,
     write_buffer_chunk,
 )
-from ..envs import make_simple_spread_env
 from ..variants import get_variant
 from .bfloat16 import resolve_precision
-from .components import RewardNormalizer, build_components, make_maac_updater, resolve_device
-from .config import TrainConfig, default_run_dir
+from .components import (
+    RewardNormalizer,
+    build_components,
+    env_agents,
+    make_maac_updater,
+    make_training_env,
+    resolve_device,
+)
+from .config import TASK, TrainConfig, default_run_dir
 from .monitoring import TensorboardLogger, TrainingMonitor
 from .preemption import StopRequest, TrainingInterrupted
 from .run_lock import RunLock
@@ -106,11 +112,12 @@ class Trainer:
         self.resume, self.overwrite = resume, overwrite
         self._seed_everything(config.seed)
         self.env, self.policy, self.critic, self.loss, self.updater = build_components(config, device=self.device)
-        self.group = self.env.group
+        self.groups = list(self.env.group_map)  # simple_spread: ["agent"]
+        self.n_agents = env_agents(self.env)  # of all groups
         self.variant = get_variant(config.variant)
-        self.reward_norm = RewardNormalizer(config.n_agents)
+        self.reward_norm = RewardNormalizer(self.n_agents)
         # the gradient step (optimisers, clipping, reward normalisation, precision) shared with the example
-        self.maac_updater = make_maac_updater(config, self.loss, self.updater, self.reward_norm)
+        self.maac_updater = make_maac_updater(config, self.loss, self.updater, self.reward_norm, self.n_agents)
         self.buffer = TensorDictReplayBuffer(
             storage=LazyTensorStorage(config.buffer_size, device=self.device), batch_size=config.batch_size
         )
@@ -203,7 +210,7 @@ class Trainer:
 
     def state_dict(self) -> dict[str, Any]:
         """Everything last.pt holds: :meth:`_weights_state` plus RNGs, buffer chunk list and rollout state."""
-        n = self.config.n_agents
+        n = self.n_agents
         returns = torch.stack(self._finished_returns) if self._finished_returns else torch.zeros(0, n)
         rng = {"torch": torch.get_rng_state(), "numpy": _numpy_rng_state(), "python": _python_rng_state()}
         if self.device.type == "cuda":  # the sampled actions and losses on a GPU draw from its generator
@@ -411,8 +418,11 @@ class Trainer:
 
     def _run(self, command: str | None, stop: StopRequest) -> dict[str, Any]:
         from ..evaluation.evaluator import evaluate
+        from ..evaluation.returns import evaluate_returns
 
         cfg = self.config
+        if cfg.scenario != TASK:  # no paper metric there: every group's return
+            evaluate = evaluate_returns
         if self._loaded and self.episodes >= cfg.episodes:
             summary_file = self.run_dir / "summary.json"
             if not summary_file.exists():  # killed after its final last.pt: complete the run folder
@@ -439,10 +449,11 @@ class Trainer:
         logger = TensorboardLogger(
             exp_name="tb", log_dir=str(self.run_dir), purge_step=self.episodes + 1 if resumed else None
         )
-        monitor = TrainingMonitor(logger, self.group)
+        monitor = TrainingMonitor(logger, self.groups[0], groups={g: len(a) for g, a in self.env.group_map.items()})
         if not resumed:
-            logger.log_hparams({k: (str(v) if v is None else v) for k, v in cfg.to_dict().items()})
-        eval_env = make_simple_spread_env(n_agents=cfg.n_agents, max_cycles=cfg.max_cycles, local_ratio=cfg.local_ratio)
+            logger.log_hparams({k: (str(v) if v is None else json.dumps(v) if isinstance(v, dict) else v)
+                                for k, v in cfg.to_dict().items()})
+        eval_env = make_training_env(cfg)
         # The budget is in episodes. With E envs in lockstep, E episodes end together: the budget
         # is rounded up to a multiple of E, and a round collects steps_per_update joint steps
         # rounded to a multiple of E. last.pt is written only after a round whose last step ended
@@ -461,10 +472,7 @@ class Trainer:
         devices = {} if self.device == self.env.device else {
             "policy_device": self.device, "env_device": self.env.device, "storing_device": self.env.device}
         collector = Collector(
-            lambda: _with_episode_returns(make_simple_spread_env(
-                n_agents=cfg.n_agents, max_cycles=cfg.max_cycles, local_ratio=cfg.local_ratio, seed=env_seed,
-                num_envs=n_envs if n_envs > 1 else None,
-            )),
+            lambda: _with_episode_returns(make_training_env(cfg, seed=env_seed, num_envs=n_envs if n_envs > 1 else None)),
             self.policy,
             frames_per_batch=frames_per_batch,
             total_frames=_round_up(remaining, frames_per_batch),
@@ -472,6 +480,9 @@ class Trainer:
             **devices,
         )
         sub_envs = _sub_envs(collector.env.base_env)
+        # Exact resume needs each env's spawn-RNG state at a boundary: simple_spread's envs have it; the
+        # other scenarios' resume with freshly seeded envs (the buffer, weights and RNGs still exact).
+        exact_envs = all(hasattr(env, "spawn_rng_state") for env in sub_envs)
         if self._env_rng is not None:
             # Redraw the spawns the uninterrupted run's envs drew at the checkpoint's boundary.
             for env, state in zip(sub_envs, self._env_rng, strict=True):
@@ -484,8 +495,8 @@ class Trainer:
             if self.device.type == "cuda" and "cuda" in self._restore_rng:
                 torch.cuda.set_rng_state(self._restore_rng["cuda"], self.device)
             self._restore_rng = None
-        keys = [(self.group, "observation"), (self.group, "action"), ("next", self.group, "observation"),
-                ("next", self.group, "reward"), ("next", self.group, "done"), ("next", self.group, "terminated")]
+        keys = [key for g in self.groups for key in ((g, "observation"), (g, "action"), ("next", g, "observation"),
+                                                     ("next", g, "reward"), ("next", g, "done"), ("next", g, "terminated"))]
         progress = _progress(cfg, self.episodes)
         start = round_start = self._loop_start = time.perf_counter()
         self._launches = None if self._launches is None else self._launches + 1
@@ -509,11 +520,11 @@ class Trainer:
                 data = data[:, :steps]
                 self.buffer.extend(data.select(*keys).reshape(-1).clone())
                 self._rows += steps * n_envs
-                reward = data.get(("next", self.group, "reward"))[..., 0]  # [E, T, N]
-                self.reward_norm.update(reward.reshape(-1, cfg.n_agents, 1))
+                reward = self._per_agent(data, "reward")  # [E, T, N]
+                self.reward_norm.update(reward.reshape(-1, self.n_agents, 1))
                 done = data.get(("next", "done")).reshape(n_envs, steps)
                 # RewardSum's running return at each episode's last step, in time order.
-                episode_returns = data.get(("next", self.group, "episode_reward"))[..., 0]  # [E, T, N]
+                episode_returns = self._per_agent(data, "episode_reward")  # [E, T, N]
                 finished_returns.extend(episode_returns.transpose(0, 1)[done.T].unbind(0))
                 new_episodes = int(done.sum())
                 self.frames += steps * n_envs
@@ -532,10 +543,12 @@ class Trainer:
                     monitor.log_losses(losses, self.episodes)
                 if finished_returns and self.episodes >= next_log:
                     returns = torch.stack(finished_returns)
-                    monitor.log_train(returns, cfg.max_cycles, cfg.local_ratio, self.episodes,
+                    paper = cfg.scenario == TASK  # the paper's reward exists on simple_spread only
+                    monitor.log_train(returns, cfg.max_cycles, cfg.local_ratio if paper else None, self.episodes,
                                       frames_per_s=(self.frames - frames_at_start) / elapsed,
                                       updates_per_s=(self.updates - updates_at_start) / elapsed)
-                    progress.set_postfix(reward=f"{(returns.mean() / cfg.max_cycles * 2 - 1).item():.3f}",
+                    shown = returns.mean() / cfg.max_cycles * 2 - 1 if paper else returns.mean()
+                    progress.set_postfix(reward=f"{shown.item():.3f}",
                                          fps=f"{(self.frames - frames_at_start) / elapsed:.0f}")
                     finished_returns.clear()
                     next_log = (self.episodes // cfg.log_every + 1) * cfg.log_every
@@ -554,7 +567,8 @@ class Trainer:
                 ):
                     if self.episodes >= next_ckpt:
                         next_ckpt = (self.episodes // cfg.checkpoint_every + 1) * cfg.checkpoint_every
-                    self._env_rng = [env.spawn_rng_state(before_last_reset=True) for env in sub_envs]
+                    self._env_rng = ([env.spawn_rng_state(before_last_reset=True) for env in sub_envs]
+                                     if exact_envs else None)
                     self._loop = {"next_log": next_log, "log_every": cfg.log_every, "next_eval": next_eval,
                                   "eval_every": cfg.eval_every, "next_ckpt": next_ckpt,
                                   "checkpoint_every": cfg.checkpoint_every}
@@ -570,7 +584,7 @@ class Trainer:
                 if finished:
                     # Exact only if the last round was not cut short (no draws past the budget).
                     self._env_rng = ([env.spawn_rng_state(before_last_reset=True) for env in sub_envs]
-                                     if boundary else None)
+                                     if boundary and exact_envs else None)
                     break
         finally:
             collector.shutdown()
@@ -602,18 +616,24 @@ class Trainer:
             f"non-finite {', '.join(bad)} at update {self.updates} (episode {self.episodes}): training stopped; {last}"
         )
 
+    def _per_agent(self, data: TensorDictBase, name: str) -> torch.Tensor:
+        """``("next", group, name)`` of every group, joined over the agents: ``[*batch, N]``."""
+        parts = [data.get(("next", g, name))[..., 0] for g in self.groups]
+        return parts[0] if len(parts) == 1 else torch.cat(parts, dim=-1)
+
     def _evaluate(self, evaluate, eval_env, monitor) -> None:
         cfg = self.config
         result = evaluate(self.policy, env=eval_env, episodes=cfg.eval_episodes, seed=cfg.eval_seed)
         self.evals += 1
-        record = {**{f"eval_{k}": v for k, v in _scalars(result.to_dict()).items()},
+        groups = {f"group_return_{g}": v for g, v in getattr(result, "group_return", {}).items()}
+        record = {**{f"eval_{k}": v for k, v in _scalars({**result.to_dict(), **groups}).items()},
                   "episodes": self.episodes, "frames": self.frames}
         self.history.append(record)
         monitor.log_eval(result, self.episodes)
-        if cfg.image_every and self.evals % cfg.image_every == 0 and self.variant.actor_head:
+        if cfg.image_every and self.evals % cfg.image_every == 0 and self.variant.actor_head and cfg.scenario == TASK:
             monitor.log_attention_image(self.policy, eval_env, cfg.eval_seed, self.episodes)
-        if result.paper_mean_reward > self.best_eval:
-            self.best_eval = result.paper_mean_reward
+        if result.score > self.best_eval:
+            self.best_eval = result.score
             self.save("best.pt")
 
     def _summary(self, start: float, frames_at_start: int = 0, updates_at_start: int = 0) -> dict[str, Any]:
@@ -632,15 +652,20 @@ class Trainer:
             "bfloat16_gemms_in_float32": self.maac_updater.bfloat16_gemms_in_float32,
             "frames_per_s": (self.frames - frames_at_start) / max(elapsed, 1e-9),
             "updates_per_s": (self.updates - updates_at_start) / max(elapsed, 1e-9),
-            "best_eval_paper_mean_reward": self.best_eval if self.history else None,
+            # simple_spread: the paper's mean reward; another scenario: the mean return over all agents
+            ("best_eval_paper_mean_reward" if self.config.scenario == TASK else "best_eval_mean_return"):
+                self.best_eval if self.history else None,
             "last_eval": self.history[-1] if self.history else None,
         }
 
 
 def _with_episode_returns(env):
     """``env`` with TorchRL's :class:`RewardSum`: each agent's running episode return, for the curves."""
-    return TransformedEnv(env, RewardSum(in_keys=[env.reward_key], out_keys=[(env.group, "episode_reward")],
-                                         reset_keys=[(env.group, "_reset")]))
+    if hasattr(env, "group"):  # simple_spread's env: one group
+        return TransformedEnv(env, RewardSum(in_keys=[env.reward_key], out_keys=[(env.group, "episode_reward")],
+                                             reset_keys=[(env.group, "_reset")]))
+    return TransformedEnv(env, RewardSum(in_keys=list(env.reward_keys),
+                                         out_keys=[(*key[:-1], "episode_reward") for key in env.reward_keys]))
 
 
 def _sub_envs(env) -> list:

@@ -1,0 +1,86 @@
+"""``actor-attn train`` / ``eval`` on every mpe2 scenario: tiny runs, their TensorBoard tags, resume and bad settings."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import pytest
+from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
+
+from torchrl_actor_attn.cli import main
+from torchrl_actor_attn.envs import list_scenarios
+from torchrl_actor_attn.training import TrainConfig
+from torchrl_actor_attn.training.config import SCENARIO_NAMES
+
+TINY = ["--episodes", "4", "--num-envs", "2", "--max-cycles", "10", "--batch-size", "16", "--hidden", "16",
+        "--n-heads", "2", "--eval-every", "4", "--eval-episodes", "1", "--log-every", "2", "--progress", "false"]
+# simple_spread trains through its own fast env (tests/test_training.py); "simple" has one agent.
+SCENARIOS = [s for s in list_scenarios() if s not in ("simple", "simple_spread")]
+
+
+def test_the_config_names_every_scenario():
+    assert list(SCENARIO_NAMES) == list_scenarios()
+
+
+@pytest.mark.parametrize("scenario", SCENARIOS)
+def test_train_and_eval_on_every_scenario(tmp_path, scenario, capsys):
+    run = tmp_path / "run"
+    assert main(["train", "--scenario", scenario, *TINY, "--run-dir", str(run)]) == 0
+    summary = json.loads((run / "summary.json").read_text())
+    assert summary["episodes"] == 4 and summary["updates"] > 0
+    assert summary["best_eval_mean_return"] is not None and "best_eval_paper_mean_reward" not in summary
+    config = json.loads((run / "config.json").read_text())
+    assert config["scenario"] == scenario
+    assert main(["eval", str(run / "best.pt"), "--episodes", "2", "--out", str(tmp_path / "eval.json")]) == 0
+    report = json.loads((tmp_path / "eval.json").read_text())
+    assert report["scenario"] == scenario and report["episodes"] == 2
+    assert set(report["group_return"]) == set(report["return_per_agent"])
+
+
+def test_multi_group_run_writes_group_tags_and_resumes(tmp_path):
+    run = tmp_path / "run"
+    kwargs = json.dumps({"num_adversaries": 2, "num_obstacles": 1})
+    assert main(["train", "--scenario", "simple_tag", "--scenario-kwargs", kwargs, *TINY, "--run-dir", str(run)]) == 0
+    assert main(["train", "--resume", str(run), "--episodes", "8"]) == 0
+    summary = json.loads((run / "summary.json").read_text())
+    assert summary["episodes"] == 8 and summary["launches"] == 2
+    acc = EventAccumulator(str(run / "tb"))
+    acc.Reload()
+    tags = set(acc.Tags()["scalars"])
+    assert {"train/group_return/adversary", "train/group_return/agent", "eval/mean_return",
+            "eval/group_return/adversary", "eval/group_return/agent", "attention/actor_entropy",
+            "attention/critic_entropy", "loss/critic"} <= tags
+    assert "train/paper_mean_reward" not in tags and "eval/paper_mean_reward" not in tags
+    assert [e.step for e in acc.Scalars("eval/mean_return")] == [4, 8]
+
+
+@pytest.mark.parametrize(("settings", "message"), [
+    ({"scenario": "simple_tagg"}, "unknown scenario 'simple_tagg'"),
+    ({"scenario": "simple_tag", "scenario_kwargs": {"num_adversary": 2}}, "takes no argument 'num_adversary'"),
+    ({"scenario": "simple_tag", "n_agents": 4}, "n_agents and local_ratio are simple_spread's"),
+    ({"scenario": "simple_spread", "scenario_kwargs": {"N": 4}}, "--n-agents"),
+    ({"scenario": "simple_tag", "scenario_kwargs": {"max_cycles": 4}}, "--max-cycles"),
+    ({"scenario": "simple_tag", "scenario_kwargs": [1]}, "must be a dict"),
+])
+def test_bad_scenario_settings_are_named(settings, message):
+    with pytest.raises(ValueError, match=message):
+        TrainConfig(**settings).validate()
+
+
+def test_bad_scenario_flags_are_refused_before_writing(tmp_path, capsys):
+    run = tmp_path / "run"
+    with pytest.raises(SystemExit):
+        main(["train", "--scenario", "simple_tag", "--scenario-kwargs", "{num_adversaries: 2}", "--run-dir", str(run)])
+    assert "expected a JSON object" in capsys.readouterr().err
+    assert main(["train", "--scenario", "simple", *TINY, "--run-dir", str(run)]) == 2
+    assert "attention needs other agents" in capsys.readouterr().err
+    assert not (run / "config.json").exists()
+
+
+def test_simple_spread_commands_refuse_other_scenarios(tmp_path, capsys):
+    run = tmp_path / "run"
+    assert main(["train", "--scenario", "simple_adversary", *TINY, "--eval-every", "0", "--run-dir", str(run)]) == 0
+    for command in ("explain", "faithfulness", "cooperate"):
+        assert main([command, str(Path(run) / "last.pt")]) == 2
+        assert "works on simple_spread runs" in capsys.readouterr().err
