@@ -38,6 +38,7 @@ from torchrl_actor_attn import (
 from torchrl_actor_attn._validation import ArgumentTypeError
 from torchrl_actor_attn.checkpoint import CheckpointError
 from torchrl_actor_attn.cli import main
+from torchrl_actor_attn.envs import make_env
 from torchrl_actor_attn.evaluation.cooperation import wilson_interval
 from torchrl_actor_attn.evaluation.statistics import t_quantile
 from torchrl_actor_attn.experiments.sweep import Sweep, launch, write_manifest
@@ -48,6 +49,7 @@ from torchrl_actor_attn.explain import (
     plot_deletion_curves,
     rank_agreement,
 )
+from torchrl_actor_attn.modules.groups import AgentGroups, AgentGroupSpec
 from torchrl_actor_attn.modules.scripted import (
     AssignmentPolicy,
     NearestLandmarkPolicy,
@@ -73,6 +75,7 @@ def root(tmp_path_factory) -> Path:
     argv = ["train", "--episodes", "4", "--num-envs", "1", "--batch-size", "32", "--hidden", "8", "--n-heads", "2",
             "--eval-every", "0", "--progress", "false", "--run-dir", str(root / "run")]
     assert main(argv) == 0
+    assert main(["train", "--scenario", "simple_tag", *argv[1:-1], str(root / "tagrun")]) == 0
     (root / "AFILE").write_text("not a folder")
     (root / "junk.pt").write_bytes(b"\x00 not a checkpoint" * 8)
     old = Sweep("old", ["ac-head"], [0], {"episodes": 4, "batch_size": 32}, root=root / "sweeps").validate()
@@ -126,6 +129,14 @@ CLI_CASES = {
                                 r"--run-dir 'AFILE' is a file; expected a folder"),
     "train run-dir below a file": Cli(["train", "--episodes", "8", "--num-envs", "1", "--batch-size", "64", "--run-dir", "AFILE/r"], 2,
                                       r"--run-dir 'AFILE/r': cannot create it: 'AFILE' is a file"),
+    "train unknown scenario": Cli(["train", "--scenario", "simple_tagg"], 2, r"unknown scenario 'simple_tagg'"),
+    "train scenario kwargs not JSON": Cli(["train", "--scenario-kwargs", "{N: 4}"], 2,
+                                          r"--scenario-kwargs: expected a JSON object"),
+    "train scenario unknown argument": Cli(["train", "--scenario", "simple_tag", "--scenario-kwargs",
+                                            '{"num_preys": 2}'], 2, r"simple_tag' takes no argument 'num_preys'"),
+    "train one-agent scenario": Cli(["train", "--scenario", "simple", "--episodes", "8", "--num-envs", "1",
+                                     "--batch-size", "64"], 2, r"attention needs other agents"),
+    "explain another scenario": Cli(["explain", "tagrun/last.pt"], 2, r"works on simple_spread runs; .*'simple_tag'"),
     "train resume not a run": Cli(["train", "--resume", "nowhere"], 2, r"'nowhere' is not a run folder"),
     "train resume changes model": Cli(["train", "--resume", "run", "--hidden", "16"], 2,
                                       r"cannot change \['hidden'\] when resuming"),
@@ -309,8 +320,15 @@ def ctx(root):
         ("next", "agent", "terminated"): torch.zeros(6, 3, 1, dtype=torch.bool),
         ("next", "agent", "truncated"): torch.zeros(6, 3, 1, dtype=torch.bool),
     }, [6])
-    return {"env": env, "policy": policy, "critic": critic, "batch": batch, "root": root,
+    return {"env": env, "policy": policy, "critic": critic, "batch": batch, "root": root, "tag": make_env("simple_tag"),
             "loss": MAACLoss(make_policy(env, "ac-head", hidden=8), critic)}
+
+
+def _continuous_tag():
+    from mpe2 import simple_tag_v3
+    from torchrl.envs import PettingZooWrapper
+
+    return PettingZooWrapper(simple_tag_v3.parallel_env(continuous_actions=True), use_mask=False)
 
 
 def _nan_at(agent: int, shape=(4, 3, 18)) -> torch.Tensor:
@@ -355,6 +373,17 @@ LIB_CASES = {
     "make_policy no env": Lib(lambda c: make_policy(object()), TypeError, r"group_map"),
     "make_policy unknown group": Lib(lambda c: make_policy(c["env"], group="robots"), ValueError,
                                      r"unknown group 'robots'"),
+    "make_policy continuous actions": Lib(lambda c: make_policy(_continuous_tag()), ValueError,
+                                          r"actions of group 'adversary' .* must be discrete"),
+    "make_env unknown argument": Lib(lambda c: make_env("simple_tag", num_preys=2), ValueError,
+                                     r"takes no argument 'num_preys'"),
+    "make_env continuous": Lib(lambda c: make_env("simple_tag", continuous_actions=True), ValueError,
+                               r"continuous_actions=True is not supported"),
+    "cross-group spec": Lib(lambda c: AgentGroups({"a": AgentGroupSpec(1, 4, 5)}), ValueError,
+                            r"hold 1 agent: attention needs other agents"),
+    "loss mixed groups": Lib(lambda c: MAACLoss(make_policy(c["tag"], group="adversary", hidden=8),
+                                                make_critic(c["tag"], hidden=8, n_heads=2)), ValueError,
+                             r"the actor must span the same groups"),
     "make_critic heads": Lib(lambda c: make_critic(c["env"], "ac-head", hidden=10, n_heads=4), ValueError,
                              r"hidden=10 is not divisible by n_heads=4"),
     "actor n_agents 1": Lib(lambda c: ActorAttentionNet(1, 18, 5), ValueError, r"n_agents must be an int >= 2"),

@@ -6,10 +6,13 @@ import json
 from pathlib import Path
 
 import pytest
+import torch
 from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
 
 from torchrl_actor_attn.cli import main
-from torchrl_actor_attn.envs import list_scenarios
+from torchrl_actor_attn.envs import list_scenarios, make_env
+from torchrl_actor_attn.envs.utils import group_dims
+from torchrl_actor_attn.modules.scripted import reference_policy
 from torchrl_actor_attn.training import TrainConfig
 from torchrl_actor_attn.training.config import SCENARIO_NAMES
 
@@ -36,6 +39,23 @@ def test_train_and_eval_on_every_scenario(tmp_path, scenario, capsys):
     report = json.loads((tmp_path / "eval.json").read_text())
     assert report["scenario"] == scenario and report["episodes"] == 2
     assert set(report["group_return"]) == set(report["return_per_agent"])
+
+
+@pytest.mark.parametrize("scenario", SCENARIOS)
+def test_reference_controllers_play_every_scenario(scenario):
+    env = make_env(scenario, max_cycles=5)
+    for kind in ("random", "noop"):
+        td = env.rollout(5, reference_policy(env, kind, seed=0))
+        for group in env.group_map:
+            n_actions = group_dims(env, group)[2]
+            action = td.get((group, "action"))
+            assert int(action.min()) >= 0 and int(action.max()) < n_actions
+            if kind == "noop":
+                assert not action.any()
+    a = env.rollout(5, reference_policy(env, "random", seed=1))
+    b = env.rollout(5, reference_policy(env, "random", seed=1))
+    for key in env.action_keys:
+        assert torch.equal(a.get(key), b.get(key))
 
 
 def test_multi_group_run_writes_group_tags_and_resumes(tmp_path):

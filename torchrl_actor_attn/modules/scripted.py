@@ -37,7 +37,7 @@ import itertools
 
 import torch
 from tensordict import TensorDictBase
-from tensordict.nn import TensorDictModule, TensorDictModuleBase
+from tensordict.nn import TensorDictModule, TensorDictModuleBase, TensorDictSequential
 from tensordict.utils import NestedKey
 from torch import nn
 
@@ -50,6 +50,7 @@ __all__ = [
     "RandomPolicy",
     "RankedLandmarkPolicy",
     "TargetAgentPolicy",
+    "reference_policy",
     "steer",
 ]
 
@@ -256,6 +257,38 @@ class NoOpPolicy(TensorDictModule):
     ):
         in_key, out_key = _keys(group, in_key, out_key)
         super().__init__(_NoOpNet(), in_keys=[in_key], out_keys=[out_key])
+
+
+def reference_policy(env, kind: str = "random", *, seed: int | None = None) -> TensorDictSequential:
+    """The random or no-op controller for every agent group of ``env`` (any mpe2 scenario).
+
+    One :class:`RandomPolicy` (``kind="random"``, each group with its own action count, all drawing
+    from one generator seeded with ``seed``; ``None``: torch's global RNG) or :class:`NoOpPolicy`
+    (``kind="noop"``: action 0, "no force" in every mpe2 scenario, and message 0 for an agent that
+    speaks) per group, in a
+    :class:`~tensordict.nn.TensorDictSequential` that writes every ``(group, "action")``.
+
+    Example:
+        >>> from torchrl_actor_attn.envs import make_env
+        >>> env = make_env("simple_speaker_listener")
+        >>> td = reference_policy(env, "random", seed=0)(env.reset())
+        >>> td["speaker", "action"].shape, td["listener", "action"].shape
+        (torch.Size([1]), torch.Size([1]))
+    """
+    from ..envs.utils import group_dims
+
+    if kind not in ("random", "noop"):
+        raise ValueError(f"kind must be 'random' or 'noop', got {kind!r}")
+    group_map = getattr(env, "group_map", None)
+    if not group_map:
+        raise TypeError(f"expected a multi-agent TorchRL env with a group_map, got {type(env).__name__}")
+    if seed is not None and (isinstance(seed, bool) or not isinstance(seed, int)):
+        raise TypeError(f"seed must be an int or None, got {seed!r}")
+    generator = None if seed is None else torch.Generator().manual_seed(seed)
+    if kind == "noop":
+        return TensorDictSequential(*(NoOpPolicy(g) for g in group_map))
+    return TensorDictSequential(*(RandomPolicy(g, n_actions=group_dims(env, g)[2], generator=generator)
+                                  for g in group_map))
 
 
 class _GoToNet(nn.Module):
