@@ -136,7 +136,7 @@ CLI_CASES = {
                                             '{"num_preys": 2}'], 2, r"simple_tag' takes no argument 'num_preys'"),
     "train one-agent scenario": Cli(["train", "--scenario", "simple", "--episodes", "8", "--num-envs", "1",
                                      "--batch-size", "64"], 2, r"attention needs other agents"),
-    "explain another scenario": Cli(["explain", "tagrun/last.pt"], 2, r"works on simple_spread runs; .*'simple_tag'"),
+    "scenes another scenario": Cli(["scenes", "tagrun/last.pt"], 2, r"works on simple_spread runs; .*'simple_tag'"),
     "train resume not a run": Cli(["train", "--resume", "nowhere"], 2, r"'nowhere' is not a run folder"),
     "train resume changes model": Cli(["train", "--resume", "run", "--hidden", "16"], 2,
                                       r"cannot change \['hidden'\] when resuming"),

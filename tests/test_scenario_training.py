@@ -39,6 +39,12 @@ def test_train_and_eval_on_every_scenario(tmp_path, scenario, capsys):
     report = json.loads((tmp_path / "eval.json").read_text())
     assert report["scenario"] == scenario and report["episodes"] == 2
     assert set(report["group_return"]) == set(report["return_per_agent"])
+    assert main(["explain", str(run / "best.pt"), "--steps", "1-2", "--no-gif", "--out", str(tmp_path / "explain")]) == 0
+    episode = json.loads((tmp_path / "explain" / "seed0.json").read_text())["episode"]
+    n = len(episode["agent_names"])
+    assert len(episode["actor_attention"][0]) == n == len(episode["agent_groups"])
+    assert list(dict.fromkeys(episode["agent_groups"])) == list(report["group_return"])
+    assert (tmp_path / "explain" / "seed0.png").is_file()
 
 
 @pytest.mark.parametrize("scenario", SCENARIOS)
@@ -101,6 +107,27 @@ def test_bad_scenario_flags_are_refused_before_writing(tmp_path, capsys):
 def test_simple_spread_commands_refuse_other_scenarios(tmp_path, capsys):
     run = tmp_path / "run"
     assert main(["train", "--scenario", "simple_adversary", *TINY, "--eval-every", "0", "--run-dir", str(run)]) == 0
-    for command in ("explain", "faithfulness", "cooperate"):
+    for command in ("scenes", "faithfulness", "cooperate"):
         assert main([command, str(Path(run) / "last.pt")]) == 2
         assert "works on simple_spread runs" in capsys.readouterr().err
+
+
+def test_explanation_episode_with_groups_and_moving_landmarks():
+    import numpy as np
+
+    from torchrl_actor_attn.explain import ExplanationEpisode, draw_attention_grid
+    from torchrl_actor_attn.explain.draw import _limits
+
+    att = np.full((2, 3, 3), 0.5) * (1 - np.eye(3))
+    landmarks = np.zeros((3, 2, 2))
+    landmarks[1:, 1] = 999.0  # collected (parked off the arena), as collect_treasure does
+    ep = ExplanationEpisode(agent_pos=np.zeros((3, 3, 2)) + [[0, 0], [0.5, 0], [0, 0.5]], landmark_pos=landmarks,
+                            actor_attention=att, agent_groups=("a", "a", "b"), agent_names=("a_0", "a_1", "b_0"))
+    assert ep.grouped and ep.landmarks(2).tolist() == [[0.0, 0.0], [999.0, 999.0]]
+    assert _limits(ep)[2] < 2  # the parked landmark is out of the view
+    assert draw_attention_grid(ep, [1, 2]).image.shape[2] == 3
+    with pytest.raises(ValueError, match="agent_groups must name each of the 3 agents"):
+        ExplanationEpisode(agent_pos=np.zeros((3, 3, 2)), landmark_pos=landmarks, actor_attention=att,
+                           agent_groups=("a", "b"))
+    with pytest.raises(ValueError, match=r"landmark_pos must be \[L, 2\] or \[T \+ 1 = 3, L, 2\]"):
+        ExplanationEpisode(agent_pos=np.zeros((3, 3, 2)), landmark_pos=landmarks[:2], actor_attention=att)

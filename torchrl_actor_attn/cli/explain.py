@@ -66,7 +66,7 @@ def run_explain(args: argparse.Namespace) -> int:
     from ..explain import explain_episode, parse_steps, write_explanation
 
     steps = parse_steps(args.steps)
-    policy, env, config, source = load_policy_from_args(args, simple_spread_only="explain")
+    policy, env, config, source = load_policy_from_args(args)
     critic = None if args.no_critic else load_critic_from_args(args, env)
     episode = explain_episode(policy, env, seed, steps, critic=critic)
     meta = {**source, "variant": config.variant, "command": command_line(args)}

@@ -87,7 +87,10 @@ def evaluate_returns(policy, env: EnvBase, episodes: int = 20, seed: int = 0, de
     check_seed(seed)
     if not isinstance(deterministic, bool):
         raise TypeError(f"deterministic must be a bool, got {deterministic!r}")
-    groups = [key[:-1] for key in episode_action_keys(policy, env)]  # every group's prefix, e.g. ("adversary",)
+    action_keys = episode_action_keys(policy, env)
+    # Every group's prefix, e.g. ("adversary",), in group_map order (the modules' agent order).
+    group_map = getattr(env, "group_map", None)
+    groups = [(g,) for g in group_map] if group_map else [key[:-1] for key in action_keys]
     horizon = env_max_cycles(env)
     returns: dict[tuple, list[np.ndarray]] = {g: [] for g in groups}
     steps = []

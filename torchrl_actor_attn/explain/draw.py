@@ -54,6 +54,35 @@ def _color_name(i: int) -> str:
     return AGENT_COLOR_NAMES[i % len(AGENT_COLOR_NAMES)]
 
 
+def _group_index(episode: ExplanationEpisode, i: int) -> int:
+    groups = list(dict.fromkeys(episode.agent_groups))
+    return groups.index(episode.agent_groups[i])
+
+
+def _agent_color(episode: ExplanationEpisode, i: int) -> str:
+    """Agent ``i``'s colour in a figure: its own (:func:`agent_color`), or its group's when the
+    episode's agents come in several groups."""
+    return agent_color(_group_index(episode, i)) if episode.grouped else agent_color(i)
+
+
+def _agent_label(episode: ExplanationEpisode, i: int) -> str:
+    """``agent_0 (red)``, or the agent's own name (``adversary_0``) when its group gives the colour."""
+    if episode.grouped:
+        return episode.agent_names[i] if episode.agent_names else f"{episode.agent_groups[i]} {i}"
+    return f"agent_{i} ({_color_name(i)})"
+
+
+def _group_legend(fig, episode: ExplanationEpisode) -> None:
+    """A legend of the groups' colours (only for an episode whose agents come in several groups)."""
+    if not episode.grouped:
+        return
+    from matplotlib.patches import Patch
+
+    groups = list(dict.fromkeys(episode.agent_groups))
+    handles = [Patch(facecolor=agent_color(k), edgecolor="black", label=g) for k, g in enumerate(groups)]
+    fig.legend(handles=handles, loc="upper right", fontsize=7, frameon=False, ncol=len(groups))
+
+
 def parse_steps(text: str) -> tuple[int, ...]:
     """Parse a step selection such as ``"1-4"``, ``"3"`` or ``"1,5,9-10"`` (1-based, inclusive).
 
@@ -171,13 +200,25 @@ MIN_HALF_VIEW = 0.8
 def _limits(episode: ExplanationEpisode, steps: Sequence[int] | None = None) -> tuple[float, float, float]:
     """``(cx, cy, half)`` of a square view holding the landmarks and the agents at ``steps``
     (default: every state of the episode)."""
-    agents = episode.agent_pos if steps is None else episode.agent_pos[[s - 1 for s in steps]]
-    pts = np.concatenate([agents.reshape(-1, 2), episode.landmark_pos])
+    states = list(range(episode.agent_pos.shape[0])) if steps is None else [s - 1 for s in steps]
+    agents = episode.agent_pos[states]
+    landmarks = episode.landmark_pos if episode.landmark_pos.ndim == 2 else episode.landmark_pos[states]
+    landmarks = landmarks.reshape(-1, 2)
+    pts = np.concatenate([agents.reshape(-1, 2), landmarks[_in_arena(landmarks)]])
     lo, hi = pts.min(axis=0), pts.max(axis=0)
     pad = float(episode.agent_size.max()) + 0.08
     centre = (lo + hi) / 2
     half = max(float((hi - lo).max()) / 2 + pad, MIN_HALF_VIEW)
     return float(centre[0]), float(centre[1]), half
+
+
+#: Entities farther than this from the origin are parked off the arena (collect_treasure moves a
+#: collected treasure to (999, 999) until it respawns): not drawn, and not in the view.
+ARENA_RADIUS = 10.0
+
+
+def _in_arena(points: np.ndarray) -> np.ndarray:
+    return np.abs(points).max(axis=-1) <= ARENA_RADIUS
 
 
 def _draw_panel(ax, episode: ExplanationEpisode, step: int, target: int, attention: np.ndarray,
@@ -193,14 +234,19 @@ def _draw_panel(ax, episode: ExplanationEpisode, step: int, target: int, attenti
     ax.set_yticks([])
     ax.set_facecolor("white")
     for spine in ax.spines.values():
-        spine.set_edgecolor(agent_color(target))
+        spine.set_edgecolor(_agent_color(episode, target))
         spine.set_linewidth(border_width)
     pos = episode.agent_pos[step - 1]
-    # Landmarks above the agents: a black dot inside an agent's disc shows a covered landmark.
-    for k, lm in enumerate(episode.landmark_pos):
-        ax.add_patch(Circle(lm, episode.landmark_size[k], facecolor=LANDMARK_COLOR, edgecolor="none", zorder=3.5))
+    # Landmarks above the agents: a black dot inside an agent's disc shows a covered landmark
+    # (landmarks larger than the smallest agent, such as simple_tag's obstacles, go below them).
+    landmarks = episode.landmarks(step - 1)
+    for k in np.flatnonzero(_in_arena(landmarks)):
+        lm = landmarks[k]
+        above = episode.landmark_size[k] <= episode.agent_size.min()
+        ax.add_patch(Circle(lm, episode.landmark_size[k], facecolor=LANDMARK_COLOR, edgecolor="none",
+                            zorder=3.5 if above else 2.5))
     for i, p in enumerate(pos):
-        ax.add_patch(Circle(p, episode.agent_size[i], facecolor=agent_color(i), edgecolor="black",
+        ax.add_patch(Circle(p, episode.agent_size[i], facecolor=_agent_color(episode, i), edgecolor="black",
                             linewidth=1.6 if i == target else 0.6, zorder=3))
     widths, shown = {}, {}
     row = attention[step - 1, target]
@@ -322,8 +368,9 @@ def draw_attention_grid(
             if r == 0:
                 ax.set_title(f"step {step}", fontsize=9)
             if c == 0:
-                ax.set_ylabel(f"agent_{target} ({_color_name(target)})", color=agent_color(target), fontsize=9)
+                ax.set_ylabel(_agent_label(episode, target), color=_agent_color(episode, target), fontsize=9)
             axes.append((ax, target, step, widths, shown))
+    _group_legend(fig, episode)
     image = _render(fig)
     panels = []
     for ax, target, step, widths, shown in axes:
@@ -363,6 +410,7 @@ def _gif_frames(episode: ExplanationEpisode, targets, source, panel_size, dpi) -
             x0 = pad + c * (panel_size + gap)
             ax = fig.add_axes((x0 / width, pad / height, panel_size / width, panel_size / height))
             _draw_panel(ax, episode, step, target, attention, view, max_width, True, 3.0)
+        _group_legend(fig, episode)
         frames.append(_render(fig))
     return frames
 
@@ -462,13 +510,13 @@ def plot_attention_over_time(
             for j in range(n):
                 if j != i:
                     ax.plot(x, att[:, i, j], color=agent_color(j), marker="o", markersize=2.5,
-                            linewidth=1.4, label=f"to agent_{j}")
+                            linewidth=1.4, label=f"to {_agent_label(episode, j) if episode.grouped else f'agent_{j}'}")
             ax.axhline(1.0 / (n - 1), color="0.6", linestyle=":", linewidth=1)
             ax.set_ylim(-0.02, 1.02)
             ax.set_xlim(0.5, t + 0.5)
             for spine in ax.spines.values():
-                spine.set_edgecolor(agent_color(i))
-            ax.set_title(f"agent_{i} ({_color_name(i)}): {label}", fontsize=8, color=agent_color(i))
+                spine.set_edgecolor(_agent_color(episode, i))
+            ax.set_title(f"{_agent_label(episode, i)}: {label}", fontsize=8, color=_agent_color(episode, i))
             ax.tick_params(labelsize=7)
             if c == 0:
                 ax.set_ylabel("attention", fontsize=8)

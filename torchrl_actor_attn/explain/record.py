@@ -33,7 +33,8 @@ class ExplanationEpisode:
     Attributes:
         agent_pos: ``[T + 1, N, 2]`` agent positions; row ``t`` is the state before action
             ``t + 1`` (row 0 the reset state, row ``T`` the final state).
-        landmark_pos: ``[L, 2]`` landmark positions (landmarks do not move in simple_spread).
+        landmark_pos: ``[L, 2]`` landmark positions (landmarks do not move in simple_spread), or
+            ``[T + 1, L, 2]`` for landmarks that move (``collect_treasure``'s treasures respawn).
         actor_attention: ``[T, N, N]``; row ``[t, i]`` is agent ``i``'s attention over the other
             agents when choosing action ``t + 1`` (zero diagonal, rows sum to one).
         critic_attention: ``[T, N, H, N]`` attention of the critic's ``H`` heads (agent ``i``'s
@@ -47,6 +48,9 @@ class ExplanationEpisode:
         landmark_size: ``[L]`` landmark radii (default 0.05).
         seed: reset seed of the episode, if known.
         steps: the steps to draw by default (1-based), e.g. ``(1, 2, 3, 4)``.
+        agent_groups: the agent group of each agent (an env with several groups), or ``None``;
+            with several groups the figures colour agents by group, with a legend.
+        agent_names: each agent's name (e.g. mpe2's ``adversary_0``), or ``None``.
 
     Example:
         >>> ep = ExplanationEpisode(
@@ -68,16 +72,19 @@ class ExplanationEpisode:
     landmark_size: np.ndarray | None = None
     seed: int | None = None
     steps: tuple[int, ...] = ()
+    agent_groups: tuple[str, ...] | None = None
+    agent_names: tuple[str, ...] | None = None
 
     def __post_init__(self):
         self.agent_pos = _as_array(self.agent_pos, "agent_pos", 3)
-        self.landmark_pos = _as_array(self.landmark_pos, "landmark_pos", 2)
+        self.landmark_pos = _as_array(self.landmark_pos, "landmark_pos", np.ndim(self.landmark_pos) if
+                                      np.ndim(self.landmark_pos) in (2, 3) else 2)
         self.actor_attention = _as_array(self.actor_attention, "actor_attention", 3)
         t1, n, d = self.agent_pos.shape
         if d != 2 or n < 2:
             raise ValueError(f"agent_pos must be [T + 1, N >= 2, 2], got {list(self.agent_pos.shape)}")
-        if self.landmark_pos.shape[-1] != 2:
-            raise ValueError(f"landmark_pos must be [L, 2], got {list(self.landmark_pos.shape)}")
+        if self.landmark_pos.shape[-1] != 2 or (self.landmark_pos.ndim == 3 and len(self.landmark_pos) != t1):
+            raise ValueError(f"landmark_pos must be [L, 2] or [T + 1 = {t1}, L, 2], got {list(self.landmark_pos.shape)}")
         if self.actor_attention.shape != (t1 - 1, n, n) or t1 < 2:
             raise ValueError(
                 f"actor_attention must be [T, N, N] = {[t1 - 1, n, n]} for agent_pos "
@@ -103,7 +110,14 @@ class ExplanationEpisode:
                     raise ValueError(f"{name} must be [T, N, *] with T={t1 - 1}, N={n}, got {list(value.shape)}")
                 setattr(self, name, value)
         self.agent_size = _sizes(self.agent_size, n, 0.15, "agent_size")
-        self.landmark_size = _sizes(self.landmark_size, len(self.landmark_pos), 0.05, "landmark_size")
+        self.landmark_size = _sizes(self.landmark_size, self.landmark_pos.shape[-2], 0.05, "landmark_size")
+        for name in ("agent_groups", "agent_names"):
+            value = getattr(self, name)
+            if value is not None:
+                value = tuple(str(v) for v in value)
+                if len(value) != n:
+                    raise ValueError(f"{name} must name each of the {n} agents, got {list(value)}")
+                setattr(self, name, value)
         self.steps = tuple(self.steps) if self.steps else tuple(range(1, t1))
         self._check_steps(self.steps)
 
@@ -116,6 +130,15 @@ class ExplanationEpisode:
     def n_agents(self) -> int:
         """Number of agents ``N``."""
         return self.agent_pos.shape[1]
+
+    def landmarks(self, state: int) -> np.ndarray:
+        """``[L, 2]`` landmark positions in state ``state`` (0: the reset state, ``s``: after step ``s``)."""
+        return self.landmark_pos if self.landmark_pos.ndim == 2 else self.landmark_pos[state]
+
+    @property
+    def grouped(self) -> bool:
+        """Whether the agents come in several groups (the figures colour them by group)."""
+        return self.agent_groups is not None and len(set(self.agent_groups)) > 1
 
     def attention(self, source: str = "actor") -> np.ndarray:
         """``[T, N, N]`` attention: ``"actor"``, or ``"critic"`` (mean over the critic's heads)."""
@@ -139,6 +162,9 @@ class ExplanationEpisode:
     def to_dict(self) -> dict[str, Any]:
         """JSON-ready lists of every recorded array."""
         out: dict[str, Any] = {"seed": self.seed, "steps": list(self.steps), "n_steps": self.n_steps}
+        for name in ("agent_groups", "agent_names"):
+            if getattr(self, name) is not None:
+                out[name] = list(getattr(self, name))
         for name in ("agent_pos", "landmark_pos", "actor_attention", "critic_attention", "actions",
                      "rewards", "agent_size", "landmark_size"):
             value = getattr(self, name)
@@ -187,7 +213,9 @@ def explain_episode(
         policy: a TorchRL policy writing ``(group, "action")`` and ``(group, "actor_attention")``
             (:func:`~torchrl_actor_attn.make_policy` of a variant with an actor head, or a
             :class:`~torchrl_actor_attn.modules.scripted.TargetAgentPolicy` around one).
-        env: a :func:`~torchrl_actor_attn.make_simple_spread_env` env (its mpe2 world is read).
+        env: a :func:`~torchrl_actor_attn.make_simple_spread_env` env, or any mpe2 scenario of
+            :func:`~torchrl_actor_attn.envs.make_env` (its mpe2 world is read; with several agent
+            groups, every group's attention rows are joined in the agent order of ``group_map``).
         seed: reset seed (``env.reset(seed=seed)``, as :func:`~torchrl_actor_attn.evaluation.evaluate`
             seeds episode ``k`` with ``seed + k``); torch's RNG is seeded with it too, in a forked
             RNG state, for sampled actions (see :func:`~torchrl_actor_attn.evaluation.episodes.play_episode`).
@@ -212,40 +240,50 @@ def explain_episode(
         raise TypeError(f"policy must be a callable TensorDict module, got {type(policy).__name__}")
     seed = check_seed(seed)
     world = env_world(env)
-    group = env_group(env)
-    att_key, action_key = (group, "actor_attention"), (group, "action")
-    records: dict[str, list] = {k: [] for k in ("pos", "att", "catt", "act", "logits", "rew", "obs")}
-    landmark_pos: list[np.ndarray] = []  # filled at reset (landmarks do not move)
+    groups = [env_group(env)] if hasattr(env, "group") else list(env.group_map)
+    # The joint agent order (groups in group_map order) -> the world's agents, matched by name.
+    names = [name for g in groups for name in env.group_map[g]] if not hasattr(env, "group") else None
+    by_name = {a.name: a for a in world.agents}
+    agents = world.agents if names is None else [by_name[name] for name in names]
+    records: dict[str, list] = {k: [] for k in ("pos", "lm", "att", "catt", "act", "logits", "rew", "obs")}
 
-    def positions() -> np.ndarray:
-        return np.array([a.state.p_pos for a in world.agents], dtype=np.float64)
+    def joined(td, leaf: str, dim: int = -2):
+        parts = [td.get((g, leaf), None) for g in groups]
+        if any(p is None for p in parts):
+            return None
+        return (parts[0] if len(parts) == 1 else torch.cat(parts, dim=dim)).numpy().copy()
+
+    def positions() -> None:
+        records["pos"].append(np.array([a.state.p_pos for a in agents], dtype=np.float64))
+        records["lm"].append(np.array([lm.state.p_pos for lm in world.landmarks], dtype=np.float64).reshape(-1, 2))
 
     def on_reset(td) -> None:
-        landmark_pos.append(np.array([lm.state.p_pos for lm in world.landmarks], dtype=np.float64))
-        records["pos"].append(positions())
+        positions()
 
     def on_step(td) -> None:
         # td is the transition: its root holds what the policy saw and wrote, the world the next state
-        att = td.get(att_key, None)
+        att = joined(td, "actor_attention")
         if att is None:
             raise ValueError(
-                f"the policy wrote no actor-attention at {att_key!r}: explanations need a "
+                f"the policy wrote no actor-attention at {(groups[0], 'actor_attention')!r}: explanations need a "
                 "variant with an actor head (ac-head, a-head, *-share)"
             )
-        records["obs"].append(td.get((group, "observation")).numpy().copy())
-        records["att"].append(att.numpy().copy())
-        records["act"].append(td.get(action_key).numpy().copy())
-        logits = td.get((group, "logits"), None)
-        if logits is not None:
-            records["logits"].append(logits.numpy().copy())
+        if len(groups) == 1:  # observations and logits of agents of different kinds differ in width
+            records["obs"].append(joined(td, "observation"))
+            logits = joined(td, "logits")
+            if logits is not None:
+                records["logits"].append(logits)
+        records["att"].append(att)
+        records["act"].append(joined(td, "action", dim=-1))
         if critic is not None:
-            ctd = critic(td.select((group, "observation"), action_key).clone())
-            catt = ctd.get((group, "critic_attention"), None)
+            keys = [k for g in groups for k in ((g, "observation"), (g, "action"))]
+            ctd = critic(td.select(*keys).clone())
+            catt = joined(ctd, "critic_attention", dim=-3)
             if catt is None:
-                raise ValueError("the critic wrote no (group, 'critic_attention'): pass an AttentionCritic")
-            records["catt"].append(catt.numpy().copy())
-        records["rew"].append(td.get(("next", group, "reward")).reshape(-1).numpy().copy())
-        records["pos"].append(positions())
+                raise ValueError("the critic wrote no (group, 'critic_attention'): pass an attention critic")
+            records["catt"].append(catt)
+        records["rew"].append(np.concatenate([td.get(("next", g, "reward")).reshape(-1).numpy() for g in groups]))
+        positions()
 
     critic_training = critic.training if isinstance(critic, torch.nn.Module) else None
     try:
@@ -258,19 +296,22 @@ def explain_episode(
             critic.train(critic_training)
     n_steps = len(records["att"])
     steps = tuple(s for s in steps)
+    landmarks = np.stack(records["lm"])  # [T + 1, L, 2]
     return ExplanationEpisode(
         agent_pos=np.stack(records["pos"]),
-        landmark_pos=landmark_pos[0],
+        landmark_pos=landmarks[0] if np.array_equal(landmarks, np.broadcast_to(landmarks[0], landmarks.shape)) else landmarks,
         actor_attention=np.stack(records["att"]),
         critic_attention=np.stack(records["catt"]) if records["catt"] else None,
         actions=np.stack(records["act"]),
         logits=np.stack(records["logits"]) if len(records["logits"]) == n_steps else None,
         rewards=np.stack(records["rew"]),
-        observations=np.stack(records["obs"]),
-        agent_size=np.array([a.size for a in world.agents]),
+        observations=np.stack(records["obs"]) if records["obs"] else None,
+        agent_size=np.array([a.size for a in agents]),
         landmark_size=np.array([lm.size for lm in world.landmarks]),
         seed=seed,
         steps=steps,
+        agent_groups=None if names is None else tuple(g for g in groups for _ in env.group_map[g]),
+        agent_names=None if names is None else tuple(names),
     )
 
 
