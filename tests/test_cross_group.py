@@ -37,7 +37,7 @@ def _actions(batch=(7,), seed=1):
 
 
 def test_multi_group_scenarios_are_the_expected_ones():
-    assert set(MULTI_GROUP) == {"collect_treasure", "simple_adversary", "simple_crypto", "simple_push",
+    assert set(MULTI_GROUP) == {"collect_treasure", "rover_tower", "simple_adversary", "simple_crypto", "simple_push",
                                 "simple_speaker_listener", "simple_tag", "simple_world_comm"}
 
 

@@ -1,4 +1,4 @@
-"""Every mpe2 scenario as a TorchRL env: :func:`make_env` and :func:`list_scenarios`.
+"""Every mpe2 scenario (and MAAC's Rover-Tower) as a TorchRL env: :func:`make_env` and :func:`list_scenarios`.
 
 ``simple_spread`` goes through :func:`~torchrl_actor_attn.envs.make_simple_spread_env` (the lean
 and batched fast paths the training uses); every other scenario is mpe2's own ``parallel_env``
@@ -35,6 +35,8 @@ SCENARIOS = {
     "simple_spread": "simple_spread_v3",
     "simple_tag": "simple_tag_v3",
     "simple_world_comm": "simple_world_comm_v3",
+    # MAAC's Rover-Tower, written on mpe2's core in this package (envs/rover_tower.py).
+    "rover_tower": "torchrl_actor_attn.envs.rover_tower",
 }
 #: Set by :func:`make_env` itself: the method's actions are discrete, and rendering is make_env's.
 _RESERVED = ("continuous_actions", "render_mode")
@@ -55,11 +57,12 @@ def _module(scenario: str):
         raise TypeError(f"scenario must be a str, got {type(scenario).__name__}")
     name = scenario.removesuffix(".py")
     for full in SCENARIOS.values():  # the versioned mpe2 name is accepted too
-        if name == full:
+        if name == full and "." not in full:
             name = full.rsplit("_v", 1)[0]
     if name not in SCENARIOS:
         raise ValueError(f"unknown scenario {scenario!r}; the mpe2 scenarios are: {', '.join(list_scenarios())}")
-    return name, importlib.import_module(f"mpe2.{SCENARIOS[name]}")
+    module = SCENARIOS[name]
+    return name, importlib.import_module(module if "." in module else f"mpe2.{module}")
 
 
 def scenario_arguments(scenario: str) -> dict[str, Any]:

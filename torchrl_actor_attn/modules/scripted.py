@@ -49,6 +49,7 @@ __all__ = [
     "NoOpPolicy",
     "RandomPolicy",
     "RankedLandmarkPolicy",
+    "RoverTowerOracle",
     "TargetAgentPolicy",
     "reference_policy",
     "steer",
@@ -257,6 +258,52 @@ class NoOpPolicy(TensorDictModule):
     ):
         in_key, out_key = _keys(group, in_key, out_key)
         super().__init__(_NoOpNet(), in_keys=[in_key], out_keys=[out_key])
+
+
+class _RoverTowerOracleNet(nn.Module):
+    def __init__(self, n_pairs: int, wrong_tower: bool) -> None:
+        super().__init__()
+        self.n_pairs, self.wrong_tower = n_pairs, wrong_tower
+
+    def forward(self, rover_obs: torch.Tensor, tower_obs: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        n = self.n_pairs
+        # A tower says the move (mpe2's encoding) along the larger axis of goal - rover; 0 when there.
+        delta = tower_obs[..., n + 2:n + 4] - tower_obs[..., n:n + 2]
+        along_x = delta[..., 0].abs() >= delta[..., 1].abs()
+        move = torch.where(along_x, torch.where(delta[..., 0] > 0, 2, 1), torch.where(delta[..., 1] > 0, 4, 3))
+        tower_action = torch.where(delta.abs().amax(-1) < 0.05, 0, move)
+        # A rover does what the message in its observation says (its tower's, one step old) or, with
+        # wrong_tower, what the next rover's tower says.
+        message = rover_obs[..., n:n + 5]
+        if self.wrong_tower:
+            message = message.roll(-1, dims=-2)
+        rover_action = torch.where(message.amax(-1) > 0, message.argmax(-1), 0)
+        return rover_action, tower_action
+
+
+class RoverTowerOracle(TensorDictModule):
+    """Rover-Tower's scripted pair strategy: each tower signals its rover's way to the goal, each rover follows.
+
+    A tower reads its rover's and the goal's positions from its observation and sends the move
+    towards the goal along the larger axis (mpe2's move encoding as the message: 1 -x, 2 +x, 3 -y,
+    4 +y; 0 within 0.05); a rover takes the move its tower's message says. With
+    ``wrong_tower=True`` rover ``i`` follows the message meant for rover ``i + 1`` instead: the
+    control that shows the reward comes from listening to the right tower.
+
+    Example:
+        >>> from torchrl_actor_attn.envs import make_env
+        >>> env = make_env("rover_tower", seed=0)
+        >>> td = RoverTowerOracle()(env.reset())
+        >>> td["rover", "action"].shape, td["tower", "action"].shape
+        (torch.Size([4]), torch.Size([4]))
+    """
+
+    def __init__(self, n_pairs: int = 4, *, wrong_tower: bool = False) -> None:
+        if isinstance(n_pairs, bool) or not isinstance(n_pairs, int) or n_pairs < 1:
+            raise ValueError(f"n_pairs must be an int >= 1, got {n_pairs!r}")
+        super().__init__(_RoverTowerOracleNet(n_pairs, bool(wrong_tower)),
+                         in_keys=[("rover", "observation"), ("tower", "observation")],
+                         out_keys=[("rover", "action"), ("tower", "action")])
 
 
 def reference_policy(env, kind: str = "random", *, seed: int | None = None) -> TensorDictSequential:

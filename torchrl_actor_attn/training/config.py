@@ -25,9 +25,9 @@ from ..variants import VARIANTS
 TASK = "simple_spread"
 #: The scenarios of :func:`torchrl_actor_attn.envs.make_env` (``envs/scenarios.py``; a test keeps the
 #: two lists equal), named here so that ``actor-attn train --help`` needs no import of mpe2 or torch.
-SCENARIO_NAMES = ("collect_treasure", "simple", "simple_adversary", "simple_crypto", "simple_formation", "simple_line",
-                  "simple_push", "simple_reference", "simple_speaker_listener", "simple_spread", "simple_tag",
-                  "simple_world_comm")
+SCENARIO_NAMES = ("collect_treasure", "rover_tower", "simple", "simple_adversary", "simple_crypto", "simple_formation",
+                  "simple_line", "simple_push", "simple_reference", "simple_speaker_listener", "simple_spread",
+                  "simple_tag", "simple_world_comm")
 
 #: The arithmetic a run trains with; ``"auto"`` (a config's default) is resolved to one of them when
 #: a run starts (:func:`~torchrl_actor_attn.training.bfloat16.resolve_precision`) and saved so.
@@ -88,7 +88,7 @@ class TrainConfig:
     variant: str = _f("ac-head", "model variant: " + ", ".join(VARIANTS))
     seed: int = _f(0, "seed of torch, numpy, python and the envs")
     episodes: int = _f(100_000, "training budget in episodes (the paper: 100,000)")
-    scenario: str = _f(TASK, "mpe2 scenario: " + ", ".join(SCENARIO_NAMES) + " (agent groups: every agent "
+    scenario: str = _f(TASK, "mpe2 scenario (or MAAC's rover_tower): " + ", ".join(SCENARIO_NAMES) + " (agent groups: every agent "
                              "attends over every agent of every group)")
     scenario_kwargs: dict[str, Any] = field(default_factory=dict, metadata={"help": (
         "the scenario's own arguments as a JSON object, e.g. '{\"num_adversaries\": 2}' for simple_tag "
