@@ -52,6 +52,8 @@ def add_parsers(sub) -> None:
                     help="seed of the re-initialised actor (sanity check) and of the random attention rows/orders")
     fa.add_argument("--draws", type=int, default=20,
                     help="random attention rows and random deletion orders per (state, agent)")
+    fa.add_argument("--episodes", type=int, default=100,
+                    help="episodes scored on a scenario whose attention has a ground truth (rover_tower)")
     fa.add_argument("--out", default=None,
                     help="JSON output path (default: beside the checkpoint, or NAME.faithfulness.json); "
                          "the deletion-curve PNG goes beside it")
@@ -66,10 +68,20 @@ def run_explain(args: argparse.Namespace) -> int:
     from ..explain import explain_episode, parse_steps, write_explanation
 
     steps = parse_steps(args.steps)
+    from ..envs.scenarios import attention_ground_truth
+    from ..explain import partner_attention
+
     policy, env, config, source = load_policy_from_args(args)
     critic = None if args.no_critic else load_critic_from_args(args, env)
     episode = explain_episode(policy, env, seed, steps, critic=critic)
     meta = {**source, "variant": config.variant, "command": command_line(args)}
+    if attention_ground_truth(config.scenario) is not None:  # the attention has a right answer: score it
+        truth = partner_attention(policy, env, config.scenario, episodes=1, seed=seed, critic=critic)
+        meta["ground_truth"] = truth
+        for source_name in ("actor", "critic"):
+            for group, r in (truth[source_name] or {}).items():
+                print(f"{source_name} attention of the {group} agents on their true partner: "
+                      f"{r['mean_attention']['mean']:.3f} (top-1 {r['top1']['mean']:.3f}; uniform {truth['uniform']:.3f})")
     files = write_explanation(episode, out, f"seed{seed}", gif=not args.no_gif, meta=meta,
                               title=f"{config.variant}, seed {seed}: actor-attention")
     for kind, path in files.items():
@@ -139,9 +151,15 @@ def run_faithfulness(args: argparse.Namespace) -> int:
     plot = check_output_file(out.with_suffix(".png"), "--out (its .png plot)")
 
     from ..checkpoint import atomic_write_text
+    from ..envs.scenarios import attention_ground_truth
     from ..explain import faithfulness_report
 
-    policy, env, config, source = load_policy_from_args(args, simple_spread_only="faithfulness")
+    policy, env, config, source = load_policy_from_args(args)
+    if config.scenario != "simple_spread":
+        if attention_ground_truth(config.scenario) is None:
+            raise ValueError(f"actor-attn faithfulness works on simple_spread runs and on scenarios whose attention has "
+                             f"a ground truth (rover_tower); {args.checkpoint!r} trained on {config.scenario!r}")
+        return _ground_truth_faithfulness(args, policy, env, config, source, out)
     suite = faithfulness_report(policy, env, states=args.states, seed=args.seed, baseline=args.baseline,
                                 random_seed=args.random_seed, draws=args.draws,
                                 label=f"trained ({config.variant})", plot=plot)
@@ -162,4 +180,37 @@ def run_faithfulness(args: argparse.Namespace) -> int:
               f"{r['random_attention']['top1']['mean']:.3f}), Kendall tau {r['kendall_tau']['mean']:.3f}; "
               f"deletion area between curves {dc['area_between']:.3f}")
     print(f"written: {out}, {plot}")
+    return 0
+
+
+def _ground_truth_faithfulness(args, policy, env, config, source, out) -> int:
+    """``faithfulness`` on a scenario with a right answer: attention on the true partner (trained,
+    re-initialised, uniform), over ``--episodes`` seeded episodes."""
+    import torch
+
+    from ..checkpoint import atomic_write_text
+    from ..explain import ground_truth_report
+    from ..modules.actor import make_policy
+    from ..modules.critic import make_critic
+    from ..variants import get_variant
+
+    episodes = check_int(args.episodes, "--episodes", 1)
+    critic = load_critic_from_args(args, env)
+    with torch.random.fork_rng(devices=[]):
+        torch.manual_seed(args.random_seed)
+        fresh_policy = make_policy(env, config.variant, hidden=config.hidden)
+        fresh_critic = (make_critic(env, config.variant, hidden=config.hidden, n_heads=config.n_heads)
+                        if critic is not None and get_variant(config.variant).critic_head else None)
+    report = ground_truth_report(policy, env, config.scenario, fresh_policy=fresh_policy, episodes=episodes,
+                                 seed=args.seed, critic=critic, fresh_critic=fresh_critic)
+    report = {**source, "variant": config.variant, "scenario": config.scenario, "command": command_line(args), **report}
+    atomic_write_text(out, json.dumps(report, indent=2))
+    for model in ("trained", "reinitialized"):
+        for attention in ("actor", "critic"):
+            for group, r in (report[model][attention] or {}).items():
+                lo, hi = r["mean_attention"]["ci95"] or (float("nan"),) * 2
+                print(f"{model} {attention} attention of the {group} agents on their true partner: "
+                      f"{r['mean_attention']['mean']:.3f} [{lo:.3f}, {hi:.3f}], top-1 {r['top1']['mean']:.3f} "
+                      f"(uniform {report['uniform']:.3f}; {episodes} episodes)")
+    print(f"written: {out}")
     return 0

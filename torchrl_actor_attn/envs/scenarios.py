@@ -19,7 +19,7 @@ from typing import Any
 
 from .._validation import check_int, check_seed
 
-__all__ = ["list_scenarios", "make_env", "scenario_arguments"]
+__all__ = ["attention_ground_truth", "list_scenarios", "make_env", "scenario_arguments"]
 
 #: Scenario name -> mpe2 module (the versions mpe2 1.1 ships).
 SCENARIOS = {
@@ -63,6 +63,18 @@ def _module(scenario: str):
         raise ValueError(f"unknown scenario {scenario!r}; the mpe2 scenarios are: {', '.join(list_scenarios())}")
     module = SCENARIOS[name]
     return name, importlib.import_module(module if "." in module else f"mpe2.{module}")
+
+
+def attention_ground_truth(scenario: str):
+    """Whom each agent should attend to, where the scenario says: a function of the mpe2 world
+    (after a reset) -> ``{agent name: partner name}``, or ``None`` for a scenario without one.
+
+    Example:
+        >>> attention_ground_truth("rover_tower").__name__, attention_ground_truth("simple_tag")
+        ('true_partners', None)
+    """
+    name, module = _module(scenario)
+    return getattr(module, "true_partners", None)
 
 
 def scenario_arguments(scenario: str) -> dict[str, Any]:

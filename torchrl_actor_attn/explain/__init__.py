@@ -65,6 +65,7 @@ from .faithfulness import (
     reinitialized_actor,
     sample_states,
 )
+from .ground_truth import ground_truth_report, partner_attention
 from .record import ExplanationEpisode, explain_episode
 from .scenes import CooperativeScene, cooperative_scenes, find_cooperative_scenes
 
@@ -84,8 +85,10 @@ __all__ = [
     "faithfulness",
     "faithfulness_report",
     "find_cooperative_scenes",
+    "ground_truth_report",
     "leave_one_out_importance",
     "parse_steps",
+    "partner_attention",
     "plot_attention_over_time",
     "plot_deletion_curves",
     "rank_agreement",

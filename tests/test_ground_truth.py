@@ -1,0 +1,74 @@
+"""Attention scored against Rover-Tower's true partners: exact for a hand-built attention, and through the CLI."""
+
+from __future__ import annotations
+
+import json
+
+import pytest
+import torch
+
+from torchrl_actor_attn import make_policy
+from torchrl_actor_attn.cli import main
+from torchrl_actor_attn.envs import make_env
+from torchrl_actor_attn.envs.rover_tower import true_partners
+from torchrl_actor_attn.envs.utils import env_world
+from torchrl_actor_attn.explain import partner_attention
+from torchrl_actor_attn.modules.scripted import RoverTowerOracle
+
+
+class _KnownAttention:
+    """The oracle's actions, with an actor-attention of 1 on each agent's true partner (or on another agent)."""
+
+    def __init__(self, env, wrong: bool = False):
+        self.env, self.wrong, self.oracle = env, wrong, RoverTowerOracle()
+        self.names = [n for g in env.group_map for n in env.group_map[g]]
+
+    def __call__(self, td):
+        td = self.oracle(td)
+        partners = true_partners(env_world(self.env))
+        n = len(self.names)
+        att = torch.zeros(n, n)
+        for i, name in enumerate(self.names):
+            j = self.names.index(partners[name])
+            if self.wrong:  # the agent after the partner, skipping itself
+                j = (j + 1) % n if (j + 1) % n != i else (j + 2) % n
+            att[i, j] = 1.0
+        td.set(("rover", "actor_attention"), att[:4])
+        td.set(("tower", "actor_attention"), att[4:])
+        return td
+
+
+@pytest.mark.parametrize(("wrong", "expected"), [(False, 1.0), (True, 0.0)])
+def test_a_known_attention_scores_exactly(wrong, expected):
+    env = make_env("rover_tower", max_cycles=5)
+    r = partner_attention(_KnownAttention(env, wrong), env, "rover_tower", episodes=3)
+    for group in ("rover", "tower"):
+        assert r["actor"][group]["mean_attention"]["mean"] == pytest.approx(expected)
+        assert r["actor"][group]["top1"]["mean"] == pytest.approx(expected)
+    assert r["critic"] is None and r["uniform"] == pytest.approx(1 / 7)
+
+
+def test_an_untrained_attention_sits_near_uniform_and_other_scenarios_are_refused():
+    env = make_env("rover_tower", max_cycles=5)
+    torch.manual_seed(0)
+    r = partner_attention(make_policy(env, hidden=16), env, "rover_tower", episodes=3)
+    assert abs(r["actor"]["rover"]["mean_attention"]["mean"] - 1 / 7) < 0.02
+    with pytest.raises(ValueError, match="'simple_tag' declares no ground truth"):
+        partner_attention(make_policy(make_env("simple_tag"), hidden=8), make_env("simple_tag"), "simple_tag")
+
+
+def test_faithfulness_and_explain_report_the_true_partner_on_rover_tower(tmp_path, capsys):
+    run = tmp_path / "run"
+    assert main(["train", "--scenario", "rover_tower", "--episodes", "4", "--num-envs", "2", "--max-cycles", "6",
+                 "--batch-size", "16", "--hidden", "16", "--n-heads", "2", "--eval-every", "0", "--progress", "false",
+                 "--run-dir", str(run)]) == 0
+    out = tmp_path / "gt.json"
+    assert main(["faithfulness", str(run / "last.pt"), "--episodes", "2", "--out", str(out)]) == 0
+    report = json.loads(out.read_text())
+    assert set(report) >= {"trained", "reinitialized", "uniform", "scenario"}
+    assert set(report["trained"]["actor"]) == set(report["trained"]["critic"]) == {"rover", "tower"}
+    assert len(report["trained"]["critic"]["rover"]["heads"]) == 2
+    assert "on their true partner" in capsys.readouterr().out
+    assert main(["explain", str(run / "last.pt"), "--steps", "1-2", "--no-gif", "--out", str(tmp_path / "ex")]) == 0
+    assert "rover agents on their true partner" in capsys.readouterr().out
+    assert "ground_truth" in json.loads((tmp_path / "ex" / "seed0.json").read_text())
