@@ -20,7 +20,7 @@ from torchrl_actor_attn.checkpoint import load_checkpoint
 from torchrl_actor_attn.cli import build_parser, main
 from torchrl_actor_attn.evaluation.evaluator import evaluate
 from torchrl_actor_attn.training import TrainConfig, load_policy
-from torchrl_actor_attn.training.monitoring import IMAGE_TAGS, SCALAR_TAGS
+from torchrl_actor_attn.training.monitoring import IMAGE_TAGS, SCALAR_TAGS, SCENARIO_TAGS
 from torchrl_actor_attn.variants import VARIANTS
 
 REPO = Path(__file__).resolve().parents[1]
@@ -228,7 +228,7 @@ def test_tags_table_lists_every_tag(capsys):
     lines = table.strip().splitlines()
     assert lines[0] == "| tag | meaning |" and lines[1] == "| --- | --- |"
     tags = [re.match(r"\| `([^`]+)` \|", line).group(1) for line in lines[2:]]
-    assert tags == [*SCALAR_TAGS, *IMAGE_TAGS]
+    assert tags == [*SCALAR_TAGS, *IMAGE_TAGS, *SCENARIO_TAGS]
     for line in lines[2:]:
         assert line.count(" | ") == 1 and line.endswith(" |")  # two cells: no unescaped pipes
     assert table == script.tags_table()

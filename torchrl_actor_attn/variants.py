@@ -18,6 +18,9 @@ class Variant:
         uniform_actor: the actor-attention is fixed at ``1/(N-1)`` on every other agent (MAAC's
             "uniform" ablation applied to the actor), with the same parameters and code path.
         uniform_critic: the critic's attention is fixed at ``1/(N-1)`` ("MAAC (Uniform)").
+        local_actor: the actor's head attends over the entities of the agent's *own* observation
+            (landmarks and other agents; :mod:`~torchrl_actor_attn.modules.local_actor`), so the
+            policy needs no other agent's state (decentralised execution).
     """
 
     name: str
@@ -27,6 +30,7 @@ class Variant:
     share_head: bool = False
     uniform_actor: bool = False
     uniform_critic: bool = False
+    local_actor: bool = False
 
 
 VARIANTS: dict[str, Variant] = {
@@ -44,6 +48,8 @@ VARIANTS: dict[str, Variant] = {
         # MAAC's uniform-attention control (Iqbal & Sha 2019): every weight 1/(N-1).
         Variant("c-uniform", actor_head=False, critic_head=True, uniform_critic=True),
         Variant("ac-uniform", actor_head=True, critic_head=True, uniform_actor=True, uniform_critic=True),
+        # Beyond the paper: actor-attention over each agent's own observation (its conclusion's next step).
+        Variant("ac-local", actor_head=True, critic_head=True, local_actor=True),
     )
 }
 
@@ -57,7 +63,7 @@ def get_variant(variant: str | Variant) -> Variant:
         >>> get_variant("nope")
         Traceback (most recent call last):
         ...
-        ValueError: unknown variant 'nope'; expected one of ac-head, c-head, a-head, no-head, mlp-share, head-share, mlp-head-share, c-uniform, ac-uniform
+        ValueError: unknown variant 'nope'; expected one of ac-head, c-head, a-head, no-head, mlp-share, head-share, mlp-head-share, c-uniform, ac-uniform, ac-local
     """
     if isinstance(variant, Variant):
         return variant

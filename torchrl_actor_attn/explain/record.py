@@ -266,7 +266,7 @@ def explain_episode(
         if att is None:
             raise ValueError(
                 f"the policy wrote no actor-attention at {(groups[0], 'actor_attention')!r}: explanations need a "
-                "variant with an actor head (ac-head, a-head, *-share)"
+                "variant with an actor head (ac-head, a-head, *-share; ac-local's entity attention is not drawn yet)"
             )
         if len(groups) == 1:  # observations and logits of agents of different kinds differ in width
             records["obs"].append(joined(td, "observation"))

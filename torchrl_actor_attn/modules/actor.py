@@ -371,6 +371,8 @@ def make_policy(env, variant: str | Variant = "ac-head", *, hidden: int = 128, g
     v = get_variant(variant)
     net_kwargs = dict(hidden=hidden, head=v.actor_head, share_encoder=v.share_encoder, share_head=v.share_head,
                       uniform=v.uniform_actor)
+    if v.local_actor:
+        return _make_local_policy(env, v, hidden, group)
     if group is None and len(getattr(env, "group_map", None) or {}) > 1:
         return make_cross_group_policy(CrossGroupActorAttention(group_specs(env), **net_kwargs))
     group, n_agents, obs_dim, n_actions = env_dims(env, group)
@@ -384,3 +386,19 @@ def make_policy(env, variant: str | Variant = "ac-head", *, hidden: int = 128, g
         log_prob_key=(group, "action_log_prob"),
         spec=env.full_action_spec[group, "action"],
     )
+
+
+def _make_local_policy(env, variant: Variant, hidden: int, group: str | None) -> ProbabilisticActor:
+    """The ac-local policy: :class:`~torchrl_actor_attn.modules.local_actor.LocalActorAttention` on the
+    env's entity layout (simple_spread's :class:`~torchrl_actor_attn.envs.layout.ObservationLayout`)."""
+    from .local_actor import LocalActorAttention
+
+    layout = getattr(env, "observation_layout", None)
+    group, n_agents, obs_dim, n_actions = env_dims(env, group) if layout is not None else (None, 0, 0, 0)
+    if layout is None or layout.n_agents != n_agents or layout.obs_dim != obs_dim:
+        raise ValueError(f"variant {variant.name!r} needs the entity layout of the observation, which only "
+                         "simple_spread's env gives (make_simple_spread_env); other scenarios: not yet")
+    module = LocalActorAttention(layout, n_actions, group=group, hidden=hidden)
+    return ProbabilisticActor(module, in_keys={"logits": (group, "logits")}, out_keys=[(group, "action")],
+                              distribution_class=torch.distributions.Categorical, return_log_prob=True,
+                              log_prob_key=(group, "action_log_prob"), spec=env.full_action_spec[group, "action"])

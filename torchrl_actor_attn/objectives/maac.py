@@ -68,7 +68,8 @@ class MAACLoss(DiscreteSACLoss):
     ``loss_actor``, ``loss_alpha``; detached diagnostics ``alpha``, ``entropy`` (policy, mean over
     agents), ``td_error`` (mean), ``q_value`` (mean of the chosen Q), ``critic_attention_reg``,
     ``actor_logits_reg``, and ``actor_attention_entropy`` / ``critic_attention_entropy`` when the
-    actor / critic lists the attention key among its out_keys. The per-sample ``td_error`` is
+    actor / critic lists the attention key among its out_keys (an actor that writes
+    ``(group, "entity_attention")`` instead, as ``ac-local``'s, gets that one's entropy). The per-sample ``td_error`` is
     also written into the input under the priority key. Target networks are updated with
     TorchRL's :class:`~torchrl.objectives.SoftUpdate`.
 
@@ -202,7 +203,10 @@ class MAACLoss(DiscreteSACLoss):
             out_key = qvalue_network.out_keys[0]
             group = out_key[0] if isinstance(out_key, tuple) and len(out_key) > 1 else None
         if group is not None:
-            self.set_keys(**{name: (group, name) for name in _GROUP_KEYS + ("value", "log_prob")})
+            keys = {name: (group, name) for name in _GROUP_KEYS + ("value", "log_prob")}
+            if (group, "actor_attention") not in actor_network.out_keys and (group, "entity_attention") in actor_network.out_keys:
+                keys["actor_attention"] = (group, "entity_attention")  # ac-local's attention, over entities
+            self.set_keys(**keys)
         self._set_out_keys()
 
     @classmethod

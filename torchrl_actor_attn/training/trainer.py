@@ -630,7 +630,8 @@ class Trainer:
                   "episodes": self.episodes, "frames": self.frames}
         self.history.append(record)
         monitor.log_eval(result, self.episodes)
-        if cfg.image_every and self.evals % cfg.image_every == 0 and self.variant.actor_head:
+        # ac-local's entity attention (landmarks and agents) is not drawn yet.
+        if cfg.image_every and self.evals % cfg.image_every == 0 and self.variant.actor_head and not self.variant.local_actor:
             monitor.log_attention_image(self.policy, eval_env, cfg.eval_seed, self.episodes)
         if result.score > self.best_eval:
             self.best_eval = result.score
