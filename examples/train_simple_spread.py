@@ -175,7 +175,7 @@ def main(args: Args) -> dict:
 
     # -- logging and evaluation --------------------------------------------------------------------
     logger = TensorboardLogger(exp_name="tb", log_dir=str(run_dir))
-    logger.log_hparams({k: (str(v) if v is None else v) for k, v in config.to_dict().items()})
+    logger.log_hparams(config.hparams())
     monitor = TrainingMonitor(logger, group)  # writes the documented tags; steps are training episodes
     eval_env = make_simple_spread_env(
         n_agents=args.n_agents, max_cycles=args.max_cycles, local_ratio=TrainConfig.local_ratio

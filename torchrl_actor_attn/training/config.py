@@ -251,6 +251,18 @@ class TrainConfig:
     def to_dict(self) -> dict[str, Any]:
         return dataclasses.asdict(self)
 
+    def hparams(self) -> dict[str, Any]:
+        """The settings as TensorBoard hparams take them: ``None`` as ``"None"``, a dict as its JSON.
+
+        Example:
+            >>> TrainConfig(scenario_kwargs={"N": 4}).hparams()["scenario_kwargs"]
+            '{"N": 4}'
+        """
+        import json
+
+        return {k: str(v) if v is None else json.dumps(v) if isinstance(v, dict) else v
+                for k, v in self.to_dict().items()}
+
     @classmethod
     def from_dict(cls, settings: dict[str, Any], *, strict: bool = True) -> TrainConfig:
         """The config of ``settings`` (e.g. a run's ``config.json``); unset fields keep their defaults.

@@ -451,8 +451,7 @@ class Trainer:
         )
         monitor = TrainingMonitor(logger, self.groups[0], groups={g: len(a) for g, a in self.env.group_map.items()})
         if not resumed:
-            logger.log_hparams({k: (str(v) if v is None else json.dumps(v) if isinstance(v, dict) else v)
-                                for k, v in cfg.to_dict().items()})
+            logger.log_hparams(cfg.hparams())
         eval_env = make_training_env(cfg)
         # The budget is in episodes. With E envs in lockstep, E episodes end together: the budget
         # is rounded up to a multiple of E, and a round collects steps_per_update joint steps
