@@ -102,7 +102,7 @@ class Sweep:
         >>> Sweep("demo", ["ac-head", "d-head"], [0]).validate()
         Traceback (most recent call last):
         ...
-        ValueError: unknown variant 'd-head' in --variants; expected one of ac-head, c-head, a-head, no-head, mlp-share, head-share, mlp-head-share, c-uniform, ac-uniform
+        ValueError: unknown variant 'd-head' in --variants; expected one of ac-head, c-head, a-head, no-head, mlp-share, head-share, mlp-head-share, c-uniform, ac-uniform, ac-local
     """
 
     name: str
@@ -226,9 +226,20 @@ def _differences(manifest: dict[str, Any], sweep: Sweep) -> list[str]:
     for what in ("variants", "seeds"):
         if sorted(map(str, manifest["grid"][what])) != sorted(map(str, new["grid"][what])):
             problems.append(f"{what} {manifest['grid'][what]} (this command: {new['grid'][what]})")
-    keys = sorted(set(manifest["config"]) | set(new["config"]))
-    return problems + [f"{k}={manifest['config'].get(k)!r} (this command: {new['config'].get(k)!r})" for k in keys
-                       if manifest["config"].get(k) != new["config"].get(k)]
+    old, now = manifest["config"], new["config"]
+    keys = sorted(set(old) | set(now))
+    return problems + [f"{k}={_setting(old, k)!r} (this command: {_setting(now, k)!r})" for k in keys
+                       if _setting(old, k) != _setting(now, k)]
+
+
+def _setting(config: dict[str, Any], key: str) -> Any:
+    """``config[key]``; a setting added to :class:`TrainConfig` after ``config`` was saved has its default."""
+    if key in config:
+        return config[key]
+    field = TrainConfig.__dataclass_fields__.get(key)
+    if field is None:
+        return None
+    return field.default_factory() if field.default is dataclasses.MISSING else field.default
 
 
 def provenance() -> dict[str, Any]:
@@ -314,8 +325,8 @@ def check_adoptable(sweep: Sweep, source: str | Path, flag: str = "--adopt") -> 
         raise ValueError(f"{flag} {str(source)!r} is {variant} seed {seed}, not in the grid "
                          f"(variants {sweep.variants}, seeds {sweep.seeds})")
     want = sweep.identity()["config"]
-    differ = [f"{k}={config.get(k)!r} (sweep: {want.get(k)!r})" for k in sorted(set(want) | set(config))
-              if k not in PER_RUN + RUNTIME and config.get(k) != want.get(k)]
+    differ = [f"{k}={_setting(config, k)!r} (sweep: {_setting(want, k)!r})" for k in sorted(set(want) | set(config))
+              if k not in PER_RUN + RUNTIME and _setting(config, k) != _setting(want, k)]
     if differ:
         raise ValueError(f"{flag} {str(source)!r} was trained with other settings: {'; '.join(differ)}")
     run = SweepRun(variant, seed, sweep.folder / run_name(variant, seed))
