@@ -377,6 +377,11 @@ def make_policy(env, variant: str | Variant = "ac-head", *, hidden: int = 128, g
         return make_cross_group_policy(CrossGroupActorAttention(group_specs(env), **net_kwargs))
     group, n_agents, obs_dim, n_actions = env_dims(env, group)
     module = ActorAttention(n_agents, obs_dim, n_actions, group=group, **net_kwargs)
+    return _categorical_actor(module, env, group)
+
+
+def _categorical_actor(module, env, group: str) -> ProbabilisticActor:
+    """A categorical over ``(group, "logits")`` writing ``(group, "action")`` and its log-probability."""
     return ProbabilisticActor(
         module,
         in_keys={"logits": (group, "logits")},
@@ -394,11 +399,11 @@ def _make_local_policy(env, variant: Variant, hidden: int, group: str | None) ->
     from .local_actor import LocalActorAttention
 
     layout = getattr(env, "observation_layout", None)
-    group, n_agents, obs_dim, n_actions = env_dims(env, group) if layout is not None else (None, 0, 0, 0)
-    if layout is None or layout.n_agents != n_agents or layout.obs_dim != obs_dim:
-        raise ValueError(f"variant {variant.name!r} needs the entity layout of the observation, which only "
-                         "simple_spread's env gives (make_simple_spread_env); other scenarios: not yet")
-    module = LocalActorAttention(layout, n_actions, group=group, hidden=hidden)
-    return ProbabilisticActor(module, in_keys={"logits": (group, "logits")}, out_keys=[(group, "action")],
-                              distribution_class=torch.distributions.Categorical, return_log_prob=True,
-                              log_prob_key=(group, "action_log_prob"), spec=env.full_action_spec[group, "action"])
+    problem = (f"variant {variant.name!r} needs the entity layout of the observation, which only simple_spread's "
+               "env gives (make_simple_spread_env); other scenarios: not yet")
+    if layout is None:
+        raise ValueError(problem)
+    group, n_agents, obs_dim, n_actions = env_dims(env, group)
+    if (layout.n_agents, layout.obs_dim) != (n_agents, obs_dim):
+        raise ValueError(problem)
+    return _categorical_actor(LocalActorAttention(layout, n_actions, group=group, hidden=hidden), env, group)
