@@ -5,6 +5,7 @@ from __future__ import annotations
 import json
 from pathlib import Path
 
+import numpy as np
 import pytest
 import torch
 from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
@@ -131,3 +132,16 @@ def test_explanation_episode_with_groups_and_moving_landmarks():
                            agent_groups=("a", "b"))
     with pytest.raises(ValueError, match=r"landmark_pos must be \[L, 2\] or \[T \+ 1 = 3, L, 2\]"):
         ExplanationEpisode(agent_pos=np.zeros((3, 3, 2)), landmark_pos=landmarks[:2], actor_attention=att)
+
+
+@pytest.mark.parametrize("scenario,kwargs", [("simple_tag", "{}"), ("simple_spread", '{"num_agent_neighbors": 1}')])
+def test_ac_local_trains_and_explains_across_groups_and_partial_observability(tmp_path, scenario, kwargs):
+    run = tmp_path / "run"
+    assert main(["train", "--scenario", scenario, "--scenario-kwargs", kwargs, "--variant", "ac-local", *TINY,
+                 "--run-dir", str(run)]) == 0
+    summary = json.loads((run / "summary.json").read_text())
+    assert summary["best_eval_mean_return"] is not None  # partial observability: no paper metric
+    assert main(["explain", str(run / "best.pt"), "--steps", "1-2", "--no-gif", "--out", str(tmp_path / "explain")]) == 0
+    episode = json.loads((tmp_path / "explain" / "seed0.json").read_text())["episode"]
+    agents, landmarks = np.array(episode["actor_attention"]), np.array(episode["landmark_attention"])
+    np.testing.assert_allclose(agents.sum(-1) + landmarks.sum(-1), 1.0, atol=1e-4)

@@ -47,7 +47,8 @@ def make_simple_spread_env(
             with ``seed + k``: each sub-env is exactly ``make_simple_spread_env(..., seed=seed + k)``.
         **kwargs: extra keyword arguments of ``mpe2.simple_spread_v3.parallel_env``
             (e.g. ``dynamic_rescaling``, ``terminate_on_success``). Partial observability
-            (``num_agent_neighbors``/``num_landmark_neighbors``) is not supported.
+            (``num_agent_neighbors``/``num_landmark_neighbors``) is not supported here: use
+            ``make_env("simple_spread", num_agent_neighbors=...)`` (the stock wrapper).
 
     Examples:
         >>> env = make_simple_spread_env(n_agents=3, seed=0)

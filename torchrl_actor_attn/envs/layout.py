@@ -7,6 +7,7 @@ import dataclasses
 import numpy as np
 
 from .._validation import check_int
+from .entities import EntityLayout, Field, Token
 
 __all__ = ["ObservationLayout"]
 
@@ -107,6 +108,24 @@ class ObservationLayout:
         landmark = check_int(landmark, "landmark", 0, self.n_landmarks - 1)
         start = self.landmarks.start + _DIM_P * landmark
         return slice(start, start + _DIM_P)
+
+    def entities(self):
+        """This layout as typed entity slots (:class:`~torchrl_actor_attn.envs.entities.EntityLayout`):
+        the self token (velocity, position), the landmarks, then the other agents (position and message).
+
+        Example:
+            >>> [t.kind for t in ObservationLayout(2).entities().tokens]
+            ['self', 'landmark', 'landmark', 'agent']
+        """
+        tokens = [Token("self", ("self",), (Field("vel", self.velocity.start, _DIM_P), Field("pos", self.position.start, _DIM_P)))]
+        tokens += [Token("landmark", ("landmark", k), (Field("rel_pos", self.landmark_slice(k).start, _DIM_P),))
+                   for k in range(self.n_landmarks)]
+        for j in range(self.n_agents - 1):
+            fields = [Field("rel_pos", self.other_agents.start + _DIM_P * j, _DIM_P)]
+            if self.dim_c:
+                fields.append(Field("comm", self.communication.start + self.dim_c * j, self.dim_c))
+            tokens.append(Token("agent", ("other", j), tuple(fields)))
+        return EntityLayout(self.n_agents, self.obs_dim, tuple(tokens))
 
     def split(self, obs):
         """Split observations ``[..., obs_dim]`` (tensor or array) into named, reshaped parts.

@@ -131,7 +131,8 @@ def make_env(scenario: str = "simple_spread", *, seed: int | None = None, max_cy
     if unknown:
         raise ValueError(f"scenario {name!r} takes no argument {', '.join(map(repr, unknown))}; it takes: "
                          f"{', '.join(sorted(accepted))}")
-    if name == "simple_spread":
+    if name == "simple_spread" and not {"num_agent_neighbors", "num_landmark_neighbors"} & set(scenario_kwargs):
+        # Full observability: the lean env. Partial observability goes through the stock wrapper below.
         from .factory import make_simple_spread_env
 
         kwargs = dict(scenario_kwargs)

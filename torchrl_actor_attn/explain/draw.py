@@ -38,6 +38,8 @@ AGENT_COLOR_NAMES = ("red", "green", "blue", "purple", "cyan", "brown", "pink", 
 #: Colour of the attention arrows (not used by any agent).
 ARROW_COLOR = "#ffb000"
 LANDMARK_COLOR = "#000000"
+#: Arrows to landmarks (ac-local's attention over what each agent observes), apart from those to agents.
+LANDMARK_ARROW_COLOR = "#648fff"
 
 
 def agent_color(i: int) -> str:
@@ -136,6 +138,9 @@ class Panel:
             bottom left, as matplotlib's ``transData``).
         arrow_widths: other agent -> shaft width of its arrow (world units), ``max_width * attention``.
         attention: other agent -> the attention value written on its arrow.
+        landmark_arrow_widths: landmark -> shaft width of its arrow (``ac-local``'s attention on
+            landmarks; empty for the other variants).
+        landmark_attention: landmark -> the attention value written on its arrow.
     """
 
     target: int
@@ -144,6 +149,8 @@ class Panel:
     transform: np.ndarray
     arrow_widths: dict[int, float] = field(default_factory=dict)
     attention: dict[int, float] = field(default_factory=dict)
+    landmark_arrow_widths: dict[int, float] = field(default_factory=dict)
+    landmark_attention: dict[int, float] = field(default_factory=dict)
 
 
 @dataclass
@@ -223,9 +230,9 @@ def _in_arena(points: np.ndarray) -> np.ndarray:
 
 def _draw_panel(ax, episode: ExplanationEpisode, step: int, target: int, attention: np.ndarray,
                 view: tuple[float, float, float], max_width: float, values: bool,
-                border_width: float) -> tuple[dict[int, float], dict[int, float]]:
-    """Draw one Fig. 4 panel; return the arrow widths and attention values by other agent."""
-    from matplotlib.patches import Circle, FancyArrow
+                border_width: float, landmark_attention: np.ndarray | None = None):
+    """Draw one Fig. 4 panel; return the arrow widths and attention values by other agent, then by landmark."""
+    from matplotlib.patches import Circle
 
     cx, cy, half = view
     ax.set_xlim(cx - half, cx + half)
@@ -251,33 +258,45 @@ def _draw_panel(ax, episode: ExplanationEpisode, step: int, target: int, attenti
     widths, shown = {}, {}
     row = attention[step - 1, target]
     for j in range(episode.n_agents):
-        if j == target:
-            continue
-        a = float(row[j])
-        w = max_width * a
-        widths[j], shown[j] = w, a
-        start, end = pos[target], pos[j]
+        if j != target:
+            widths[j] = shown[j] = float(row[j])
+            _arrow(ax, pos[target], pos[j], episode.agent_size[target], episode.agent_size[j], shown[j], max_width, values)
+    lm_widths, lm_shown = {}, {}
+    if landmark_attention is not None:  # ac-local: its attention on the landmarks, drawn the same way
+        lm_row = landmark_attention[step - 1, target]
+        for k in np.flatnonzero(_in_arena(landmarks)):
+            lm_widths[k] = lm_shown[k] = float(lm_row[k])
+            _arrow(ax, pos[target], landmarks[k], episode.agent_size[target], episode.landmark_size[k], lm_shown[k],
+                   max_width, values, color=LANDMARK_ARROW_COLOR)
+    scale = lambda d: {k: max_width * v for k, v in d.items()}  # noqa: E731
+    return scale(widths), shown, scale(lm_widths), lm_shown
+
+
+def _arrow(ax, start, end, r0: float, r1: float, a: float, max_width: float, values: bool,
+           color: str | None = None) -> None:
+    """An arrow of shaft width ``max_width * a`` from disc edge to disc edge, with ``a`` written on it."""
+    from matplotlib.patches import FancyArrow
+
+    w = max_width * a
+    delta = end - start
+    dist = float(np.hypot(*delta))
+    if dist > r0 + r1 + 1e-6:  # from disc edge to disc edge
+        u = delta / dist
+        start, end = start + r0 * u, end - r1 * u
         delta = end - start
-        dist = float(np.hypot(*delta))
-        r0, r1 = episode.agent_size[target], episode.agent_size[j]
-        if dist > r0 + r1 + 1e-6:  # from disc edge to disc edge
-            u = delta / dist
-            start, end = start + r0 * u, end - r1 * u
-            delta = end - start
-        length = float(np.hypot(*delta))
-        if length < 1e-9:
-            continue
-        head_w = max(2.2 * w, 0.35 * max_width)
-        head_l = min(max(1.4 * w, 0.35 * max_width), 0.5 * length)
-        if w > 0:
-            ax.add_patch(FancyArrow(start[0], start[1], delta[0], delta[1], width=w,
-                                    length_includes_head=True, head_width=head_w, head_length=head_l,
-                                    facecolor=ARROW_COLOR, edgecolor="none", zorder=4))
-        if values:
-            mid = start + 0.5 * delta
-            ax.text(mid[0], mid[1], f"{a:.2f}", ha="center", va="center", fontsize=7, zorder=5,
-                    bbox={"boxstyle": "round,pad=0.15", "facecolor": "white", "edgecolor": "none", "alpha": 0.8})
-    return widths, shown
+    length = float(np.hypot(*delta))
+    if length < 1e-9:
+        return
+    head_w = max(2.2 * w, 0.35 * max_width)
+    head_l = min(max(1.4 * w, 0.35 * max_width), 0.5 * length)
+    if w > 0:
+        ax.add_patch(FancyArrow(start[0], start[1], delta[0], delta[1], width=w,
+                                length_includes_head=True, head_width=head_w, head_length=head_l,
+                                facecolor=color or ARROW_COLOR, edgecolor="none", zorder=4))
+    if values:
+        mid = start + 0.5 * delta
+        ax.text(mid[0], mid[1], f"{a:.2f}", ha="center", va="center", fontsize=7, zorder=5,
+                bbox={"boxstyle": "round,pad=0.15", "facecolor": "white", "edgecolor": "none", "alpha": 0.8})
 
 
 def _panel_geometry(fig, ax) -> tuple[tuple[int, int, int, int], np.ndarray]:
@@ -343,6 +362,7 @@ def draw_attention_grid(
     steps = episode._check_steps(episode.steps if steps is None else steps)
     targets = _targets(episode, targets)
     attention = episode.attention(source)
+    landmark_attention = episode.landmark_attention if source == "actor" else None
     panel_size = check_positive(panel_size, "panel_size")
     dpi = check_int(dpi, "dpi", 10)
     view = _limits(episode, steps)
@@ -364,18 +384,19 @@ def draw_attention_grid(
             x0 = left + c * (panel_size + gap)
             y0 = height - title_h - top - (r + 1) * panel_size - r * gap
             ax = fig.add_axes((x0 / width, y0 / height, panel_size / width, panel_size / height))
-            widths, shown = _draw_panel(ax, episode, step, target, attention, view, max_width, values, border_width)
+            drawn = _draw_panel(ax, episode, step, target, attention, view, max_width, values, border_width,
+                                landmark_attention)
             if r == 0:
                 ax.set_title(f"step {step}", fontsize=9)
             if c == 0:
                 ax.set_ylabel(_agent_label(episode, target), color=_agent_color(episode, target), fontsize=9)
-            axes.append((ax, target, step, widths, shown))
+            axes.append((ax, target, step, drawn))
     _group_legend(fig, episode)
     image = _render(fig)
     panels = []
-    for ax, target, step, widths, shown in axes:
+    for ax, target, step, drawn in axes:
         bbox, transform = _panel_geometry(fig, ax)
-        panels.append(Panel(target, step, bbox, transform, widths, shown))
+        panels.append(Panel(target, step, bbox, transform, *drawn))
     result = AttentionFigure(image, panels)
     if path is not None:
         result.save(path)
@@ -409,7 +430,8 @@ def _gif_frames(episode: ExplanationEpisode, targets, source, panel_size, dpi) -
         for c, target in enumerate(targets):
             x0 = pad + c * (panel_size + gap)
             ax = fig.add_axes((x0 / width, pad / height, panel_size / width, panel_size / height))
-            _draw_panel(ax, episode, step, target, attention, view, max_width, True, 3.0)
+            _draw_panel(ax, episode, step, target, attention, view, max_width, True, 3.0,
+                        episode.landmark_attention if source == "actor" else None)
         _group_legend(fig, episode)
         frames.append(_render(fig))
     return frames

@@ -51,6 +51,9 @@ class ExplanationEpisode:
         agent_groups: the agent group of each agent (an env with several groups), or ``None``;
             with several groups the figures colour agents by group, with a legend.
         agent_names: each agent's name (e.g. mpe2's ``adversary_0``), or ``None``.
+        landmark_attention: ``[T, N, L]`` attention on the landmarks (``ac-local``'s actor attends
+            over landmarks and agents: a row of ``actor_attention`` and ``landmark_attention``
+            together sums to one), or ``None``.
 
     Example:
         >>> ep = ExplanationEpisode(
@@ -74,6 +77,7 @@ class ExplanationEpisode:
     steps: tuple[int, ...] = ()
     agent_groups: tuple[str, ...] | None = None
     agent_names: tuple[str, ...] | None = None
+    landmark_attention: np.ndarray | None = None
 
     def __post_init__(self):
         self.agent_pos = _as_array(self.agent_pos, "agent_pos", 3)
@@ -109,6 +113,12 @@ class ExplanationEpisode:
                 if value.shape[:2] != (t1 - 1, n):
                     raise ValueError(f"{name} must be [T, N, *] with T={t1 - 1}, N={n}, got {list(value.shape)}")
                 setattr(self, name, value)
+        if self.landmark_attention is not None:
+            self.landmark_attention = _as_array(self.landmark_attention, "landmark_attention", 3)
+            want = (t1 - 1, n, self.landmark_pos.shape[-2])
+            if self.landmark_attention.shape != want:
+                raise ValueError(f"landmark_attention must be [T, N, L] = {list(want)}, got "
+                                 f"{list(self.landmark_attention.shape)}")
         self.agent_size = _sizes(self.agent_size, n, 0.15, "agent_size")
         self.landmark_size = _sizes(self.landmark_size, self.landmark_pos.shape[-2], 0.05, "landmark_size")
         for name in ("agent_groups", "agent_names"):
@@ -165,8 +175,8 @@ class ExplanationEpisode:
         for name in ("agent_groups", "agent_names"):
             if getattr(self, name) is not None:
                 out[name] = list(getattr(self, name))
-        for name in ("agent_pos", "landmark_pos", "actor_attention", "critic_attention", "actions",
-                     "rewards", "agent_size", "landmark_size"):
+        for name in ("agent_pos", "landmark_pos", "actor_attention", "critic_attention", "landmark_attention",
+                     "actions", "rewards", "agent_size", "landmark_size"):
             value = getattr(self, name)
             out[name] = None if value is None else np.round(np.asarray(value, dtype=float), 5).tolist()
         if self.actions is not None:
@@ -197,6 +207,16 @@ def _sizes(value, n: int, default: float, name: str) -> np.ndarray:
     return arr
 
 
+def _local_layouts(policy, env, groups: list[str]):
+    """The entity layouts behind an ac-local policy (which writes ``(group, "entity_attention")``), else ``None``."""
+    out_keys = getattr(policy, "out_keys", None) or []
+    if not all((g, "entity_attention") in out_keys for g in groups):
+        return None
+    from ..envs.entities import entity_layouts
+
+    return entity_layouts(env)
+
+
 def explain_episode(
     policy,
     env,
@@ -212,7 +232,10 @@ def explain_episode(
     Args:
         policy: a TorchRL policy writing ``(group, "action")`` and ``(group, "actor_attention")``
             (:func:`~torchrl_actor_attn.make_policy` of a variant with an actor head, or a
-            :class:`~torchrl_actor_attn.modules.scripted.TargetAgentPolicy` around one).
+            :class:`~torchrl_actor_attn.modules.scripted.TargetAgentPolicy` around one), or
+            ``ac-local``'s ``(group, "entity_attention")``: its slots are mapped to the agents and
+            landmarks they show at that step (:meth:`~torchrl_actor_attn.envs.entities.EntityLayout.resolve`),
+            into ``actor_attention`` and ``landmark_attention``.
         env: a :func:`~torchrl_actor_attn.make_simple_spread_env` env, or any mpe2 scenario of
             :func:`~torchrl_actor_attn.envs.make_env` (its mpe2 world is read; with several agent
             groups, every group's attention rows are joined in the agent order of ``group_map``).
@@ -245,7 +268,10 @@ def explain_episode(
     names = [name for g in groups for name in env.group_map[g]] if not hasattr(env, "group") else None
     by_name = {a.name: a for a in world.agents}
     agents = world.agents if names is None else [by_name[name] for name in names]
-    records: dict[str, list] = {k: [] for k in ("pos", "lm", "att", "catt", "act", "logits", "rew", "obs")}
+    agents_of = {g: [by_name[name] for name in env.group_map[g]] for g in groups}
+    layouts = _local_layouts(policy, env, groups)
+    records: dict[str, list] = {k: [] for k in ("pos", "lm", "att", "latt", "catt", "act", "logits", "rew", "obs")}
+    slots: list = []  # ac-local: the entity behind each attention slot of each agent, in the current state
 
     def joined(td, leaf: str, dim: int = -2):
         parts = [td.get((g, leaf), None) for g in groups]
@@ -256,6 +282,30 @@ def explain_episode(
     def positions() -> None:
         records["pos"].append(np.array([a.state.p_pos for a in agents], dtype=np.float64))
         records["lm"].append(np.array([lm.state.p_pos for lm in world.landmarks], dtype=np.float64).reshape(-1, 2))
+        if layouts is not None:
+            slots[:] = [layouts[g].resolve(a, world) for g in groups for a in agents_of[g]]
+
+    def entity_attention(td) -> tuple[np.ndarray, np.ndarray] | None:
+        """ac-local's slot attention as ``([N, N] on agents, [N, L] on landmarks)`` of the state it acted in."""
+        parts = joined_rows(td, "entity_attention")
+        if parts is None:
+            return None
+        on_agents, on_landmarks = np.zeros((len(agents), len(agents))), np.zeros((len(agents), len(world.landmarks)))
+        agent_index = {id(a): k for k, a in enumerate(agents)}
+        landmark_index = {id(lm): k for k, lm in enumerate(world.landmarks)}
+        for i, (row, entities) in enumerate(zip(parts, slots)):
+            for a, entity in zip(row, entities):
+                if entity is None:
+                    continue
+                if id(entity) in agent_index:
+                    on_agents[i, agent_index[id(entity)]] += a
+                else:  # two slots can show one landmark (simple_adversary's goal is also a landmark)
+                    on_landmarks[i, landmark_index[id(entity)]] += a
+        return on_agents, on_landmarks
+
+    def joined_rows(td, leaf: str):
+        parts = [td.get((g, leaf), None) for g in groups]
+        return None if any(p is None for p in parts) else [row for p in parts for row in p.numpy()]
 
     def on_reset(td) -> None:
         positions()
@@ -263,10 +313,13 @@ def explain_episode(
     def on_step(td) -> None:
         # td is the transition: its root holds what the policy saw and wrote, the world the next state
         att = joined(td, "actor_attention")
+        if att is None and layouts is not None:
+            att, on_landmarks = entity_attention(td)
+            records["latt"].append(on_landmarks)
         if att is None:
             raise ValueError(
                 f"the policy wrote no actor-attention at {(groups[0], 'actor_attention')!r}: explanations need a "
-                "variant with an actor head (ac-head, a-head, *-share; ac-local's entity attention is not drawn yet)"
+                "variant with an actor head (ac-head, a-head, ac-local, *-share)"
             )
         if len(groups) == 1:  # observations and logits of agents of different kinds differ in width
             records["obs"].append(joined(td, "observation"))
@@ -312,6 +365,7 @@ def explain_episode(
         steps=steps,
         agent_groups=None if names is None else tuple(g for g in groups for _ in env.group_map[g]),
         agent_names=None if names is None else tuple(names),
+        landmark_attention=np.stack(records["latt"]) if records["latt"] else None,
     )
 
 

@@ -18,7 +18,7 @@ from .._validation import (
     check_n_agents,
     check_positive_int,
 )
-from ..envs.utils import env_dims
+from ..envs.utils import env_dims, group_dims
 from ..variants import Variant, get_variant
 from .agent_layers import AgentLinear, AgentMLP, agent_major_linear, others_index, scale_grad
 from .groups import AgentGroups, AgentGroupSpec, CrossGroupModule, group_specs
@@ -393,17 +393,33 @@ def _categorical_actor(module, env, group: str) -> ProbabilisticActor:
     )
 
 
-def _make_local_policy(env, variant: Variant, hidden: int, group: str | None) -> ProbabilisticActor:
-    """The ac-local policy: :class:`~torchrl_actor_attn.modules.local_actor.LocalActorAttention` on the
-    env's entity layout (simple_spread's :class:`~torchrl_actor_attn.envs.layout.ObservationLayout`)."""
+def _make_local_policy(env, variant: Variant, hidden: int, group: str | None):
+    """The ac-local policy: one :class:`~torchrl_actor_attn.modules.local_actor.LocalActorAttention`
+    per group on its declared entity layout (:func:`~torchrl_actor_attn.envs.entities.entity_layouts`);
+    several groups are sampled together as :func:`make_cross_group_policy` does."""
+    from tensordict.nn import TensorDictSequential
+
+    from ..envs.entities import entity_layouts
     from .local_actor import LocalActorAttention
 
-    layout = getattr(env, "observation_layout", None)
-    problem = (f"variant {variant.name!r} needs the entity layout of the observation, which only simple_spread's "
-               "env gives (make_simple_spread_env); other scenarios: not yet")
-    if layout is None:
-        raise ValueError(problem)
-    group, n_agents, obs_dim, n_actions = env_dims(env, group)
-    if (layout.n_agents, layout.obs_dim) != (n_agents, obs_dim):
-        raise ValueError(problem)
-    return _categorical_actor(LocalActorAttention(layout, n_actions, group=group, hidden=hidden), env, group)
+    try:
+        layouts = entity_layouts(env)
+    except (TypeError, ValueError) as err:
+        raise ValueError(f"variant {variant.name!r} needs the entity layout of the observation: {err}") from None
+    names = [group] if group is not None else list(layouts)
+    actors = {}
+    for g in names:
+        n_agents, obs_dim, n_actions = group_dims(env, g)  # names an unknown group
+        if (layouts[g].n_agents, layouts[g].obs_dim) != (n_agents, obs_dim):
+            raise ValueError(f"group {g!r}: the env's observation is {n_agents} x {obs_dim}, its declared entity "
+                             f"layout {layouts[g].n_agents} x {layouts[g].obs_dim} (a transform changed it?)")
+        actors[g] = LocalActorAttention(layouts[g], n_actions, group=g, hidden=hidden)
+    if len(actors) == 1:
+        return _categorical_actor(actors[names[0]], env, names[0])
+    module = TensorDictSequential(*actors.values())
+    module.groups = AgentGroups(group_specs(env))
+    for g, actor in actors.items():  # per-agent clipping: where this group's agents sit among all
+        offset = module.groups.names.index(g)
+        for p in actor.parameters():
+            p.agent_offset = sum(module.groups.sizes[:offset])
+    return make_cross_group_policy(module)

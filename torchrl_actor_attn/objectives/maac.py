@@ -199,6 +199,9 @@ class MAACLoss(DiscreteSACLoss):
             if list(getattr(getattr(actor_network, "groups", None), "names", [])) != self._groups:
                 raise ValueError(f"the critic spans the groups {self._groups}; the actor must span the same "
                                  "groups in the same order (make_policy(env) on the same env)")
+            if all((g, "actor_attention") not in actor_network.out_keys and (g, "entity_attention") in actor_network.out_keys
+                   for g in self._groups):
+                self.set_keys(actor_attention="entity_attention")  # ac-local's attention, over entities
         elif group is None:
             out_key = qvalue_network.out_keys[0]
             group = out_key[0] if isinstance(out_key, tuple) and len(out_key) > 1 else None

@@ -102,7 +102,9 @@ def clip_grad_norm_per_agent(params: list[torch.nn.Parameter], max_norm: float, 
     """Clip each agent's gradient norm separately (MAAC clips each agent's policy on its own).
 
     Parameters stacked per agent (``p.per_agent``, leading dim ``n_agents``) are clipped row by
-    row; shared ones count towards every agent and are scaled by the smallest agent factor.
+    row; shared ones count towards every agent and are scaled by the smallest agent factor. A
+    parameter of one group's agents only (ac-local across groups) has leading dim ``n_g`` and
+    ``p.agent_offset``, the index of its first agent among all ``n_agents``.
     Returns the per-agent norms before clipping (on the gradients' device).
     """
     device = next((p.grad.device for p in params if p.grad is not None), None)
@@ -112,7 +114,9 @@ def clip_grad_norm_per_agent(params: list[torch.nn.Parameter], max_norm: float, 
         if p.grad is None:
             continue
         if getattr(p, "per_agent", False):
-            sq = sq + p.grad.pow(2).reshape(n_agents, -1).sum(-1)
+            rows = _agent_rows(p, n_agents)
+            sq = sq + p.grad.pow(2).reshape(n_agents, -1).sum(-1) if rows is None else \
+                sq.index_add(0, rows.to(sq.device), p.grad.pow(2).reshape(len(rows), -1).sum(-1))
         else:
             shared_sq = shared_sq + p.grad.pow(2).sum()
     norms = (sq + shared_sq).sqrt()
@@ -121,10 +125,22 @@ def clip_grad_norm_per_agent(params: list[torch.nn.Parameter], max_norm: float, 
         if p.grad is None:
             continue
         if getattr(p, "per_agent", False):
-            p.grad.mul_(coef.view(n_agents, *([1] * (p.grad.dim() - 1))))
+            rows = _agent_rows(p, n_agents)
+            c = coef if rows is None else coef[rows.to(coef.device)]
+            p.grad.mul_(c.view(-1, *([1] * (p.grad.dim() - 1))))
         else:
             p.grad.mul_(coef.min())
     return norms
+
+
+def _agent_rows(p: torch.nn.Parameter, n_agents: int) -> torch.Tensor | None:
+    """The agents of a per-agent parameter's rows; ``None`` for all ``n_agents`` in order."""
+    offset = getattr(p, "agent_offset", 0)
+    if offset == 0 and p.shape[0] == n_agents:
+        return None
+    if offset + p.shape[0] > n_agents:
+        raise ValueError(f"a per-agent parameter of {p.shape[0]} agents at offset {offset} does not fit {n_agents} agents")
+    return torch.arange(offset, offset + p.shape[0])
 
 
 def make_training_env(config: TrainConfig, *, seed: int | None = None, num_envs: int | None = None):
@@ -137,16 +153,18 @@ def make_training_env(config: TrainConfig, *, seed: int | None = None, num_envs:
         >>> {g: len(a) for g, a in env.group_map.items()}
         {'adversary': 2, 'agent': 1}
     """
-    if config.scenario == TASK:
+    kwargs = config.scenario_kwargs
+    if config.scenario == TASK and not config.paper_task:  # partial observability: the generic env
+        kwargs = {"N": config.n_agents, "local_ratio": config.local_ratio, **kwargs}
+    if config.paper_task:
         return make_simple_spread_env(n_agents=config.n_agents, max_cycles=config.max_cycles,
                                       local_ratio=config.local_ratio, seed=seed, num_envs=num_envs,
                                       **config.scenario_kwargs)
     if num_envs is None or num_envs == 1:
-        return make_env(config.scenario, seed=seed, max_cycles=config.max_cycles, **config.scenario_kwargs)
+        return make_env(config.scenario, seed=seed, max_cycles=config.max_cycles, **kwargs)
     from torchrl.envs import SerialEnv
 
-    env = SerialEnv(num_envs, functools.partial(make_env, config.scenario, max_cycles=config.max_cycles,
-                                                **config.scenario_kwargs))
+    env = SerialEnv(num_envs, functools.partial(make_env, config.scenario, max_cycles=config.max_cycles, **kwargs))
     if seed is not None:
         env.set_seed(seed)
     return env

@@ -23,6 +23,8 @@ from ..objectives.recipe import ACTOR_LOSS_FORM, ALPHA_INIT, FIXED_ALPHA, TARGET
 from ..variants import VARIANTS
 
 TASK = "simple_spread"
+#: mpe2's partial-observability arguments (nearest entities only).
+PARTIAL_OBSERVABILITY = frozenset({"num_agent_neighbors", "num_landmark_neighbors"})
 #: The scenarios of :func:`torchrl_actor_attn.envs.make_env` (``envs/scenarios.py``; a test keeps the
 #: two lists equal), named here so that ``actor-attn train --help`` needs no import of mpe2 or torch.
 SCENARIO_NAMES = ("collect_treasure", "rover_tower", "simple", "simple_adversary", "simple_crypto", "simple_formation",
@@ -250,6 +252,12 @@ class TrainConfig:
 
     def to_dict(self) -> dict[str, Any]:
         return dataclasses.asdict(self)
+
+    @property
+    def paper_task(self) -> bool:
+        """The paper's task: simple_spread with full observability (its metric and fast env apply);
+        partial observability (``num_*_neighbors``) goes through the generic env, like other scenarios."""
+        return self.scenario == TASK and not set(self.scenario_kwargs) & PARTIAL_OBSERVABILITY
 
     def hparams(self) -> dict[str, Any]:
         """The settings as TensorBoard hparams take them: ``None`` as ``"None"``, a dict as its JSON.

@@ -47,7 +47,7 @@ from .components import (
     make_training_env,
     resolve_device,
 )
-from .config import TASK, TrainConfig, default_run_dir
+from .config import TrainConfig, default_run_dir
 from .monitoring import TensorboardLogger, TrainingMonitor
 from .preemption import StopRequest, TrainingInterrupted
 from .run_lock import RunLock
@@ -421,7 +421,7 @@ class Trainer:
         from ..evaluation.returns import evaluate_returns
 
         cfg = self.config
-        if cfg.scenario != TASK:  # no paper metric there: every group's return
+        if not cfg.paper_task:  # no paper metric there: every group's return
             evaluate = evaluate_returns
         if self._loaded and self.episodes >= cfg.episodes:
             summary_file = self.run_dir / "summary.json"
@@ -542,7 +542,7 @@ class Trainer:
                     monitor.log_losses(losses, self.episodes)
                 if finished_returns and self.episodes >= next_log:
                     returns = torch.stack(finished_returns)
-                    paper = cfg.scenario == TASK  # the paper's reward exists on simple_spread only
+                    paper = cfg.paper_task  # the paper's reward exists on simple_spread only
                     monitor.log_train(returns, cfg.max_cycles, cfg.local_ratio if paper else None, self.episodes,
                                       frames_per_s=(self.frames - frames_at_start) / elapsed,
                                       updates_per_s=(self.updates - updates_at_start) / elapsed)
@@ -629,8 +629,7 @@ class Trainer:
                   "episodes": self.episodes, "frames": self.frames}
         self.history.append(record)
         monitor.log_eval(result, self.episodes)
-        # ac-local's entity attention (landmarks and agents) is not drawn yet.
-        if cfg.image_every and self.evals % cfg.image_every == 0 and self.variant.actor_head and not self.variant.local_actor:
+        if cfg.image_every and self.evals % cfg.image_every == 0 and self.variant.actor_head:
             monitor.log_attention_image(self.policy, eval_env, cfg.eval_seed, self.episodes)
         if result.score > self.best_eval:
             self.best_eval = result.score
@@ -653,7 +652,7 @@ class Trainer:
             "frames_per_s": (self.frames - frames_at_start) / max(elapsed, 1e-9),
             "updates_per_s": (self.updates - updates_at_start) / max(elapsed, 1e-9),
             # simple_spread: the paper's mean reward; another scenario: the mean return over all agents
-            ("best_eval_paper_mean_reward" if self.config.scenario == TASK else "best_eval_mean_return"):
+            ("best_eval_paper_mean_reward" if self.config.paper_task else "best_eval_mean_return"):
                 self.best_eval if self.history else None,
             "last_eval": self.history[-1] if self.history else None,
         }
