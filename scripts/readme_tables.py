@@ -190,8 +190,9 @@ def faithfulness_table() -> str:
     reports = sorted((json.loads(path.read_text()) for path in files),
                      key=lambda d: (d["checkpoint"], d["baseline"] != "mean", d["baseline"]))
     rows = ["| actor | neutral value | states | P(KL_most > KL_least) | mean KL most / least | median ratio | "
-            "top-1 agreement [95% CI] | Kendall τ [95% CI] | deletion area [95% CI] | command |",
-            "| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |"]
+            "top-1 agreement [95% CI] | Kendall τ [95% CI] | deletion area [95% CI] | decision flips: most-attended / "
+            "random | τ with gradient importance [95% CI] | command |",
+            "| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |"]
     for d in reports:
         run = Path(d["checkpoint"]).parent.name
         ranks, deletion = d.get("rank_agreement", {}), d.get("deletion", {})
@@ -200,19 +201,29 @@ def faithfulness_table() -> str:
             area = {"mean": dc["area_between"], "ci95": dc["area_ci95"]} if dc else None
             rows.append(f"| {label} | {r['baseline']} | {r['states']} | {r['fraction_most_greater']:.3f} | "
                         f"{r['mean_kl_most']:.2e} / {r['mean_kl_least']:.2e} | {r['median_ratio']:.2f} | "
-                        f"{_ci(ra.get('top1'))} | {_ci(ra.get('kendall_tau'))} | {_ci(area)} | `{d['command']}` |")
+                        f"{_ci(ra.get('top1'))} | {_ci(ra.get('kendall_tau'))} | {_ci(area)} | {_flips(ra)} | "
+                        f"{_ci(ra.get('gradient', {}).get('kendall_tau'))} | `{d['command']}` |")
         control = ranks.get("trained", {}).get("random_attention")
         if control:
             rows.append(f"| random attention (vs the trained importances) | {d['baseline']} | {d['states']} | – | – | – | "
-                        f"{_ci(control['top1'])} | {_ci(control['kendall_tau'])} | – | `{d['command']}` |")
+                        f"{_ci(control['top1'])} | {_ci(control['kendall_tau'])} | – | – | – | `{d['command']}` |")
     rows.append("")
     rows.append("Top-1 agreement: the most-attended other agent is the one whose leave-one-out masking changes the "
                 "action distribution most (chance 0.5 with N = 3, where τ = 2·top-1 − 1 and top-1 equals "
                 "P(KL_most > KL_least)). Deletion area: area between the mean KL curves of deleting the others "
                 "most-attended first vs in random order, over the deleted fraction, in units of the KL with all "
-                "others masked (0 = no better than random). CIs: bootstrap over episodes (20 of 25 steps). "
+                "others masked (0 = no better than random). Decision flips: the fraction of (state, agent) pairs "
+                "whose arg-max action changes when the most-attended agent alone is masked, against a random other "
+                "agent (Serrano & Smith 2019). τ with gradient importance: Kendall τ between the attention and "
+                "|gradient × (input − neutral value)| of the chosen action's log-probability per other agent, a "
+                "second reference ranking. CIs: bootstrap over episodes (20 of 25 steps). "
                 "Deletion curves: the `.png` beside each JSON in `results/explain/`.")
     return "\n".join(rows) + "\n"
+
+
+def _flips(ranks: dict) -> str:
+    flips = ranks.get("decision_flip")
+    return f"{flips['most_attended']['mean']:.3f} / {flips['random_key']['mean']:.3f}" if flips else "–"
 
 
 _SCRIPTED_ORDER = ("nearest", "second-nearest", "assignment", "random", "noop")

@@ -147,6 +147,48 @@ def test_rank_agreement_of_an_actor_that_ignores_its_attention(n):
 
 
 @pytest.mark.parametrize("n", [3, 4, 5])
+def test_erasing_the_most_attended_agent_flips_the_decision_and_gradients_rank_as_attention(n):
+    order = _order(n)
+    net = _hand_net(n, order)
+    with torch.no_grad():  # action 1 wins once x_i falls below 0.5: only losing the most-attended agent does that
+        net.policy.layers[-1].bias[:, 1] = 2.0
+    r = E.rank_agreement(net, states=_states(n), baseline=_baseline(n), draws=50)
+    flips = r["decision_flip"]
+    assert flips["most_attended"]["mean"] == 1.0
+    assert flips["random_key"]["mean"] == pytest.approx(1 / (n - 1), abs=0.08)  # a random agent: the top one by chance
+    # d log pi / d signal_j is proportional to att_ij: the gradient ranks the agents as the attention does.
+    assert r["gradient"]["kendall_tau"]["mean"] == pytest.approx(1.0)
+    assert r["gradient"]["top1"]["mean"] == 1.0 and r["gradient"]["kendall_tau_with_leave_one_out"]["mean"] == pytest.approx(1.0)
+    ignoring = E.rank_agreement(_hand_net(n, order, x_matters=False), states=_states(n), baseline=_baseline(n))
+    assert ignoring["decision_flip"]["most_attended"]["mean"] == 0.0 == ignoring["decision_flip"]["random_key"]["mean"]
+    assert ignoring["gradient"]["kendall_tau"]["mean"] == 0.0  # every gradient is zero: all ties
+
+
+def test_the_suite_ranks_ac_locals_entity_slots():
+    from torchrl_actor_attn import make_policy, make_simple_spread_env
+    from torchrl_actor_attn.modules.local_actor import LocalActorAttentionNet
+
+    torch.manual_seed(0)
+    env = make_simple_spread_env(max_cycles=5)
+    policy = make_policy(env, "ac-local", hidden=16)
+    r = E.rank_agreement(policy, env, states=20, draws=4)
+    assert (r["keys"], r["chance_top1"], r["pairs"]) == (5, 0.2, 60)  # 3 landmarks + 2 other agents
+    d = E.deletion_curve(policy, env, states=20, draws=2)
+    assert d["deleted"] == [0, 1, 2, 3, 4, 5] and d["kl_attention_order"][0] == 0.0
+    net = E.actor_net(policy)
+    with torch.no_grad():  # cut the head's output: no slot matters, so every importance is zero
+        net.value.weight.zero_()
+        net.value.bias.fill_(-1.0)
+    imp, att = E.leave_one_out_importance(policy, env, states=10)
+    assert imp.shape == att.shape == (10, 3, 5) and float(imp.abs().max()) < 1e-6  # sum_k att_k * c: rounding only
+    states = E.sample_states(policy, env, 10)
+    assert E.rank_agreement(net, states=states, tie_tol=1e-6)["top1"]["mean"] == pytest.approx(0.2)
+    assert isinstance(E.reinitialized_actor(policy), LocalActorAttentionNet)
+    report = E.faithfulness_report(policy, env, states=10, draws=2)
+    assert report["rank_agreement"]["random_actor"]["keys"] == 5
+
+
+@pytest.mark.parametrize("n", [3, 4, 5])
 def test_rank_agreement_of_an_actor_that_acts_on_its_least_attended_agent(n):
     order = _order(n, seed=2)
     r = E.rank_agreement(_ContraryNet(n, order), states=_contrary_states(n), baseline="zeros")

@@ -179,6 +179,11 @@ def run_faithfulness(args: argparse.Namespace) -> int:
               f"[{lo:.3f}, {hi:.3f}] (chance {r['chance_top1']:.3f}; random attention "
               f"{r['random_attention']['top1']['mean']:.3f}), Kendall tau {r['kendall_tau']['mean']:.3f}; "
               f"deletion area between curves {dc['area_between']:.3f}")
+        flips, grad = r["decision_flip"], r["gradient"]
+        print(f"{name}: erasing the most-attended key flips the action in {flips['most_attended']['mean']:.3f} of "
+              f"the pairs (a random key: {flips['random_key']['mean']:.3f}); Kendall tau of attention with the "
+              f"gradient importance {grad['kendall_tau']['mean']:.3f} (gradient vs leave-one-out "
+              f"{grad['kendall_tau_with_leave_one_out']['mean']:.3f})")
     print(f"written: {out}, {plot}")
     return 0
 

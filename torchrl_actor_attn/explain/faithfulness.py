@@ -14,34 +14,42 @@ import torch
 from .._validation import check_int
 from ..evaluation.statistics import bootstrap_ratio_ci
 from ..modules.actor import ActorAttentionNet
+from ..modules.local_actor import LocalActorAttentionNet
 from .record import explain_episode
 
 # ---------------------------------------------------------------------------------------- faithfulness
 
 
-def actor_net(policy) -> ActorAttentionNet:
-    """The :class:`~torchrl_actor_attn.ActorAttentionNet` inside a policy (or the net itself).
+def actor_net(policy) -> ActorAttentionNet | LocalActorAttentionNet:
+    """The attention actor net inside a policy (or the net itself): an
+    :class:`~torchrl_actor_attn.ActorAttentionNet` (attention over the other agents) or ac-local's
+    :class:`~torchrl_actor_attn.modules.local_actor.LocalActorAttentionNet` (over the entity slots of
+    each agent's own observation).
 
     Example:
         >>> from torchrl_actor_attn import make_policy, make_simple_spread_env
         >>> type(actor_net(make_policy(make_simple_spread_env(), hidden=8))).__name__
         'ActorAttentionNet'
+        >>> type(actor_net(make_policy(make_simple_spread_env(), "ac-local", hidden=8))).__name__
+        'LocalActorAttentionNet'
     """
-    if isinstance(policy, ActorAttentionNet):
+    kinds = (ActorAttentionNet, LocalActorAttentionNet)
+    if isinstance(policy, kinds):
         net = policy
     elif isinstance(policy, torch.nn.Module):
-        nets = [m for m in policy.modules() if isinstance(m, ActorAttentionNet)]
+        nets = [m for m in policy.modules() if isinstance(m, kinds)]
         if len(nets) != 1:
-            raise TypeError(f"expected one ActorAttentionNet inside the policy, found {len(nets)}")
+            raise TypeError(f"expected one ActorAttentionNet (or LocalActorAttentionNet) inside the policy, found "
+                            f"{len(nets)} (the suite takes a policy of one agent group)")
         net = nets[0]
     else:
         raise TypeError(f"expected a policy module or an ActorAttentionNet, got {type(policy).__name__}")
-    if not net.head:
+    if isinstance(net, ActorAttentionNet) and not net.head:
         raise ValueError("the actor has no attention head (variant without actor-attention)")
     return net
 
 
-def reinitialized_actor(policy, seed: int = 0) -> ActorAttentionNet:
+def reinitialized_actor(policy, seed: int = 0) -> ActorAttentionNet | LocalActorAttentionNet:
     """A freshly initialised copy of the policy's actor net (same architecture, new weights).
 
     The sanity check of :func:`faithfulness`: an untrained actor's attention carries no learned
@@ -57,10 +65,69 @@ def reinitialized_actor(policy, seed: int = 0) -> ActorAttentionNet:
     seed = check_int(seed, "seed", 0)
     with torch.random.fork_rng(devices=[]):
         torch.manual_seed(seed)
-        fresh = ActorAttentionNet(net.n_agents, net.obs_dim, net.n_actions, hidden=net.hidden, head=True,
-                                  share_encoder=net.share_encoder, share_head=net.share_head,
-                                  uniform=net.uniform)
-    return fresh
+        if isinstance(net, LocalActorAttentionNet):
+            return LocalActorAttentionNet(net.layout, net.n_actions, hidden=net.hidden, attend_dim=net.attend_dim,
+                                          self_only=net.self_only)
+        return ActorAttentionNet(net.n_agents, net.obs_dim, net.n_actions, hidden=net.hidden, head=True,
+                                 share_encoder=net.share_encoder, share_head=net.share_head, uniform=net.uniform)
+
+
+class _Keys:
+    """What the suite needs of an attention actor, whatever its keys are.
+
+    ``valid [N, K]``: the keys agent ``i`` attends over (ActorAttentionNet: the other agents, K = N,
+    diagonal excluded; ac-local: its ``K`` entity slots, padding excluded). :meth:`masked_logits`
+    replaces key ``k`` by its baseline in agent ``i``'s attention input only, for a batch of masks.
+    """
+
+    def __init__(self, net):
+        self.net = net
+        self.local = isinstance(net, LocalActorAttentionNet)
+        n = net.n_agents
+        if self.local:
+            entities = net.layout.entities
+            self.valid = ~torch.tensor([t.padding for t in entities]).expand(n, len(entities))
+            columns = torch.zeros(len(entities), net.obs_dim, dtype=torch.bool)  # [K, D]: the entries of slot k
+            for k, t in enumerate(entities):
+                columns[k, t.index] = True
+            self.columns = columns
+        else:
+            self.valid = ~torch.eye(n, dtype=torch.bool)
+        counts = self.valid.sum(-1)
+        if not bool((counts == counts[0]).all()):
+            raise ValueError("every agent must attend over the same number of keys")
+        self.n_keys = int(counts[0])
+
+    def masked_logits(self, obs: torch.Tensor, base: torch.Tensor, mask: torch.Tensor) -> torch.Tensor:
+        """Logits ``[M, S, N, A]`` for masks ``[M, S, N(i), K]`` (True: key ``k`` at its baseline for agent ``i``)."""
+        m, (s, n, d) = mask.shape[0], obs.shape
+        if self.local:  # agent i's own observation holds its keys: replace their entries in its row
+            cols = (mask.to(torch.float32) @ self.columns.to(torch.float32)) > 0  # [M, S, N, D]
+            logits, _ = self.net(torch.where(cols, base, obs).reshape(m * s, n, d))
+        else:  # the others argument of ActorAttentionNet: what agent i's head sees of agent j
+            seen = torch.where(mask.unsqueeze(-1), base, obs.unsqueeze(1))  # [M, S, N(i), N(j), D]
+            logits, _ = self.net(obs.expand(m, s, n, d).reshape(m * s, n, d), seen.reshape(m * s, n, n, d))
+        return logits.reshape(m, s, n, -1)
+
+    def gradient_importance(self, obs: torch.Tensor, base: torch.Tensor) -> torch.Tensor:
+        """``[S, N, K]``: |gradient x (input - baseline)| of agent ``i``'s chosen log-probability,
+        summed over key ``k``'s entries in ``i``'s attention input (a first-order estimate of what
+        masking ``k`` does, from one backward pass)."""
+        with torch.enable_grad():
+            if self.local:
+                x = obs.clone().requires_grad_(True)
+                logits, _ = self.net(x)
+            else:
+                n = obs.shape[1]
+                x = obs.unsqueeze(1).expand(-1, n, -1, -1).clone().requires_grad_(True)  # [S, N(i), N(j), D]
+                logits, _ = self.net(obs, x)
+            logp = logits.log_softmax(-1)
+            chosen = logp.gather(-1, logits.argmax(-1, keepdim=True)).sum()
+            (grad,) = torch.autograd.grad(chosen, x)
+        contribution = grad * (x.detach() - (base if self.local else base.unsqueeze(0)))
+        if self.local:
+            return (contribution.unsqueeze(-2) * self.columns).sum(-1).abs()  # [S, N, K]
+        return contribution.sum(-1).abs().masked_fill(~self.valid, 0.0)
 
 
 def sample_states(policy, env, states: int = 500, seed: int = 0, *, deterministic: bool = True) -> torch.Tensor:
@@ -92,11 +159,13 @@ def _kl(logits_p: torch.Tensor, logits_q: torch.Tensor) -> torch.Tensor:
 
 
 def _prepare(policy, env, states, seed, baseline, what: str):
-    """The actor net, the observations ``[S, N, obs_dim]`` and the neutral value ``[N, obs_dim]``."""
+    """The actor's keys (:class:`_Keys`), the observations ``[S, N, obs_dim]`` and the neutral value ``[N, obs_dim]``."""
     net = actor_net(policy)
     n, d = net.n_agents, net.obs_dim
-    if n < 3:
-        raise ValueError(f"{what}: needs >= 3 agents, got {n}")
+    keys = _Keys(net)
+    if keys.n_keys < 2:
+        need = f"entity slots to rank, got {keys.n_keys}" if keys.local else f"agents, got {n}"
+        raise ValueError(f"{what}: needs >= {2 if keys.local else 3} {need}")
     if isinstance(states, torch.Tensor):
         obs = states.detach().to(torch.float32)
         if obs.dim() != 3 or obs.shape[1:] != (n, d) or obs.shape[0] < 1:
@@ -104,7 +173,7 @@ def _prepare(policy, env, states, seed, baseline, what: str):
     elif isinstance(states, numbers.Integral) and not isinstance(states, bool):
         if env is None:
             raise ValueError("pass env= to sample states (or pass the states as a tensor)")
-        if isinstance(policy, ActorAttentionNet):
+        if isinstance(policy, (ActorAttentionNet, LocalActorAttentionNet)):
             raise TypeError("sampling states needs the TensorDict policy, not its net: pass states as a tensor")
         obs = sample_states(policy, env, int(states), seed)
     else:
@@ -122,7 +191,7 @@ def _prepare(policy, env, states, seed, baseline, what: str):
         base = baseline.to(torch.float32)
     else:
         raise TypeError(f"baseline must be a str or a tensor, got {type(baseline).__name__}")
-    return net, obs, base
+    return keys, obs, base
 
 
 @contextlib.contextmanager
@@ -135,16 +204,9 @@ def _eval_mode(net: torch.nn.Module):
         net.train(was_training)
 
 
-def _masked_kl(net, obs: torch.Tensor, base: torch.Tensor, logits: torch.Tensor, mask: torch.Tensor) -> torch.Tensor:
-    """``KL(pi_i(.|s) || pi_i(.|masked))`` ``[K, S, N]`` for masks ``[K, S, N(i), N(j)]``, one batched pass.
-
-    ``mask[k, s, i, j]`` replaces ``s_j`` by ``base[j]`` in agent ``i``'s attention input only (the
-    ``others`` argument of :meth:`ActorAttentionNet.forward`; the diagonal is ignored there).
-    """
-    k, (s, n, d) = mask.shape[0], obs.shape
-    seen = torch.where(mask.unsqueeze(-1), base, obs.unsqueeze(1))  # [K, S, N(i), N(j), D]
-    masked_logits, _ = net(obs.expand(k, s, n, d).reshape(k * s, n, d), seen.reshape(k * s, n, n, d))
-    return _kl(logits, masked_logits.reshape(k, s, n, -1))
+def _masked_kl(keys: _Keys, obs: torch.Tensor, base: torch.Tensor, logits: torch.Tensor, mask: torch.Tensor) -> torch.Tensor:
+    """``KL(pi_i(.|s) || pi_i(.|masked))`` ``[M, S, N]`` for masks ``[M, S, N(i), K]``, one batched pass."""
+    return _kl(logits, keys.masked_logits(obs, base, mask))
 
 
 def _mean_ci(values: torch.Tensor, block: int, *, resamples: int = 2000, seed: int = 0) -> dict[str, Any]:
@@ -167,18 +229,19 @@ def _sign(x: torch.Tensor, tol: float) -> torch.Tensor:
     return torch.where(x.abs() <= tol, torch.zeros_like(x), x.sign())
 
 
-def _kendall_tau(att: torch.Tensor, importance: torch.Tensor, tie_tol: float) -> tuple[torch.Tensor, torch.Tensor]:
-    """Kendall's tau-b over ``j != i`` between two ``[*B, N(i), N(j)]`` scores; 0 where either is constant.
+def _kendall_tau(att: torch.Tensor, importance: torch.Tensor, tie_tol: float,
+                 valid: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+    """Kendall's tau-b over the valid keys (``valid [N, K]``) between two ``[*B, N, K]`` scores; 0 where
+    either is constant.
 
     Returns ``(tau [*B, N], undefined [*B, N])``: ``undefined`` marks rows where a ranking is all ties.
     """
-    n = att.shape[-1]
-    idx = torch.arange(n)
-    # Pairs (j, k) with j < k, both != i: [N(i), N(j), N(k)].
-    valid = (idx[:, None, None] != idx[None, :, None]) & (idx[:, None, None] != idx[None, None, :]) \
-        & (idx[None, :, None] < idx[None, None, :])
-    da = _sign(att.unsqueeze(-1) - att.unsqueeze(-2), 0.0) * valid
-    di = _sign(importance.unsqueeze(-1) - importance.unsqueeze(-2), tie_tol) * valid
+    k = att.shape[-1]
+    idx = torch.arange(k)
+    # Pairs (j, l) with j < l, both valid for agent i: [N(i), K(j), K(l)].
+    pairs = valid[:, :, None] & valid[:, None, :] & (idx[:, None] < idx[None, :])
+    da = _sign(att.unsqueeze(-1) - att.unsqueeze(-2), 0.0) * pairs
+    di = _sign(importance.unsqueeze(-1) - importance.unsqueeze(-2), tie_tol) * pairs
     num = (da * di).sum((-1, -2))
     untied = (da != 0).sum((-1, -2)) * (di != 0).sum((-1, -2))
     undefined = untied == 0
@@ -186,23 +249,31 @@ def _kendall_tau(att: torch.Tensor, importance: torch.Tensor, tie_tol: float) ->
     return tau, undefined
 
 
-def _top1(att: torch.Tensor, importance: torch.Tensor, tie_tol: float) -> torch.Tensor:
-    """1 where the most-attended other agent is the most important one; ``1/k`` if ``k`` tie for the top."""
-    n = att.shape[-1]
-    eye = torch.eye(n, dtype=torch.bool)
-    most = att.masked_fill(eye, -math.inf).argmax(-1, keepdim=True)
-    imp = importance.masked_fill(eye, -math.inf)
-    is_max = (imp >= imp.amax(-1, keepdim=True) - tie_tol) & ~eye
+def _most(att: torch.Tensor, valid: torch.Tensor) -> torch.Tensor:
+    """The most-attended valid key ``[*B, N]``."""
+    return att.masked_fill(~valid, -math.inf).argmax(-1)
+
+
+def _top1(att: torch.Tensor, importance: torch.Tensor, tie_tol: float, valid: torch.Tensor) -> torch.Tensor:
+    """1 where the most-attended key is the most important one; ``1/k`` if ``k`` tie for the top."""
+    most = _most(att, valid).unsqueeze(-1)
+    imp = importance.masked_fill(~valid, -math.inf)
+    is_max = (imp >= imp.amax(-1, keepdim=True) - tie_tol) & valid
     shape = torch.broadcast_shapes(att.shape, importance.shape)
     most, is_max = most.expand(*shape[:-1], 1), is_max.expand(shape)
     return is_max.gather(-1, most).squeeze(-1).double() / is_max.sum(-1).double()
 
 
-def _random_rows(shape, n: int, generator: torch.Generator) -> torch.Tensor:
-    """Random attention rows ``[*shape, N, N]``: uniform on the simplex over ``j != i`` (Dirichlet(1))."""
-    e = -torch.rand(*shape, n, n, generator=generator).clamp_min(1e-12).log()  # Exp(1) draws
-    e = e.masked_fill(torch.eye(n, dtype=torch.bool), 0.0)
+def _random_rows(shape, valid: torch.Tensor, generator: torch.Generator) -> torch.Tensor:
+    """Random attention rows ``[*shape, N, K]``: uniform on the simplex over the valid keys (Dirichlet(1))."""
+    e = -torch.rand(*shape, *valid.shape, generator=generator).clamp_min(1e-12).log()  # Exp(1) draws
+    e = e.masked_fill(~valid, 0.0)
     return e / e.sum(-1, keepdim=True)
+
+
+def _random_keys(shape, valid: torch.Tensor, generator: torch.Generator) -> torch.Tensor:
+    """A uniformly random valid key ``[*shape, N]`` per agent."""
+    return _random_rows(shape, valid, generator).argmax(-1)
 
 
 @torch.no_grad()
@@ -253,17 +324,15 @@ def faithfulness(
         >>> r["pairs"], 0.0 <= r["fraction_most_greater"] <= 1.0
         (96, True)
     """
-    net, obs, base = _prepare(policy, env, states, seed, baseline,
-                              "faithfulness compares the most- and least-attended agents")
-    n = net.n_agents
-    with _eval_mode(net):
-        logits, att = net(obs)
-        eye = torch.eye(n, dtype=torch.bool)
-        most = att.masked_fill(eye, -1.0).argmax(-1)  # [S, N]
-        least = att.masked_fill(eye, 2.0).argmin(-1)
-        # Both masks in one batched pass: [2, S, N(i), N(j)], True where i's head sees the baseline.
-        masks = torch.nn.functional.one_hot(torch.stack([most, least]), n).bool()
-        kls = _masked_kl(net, obs, base, logits, masks)
+    keys, obs, base = _prepare(policy, env, states, seed, baseline,
+                               "faithfulness compares the most- and least-attended agents")
+    with _eval_mode(keys.net):
+        logits, att = keys.net(obs)
+        most = _most(att, keys.valid)  # [S, N]
+        least = att.masked_fill(~keys.valid, math.inf).argmin(-1)
+        # Both masks in one batched pass: [2, S, N(i), K], True where i's head sees the baseline.
+        masks = torch.nn.functional.one_hot(torch.stack([most, least]), att.shape[-1]).bool()
+        kls = _masked_kl(keys, obs, base, logits, masks)
     kl_most, kl_least = kls
     diff = kl_most - kl_least
     ties = diff.abs() <= tie_tol
@@ -320,19 +389,19 @@ def leave_one_out_importance(
         >>> imp.shape, bool((imp.diagonal(dim1=-2, dim2=-1) == 0).all()), bool((imp >= 0).all())
         (torch.Size([6, 4, 4]), True, True)
     """
-    net, obs, base = _prepare(policy, env, states, seed, baseline, "leave-one-out importance ranks the other agents")
-    return _loo(net, obs, base)
+    keys, obs, base = _prepare(policy, env, states, seed, baseline, "leave-one-out importance ranks the other agents")
+    return _loo(keys, obs, base)[:2]
 
 
-def _loo(net, obs, base):
-    n = net.n_agents
-    with _eval_mode(net):
-        logits, att = net(obs)
-        # Mask k leaves agent k out of every other agent's head: [N(k), S, N(i), N(j)] = (j == k).
-        masks = torch.eye(n, dtype=torch.bool)[:, None, None, :].expand(n, obs.shape[0], n, n)
-        kl = _masked_kl(net, obs, base, logits, masks)  # [N(k), S, N(i)]
-    importance = kl.permute(1, 2, 0).masked_fill(torch.eye(n, dtype=torch.bool), 0.0)
-    return importance, att
+def _loo(keys: _Keys, obs, base):
+    with _eval_mode(keys.net):
+        logits, att = keys.net(obs)
+        k = att.shape[-1]
+        # Mask m leaves key m out of every agent's head: [K(m), S, N(i), K] = (key == m).
+        masks = torch.eye(k, dtype=torch.bool)[:, None, None, :].expand(k, obs.shape[0], keys.net.n_agents, k)
+        kl = _masked_kl(keys, obs, base, logits, masks)  # [K(m), S, N(i)]
+    importance = kl.permute(1, 2, 0).masked_fill(~keys.valid, 0.0)
+    return importance, att, logits
 
 
 @torch.no_grad()
@@ -384,8 +453,18 @@ def rank_agreement(
     Returns:
         a dict with ``top1`` and ``kendall_tau`` (each ``{"mean", "ci95", "blocks"}``),
         ``chance_top1``, ``undefined_tau``, ``top1_per_agent``, ``mean_importance_by_attention_rank``
-        (mean leave-one-out KL of the most-, second-most-, ... attended other agent) and
-        ``random_attention`` (``top1``, ``kendall_tau``).
+        (mean leave-one-out KL of the most-, second-most-, ... attended other agent),
+        ``random_attention`` (``top1``, ``kendall_tau``), ``decision_flip`` (``most_attended``,
+        ``random_key``: the fraction of pairs whose arg-max action changes when that one key is
+        masked; Serrano & Smith 2019) and ``gradient`` (``kendall_tau``, ``top1`` against the
+        gradient importance ``|grad x (input - baseline)|`` of the chosen action's log-probability
+        summed over each key's entries, and ``kendall_tau_with_leave_one_out`` between the two
+        reference rankings).
+
+    **Keys.** For an :class:`ActorAttentionNet` the keys are the other agents; for ac-local's
+    :class:`~torchrl_actor_attn.modules.local_actor.LocalActorAttentionNet` they are the entity
+    slots of the agent's own observation (landmarks and agents), masked by setting that slot's
+    entries to the baseline; ``chance_top1`` is one over the number of keys.
 
     Example:
         >>> net = ActorAttentionNet(4, 10, 5, hidden=8)
@@ -396,25 +475,36 @@ def rank_agreement(
     draws = check_int(draws, "draws", 1)
     block = check_int(block, "block", 1)
     g = _random_seed(random_seed)
-    net, obs, base = _prepare(policy, env, states, seed, baseline, "rank agreement ranks the other agents")
-    n = net.n_agents
-    imp, att = _loo(net, obs, base)
-    top1 = _top1(att, imp, tie_tol)  # [S, N]
-    tau, undefined = _kendall_tau(att, imp, tie_tol)
-    rand_att = _random_rows((draws, obs.shape[0]), n, g)
-    rand_top1 = _top1(rand_att, imp, tie_tol).mean(0)
-    rand_tau = _kendall_tau(rand_att, imp, tie_tol)[0].mean(0)
-    # Importance of the r-th most-attended other agent (self sorted last by its -1 attention).
-    order = att.masked_fill(torch.eye(n, dtype=torch.bool), -1.0).argsort(-1, descending=True)[..., : n - 1]
+    keys, obs, base = _prepare(policy, env, states, seed, baseline, "rank agreement ranks the other agents")
+    valid, n_keys = keys.valid, keys.n_keys
+    imp, att, logits = _loo(keys, obs, base)
+    top1 = _top1(att, imp, tie_tol, valid)  # [S, N]
+    tau, undefined = _kendall_tau(att, imp, tie_tol, valid)
+    rand_att = _random_rows((draws, obs.shape[0]), valid, g)
+    rand_top1 = _top1(rand_att, imp, tie_tol, valid).mean(0)
+    rand_tau = _kendall_tau(rand_att, imp, tie_tol, valid)[0].mean(0)
+    # Importance of the r-th most-attended key (invalid keys sorted last by their -1 attention).
+    order = att.masked_fill(~valid, -1.0).argsort(-1, descending=True)[..., :n_keys]
     by_rank = imp.gather(-1, order).mean((0, 1))
+    # Decision flips (Serrano & Smith 2019): does erasing the most-attended key change the arg-max
+    # action, more often than erasing a random one?
+    with _eval_mode(keys.net):
+        k = att.shape[-1]
+        erase = torch.cat([_most(att, valid).unsqueeze(0), _random_keys((draws, obs.shape[0]), valid, g)])
+        erased = keys.masked_logits(obs, base, torch.nn.functional.one_hot(erase, k).bool())  # [1 + draws, S, N, A]
+        flips = (erased.argmax(-1) != logits.argmax(-1)).double()
+        grad = keys.gradient_importance(obs, base)  # a second reference ranking, from gradients
+    grad_tau = _kendall_tau(att, grad, tie_tol, valid)[0]
+    loo_grad_tau = _kendall_tau(imp, grad, tie_tol, valid)[0]
     return {
         "states": int(obs.shape[0]),
         "pairs": int(top1.numel()),
-        "n_agents": n,
+        "n_agents": keys.net.n_agents,
+        "keys": n_keys,
         "baseline": baseline if isinstance(baseline, str) else "tensor",
         "draws": draws,
         "block": block,
-        "chance_top1": 1.0 / (n - 1),
+        "chance_top1": 1.0 / n_keys,
         "top1": _mean_ci(top1.mean(-1), block),
         "kendall_tau": _mean_ci(tau.mean(-1), block),
         "undefined_tau": int(undefined.sum()),
@@ -422,6 +512,11 @@ def rank_agreement(
         "mean_importance_by_attention_rank": [float(x) for x in by_rank],
         "random_attention": {"top1": _mean_ci(rand_top1.mean(-1), block),
                              "kendall_tau": _mean_ci(rand_tau.mean(-1), block)},
+        "decision_flip": {"most_attended": _mean_ci(flips[0].mean(-1), block),
+                          "random_key": _mean_ci(flips[1:].mean(0).mean(-1), block)},
+        "gradient": {"kendall_tau": _mean_ci(grad_tau.mean(-1), block),
+                     "top1": _mean_ci(_top1(att, grad, tie_tol, valid).mean(-1), block),
+                     "kendall_tau_with_leave_one_out": _mean_ci(loo_grad_tau.mean(-1), block)},
     }
 
 
@@ -470,24 +565,23 @@ def deletion_curve(
     draws = check_int(draws, "draws", 1)
     block = check_int(block, "block", 1)
     g = _random_seed(random_seed)
-    net, obs, base = _prepare(policy, env, states, seed, baseline, "the deletion curve orders the other agents")
-    n, s = net.n_agents, obs.shape[0]
-    eye = torch.eye(n, dtype=torch.bool)
-    k = torch.arange(1, n).view(-1, 1, 1, 1)  # deletions 1 .. N-1
-    with _eval_mode(net):
-        logits, att = net(obs)
-        # rank[s, i, j]: position of j in i's deletion order; i itself is last (never masked).
-        rank = att.masked_fill(eye, -math.inf).argsort(-1, descending=True).argsort(-1)
-        kl_att = _masked_kl(net, obs, base, logits, rank < k)  # [N-1, S, N]
+    keys, obs, base = _prepare(policy, env, states, seed, baseline, "the deletion curve orders the other agents")
+    n, s, m = keys.net.n_agents, obs.shape[0], keys.n_keys
+    k = torch.arange(1, m + 1).view(-1, 1, 1, 1)  # deletions 1 .. (number of keys)
+    with _eval_mode(keys.net):
+        logits, att = keys.net(obs)
+        # rank[s, i, j]: position of key j in i's deletion order; invalid keys last (never masked).
+        rank = att.masked_fill(~keys.valid, -math.inf).argsort(-1, descending=True).argsort(-1)
+        kl_att = _masked_kl(keys, obs, base, logits, rank < k)  # [m, S, N]
         kl_rand = torch.zeros_like(kl_att)
         for _ in range(draws):  # a loop over random orders, not agents: bounds the batch's memory
-            rank_r = torch.rand(s, n, n, generator=g).masked_fill(eye, math.inf).argsort(-1).argsort(-1)
-            kl_rand += _masked_kl(net, obs, base, logits, rank_r < k)
+            rank_r = torch.rand(s, *keys.valid.shape, generator=g).masked_fill(~keys.valid, math.inf).argsort(-1).argsort(-1)
+            kl_rand += _masked_kl(keys, obs, base, logits, rank_r < k)
         kl_rand /= draws
     zero = kl_att.new_zeros(1, s, n)
-    diff = torch.cat([zero, kl_att - kl_rand])  # [N, S, N(i)]
-    # Trapezoid over x = k / (N - 1), per pair; normalised by the mean KL with everyone masked.
-    area_pair = ((diff[1:] + diff[:-1]) / 2).sum(0) / (n - 1)
+    diff = torch.cat([zero, kl_att - kl_rand])  # [m + 1, S, N(i)]
+    # Trapezoid over x = k / m, per pair; normalised by the mean KL with every key masked.
+    area_pair = ((diff[1:] + diff[:-1]) / 2).sum(0) / m
     kl_all = float(torch.cat([kl_att[-1], kl_rand[-1]]).mean())
     area_state = area_pair.mean(-1) / kl_all if kl_all > 0 else torch.zeros(s)
     area = _mean_ci(area_state, block)
@@ -495,10 +589,11 @@ def deletion_curve(
         "states": s,
         "pairs": s * n,
         "n_agents": n,
+        "keys": m,
         "baseline": baseline if isinstance(baseline, str) else "tensor",
         "draws": draws,
         "block": block,
-        "deleted": list(range(n)),
+        "deleted": list(range(m + 1)),
         "kl_attention_order": [0.0] + [float(x) for x in kl_att.mean((1, 2))],
         "kl_random_order": [0.0] + [float(x) for x in kl_rand.mean((1, 2))],
         "kl_all_masked": kl_all,
@@ -593,7 +688,11 @@ def faithfulness_report(policy, env, *, states: int = 500, seed: int = 0, baseli
                                  "masked (leave-one-out); top-1 agreement (most-attended j is the most important; "
                                  "1/k on k-way ties) and Kendall's tau-b between attention and importance over j != i; "
                                  "mean over agents, then states, 95% bootstrap CI over episodes; random_attention: "
-                                 "the same importances against Dirichlet(1) attention rows (draws per pair)",
+                                 "the same importances against Dirichlet(1) attention rows (draws per pair); "
+                                 "decision_flip: the fraction of pairs whose arg-max action changes when the most-"
+                                 "attended key alone is masked, against a random key (Serrano & Smith 2019); gradient: "
+                                 "the same rank statistics against |gradient x (input - baseline)| of the chosen "
+                                 "action's log-probability, summed over each key's entries",
         "rank_agreement": ranks,
         "deletion_method": "per (state, agent i): the other agents masked cumulatively in agent i's attention input, "
                            "most-attended first vs random orders (draws per pair); mean KL after each deletion; "
