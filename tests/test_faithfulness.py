@@ -13,6 +13,7 @@ Three kinds of actor, for N = 3, 4 and 5:
 
 from __future__ import annotations
 
+import importlib
 import math
 
 import pytest
@@ -287,3 +288,30 @@ def test_rank_and_deletion_bad_input():
         E.deletion_curve(net, states=obs, baseline="median")
     with pytest.raises(ValueError, match="non-empty dict"):
         E.plot_deletion_curves({}, "x.png")
+
+
+def test_the_suite_runs_across_groups_on_the_block_observations():
+    from torchrl_actor_attn import make_policy
+    from torchrl_actor_attn.envs import make_env
+    F = importlib.import_module("torchrl_actor_attn.explain.faithfulness")  # the package exports a function of that name
+    from torchrl_actor_attn.modules.actor import CrossGroupActorAttentionNet
+
+    torch.manual_seed(0)
+    env = make_env("simple_world_comm", max_cycles=4)  # leadadversary 1 x 20 actions, adversary 3 x 5, agent 2 x 5
+    policy = make_policy(env, "ac-head", hidden=16)
+    groups = policy.groups
+    states = E.sample_states(policy, env, 8)
+    assert states.shape == (8, 6, groups.block_width)
+    keys, obs, _ = F._prepare(policy, None, states, 0, "mean", "test")
+    logits, att = keys(obs)
+    net = next(m for m in policy.modules() if isinstance(m, CrossGroupActorAttentionNet))
+    offsets = [sum(groups.obs_dims[:k]) for k in range(len(groups))]
+    per_group = [part[..., o:o + d] for part, o, d in zip(groups.split(obs, -2), offsets, groups.obs_dims)]
+    with torch.no_grad():
+        expected = net(*per_group)
+    for rows, n_actions, want in zip(groups.split(logits, -2), groups.n_actions, expected):
+        torch.testing.assert_close(rows[..., :n_actions], want)  # the policy's own logits
+        assert (rows[..., n_actions:] == -1e4).all()  # actions the group lacks never count
+    r = E.rank_agreement(policy, states=states, draws=2)
+    assert (r["keys"], r["n_agents"]) == (5, 6)
+    assert getattr(E.reinitialized_actor(policy), "groups", None) is groups

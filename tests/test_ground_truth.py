@@ -63,9 +63,12 @@ def test_faithfulness_and_explain_report_the_true_partner_on_rover_tower(tmp_pat
                  "--batch-size", "16", "--hidden", "16", "--n-heads", "2", "--eval-every", "0", "--progress", "false",
                  "--run-dir", str(run)]) == 0
     out = tmp_path / "gt.json"
-    assert main(["faithfulness", str(run / "last.pt"), "--episodes", "2", "--out", str(out)]) == 0
+    assert main(["faithfulness", str(run / "last.pt"), "--episodes", "2", "--states", "12", "--draws", "2",
+                 "--out", str(out)]) == 0
     report = json.loads(out.read_text())
-    assert set(report) >= {"trained", "reinitialized", "uniform", "scenario"}
+    assert set(report) >= {"trained", "reinitialized", "uniform", "scenario", "suite"}
+    suite = report["suite"]["rank_agreement"]["trained"]  # the masking suite too, over the 7 other agents
+    assert (suite["keys"], suite["states"]) == (7, 12) and out.with_suffix(".png").is_file()
     assert set(report["trained"]["actor"]) == set(report["trained"]["critic"]) == {"rover", "tower"}
     assert len(report["trained"]["critic"]["rover"]["heads"]) == 2
     assert "on their true partner" in capsys.readouterr().out

@@ -159,7 +159,7 @@ def run_faithfulness(args: argparse.Namespace) -> int:
         if attention_ground_truth(config.scenario) is None:
             raise ValueError(f"actor-attn faithfulness works on simple_spread runs and on scenarios whose attention has "
                              f"a ground truth (rover_tower); {args.checkpoint!r} trained on {config.scenario!r}")
-        return _ground_truth_faithfulness(args, policy, env, config, source, out)
+        return _ground_truth_faithfulness(args, policy, env, config, source, out, plot)
     suite = faithfulness_report(policy, env, states=args.states, seed=args.seed, baseline=args.baseline,
                                 random_seed=args.random_seed, draws=args.draws,
                                 label=f"trained ({config.variant})", plot=plot)
@@ -188,9 +188,10 @@ def run_faithfulness(args: argparse.Namespace) -> int:
     return 0
 
 
-def _ground_truth_faithfulness(args, policy, env, config, source, out) -> int:
+def _ground_truth_faithfulness(args, policy, env, config, source, out, plot) -> int:
     """``faithfulness`` on a scenario with a right answer: attention on the true partner (trained,
-    re-initialised, uniform), over ``--episodes`` seeded episodes."""
+    re-initialised, uniform), over ``--episodes`` seeded episodes; and, for an actor with attention
+    over the other agents, the masking suite of simple_spread (on the block of all agents' observations)."""
     import torch
 
     from ..checkpoint import atomic_write_text
@@ -209,6 +210,12 @@ def _ground_truth_faithfulness(args, policy, env, config, source, out) -> int:
     report = ground_truth_report(policy, env, config.scenario, fresh_policy=fresh_policy, episodes=episodes,
                                  seed=args.seed, critic=critic, fresh_critic=fresh_critic)
     report = {**source, "variant": config.variant, "scenario": config.scenario, "command": command_line(args), **report}
+    if get_variant(config.variant).actor_head and not get_variant(config.variant).local_actor:
+        from ..explain import faithfulness_report
+
+        report["suite"] = faithfulness_report(policy, env, states=args.states, seed=args.seed, baseline=args.baseline,
+                                              random_seed=args.random_seed, draws=args.draws,
+                                              label=f"trained ({config.variant})", plot=plot)
     atomic_write_text(out, json.dumps(report, indent=2))
     for model in ("trained", "reinitialized"):
         for attention in ("actor", "critic"):
@@ -217,5 +224,12 @@ def _ground_truth_faithfulness(args, policy, env, config, source, out) -> int:
                 print(f"{model} {attention} attention of the {group} agents on their true partner: "
                       f"{r['mean_attention']['mean']:.3f} [{lo:.3f}, {hi:.3f}], top-1 {r['top1']['mean']:.3f} "
                       f"(uniform {report['uniform']:.3f}; {episodes} episodes)")
-    print(f"written: {out}")
+    for name, key in (("trained", "trained"), ("random actor", "random_actor")):
+        r = report.get("suite", {}).get("rank_agreement", {}).get(key)
+        if r:
+            print(f"{name}: top-1 agreement with leave-one-out importance {r['top1']['mean']:.3f} (chance "
+                  f"{r['chance_top1']:.3f}), Kendall tau {r['kendall_tau']['mean']:.3f}; decision flips "
+                  f"{r['decision_flip']['most_attended']['mean']:.3f} (random key "
+                  f"{r['decision_flip']['random_key']['mean']:.3f})")
+    print(f"written: {out}" + (f", {plot}" if "suite" in report else ""))
     return 0

@@ -15,6 +15,7 @@ from .._validation import check_int
 from ..evaluation.statistics import bootstrap_ratio_ci
 from ..modules.actor import ActorAttentionNet
 from ..modules.local_actor import LocalActorAttentionNet
+from ..evaluation.episodes import play_episode
 from .record import explain_episode
 
 # ---------------------------------------------------------------------------------------- faithfulness
@@ -33,6 +34,8 @@ def actor_net(policy) -> ActorAttentionNet | LocalActorAttentionNet:
         >>> type(actor_net(make_policy(make_simple_spread_env(), "ac-local", hidden=8))).__name__
         'LocalActorAttentionNet'
     """
+    # A policy across groups holds one ActorAttentionNet over the block of all agents' observations
+    # (CrossGroupActorAttentionNet): the suite works on that net and on block observations.
     kinds = (ActorAttentionNet, LocalActorAttentionNet)
     if isinstance(policy, kinds):
         net = policy
@@ -68,8 +71,11 @@ def reinitialized_actor(policy, seed: int = 0) -> ActorAttentionNet | LocalActor
         if isinstance(net, LocalActorAttentionNet):
             return LocalActorAttentionNet(net.layout, net.n_actions, hidden=net.hidden, attend_dim=net.attend_dim,
                                           self_only=net.self_only)
-        return ActorAttentionNet(net.n_agents, net.obs_dim, net.n_actions, hidden=net.hidden, head=True,
-                                 share_encoder=net.share_encoder, share_head=net.share_head, uniform=net.uniform)
+        fresh = ActorAttentionNet(net.n_agents, net.obs_dim, net.n_actions, hidden=net.hidden, head=True,
+                                  share_encoder=net.share_encoder, share_head=net.share_head, uniform=net.uniform)
+    if _cross_groups(policy) is not None:
+        fresh.groups = policy.groups  # the agents' groups and action counts, for the suite
+    return fresh
 
 
 class _Keys:
@@ -80,8 +86,8 @@ class _Keys:
     replaces key ``k`` by its baseline in agent ``i``'s attention input only, for a batch of masks.
     """
 
-    def __init__(self, net):
-        self.net = net
+    def __init__(self, net, action_mask: torch.Tensor | None = None):
+        self.net, self.action_mask = net, action_mask
         self.local = isinstance(net, LocalActorAttentionNet)
         n = net.n_agents
         if self.local:
@@ -98,6 +104,15 @@ class _Keys:
             raise ValueError("every agent must attend over the same number of keys")
         self.n_keys = int(counts[0])
 
+    def __call__(self, obs: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        """``(logits [S, N, A], attention [S, N, K])``; actions an agent's group lacks at a large negative logit."""
+        logits, att = self.net(obs)
+        return self._mask(logits), att
+
+    def _mask(self, logits: torch.Tensor) -> torch.Tensor:
+        # Across groups the net pads every agent's logits to the widest group's action count.
+        return logits if self.action_mask is None else logits.masked_fill(~self.action_mask, -1e4)
+
     def masked_logits(self, obs: torch.Tensor, base: torch.Tensor, mask: torch.Tensor) -> torch.Tensor:
         """Logits ``[M, S, N, A]`` for masks ``[M, S, N(i), K]`` (True: key ``k`` at its baseline for agent ``i``)."""
         m, (s, n, d) = mask.shape[0], obs.shape
@@ -107,7 +122,7 @@ class _Keys:
         else:  # the others argument of ActorAttentionNet: what agent i's head sees of agent j
             seen = torch.where(mask.unsqueeze(-1), base, obs.unsqueeze(1))  # [M, S, N(i), N(j), D]
             logits, _ = self.net(obs.expand(m, s, n, d).reshape(m * s, n, d), seen.reshape(m * s, n, n, d))
-        return logits.reshape(m, s, n, -1)
+        return self._mask(logits.reshape(m, s, n, -1))
 
     def gradient_importance(self, obs: torch.Tensor, base: torch.Tensor) -> torch.Tensor:
         """``[S, N, K]``: |gradient x (input - baseline)| of agent ``i``'s chosen log-probability,
@@ -121,8 +136,8 @@ class _Keys:
                 n = obs.shape[1]
                 x = obs.unsqueeze(1).expand(-1, n, -1, -1).clone().requires_grad_(True)  # [S, N(i), N(j), D]
                 logits, _ = self.net(obs, x)
-            logp = logits.log_softmax(-1)
-            chosen = logp.gather(-1, logits.argmax(-1, keepdim=True)).sum()
+            logp = self._mask(logits).log_softmax(-1)
+            chosen = logp.gather(-1, logp.argmax(-1, keepdim=True)).sum()
             (grad,) = torch.autograd.grad(chosen, x)
         contribution = grad * (x.detach() - (base if self.local else base.unsqueeze(0)))
         if self.local:
@@ -144,13 +159,25 @@ def sample_states(policy, env, states: int = 500, seed: int = 0, *, deterministi
     """
     states = check_int(states, "states", 1)
     seed = check_int(seed, "seed", 0)
+    groups = _cross_groups(policy)
     chunks, total, k = [], 0, 0
     while total < states:
-        ep = explain_episode(policy, env, seed + k, steps=(1,), deterministic=deterministic)
-        chunks.append(ep.observations)
-        total += len(ep.observations)
+        if groups is None:
+            chunks.append(explain_episode(policy, env, seed + k, steps=(1,), deterministic=deterministic).observations)
+        else:  # several groups: each agent's observation in its group's slot of the block (CrossGroupActorAttentionNet's input)
+            steps = []
+            play_episode(policy, env, seed + k, deterministic=deterministic, on_step=lambda td: steps.append(
+                groups.block([td.get((g, "observation")) for g in groups.names]).numpy()))
+            chunks.append(np.stack(steps))
+        total += len(chunks[-1])
         k += 1
     return torch.as_tensor(np.concatenate(chunks)[:states], dtype=torch.float32)
+
+
+def _cross_groups(policy):
+    """The :class:`~torchrl_actor_attn.modules.groups.AgentGroups` of a policy across groups, else ``None``."""
+    groups = getattr(policy, "groups", None)
+    return groups if groups is not None and len(groups) > 1 else None
 
 
 def _kl(logits_p: torch.Tensor, logits_q: torch.Tensor) -> torch.Tensor:
@@ -162,7 +189,12 @@ def _prepare(policy, env, states, seed, baseline, what: str):
     """The actor's keys (:class:`_Keys`), the observations ``[S, N, obs_dim]`` and the neutral value ``[N, obs_dim]``."""
     net = actor_net(policy)
     n, d = net.n_agents, net.obs_dim
-    keys = _Keys(net)
+    groups = _cross_groups(policy)
+    action_mask = None
+    if groups is not None:
+        sizes, counts = torch.tensor(groups.sizes), torch.tensor(groups.n_actions)
+        action_mask = torch.arange(groups.max_actions) < counts.repeat_interleave(sizes).unsqueeze(-1)  # [N, A]
+    keys = _Keys(net, action_mask)
     if keys.n_keys < 2:
         need = f"entity slots to rank, got {keys.n_keys}" if keys.local else f"agents, got {n}"
         raise ValueError(f"{what}: needs >= {2 if keys.local else 3} {need}")
@@ -327,7 +359,7 @@ def faithfulness(
     keys, obs, base = _prepare(policy, env, states, seed, baseline,
                                "faithfulness compares the most- and least-attended agents")
     with _eval_mode(keys.net):
-        logits, att = keys.net(obs)
+        logits, att = keys(obs)
         most = _most(att, keys.valid)  # [S, N]
         least = att.masked_fill(~keys.valid, math.inf).argmin(-1)
         # Both masks in one batched pass: [2, S, N(i), K], True where i's head sees the baseline.
@@ -395,7 +427,7 @@ def leave_one_out_importance(
 
 def _loo(keys: _Keys, obs, base):
     with _eval_mode(keys.net):
-        logits, att = keys.net(obs)
+        logits, att = keys(obs)
         k = att.shape[-1]
         # Mask m leaves key m out of every agent's head: [K(m), S, N(i), K] = (key == m).
         masks = torch.eye(k, dtype=torch.bool)[:, None, None, :].expand(k, obs.shape[0], keys.net.n_agents, k)
@@ -569,7 +601,7 @@ def deletion_curve(
     n, s, m = keys.net.n_agents, obs.shape[0], keys.n_keys
     k = torch.arange(1, m + 1).view(-1, 1, 1, 1)  # deletions 1 .. (number of keys)
     with _eval_mode(keys.net):
-        logits, att = keys.net(obs)
+        logits, att = keys(obs)
         # rank[s, i, j]: position of key j in i's deletion order; invalid keys last (never masked).
         rank = att.masked_fill(~keys.valid, -math.inf).argsort(-1, descending=True).argsort(-1)
         kl_att = _masked_kl(keys, obs, base, logits, rank < k)  # [m, S, N]
