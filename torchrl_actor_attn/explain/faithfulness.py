@@ -12,10 +12,10 @@ import numpy as np
 import torch
 
 from .._validation import check_int
+from ..evaluation.episodes import play_episode
 from ..evaluation.statistics import bootstrap_ratio_ci
 from ..modules.actor import ActorAttentionNet
 from ..modules.local_actor import LocalActorAttentionNet
-from ..evaluation.episodes import play_episode
 from .record import explain_episode
 
 # ---------------------------------------------------------------------------------------- faithfulness
@@ -165,13 +165,17 @@ def sample_states(policy, env, states: int = 500, seed: int = 0, *, deterministi
         if groups is None:
             chunks.append(explain_episode(policy, env, seed + k, steps=(1,), deterministic=deterministic).observations)
         else:  # several groups: each agent's observation in its group's slot of the block (CrossGroupActorAttentionNet's input)
-            steps = []
-            play_episode(policy, env, seed + k, deterministic=deterministic, on_step=lambda td: steps.append(
-                groups.block([td.get((g, "observation")) for g in groups.names]).numpy()))
-            chunks.append(np.stack(steps))
+            chunks.append(np.stack(_block_observations(policy, env, seed + k, groups, deterministic)))
         total += len(chunks[-1])
         k += 1
     return torch.as_tensor(np.concatenate(chunks)[:states], dtype=torch.float32)
+
+
+def _block_observations(policy, env, seed: int, groups, deterministic: bool) -> list[np.ndarray]:
+    steps = []
+    play_episode(policy, env, seed, deterministic=deterministic, on_step=lambda td: steps.append(
+        groups.block([td.get((g, "observation")) for g in groups.names]).numpy()))
+    return steps
 
 
 def _cross_groups(policy):
