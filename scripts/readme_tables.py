@@ -326,6 +326,21 @@ def critic_scaling_table(d: dict) -> str:
     return "\n".join(rows) + "\n"
 
 
+def scenario_envs_table(d: dict) -> str:
+    """Joint env steps/s per scenario: raw mpe2, the stock wrapper, the lean wrapper, SerialEnv of each."""
+    e = d["config"]["num_envs"]
+    rows = ["| scenario | raw mpe2 | stock wrapper | lean wrapper | lean / stock | "
+            f"SerialEnv({e}) stock | SerialEnv({e}) lean | lean / stock |", "| --- |" + " --- |" * 7]
+    for scenario, r in d["results"].items():
+        s = r["steps_per_s"]
+        rows.append(f"| {scenario} | {s['raw']:.0f} | {s['stock']:.0f} | {s['lean']:.0f} | **{r['lean_over_stock']:.2f}x** | "
+                    f"{s['serial_stock']:.0f} | {s['serial_lean']:.0f} | **{r['serial_lean_over_serial_stock']:.2f}x** |")
+    rows += ["", "Joint steps per second (process CPU time, 1 thread, random actions, best of the repeats, the "
+                 "contenders alternating); SerialEnv's steps counted per sub-env. The lean wrapper returns the stock "
+                 "wrapper's outputs bit for bit (`tests/test_lean_mpe.py`)."]
+    return "\n".join(rows) + "\n"
+
+
 def quickstart_table(d: dict) -> str:
     """The quickstart's train command, timed, and the defaults against ``--preset maac``."""
     rows = ["| command | resolved settings | wall clock | training loop, episodes/min |", "| --- | --- | --- | --- |"]
@@ -409,6 +424,7 @@ def pretrained_table() -> str:
 BENCHES = {"bench_collection": collection_table, "bench_update": update_table, "bench_scaling": scaling_table,
            "bench_training": training_table, "bench_training_process": process_table,
            "bench_quickstart": quickstart_table, "bench_critic_scaling": critic_scaling_table,
+           "bench_scenario_envs": scenario_envs_table,
            # The same benchmarks on a CPU without bfloat16 hardware (another session's machine).
            "bench_update_avx2": update_table, "bench_update_avx2_b256": update_table,
            "bench_training_avx2": training_table}

@@ -151,3 +151,18 @@ def test_float32_products_register_python_cpu_kernels_and_take_them_off_again():
             assert "training/bfloat16.py" in active, active
             assert inactive and "(inactive)" in inactive[-1] and "RegisterCPU" in inactive[-1]
     assert {op: _cpu_kernels(op) for op in ops} == native
+
+
+def test_serial_env_keeps_its_sub_envs_in_envs():
+    """The trainer reads a SerialEnv's sub-envs (``_envs``) for their spawn-RNG states (exact resume)."""
+    import functools
+
+    from torchrl.envs import SerialEnv
+
+    from torchrl_actor_attn.envs import make_env
+    from torchrl_actor_attn.training.trainer import _sub_envs
+
+    env = SerialEnv(2, functools.partial(make_env, "simple_tag"))
+    env.reset()
+    subs = _sub_envs(env)
+    assert len(subs) == 2 and all(hasattr(e, "spawn_rng_state") for e in subs), "SerialEnv changed _envs"

@@ -435,9 +435,22 @@ def test_a_run_killed_after_its_final_checkpoint_gets_its_summary_on_resume(tmp_
 def test_a_stop_signal_checkpoints_exits_75_and_resumes_bit_exact(reference, tmp_path, sig):
     """The signal at a random moment: the run writes last.pt at the next episode boundary, exits
     with 75 and says how to continue; the resumed run equals the uninterrupted one."""
+    _signal_then_resume(KILL_RUN, reference, tmp_path, sig)
+
+
+def test_another_scenario_resumes_bit_exact_too(tmp_path):
+    """Rover-Tower trains through a SerialEnv of the lean wrapper, whose spawn-RNG states let the
+    resumed run redraw the very episodes (pairings included) of the uninterrupted one."""
+    run = ["--scenario", "rover_tower", *KILL_RUN[:1], "16", *KILL_RUN[2:]]
+    reference = tmp_path / "reference"
+    _run_cli("train", *run, "--run-dir", str(reference))
+    _signal_then_resume(run, reference, tmp_path, signal.SIGTERM, episodes=16)
+
+
+def _signal_then_resume(run_args, reference, tmp_path, sig, episodes: int = 40) -> None:
     delay = random.Random(time.time_ns()).uniform(0.0, 1.0)
     run_dir = tmp_path / "run"
-    proc = subprocess.Popen(_cli("train", *KILL_RUN, "--run-dir", str(run_dir)), env=_env(),
+    proc = subprocess.Popen(_cli("train", *run_args, "--run-dir", str(run_dir)), env=_env(),
                             stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
     deadline = time.monotonic() + 120
     while not (run_dir / "last.pt").exists() and proc.poll() is None and time.monotonic() < deadline:
@@ -449,7 +462,7 @@ def test_a_stop_signal_checkpoints_exits_75_and_resumes_bit_exact(reference, tmp
     if proc.returncode != 0:  # 0: the signal came after the run had finished its loop
         assert proc.returncode == 75, err[-2000:]
         assert f"{sig.name} received: checkpointed at episode" in err and "--resume" in err
-        assert load_checkpoint(run_dir / "last.pt")["counters"]["episodes"] < 40
+        assert load_checkpoint(run_dir / "last.pt")["counters"]["episodes"] < episodes
     _resume_and_compare(run_dir, reference)
 
 

@@ -80,3 +80,47 @@ class _LeanIO:
         if self._lean and not self.run_type_checks:
             return next_tensordict_out
         return super()._step_proc_data(next_tensordict_out)
+
+
+class _SpawnRNG:
+    """Mixin for the mpe2 envs whose resets a resumed run must redraw exactly: mpe2's spawn RNG
+    (``np_random``) state, noted before every unseeded reset. The class sets ``_raw`` (the raw
+    mpe2 env) and calls :meth:`_note_spawn_state` with its reset's keyword arguments."""
+
+    def _note_spawn_state(self, reset_kwargs: dict) -> None:
+        # An unseeded reset draws the spawn from np_random: its state now lets a resumed run
+        # redraw exactly this spawn. A seeded reset reseeds first, so there is nothing to note.
+        seeded = reset_kwargs.get("seed") is not None
+        self._spawn_state_before_reset = None if seeded else self._raw.np_random.bit_generator.state
+
+    def spawn_rng_state(self, *, before_last_reset: bool = False) -> dict | None:
+        """The state of mpe2's spawn RNG (``np_random``'s bit generator) as a plain dict.
+
+        Args:
+            before_last_reset: the state just before the last (lean, unseeded) reset drew its
+                spawn, ``None`` if there was none: :meth:`set_spawn_rng_state` with it and a reset
+                redraw that very spawn, which is how a resumed training run restarts its envs.
+
+        Examples:
+            >>> from torchrl_actor_attn import make_simple_spread_env
+            >>> env = make_simple_spread_env(seed=0)
+            >>> first = env.reset()["agent", "observation"]
+            >>> env.set_spawn_rng_state(env.spawn_rng_state(before_last_reset=True))
+            >>> bool((env.reset()["agent", "observation"] == first).all())
+            True
+        """
+        if not isinstance(before_last_reset, bool):
+            raise TypeError(f"before_last_reset must be a bool, got {type(before_last_reset).__name__}")
+        if before_last_reset:
+            return getattr(self, "_spawn_state_before_reset", None)
+        return self._raw.np_random.bit_generator.state
+
+    def set_spawn_rng_state(self, state: dict) -> None:
+        """Set mpe2's spawn RNG to a state from :meth:`spawn_rng_state` (same bit generator)."""
+        bit_generator = self._raw.np_random.bit_generator
+        if not isinstance(state, dict) or state.get("bit_generator") != type(bit_generator).__name__:
+            raise ValueError(
+                f"expected a {type(bit_generator).__name__} state dict from spawn_rng_state(), got "
+                f"{state!r:.80}"
+            )
+        bit_generator.state = state

@@ -3,7 +3,8 @@
 ``simple_spread`` goes through :func:`~torchrl_actor_attn.envs.make_simple_spread_env` (the lean
 and batched fast paths the training uses); every other scenario is mpe2's own ``parallel_env``
 with discrete actions, wrapped by TorchRL's
-:class:`~torchrl.envs.PettingZooWrapper` (``categorical_actions=True``), whose ``group_map``
+:class:`~torchrl.envs.PettingZooWrapper` (``categorical_actions=True``; by default its lean
+subclass :class:`~torchrl_actor_attn.envs.lean_mpe.LeanMPEWrapper`, same outputs), whose ``group_map``
 puts agents of one kind into one group (``simple_tag``: ``adversary`` and ``agent``;
 ``collect_treasure``: ``collectors`` and ``deposits``, renamed from mpe2's ``collector``, which
 would clash with the ``("collector", "traj_ids")`` entry of TorchRL's collectors).
@@ -90,7 +91,7 @@ def scenario_arguments(scenario: str) -> dict[str, Any]:
 
 
 def make_env(scenario: str = "simple_spread", *, seed: int | None = None, max_cycles: int = 25,
-             device: str | None = "cpu", render: bool = False, **scenario_kwargs):
+             device: str | None = "cpu", render: bool = False, lean: bool = True, **scenario_kwargs):
     """An mpe2 scenario as a TorchRL env, with discrete (categorical) actions.
 
     Args:
@@ -100,6 +101,9 @@ def make_env(scenario: str = "simple_spread", *, seed: int | None = None, max_cy
         max_cycles: episode length in steps.
         device: device of the output tensors.
         render: create with ``render_mode="rgb_array"``.
+        lean: the lean step (:class:`~torchrl_actor_attn.envs.lean_mpe.LeanMPEWrapper`, or
+            simple_spread's own env; the same outputs as the stock wrapper, bit for bit); ``False``:
+            TorchRL's stock :class:`~torchrl.envs.PettingZooWrapper`.
         **scenario_kwargs: the scenario's own arguments (:func:`scenario_arguments`), e.g. ``N``
             for ``simple_spread``, ``num_adversaries`` for ``simple_tag``.
 
@@ -118,8 +122,9 @@ def make_env(scenario: str = "simple_spread", *, seed: int | None = None, max_cy
     max_cycles = check_int(max_cycles, "max_cycles", 1)
     if seed is not None:
         seed = check_seed(seed)
-    if not isinstance(render, bool):
-        raise TypeError(f"render must be a bool, got {type(render).__name__}")
+    for flag, value in (("render", render), ("lean", lean)):
+        if not isinstance(value, bool):
+            raise TypeError(f"{flag} must be a bool, got {type(value).__name__}")
     if scenario_kwargs.get("continuous_actions"):
         raise ValueError("continuous_actions=True is not supported: the actor-attention policy and MAAC's "
                          "critic are for discrete actions")
@@ -139,8 +144,10 @@ def make_env(scenario: str = "simple_spread", *, seed: int | None = None, max_cy
         n_agents = kwargs.pop("N", 3)
         local_ratio = kwargs.pop("local_ratio", 0.5)
         return make_simple_spread_env(n_agents=n_agents, max_cycles=max_cycles, local_ratio=local_ratio, seed=seed,
-                                      render=render, device=device, **kwargs)
+                                      render=render, device=device, lean=lean, **kwargs)
     from torchrl.envs import PettingZooWrapper
+
+    from .lean_mpe import LeanMPEWrapper
 
     pz_env = module.parallel_env(max_cycles=max_cycles, continuous_actions=False,
                                  render_mode="rgb_array" if render else None, **scenario_kwargs)
@@ -150,7 +157,8 @@ def make_env(scenario: str = "simple_spread", *, seed: int | None = None, max_cy
         # agents collector_0, ...) would clash with it, so both groups get a plural name.
         group_map = {f"{kind}s": [a for a in pz_env.possible_agents if a.startswith(kind)]
                      for kind in ("collector", "deposit")}
-    env = PettingZooWrapper(pz_env, categorical_actions=True, use_mask=False, device=device, group_map=group_map)
+    wrapper = LeanMPEWrapper if lean else PettingZooWrapper
+    env = wrapper(pz_env, categorical_actions=True, use_mask=False, device=device, group_map=group_map)
     if seed is not None:
         env.set_seed(seed)
     return env

@@ -28,7 +28,7 @@ import torch
 from tensordict import TensorDictBase
 from torchrl.envs import PettingZooWrapper
 
-from ._lean import _LeanIO
+from ._lean import _LeanIO, _SpawnRNG
 from .layout import ObservationLayout
 from .utils import _TaskInfo
 
@@ -60,7 +60,7 @@ def _aec_chain_is_plain(parallel_env) -> bool:
 
 
 
-class SimpleSpreadEnv(_LeanIO, PettingZooWrapper, _TaskInfo):
+class SimpleSpreadEnv(_LeanIO, _SpawnRNG, PettingZooWrapper, _TaskInfo):
     """:class:`~torchrl.envs.PettingZooWrapper` for mpe2 ``simple_spread`` with a lean step.
 
     Use :func:`make_simple_spread_env` to build one. All agents form one group (``"agent"``);
@@ -256,10 +256,7 @@ class SimpleSpreadEnv(_LeanIO, PettingZooWrapper, _TaskInfo):
 
     def _reset_pettingzoo(self, **kwargs) -> None:
         """Reset the PettingZoo env, first noting its spawn RNG's state (see :meth:`spawn_rng_state`)."""
-        # An unseeded reset draws the spawn from np_random: its state now lets a resumed run
-        # redraw exactly this spawn. A seeded reset reseeds first, so there is nothing to note.
-        seeded = kwargs.get("seed") is not None
-        self._spawn_state_before_reset = None if seeded else self._raw.np_random.bit_generator.state
+        self._note_spawn_state(kwargs)
         # The parallel wrapper's reset (once an episode) keeps PettingZoo's own bookkeeping.
         self._env.reset(**kwargs)
 
@@ -353,39 +350,6 @@ class SimpleSpreadEnv(_LeanIO, PettingZooWrapper, _TaskInfo):
         if not self._lean or (tensordict is not None and self._group not in tensordict.keys()):
             return super().rand_action(tensordict)
         return self._lean_rand_action(tensordict)
-
-    # ------------------------------------------------------------------ spawn RNG
-    def spawn_rng_state(self, *, before_last_reset: bool = False) -> dict | None:
-        """The state of mpe2's spawn RNG (``np_random``'s bit generator) as a plain dict.
-
-        Args:
-            before_last_reset: the state just before the last (lean, unseeded) reset drew its
-                spawn, ``None`` if there was none: :meth:`set_spawn_rng_state` with it and a reset
-                redraw that very spawn, which is how a resumed training run restarts its envs.
-
-        Examples:
-            >>> from torchrl_actor_attn import make_simple_spread_env
-            >>> env = make_simple_spread_env(seed=0)
-            >>> first = env.reset()["agent", "observation"]
-            >>> env.set_spawn_rng_state(env.spawn_rng_state(before_last_reset=True))
-            >>> bool((env.reset()["agent", "observation"] == first).all())
-            True
-        """
-        if not isinstance(before_last_reset, bool):
-            raise TypeError(f"before_last_reset must be a bool, got {type(before_last_reset).__name__}")
-        if before_last_reset:
-            return getattr(self, "_spawn_state_before_reset", None)
-        return self._raw.np_random.bit_generator.state
-
-    def set_spawn_rng_state(self, state: dict) -> None:
-        """Set mpe2's spawn RNG to a state from :meth:`spawn_rng_state` (same bit generator)."""
-        bit_generator = self._raw.np_random.bit_generator
-        if not isinstance(state, dict) or state.get("bit_generator") != type(bit_generator).__name__:
-            raise ValueError(
-                f"expected a {type(bit_generator).__name__} state dict from spawn_rng_state(), got "
-                f"{state!r:.80}"
-            )
-        bit_generator.state = state
 
     # ------------------------------------------------------------------ scene control
     def _check_positions(self, value, name: str, rows: int) -> np.ndarray:

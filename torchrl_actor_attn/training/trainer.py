@@ -479,8 +479,9 @@ class Trainer:
             **devices,
         )
         sub_envs = _sub_envs(collector.env.base_env)
-        # Exact resume needs each env's spawn-RNG state at a boundary: simple_spread's envs have it; the
-        # other scenarios' resume with freshly seeded envs (the buffer, weights and RNGs still exact).
+        # Exact resume needs each env's spawn-RNG state at a boundary: the lean envs (simple_spread's,
+        # LeanMPEWrapper) have it; a stock wrapper resumes with freshly seeded envs (the buffer,
+        # weights and RNGs still exact).
         exact_envs = all(hasattr(env, "spawn_rng_state") for env in sub_envs)
         if self._env_rng is not None:
             # Redraw the spawns the uninterrupted run's envs drew at the checkpoint's boundary.
@@ -668,7 +669,11 @@ def _with_episode_returns(env):
 
 
 def _sub_envs(env) -> list:
-    """The single envs behind a collector's env (a BatchedSimpleSpreadEnv's, or the env itself)."""
+    """The single envs behind a collector's env (a BatchedSimpleSpreadEnv's, a SerialEnv's, or the env itself)."""
+    from torchrl.envs import SerialEnv
+
+    if isinstance(env, SerialEnv):  # its sub-envs live in this process (a private attribute: tests/test_private_internals.py)
+        return list(env._envs)
     return env.envs if hasattr(env, "envs") else [env]
 
 
