@@ -75,3 +75,28 @@ def test_faithfulness_and_explain_report_the_true_partner_on_rover_tower(tmp_pat
     assert main(["explain", str(run / "last.pt"), "--steps", "1-2", "--no-gif", "--out", str(tmp_path / "ex")]) == 0
     assert "rover agents on their true partner" in capsys.readouterr().out
     assert "ground_truth" in json.loads((tmp_path / "ex" / "seed0.json").read_text())
+
+
+def test_attention_per_group_sums_to_one_and_faithfulness_reports_it_on_simple_tag(tmp_path, capsys):
+    from torchrl_actor_attn.explain import group_attention
+
+    env = make_env("simple_tag", max_cycles=4)
+    r = group_attention(make_policy(env, hidden=8), env, episodes=3)
+    adversary = r["actor"]["adversary"]
+    total = adversary["adversary"]["mass"]["mean"] + adversary["agent"]["mass"]["mean"]
+    assert total == pytest.approx(1.0, abs=1e-5)
+    assert (adversary["adversary"]["uniform_mass"], adversary["agent"]["uniform_mass"]) == (2 / 3, 1 / 3)
+    assert set(r["actor"]["agent"]) == {"adversary"}  # the one prey has no other prey to look at
+    with pytest.raises(ValueError, match="compares agent groups"):
+        group_attention(make_policy(make_env("simple_spread"), hidden=8), make_env("simple_spread"), episodes=1)
+    run = tmp_path / "run"
+    assert main(["train", "--scenario", "simple_tag", "--episodes", "4", "--num-envs", "2", "--max-cycles", "6",
+                 "--batch-size", "16", "--hidden", "16", "--n-heads", "2", "--eval-every", "0", "--progress", "false",
+                 "--run-dir", str(run)]) == 0
+    out = tmp_path / "tag.json"
+    assert main(["faithfulness", str(run / "last.pt"), "--episodes", "2", "--states", "12", "--draws", "2",
+                 "--out", str(out)]) == 0
+    report = json.loads(out.read_text())
+    assert set(report["trained"]["actor"]) == {"adversary", "agent"} and report["trained"]["critic"] is not None
+    assert report["suite"]["rank_agreement"]["trained"]["keys"] == 3
+    assert "actor-attention of the adversary agents on: adversary" in capsys.readouterr().out

@@ -108,7 +108,7 @@ def test_bad_scenario_flags_are_refused_before_writing(tmp_path, capsys):
 def test_simple_spread_commands_refuse_other_scenarios(tmp_path, capsys):
     run = tmp_path / "run"
     assert main(["train", "--scenario", "simple_adversary", *TINY, "--eval-every", "0", "--run-dir", str(run)]) == 0
-    for command in ("scenes", "faithfulness", "cooperate"):
+    for command in ("scenes", "cooperate"):  # faithfulness reports attention per group there (test_ground_truth.py)
         assert main([command, str(Path(run) / "last.pt")]) == 2
         assert "works on simple_spread runs" in capsys.readouterr().err
 

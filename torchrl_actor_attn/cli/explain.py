@@ -53,7 +53,8 @@ def add_parsers(sub) -> None:
     fa.add_argument("--draws", type=int, default=20,
                     help="random attention rows and random deletion orders per (state, agent)")
     fa.add_argument("--episodes", type=int, default=100,
-                    help="episodes scored on a scenario whose attention has a ground truth (rover_tower)")
+                    help="episodes scored on a scenario whose attention has a ground truth (rover_tower) or with "
+                         "several agent groups (attention per group)")
     fa.add_argument("--out", default=None,
                     help="JSON output path (default: beside the checkpoint, or NAME.faithfulness.json); "
                          "the deletion-curve PNG goes beside it")
@@ -157,8 +158,11 @@ def run_faithfulness(args: argparse.Namespace) -> int:
     policy, env, config, source = load_policy_from_args(args)
     if config.scenario != "simple_spread":
         if attention_ground_truth(config.scenario) is None:
-            raise ValueError(f"actor-attn faithfulness works on simple_spread runs and on scenarios whose attention has "
-                             f"a ground truth (rover_tower); {args.checkpoint!r} trained on {config.scenario!r}")
+            if len(env.group_map) < 2:
+                raise ValueError(f"actor-attn faithfulness works on simple_spread, on scenarios whose attention has a "
+                                 f"ground truth (rover_tower) and on scenarios with several agent groups; "
+                                 f"{args.checkpoint!r} trained on {config.scenario!r}")
+            return _group_faithfulness(args, policy, env, config, source, out, plot)
         return _ground_truth_faithfulness(args, policy, env, config, source, out, plot)
     suite = faithfulness_report(policy, env, states=args.states, seed=args.seed, baseline=args.baseline,
                                 random_seed=args.random_seed, draws=args.draws,
@@ -184,6 +188,41 @@ def run_faithfulness(args: argparse.Namespace) -> int:
               f"the pairs (a random key: {flips['random_key']['mean']:.3f}); Kendall tau of attention with the "
               f"gradient importance {grad['kendall_tau']['mean']:.3f} (gradient vs leave-one-out "
               f"{grad['kendall_tau_with_leave_one_out']['mean']:.3f})")
+    print(f"written: {out}, {plot}")
+    return 0
+
+
+def _group_faithfulness(args, policy, env, config, source, out, plot) -> int:
+    """``faithfulness`` on a scenario with several groups and no ground truth (simple_tag: do the
+    predators look at the prey?): attention per (group, target group) of the trained and a
+    re-initialised model over ``--episodes`` episodes, and the masking suite."""
+    import torch
+
+    from ..checkpoint import atomic_write_text
+    from ..explain import faithfulness_report, group_attention
+    from ..modules.actor import make_policy
+    from ..variants import get_variant
+
+    episodes = check_int(args.episodes, "--episodes", 1)
+    variant = get_variant(config.variant)
+    if not variant.actor_head or variant.local_actor:
+        raise ValueError(f"{args.checkpoint!r}: attention per group needs an actor-attention over the agents "
+                         f"(ac-head and the other actor-head variants), not {config.variant!r}")
+    critic = load_critic_from_args(args, env)
+    with torch.random.fork_rng(devices=[]):
+        torch.manual_seed(args.random_seed)
+        fresh_policy = make_policy(env, config.variant, hidden=config.hidden)
+    report = {**source, "variant": config.variant, "scenario": config.scenario, "command": command_line(args),
+              "trained": group_attention(policy, env, episodes=episodes, seed=args.seed, critic=critic),
+              "reinitialized": group_attention(fresh_policy, env, episodes=episodes, seed=args.seed)}
+    report["suite"] = faithfulness_report(policy, env, states=args.states, seed=args.seed, baseline=args.baseline,
+                                          random_seed=args.random_seed, draws=args.draws,
+                                          label=f"trained ({config.variant})", plot=plot)
+    atomic_write_text(out, json.dumps(report, indent=2))
+    for model in ("trained", "reinitialized"):
+        for group, targets in report[model]["actor"].items():
+            parts = [f"{h} {r['mass']['mean']:.3f} (uniform {r['uniform_mass']:.3f})" for h, r in targets.items()]
+            print(f"{model} actor-attention of the {group} agents on: " + ", ".join(parts) + f" ({episodes} episodes)")
     print(f"written: {out}, {plot}")
     return 0
 

@@ -66,6 +66,7 @@ from .faithfulness import (
     sample_states,
 )
 from .ground_truth import ground_truth_report, partner_attention
+from .group_attention import group_attention
 from .record import ExplanationEpisode, explain_episode
 from .scenes import CooperativeScene, cooperative_scenes, find_cooperative_scenes
 
@@ -86,6 +87,7 @@ __all__ = [
     "faithfulness_report",
     "find_cooperative_scenes",
     "ground_truth_report",
+    "group_attention",
     "leave_one_out_importance",
     "parse_steps",
     "partner_attention",
