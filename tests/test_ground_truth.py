@@ -57,15 +57,19 @@ def test_an_untrained_attention_sits_near_uniform_and_other_scenarios_are_refuse
         partner_attention(make_policy(make_env("simple_tag"), hidden=8), make_env("simple_tag"), "simple_tag")
 
 
-def test_faithfulness_and_explain_report_the_true_partner_on_rover_tower(tmp_path, capsys):
-    run = tmp_path / "run"
-    assert main(["train", "--scenario", "rover_tower", "--episodes", "4", "--num-envs", "2", "--max-cycles", "6",
+def _tiny_run_faithfulness(scenario: str, run, out) -> dict:
+    """Train a few episodes of ``scenario`` into ``run``, then ``actor-attn faithfulness`` it into ``out``."""
+    assert main(["train", "--scenario", scenario, "--episodes", "4", "--num-envs", "2", "--max-cycles", "6",
                  "--batch-size", "16", "--hidden", "16", "--n-heads", "2", "--eval-every", "0", "--progress", "false",
                  "--run-dir", str(run)]) == 0
-    out = tmp_path / "gt.json"
     assert main(["faithfulness", str(run / "last.pt"), "--episodes", "2", "--states", "12", "--draws", "2",
                  "--out", str(out)]) == 0
-    report = json.loads(out.read_text())
+    return json.loads(out.read_text())
+
+
+def test_faithfulness_and_explain_report_the_true_partner_on_rover_tower(tmp_path, capsys):
+    run, out = tmp_path / "run", tmp_path / "gt.json"
+    report = _tiny_run_faithfulness("rover_tower", run, out)
     assert set(report) >= {"trained", "reinitialized", "uniform", "scenario", "suite"}
     suite = report["suite"]["rank_agreement"]["trained"]  # the masking suite too, over the 7 other agents
     assert (suite["keys"], suite["states"]) == (7, 12) and out.with_suffix(".png").is_file()
@@ -89,14 +93,8 @@ def test_attention_per_group_sums_to_one_and_faithfulness_reports_it_on_simple_t
     assert set(r["actor"]["agent"]) == {"adversary"}  # the one prey has no other prey to look at
     with pytest.raises(ValueError, match="compares agent groups"):
         group_attention(make_policy(make_env("simple_spread"), hidden=8), make_env("simple_spread"), episodes=1)
-    run = tmp_path / "run"
-    assert main(["train", "--scenario", "simple_tag", "--episodes", "4", "--num-envs", "2", "--max-cycles", "6",
-                 "--batch-size", "16", "--hidden", "16", "--n-heads", "2", "--eval-every", "0", "--progress", "false",
-                 "--run-dir", str(run)]) == 0
-    out = tmp_path / "tag.json"
-    assert main(["faithfulness", str(run / "last.pt"), "--episodes", "2", "--states", "12", "--draws", "2",
-                 "--out", str(out)]) == 0
-    report = json.loads(out.read_text())
+    run, out = tmp_path / "run", tmp_path / "tag.json"
+    report = _tiny_run_faithfulness("simple_tag", run, out)
     assert set(report["trained"]["actor"]) == {"adversary", "agent"} and report["trained"]["critic"] is not None
     assert report["suite"]["rank_agreement"]["trained"]["keys"] == 3
     assert "actor-attention of the adversary agents on: adversary" in capsys.readouterr().out
