@@ -285,11 +285,10 @@ def explain_episode(
         if layouts is not None:
             slots[:] = [layouts[g].resolve(a, world) for g in groups for a in agents_of[g]]
 
-    def entity_attention(td) -> tuple[np.ndarray, np.ndarray] | None:
+    def entity_attention(td) -> tuple[np.ndarray, np.ndarray]:
         """ac-local's slot attention as ``([N, N] on agents, [N, L] on landmarks)`` of the state it acted in."""
-        parts = joined_rows(td, "entity_attention")
-        if parts is None:
-            return None
+        # One row per agent, groups in order (their slot counts differ, so the rows are not stacked).
+        parts = [row for g in groups for row in td.get((g, "entity_attention")).numpy()]
         on_agents, on_landmarks = np.zeros((len(agents), len(agents))), np.zeros((len(agents), len(world.landmarks)))
         agent_index = {id(a): k for k, a in enumerate(agents)}
         landmark_index = {id(lm): k for k, lm in enumerate(world.landmarks)}
@@ -302,10 +301,6 @@ def explain_episode(
                 else:  # two slots can show one landmark (simple_adversary's goal is also a landmark)
                     on_landmarks[i, landmark_index[id(entity)]] += a
         return on_agents, on_landmarks
-
-    def joined_rows(td, leaf: str):
-        parts = [td.get((g, leaf), None) for g in groups]
-        return None if any(p is None for p in parts) else [row for p in parts for row in p.numpy()]
 
     def on_reset(td) -> None:
         positions()

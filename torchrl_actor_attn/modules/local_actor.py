@@ -24,7 +24,7 @@ The attention is written as ``(group, "entity_attention")`` ``[*B, N, E]`` over 
 slots in observation order (simple_spread: the ``L`` landmarks, then the other agents in
 :meth:`~torchrl_actor_attn.envs.layout.ObservationLayout.other_agent_index` order;
 :meth:`~torchrl_actor_attn.envs.entities.EntityLayout.entity_names` labels them). In an env with
-several groups each group has its own layout and actor (:func:`make_local_policy`), since no agent
+several groups each group has its own layout and actor (:func:`~torchrl_actor_attn.make_policy`), since no agent
 reads another's observation. Under partial observability a slot is the ``r``-th nearest entity.
 """
 
