@@ -43,8 +43,10 @@ def group_attention(policy, env, *, episodes: int = 100, seed: int = 0, critic=N
         deterministic: arg-max actions.
 
     Returns:
-        ``{"episodes", "seed", "groups": {group: size}, "actor": {g: {h: {"mass", "per_agent",
-        "uniform_mass", "uniform_per_agent"}}}, "critic": ... or None}``.
+        a dict with ``episodes``, ``seed``, ``groups`` (group -> its number of agents), and
+        ``actor`` and ``critic`` (``None`` without a critic): source group -> target group ->
+        ``mass`` and ``per_agent`` (each a mean with its 95% t-interval) and ``uniform_mass``,
+        ``uniform_per_agent``.
 
     Raises:
         ValueError: the env has one group, or the policy writes no actor-attention.
