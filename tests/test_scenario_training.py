@@ -145,3 +145,18 @@ def test_ac_local_trains_and_explains_across_groups_and_partial_observability(tm
     episode = json.loads((tmp_path / "explain" / "seed0.json").read_text())["episode"]
     agents, landmarks = np.array(episode["actor_attention"]), np.array(episode["landmark_attention"])
     np.testing.assert_allclose(agents.sum(-1) + landmarks.sum(-1), 1.0, atol=1e-4)
+
+
+def test_best_checkpoint_by_one_groups_return(tmp_path, capsys):
+    run = tmp_path / "run"
+    args = ["train", "--scenario", "simple_tag", *TINY, "--episodes", "8"]
+    assert main([*args, "--best-group", "agent", "--run-dir", str(run)]) == 0
+    summary = json.loads((run / "summary.json").read_text())
+    history = torch.load(run / "last.pt", map_location="cpu", weights_only=False)["history"]
+    assert summary["best_eval_mean_return"] == pytest.approx(max(h["eval_group_return_agent"] for h in history))
+    assert all(h["eval_group_return_agent"] != h["eval_mean_return"] for h in history)  # the prey's, not everyone's
+    assert main([*args, "--best-group", "predators", "--run-dir", str(tmp_path / "bad")]) == 2
+    assert "best_group 'predators' is not a group of 'simple_tag'; its groups: adversary, agent" in capsys.readouterr().err
+    assert not (tmp_path / "bad" / "config.json").exists()
+    assert main(["train", *TINY, "--best-group", "agent", "--run-dir", str(tmp_path / "spread")]) == 2
+    assert "best.pt follows the paper's reward" in capsys.readouterr().err

@@ -122,6 +122,9 @@ class TrainConfig:
     eval_episodes: int = _f(20, "episodes per evaluation")
     eval_seed: int = _f(1_000_000, "first seed of the evaluation episodes")
     image_every: int = _f(5, "log an actor-attention image every this many evaluations (0: never)")
+    best_group: str | None = _f(None, "keep as best.pt the evaluation with the highest mean return of this agent group "
+                                      "(competitive scenarios, e.g. 'adversary' in simple_tag; default: the mean over "
+                                      "all agents; simple_spread: the paper's reward)")
     checkpoint_every: int = _f(1000, "write last.pt every this many episodes (at the next round that ends "
                                      "every env's episode, where a resume is exact)")
     checkpoint_minutes: float = _f(5.0, "also write last.pt when this many minutes passed since the last one "
@@ -204,6 +207,9 @@ class TrainConfig:
         if self.precision not in ("auto", *PRECISIONS):
             problems.append(f"precision must be one of auto, {', '.join(PRECISIONS)}, got {self.precision!r}")
         check(check_device_spec, self.device)
+        if self.best_group is not None and (not isinstance(self.best_group, str) or self.paper_task):
+            problems.append(f"best_group takes a group name of a scenario other than full-observability simple_spread "
+                            f"(whose best.pt follows the paper's reward), got {self.best_group!r}")
         if self.run_dir is not None and not isinstance(self.run_dir, str):
             problems.append(f"run_dir must be a str or None, got {type(self.run_dir).__name__}")
         # Cross-field checks, on valid fields only.

@@ -113,6 +113,9 @@ class Trainer:
         self._seed_everything(config.seed)
         self.env, self.policy, self.critic, self.loss, self.updater = build_components(config, device=self.device)
         self.groups = list(self.env.group_map)  # simple_spread: ["agent"]
+        if config.best_group is not None and config.best_group not in self.groups:
+            raise ValueError(f"best_group {config.best_group!r} is not a group of {config.scenario!r}; its groups: "
+                             f"{', '.join(self.groups)}")
         self.n_agents = env_agents(self.env)  # of all groups
         self.variant = get_variant(config.variant)
         self.reward_norm = RewardNormalizer(self.n_agents)
@@ -632,8 +635,9 @@ class Trainer:
         monitor.log_eval(result, self.episodes)
         if cfg.image_every and self.evals % cfg.image_every == 0 and self.variant.actor_head:
             monitor.log_attention_image(self.policy, eval_env, cfg.eval_seed, self.episodes)
-        if result.score > self.best_eval:
-            self.best_eval = result.score
+        score = result.score if cfg.best_group is None else result.group_return[cfg.best_group]
+        if score > self.best_eval:
+            self.best_eval = score
             self.save("best.pt")
 
     def _summary(self, start: float, frames_at_start: int = 0, updates_at_start: int = 0) -> dict[str, Any]:
