@@ -27,6 +27,8 @@ CASES = [
     ("simple_adversary", {}),
     ("simple_adversary", {"N": 3, "num_agent_neighbors": 1, "num_landmark_neighbors": 2}),
     ("rover_tower", {}),
+    ("collect_treasure", {}),
+    ("collect_treasure", {"num_collectors": 3, "num_deposits": 3, "num_treasures": 2}),
 ]
 
 
@@ -62,6 +64,25 @@ def test_the_layout_rebuilds_mpe2s_observation_from_the_world(scenario, kwargs):
     assert checked == 3 * 6 * sum(len(a) for a in env.group_map.values())
 
 
+def test_collect_treasures_layout_follows_held_and_dead_treasures():
+    # Random episodes rarely pick a treasure up within a few steps: set the state by hand.
+    env = make_env("collect_treasure", num_collectors=2, num_deposits=2, num_treasures=3)
+    env.reset(seed=0)
+    raw, layouts = _raw(env), entity_layouts(env)
+    collector = next(a for a in raw.world.agents if a.collector)
+    collector.holding = 1
+    raw.world.landmarks[0].alive = False
+    for group, names in env.group_map.items():
+        for name in names:
+            agent = next(a for a in raw.world.agents if a.name == name)
+            np.testing.assert_allclose(layouts[group].rebuild(agent, raw.world),
+                                       raw.scenario.observation(agent, raw.world), atol=1e-6)
+            slots = layouts[group].resolve(agent, raw.world)
+            assert slots[-1] is None and raw.world.landmarks[0] not in slots  # the dead treasure: last, read as zeros
+    assert [t.kind for t in layouts["collectors"].tokens] == ["self"] + ["agent"] * 3 + ["treasure"] * 3
+    assert layouts["collectors"].self_token.width == 2 + 2 + 2 and layouts["deposits"].self_token.width == 4
+
+
 def test_padded_slots_are_marked_and_always_zero():
     env = make_env("simple_spread", N=3, num_agent_neighbors=4)
     layout = entity_layouts(env)["agent"]
@@ -81,7 +102,7 @@ def test_simple_spreads_observation_layout_is_its_declared_entity_layout():
 
 
 def test_an_undeclared_scenario_is_named():
-    with pytest.raises(ValueError, match="no entity layout.*declared: rover_tower, simple_adversary"):
+    with pytest.raises(ValueError, match="no entity layout.*declared: collect_treasure, rover_tower, simple_adversary"):
         entity_layouts(make_env("simple_push"))
 
 

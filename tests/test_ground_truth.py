@@ -57,9 +57,9 @@ def test_an_untrained_attention_sits_near_uniform_and_other_scenarios_are_refuse
         partner_attention(make_policy(make_env("simple_tag"), hidden=8), make_env("simple_tag"), "simple_tag")
 
 
-def _tiny_run_faithfulness(scenario: str, run, out) -> dict:
+def _tiny_run_faithfulness(scenario: str, run, out, variant: str = "ac-head") -> dict:
     """Train a few episodes of ``scenario`` into ``run``, then ``actor-attn faithfulness`` it into ``out``."""
-    assert main(["train", "--scenario", scenario, "--episodes", "4", "--num-envs", "2", "--max-cycles", "6",
+    assert main(["train", "--scenario", scenario, "--variant", variant, "--episodes", "4", "--num-envs", "2", "--max-cycles", "6",
                  "--batch-size", "16", "--hidden", "16", "--n-heads", "2", "--eval-every", "0", "--progress", "false",
                  "--run-dir", str(run)]) == 0
     assert main(["faithfulness", str(run / "last.pt"), "--episodes", "2", "--states", "12", "--draws", "2",
@@ -98,3 +98,20 @@ def test_attention_per_group_sums_to_one_and_faithfulness_reports_it_on_simple_t
     assert set(report["trained"]["actor"]) == {"adversary", "agent"} and report["trained"]["critic"] is not None
     assert report["suite"]["rank_agreement"]["trained"]["keys"] == 3
     assert "actor-attention of the adversary agents on: adversary" in capsys.readouterr().out
+
+
+def test_ac_local_attention_per_group_covers_the_landmarks_and_its_suite_runs_per_group(tmp_path, capsys):
+    from torchrl_actor_attn.explain import group_attention
+
+    env = make_env("simple_tag", max_cycles=4)
+    r = group_attention(make_policy(env, "ac-local", hidden=8), env, episodes=2)
+    for targets in r["actor"].values():  # every agent's slots: the 2 landmarks and the 3 others
+        assert sum(t["mass"]["mean"] for t in targets.values()) == pytest.approx(1.0, abs=1e-5)
+        assert sum(t["uniform_mass"] for t in targets.values()) == pytest.approx(1.0)
+        assert targets["landmarks"]["uniform_mass"] == pytest.approx(2 / 5)
+    assert r["actor"]["adversary"]["agent"]["uniform_mass"] == pytest.approx(1 / 5)
+    report = _tiny_run_faithfulness("simple_tag", tmp_path / "run", tmp_path / "tag.json", variant="ac-local")
+    ranks = report["suite"]["rank_agreement"]
+    assert set(ranks) == {"adversary", "agent"}  # one decentralised net per group, each on its own observations
+    assert [ranks[g]["trained"]["keys"] for g in ("adversary", "agent")] == [5, 5]
+    assert "actor-attention of the agent agents on: adversary" in capsys.readouterr().out

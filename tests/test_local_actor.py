@@ -78,6 +78,7 @@ def test_the_loss_reads_the_entity_attention_and_other_envs_are_refused():
 
 
 @pytest.mark.parametrize("scenario,kwargs", [("simple_tag", {}), ("simple_adversary", {}), ("rover_tower", {}),
+                                             ("collect_treasure", {"num_collectors": 3, "num_deposits": 2}),
                                              ("simple_spread", {"N": 6, "num_agent_neighbors": 2})])
 def test_across_groups_and_partial_observability_each_agent_acts_from_its_own_observation(scenario, kwargs):
     torch.manual_seed(0)

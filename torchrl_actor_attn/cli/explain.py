@@ -205,9 +205,9 @@ def _group_faithfulness(args, policy, env, config, source, out, plot) -> int:
 
     episodes = check_int(args.episodes, "--episodes", 1)
     variant = get_variant(config.variant)
-    if not variant.actor_head or variant.local_actor:
-        raise ValueError(f"{args.checkpoint!r}: attention per group needs an actor-attention over the agents "
-                         f"(ac-head and the other actor-head variants), not {config.variant!r}")
+    if not variant.actor_head:
+        raise ValueError(f"{args.checkpoint!r}: attention per group needs an actor-attention (ac-head, ac-local "
+                         f"and the other actor-head variants), not {config.variant!r}")
     critic = load_critic_from_args(args, env)
     with torch.random.fork_rng(devices=[]):
         torch.manual_seed(args.random_seed)

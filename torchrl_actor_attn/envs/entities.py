@@ -33,7 +33,7 @@ import numpy as np
 
 __all__ = ["LAYOUT_SCENARIOS", "EntityLayout", "Field", "Token", "entity_layouts", "layouts_of_world"]
 
-QUANTITIES = ("rel_pos", "pos", "vel", "good_vel", "comm", "index")
+QUANTITIES = ("rel_pos", "pos", "vel", "good_vel", "comm", "index", "holding", "cargo", "type")
 _P = 2  # mpe2's dim_p
 
 
@@ -43,7 +43,9 @@ class Field:
 
     ``quantity``: ``rel_pos`` (entity position minus the observer's), ``pos``, ``vel``, ``good_vel``
     (the velocity of a good agent, zero for an adversary: simple_tag), ``comm`` (the entity's
-    message ``state.c``) or ``index`` (one-hot of the entity's number ``i``).
+    message ``state.c``), ``index`` (one-hot of the entity's number ``i``), and collect_treasure's
+    one-hots: ``holding`` (the treasure type a collector holds, zero when empty), ``cargo``
+    (``[deposit type | held type]`` of any agent) and ``type`` (a treasure's type).
     """
 
     quantity: str
@@ -66,8 +68,10 @@ class Token:
             ``agent``, ``adversary``, ``goal``, ``partner``.
         ref: which entity: ``("self",)``, ``("landmark", k)`` (k-th landmark, boundaries skipped),
             ``("other", j)`` (j-th other agent in world order, the observer skipped),
-            ``("nearest_landmark", r)`` / ``("nearest_other", r)`` (r-th nearest, closest first), or
-            ``("attr", name)`` (the observer's attribute, e.g. its goal).
+            ``("nearest_landmark", r)`` / ``("nearest_other", r)`` (r-th nearest, closest first),
+            ``("nearest_live_landmark", r)`` (the r-th nearest landmark still alive, collect_treasure's
+            treasures: dead ones come last and read as zeros), or ``("attr", name)`` (the
+            observer's attribute, e.g. its goal).
         fields: where its quantities sit in the observation.
         padding: the slot is always zero (partial observability with fewer entities than slots).
     """
@@ -195,11 +199,16 @@ def _resolve(ref: tuple, agent, others: list, landmarks: list):
         return agent
     if what == "attr":
         return getattr(agent, arg[0])
-    pool = {"landmark": landmarks, "other": others, "nearest_landmark": landmarks, "nearest_other": others}[what]
+    pool = {"landmark": landmarks, "other": others, "nearest_landmark": landmarks, "nearest_other": others,
+            "nearest_live_landmark": landmarks}[what]
     if what.startswith("nearest"):
-        order = np.argsort([np.linalg.norm(e.state.p_pos - agent.state.p_pos) for e in pool]) if pool else []
-        pool = [pool[i] for i in order]
-    return pool[arg[0]] if arg[0] < len(pool) else None
+        # mpe2 sorts with Python's stable sort; so does a stable argsort, which keeps ties in order.
+        dist = [np.linalg.norm(e.state.p_pos - agent.state.p_pos) for e in pool]
+        if what == "nearest_live_landmark":
+            dist = [d if e.alive else np.inf for d, e in zip(dist, pool)]
+        pool = [pool[i] for i in np.argsort(dist, kind="stable")] if pool else []
+    entity = pool[arg[0]] if arg[0] < len(pool) else None
+    return None if what == "nearest_live_landmark" and entity is not None and not entity.alive else entity
 
 
 def _quantity(field: Field, entity, agent) -> np.ndarray:
@@ -213,7 +222,16 @@ def _quantity(field: Field, entity, agent) -> np.ndarray:
         return 0.0 if entity.adversary else entity.state.p_vel
     if field.quantity == "comm":
         return entity.state.c
-    return np.arange(field.width) == entity.i  # index: one-hot
+    if field.quantity == "index":
+        return np.arange(field.width) == entity.i
+    if field.quantity == "holding":
+        return np.arange(field.width) == entity.holding  # None (empty-handed): all zero
+    if field.quantity == "type":
+        return np.arange(field.width) == entity.type
+    n = field.width // 2  # cargo: [deposit type | held type], one of them zero
+    if entity.collector:
+        return np.concatenate([np.zeros(n), np.arange(n) == entity.holding])
+    return np.concatenate([np.arange(n) == entity.d_i, np.zeros(n)])
 
 
 class _Builder:
@@ -312,12 +330,30 @@ def _rover_tower(scenario, world, group_agents: dict[str, list]) -> dict[str, En
     return layouts
 
 
+def _collect_treasure(scenario, world, group_agents: dict[str, list]) -> dict[str, EntityLayout]:
+    layouts, n_types = {}, len(world.treasure_types)
+    for group, agents in group_agents.items():
+        b = _Builder()
+        fields = [b.field("pos"), b.field("vel")]
+        if agents[0].collector:  # a collector also sees what it holds
+            fields.append(b.field("holding", n_types))
+        b.token("self", ("self",), *fields)
+        # Every other agent, nearest first, then every treasure, live ones nearest first.
+        for r in range(len(world.agents) - 1):
+            b.token("agent", ("nearest_other", r), b.field("rel_pos"), b.field("vel"), b.field("cargo", 2 * n_types))
+        for r in range(len(world.landmarks)):
+            b.token("treasure", ("nearest_live_landmark", r), b.field("rel_pos"), b.field("type", n_types))
+        layouts[group] = b.layout(len(agents))
+    return layouts
+
+
 #: Scenario name -> (the module of its mpe2 ``Scenario`` class, the layout builder).
 _BUILDERS = {
     "simple_spread": ("mpe2.simple_spread.simple_spread", _spread),
     "simple_tag": ("mpe2.simple_tag.simple_tag", _tag),
     "simple_adversary": ("mpe2.simple_adversary.simple_adversary", _adversary),
     "rover_tower": ("torchrl_actor_attn.envs.rover_tower", _rover_tower),
+    "collect_treasure": ("mpe2.collect_treasure.collect_treasure", _collect_treasure),
 }
 #: The scenarios with declared entity layouts.
 LAYOUT_SCENARIOS = tuple(sorted(_BUILDERS))

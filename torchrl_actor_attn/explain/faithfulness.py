@@ -680,6 +680,40 @@ def plot_deletion_curves(curves: dict[str, dict[str, Any]], path, *, dpi: int = 
     return _save_png(_render(fig), path)
 
 
+def _suite(policy, sampled: torch.Tensor, baseline, extra: dict) -> tuple[dict, dict, dict, dict]:
+    """(masking, its re-initialised control, rank agreements, deletion curves) of one actor on ``sampled``."""
+    fresh = reinitialized_actor(policy, extra["random_seed"])
+    common = {"states": sampled, "baseline": baseline}
+    trained, random = faithfulness(policy, **common), faithfulness(fresh, **common)
+    ranks = {"trained": rank_agreement(policy, **common, **extra),
+             "random_actor": rank_agreement(fresh, **common, **extra)}
+    deletion = {"trained": deletion_curve(policy, **common, **extra),
+                "random_actor": deletion_curve(fresh, **common, **extra)}
+    return trained, random, ranks, deletion
+
+
+def _local_actors(policy) -> dict[str, LocalActorAttentionNet] | None:
+    """``{group: net}`` of an ac-local policy across several groups, else ``None``."""
+    from ..modules.local_actor import LocalActorAttention
+
+    if not isinstance(policy, torch.nn.Module):
+        return None
+    actors = [m for m in policy.modules() if isinstance(m, LocalActorAttention)]
+    return {a.in_keys[0][0]: a.module for a in actors} if len(actors) > 1 else None
+
+
+def _group_states(policy, env, groups: list[str], states: int, seed: int) -> dict[str, torch.Tensor]:
+    """Each group's observations ``[states, n_g, obs_g]`` met in the policy's deterministic seeded episodes."""
+    states = check_int(states, "states", 1)
+    rows: dict[str, list] = {g: [] for g in groups}
+    k = 0
+    while len(rows[groups[0]]) < states:
+        play_episode(policy, env, seed + k, on_step=lambda td: [rows[g].append(td.get((g, "observation")).clone())
+                                                                for g in groups])
+        k += 1
+    return {g: torch.stack(r[:states]).to(torch.float32) for g, r in rows.items()}
+
+
 def faithfulness_report(policy, env, *, states: int = 500, seed: int = 0, baseline: str = "mean",
                         random_seed: int = 0, draws: int = 20, label: str = "trained",
                         plot: str | os.PathLike | None = None) -> dict[str, Any]:
@@ -698,20 +732,27 @@ def faithfulness_report(policy, env, *, states: int = 500, seed: int = 0, baseli
         random_seed: seed of the re-initialised actor and of the random attention rows/orders.
         draws: random attention rows and random deletion orders per (state, agent).
         label: the trained curve's name in the plot.
+
+    Returns:
+        the report; for ``ac-local`` across several groups (one decentralised net per group) its
+        ``trained``, ``random_actor``, ``rank_agreement`` and ``deletion`` hold one entry per group,
+        each on that group's own observations.
     """
     from ..envs.utils import env_max_cycles
 
-    sampled = sample_states(policy, env, states, seed)
-    fresh = reinitialized_actor(policy, random_seed)
-    common = {"states": sampled, "baseline": baseline}
     extra = {"draws": draws, "random_seed": random_seed, "block": env_max_cycles(env) or 1}
-    trained, random = faithfulness(policy, **common), faithfulness(fresh, **common)
-    ranks = {"trained": rank_agreement(policy, **common, **extra),
-             "random_actor": rank_agreement(fresh, **common, **extra)}
-    deletion = {"trained": deletion_curve(policy, **common, **extra),
-                "random_actor": deletion_curve(fresh, **common, **extra)}
+    local = _local_actors(policy)
+    if local is None:
+        trained, random, ranks, deletion = _suite(policy, sample_states(policy, env, states, seed), baseline, extra)
+        curves = {label: deletion["trained"], "re-initialised actor": deletion["random_actor"]}
+    else:  # ac-local across groups: one decentralised net per group, each on its own group's observations
+        sampled = _group_states(policy, env, list(local), states, seed)
+        parts = {g: _suite(net, sampled[g], baseline, extra) for g, net in local.items()}
+        trained, random, ranks, deletion = ({g: part[k] for g, part in parts.items()} for k in range(4))
+        curves = {f"{g}: {name}": deletion[g][key] for g in local
+                  for name, key in ((label, "trained"), ("re-initialised actor", "random_actor"))}
     if plot is not None:
-        plot_deletion_curves({label: deletion["trained"], "re-initialised actor": deletion["random_actor"]}, plot)
+        plot_deletion_curves(curves, plot)
         deletion["plot"] = os.path.basename(os.fspath(plot))
     return {
         "states": states, "seed": seed, "baseline": baseline, "random_seed": random_seed, "draws": draws,

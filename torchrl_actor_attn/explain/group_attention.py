@@ -20,13 +20,14 @@ from __future__ import annotations
 from typing import Any
 
 import numpy as np
-import torch
 
 from .._validation import check_int, check_seed
-from ..evaluation.episodes import play_episode
 from ..evaluation.statistics import mean_ci
 
 __all__ = ["group_attention"]
+
+#: Entity kinds of the layouts that are landmarks, not agents (simple_adversary's goal is one).
+_LANDMARK_KINDS = ("landmark", "treasure", "goal")
 
 
 def group_attention(policy, env, *, episodes: int = 100, seed: int = 0, critic=None,
@@ -35,7 +36,11 @@ def group_attention(policy, env, *, episodes: int = 100, seed: int = 0, critic=N
 
     Args:
         policy: a policy writing every group's ``(group, "actor_attention")`` over all agents
-            (``make_policy(env)`` of a variant with an actor head, on an env with several groups).
+            (``make_policy(env)`` of a variant with an actor head, on an env with several groups),
+            or ``ac-local``'s ``(group, "entity_attention")`` over the entities each agent observes:
+            its slots are mapped to the agents and landmarks behind them (as in
+            :func:`~torchrl_actor_attn.explain.explain_episode`), and the landmarks form one more
+            target, ``"landmarks"``.
         env: the env (:func:`~torchrl_actor_attn.envs.make_env`).
         episodes: seeded episodes ``seed, seed + 1, ...``.
         seed: first reset seed.
@@ -46,7 +51,9 @@ def group_attention(policy, env, *, episodes: int = 100, seed: int = 0, critic=N
         a dict with ``episodes``, ``seed``, ``groups`` (group -> its number of agents), and
         ``actor`` and ``critic`` (``None`` without a critic): source group -> target group ->
         ``mass`` and ``per_agent`` (each a mean with its 95% t-interval) and ``uniform_mass``,
-        ``uniform_per_agent``.
+        ``uniform_per_agent``. For ``ac-local`` the uniform reference spreads over every entity
+        slot of the source group's layout (under partial observability the slots a target group
+        fills vary from step to step, and the reference is the full-observability one).
 
     Raises:
         ValueError: the env has one group, or the policy writes no actor-attention.
@@ -58,7 +65,12 @@ def group_attention(policy, env, *, episodes: int = 100, seed: int = 0, critic=N
         >>> r = group_attention(make_policy(env, hidden=8), env, episodes=2)
         >>> round(r["actor"]["adversary"]["agent"]["uniform_mass"], 4), r["groups"]
         (0.3333, {'adversary': 3, 'agent': 1})
+        >>> r = group_attention(make_policy(env, "ac-local", hidden=8), env, episodes=2)
+        >>> sorted(r["actor"]["agent"]), round(r["actor"]["agent"]["landmarks"]["uniform_mass"], 4)
+        (['adversary', 'landmarks'], 0.4)
     """
+    from .record import explain_episode
+
     check_int(episodes, "episodes", 1)
     check_seed(seed)
     groups = list(env.group_map)
@@ -68,41 +80,51 @@ def group_attention(policy, env, *, episodes: int = 100, seed: int = 0, critic=N
     member = np.repeat(np.arange(len(groups)), sizes)  # the group of each agent, in the key order
     n = len(member)
     values: dict[str, list] = {"actor": [], "critic": []}
+    local = False
     for k in range(episodes):
-        rows: dict[str, list] = {"actor": [], "critic": []}
+        ep = explain_episode(policy, env, seed + k, steps=(1,), critic=critic, deterministic=deterministic)
+        local = ep.landmark_attention is not None
+        sources = {"actor": (ep.actor_attention, ep.landmark_attention)}
+        if ep.critic_attention is not None:
+            sources["critic"] = (ep.critic_attention.mean(-2), None)  # [T, N, heads, N] -> mean over heads
+        for source, (att, on_landmarks) in sources.items():
+            # mass[g, h]: mean over steps and g's agents of the attention on h's agents (and on the landmarks)
+            on_group = [att[..., member == h].sum(-1) for h in range(len(groups))]
+            if on_landmarks is not None:
+                on_group.append(on_landmarks.sum(-1))
+            on_group = np.stack(on_group, -1)  # [T, N, G (+1)]
+            values[source].append(np.stack([on_group[:, member == g].mean((0, 1)) for g in range(len(groups))]))
 
-        def on_step(td, rows=rows):
-            att = [td.get((g, "actor_attention"), None) for g in groups]
-            if any(a is None for a in att):
-                raise ValueError("the policy wrote no (group, 'actor_attention'): pass a policy with an actor head")
-            rows["actor"].append(torch.cat(att, dim=-2).numpy())
-            if critic is not None:
-                keys = [key for g in groups for key in ((g, "observation"), (g, "action"))]
-                out = critic(td.select(*keys).clone())
-                rows["critic"].append(torch.cat([out.get((g, "critic_attention")) for g in groups], dim=-3)
-                                      .mean(-2).numpy())
+    layouts = None
+    if local:
+        from ..envs.entities import entity_layouts
 
-        play_episode(policy, env, seed + k, deterministic=deterministic, on_step=on_step)
-        for source, steps in rows.items():
-            if steps:
-                att = np.stack(steps)  # [T, N, N]
-                # mass[g, h]: mean over steps and g's agents of the attention on h's agents
-                on_group = np.stack([att[..., member == h].sum(-1) for h in range(len(groups))], -1)  # [T, N, G]
-                values[source].append(np.stack([on_group[:, member == g].mean((0, 1)) for g in range(len(groups))]))
+        layouts = entity_layouts(env)
+
+    def uniform(a: int, b: int | None) -> tuple[float, int]:
+        """(uniform mass, entities seen) of group ``a``'s agents on group ``b`` (``None``: the landmarks)."""
+        if layouts is None:
+            seen = sizes[b] - (a == b)  # an agent does not attend to itself
+            return seen / (n - 1), seen
+        slots = [t for t in layouts[groups[a]].entities if not t.padding]
+        is_landmark = [t.kind in _LANDMARK_KINDS for t in slots]
+        seen = sum(is_landmark) if b is None else min(sizes[b] - (a == b), len(slots) - sum(is_landmark))
+        return seen / len(slots), seen
 
     def summary(source: str) -> dict[str, Any] | None:
         if not values[source]:
             return None
-        mass = np.stack(values[source])  # [episodes, G(source), G(target)]
+        mass = np.stack(values[source])  # [episodes, G(source), G(target) (+ landmarks)]
+        targets = list(enumerate(groups)) + ([(len(groups), "landmarks")] if mass.shape[-1] > len(groups) else [])
         out: dict[str, Any] = {}
         for a, g in enumerate(groups):
             out[g] = {}
-            for b, h in enumerate(groups):
-                seen = sizes[b] - (a == b)  # an agent does not attend to itself
+            for b, h in targets:
+                u, seen = uniform(a, b if b < len(groups) else None)
                 if seen == 0:
                     continue
                 out[g][h] = {"mass": mean_ci(mass[:, a, b]), "per_agent": mean_ci(mass[:, a, b] / seen),
-                             "uniform_mass": seen / (n - 1), "uniform_per_agent": 1.0 / (n - 1)}
+                             "uniform_mass": u, "uniform_per_agent": u / seen}
         return out
 
     return {"episodes": episodes, "seed": seed, "groups": dict(zip(groups, sizes)), "actor": summary("actor"),
