@@ -29,6 +29,11 @@ CASES = [
     ("rover_tower", {}),
     ("collect_treasure", {}),
     ("collect_treasure", {"num_collectors": 3, "num_deposits": 3, "num_treasures": 2}),
+    ("simple_formation", {}),
+    ("simple_line", {"N": 5}),
+    ("simple_push", {}),
+    ("simple_reference", {}),
+    ("simple_speaker_listener", {}),
 ]
 
 
@@ -103,7 +108,7 @@ def test_simple_spreads_observation_layout_is_its_declared_entity_layout():
 
 def test_an_undeclared_scenario_is_named():
     with pytest.raises(ValueError, match="no entity layout.*declared: collect_treasure, rover_tower, simple_adversary"):
-        entity_layouts(make_env("simple_push"))
+        entity_layouts(make_env("simple_crypto"))
 
 
 @pytest.mark.parametrize("tokens,match", [

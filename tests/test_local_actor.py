@@ -74,11 +74,13 @@ def test_the_loss_reads_the_entity_attention_and_other_envs_are_refused():
     assert "actor_attention_entropy" in loss.out_keys
     assert loss.tensor_keys.actor_attention == ("agent", "entity_attention")
     with pytest.raises(ValueError, match="ac-local.*needs the entity layout.*no entity layout is declared"):
-        make_policy(make_env("simple_push"), "ac-local", hidden=8)
+        make_policy(make_env("simple_crypto"), "ac-local", hidden=8)
 
 
 @pytest.mark.parametrize("scenario,kwargs", [("simple_tag", {}), ("simple_adversary", {}), ("rover_tower", {}),
                                              ("collect_treasure", {"num_collectors": 3, "num_deposits": 2}),
+                                             ("simple_push", {}), ("simple_reference", {}), ("simple_speaker_listener", {}),
+                                             ("simple_line", {}),
                                              ("simple_spread", {"N": 6, "num_agent_neighbors": 2})])
 def test_across_groups_and_partial_observability_each_agent_acts_from_its_own_observation(scenario, kwargs):
     torch.manual_seed(0)

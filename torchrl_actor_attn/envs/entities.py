@@ -33,7 +33,7 @@ import numpy as np
 
 __all__ = ["LAYOUT_SCENARIOS", "EntityLayout", "Field", "Token", "entity_layouts", "layouts_of_world"]
 
-QUANTITIES = ("rel_pos", "pos", "vel", "good_vel", "comm", "index", "holding", "cargo", "type")
+QUANTITIES = ("rel_pos", "pos", "vel", "good_vel", "comm", "color", "index", "holding", "cargo", "type")
 _P = 2  # mpe2's dim_p
 
 
@@ -43,7 +43,8 @@ class Field:
 
     ``quantity``: ``rel_pos`` (entity position minus the observer's), ``pos``, ``vel``, ``good_vel``
     (the velocity of a good agent, zero for an adversary: simple_tag), ``comm`` (the entity's
-    message ``state.c``), ``index`` (one-hot of the entity's number ``i``), and collect_treasure's
+    message ``state.c``), ``color`` (its RGB colour, which names a goal in simple_push,
+    simple_reference and simple_speaker_listener), ``index`` (one-hot of the entity's number ``i``), and collect_treasure's
     one-hots: ``holding`` (the treasure type a collector holds, zero when empty), ``cargo``
     (``[deposit type | held type]`` of any agent) and ``type`` (a treasure's type).
     """
@@ -222,6 +223,8 @@ def _quantity(field: Field, entity, agent) -> np.ndarray:
         return 0.0 if entity.adversary else entity.state.p_vel
     if field.quantity == "comm":
         return entity.state.c
+    if field.quantity == "color":
+        return entity.color
     if field.quantity == "index":
         return np.arange(field.width) == entity.i
     if field.quantity == "holding":
@@ -347,6 +350,61 @@ def _collect_treasure(scenario, world, group_agents: dict[str, list]) -> dict[st
     return layouts
 
 
+def _landmarks_only(scenario, world, group_agents: dict[str, list]) -> dict[str, EntityLayout]:
+    """simple_formation and simple_line: the agent's velocity and position, then every landmark."""
+    b = _Builder()
+    _self(b, "vel", "pos")
+    b.slots("landmark", "landmark", len(world.landmarks), None)
+    return {g: b.layout(len(a)) for g, a in group_agents.items()}
+
+
+def _push(scenario, world, group_agents: dict[str, list]) -> dict[str, EntityLayout]:
+    layouts = {}
+    for group, agents in group_agents.items():
+        observer = agents[0]
+        others = [a for a in world.agents if a is not observer]
+        b = _Builder()
+        me = b.token("self", ("self",), b.field("vel"))
+        if not observer.adversary:  # a good agent: its goal, its own colour, the landmarks' colours
+            b.token("goal", ("attr", "goal_a"), b.field("rel_pos"))
+            b.extend(me, b.field("color", world.dim_color))
+            landmarks = b.slots("landmark", "landmark", len(world.landmarks), None)
+            for k in landmarks:
+                b.extend(k, b.field("color", world.dim_color))
+        else:
+            b.slots("landmark", "landmark", len(world.landmarks), None)
+        for j, o in enumerate(others):
+            b.token("adversary" if o.adversary else "agent", ("other", j), b.field("rel_pos"))
+        layouts[group] = b.layout(len(agents))
+    return layouts
+
+
+def _reference(scenario, world, group_agents: dict[str, list]) -> dict[str, EntityLayout]:
+    """simple_reference: velocity, the landmarks, the colour of the landmark the other agent must
+    reach (the observer's ``goal_b``, which it should tell), the other agent's message."""
+    b = _Builder()
+    _self(b, "vel")
+    b.slots("landmark", "landmark", len(world.landmarks), None)
+    b.token("goal", ("attr", "goal_b"), b.field("color", world.dim_color))
+    for j in range(len(world.agents) - 1):
+        b.token("agent", ("other", j), b.field("comm", world.dim_c))
+    return {g: b.layout(len(a)) for g, a in group_agents.items()}
+
+
+def _speaker_listener(scenario, world, group_agents: dict[str, list]) -> dict[str, EntityLayout]:
+    layouts = {}
+    for group, agents in group_agents.items():
+        b = _Builder()
+        if not agents[0].movable:  # the speaker sees only the colour of the listener's target
+            b.token("goal", ("attr", "goal_b"), b.field("color", world.dim_color))
+        else:  # the listener: its velocity, the landmarks, the speaker's message
+            _self(b, "vel")
+            b.slots("landmark", "landmark", len(world.landmarks), None)
+            b.token("agent", ("other", 0), b.field("comm", world.dim_c))
+        layouts[group] = b.layout(len(agents))
+    return layouts
+
+
 #: Scenario name -> (the module of its mpe2 ``Scenario`` class, the layout builder).
 _BUILDERS = {
     "simple_spread": ("mpe2.simple_spread.simple_spread", _spread),
@@ -354,6 +412,11 @@ _BUILDERS = {
     "simple_adversary": ("mpe2.simple_adversary.simple_adversary", _adversary),
     "rover_tower": ("torchrl_actor_attn.envs.rover_tower", _rover_tower),
     "collect_treasure": ("mpe2.collect_treasure.collect_treasure", _collect_treasure),
+    "simple_formation": ("mpe2.simple_formation.simple_formation", _landmarks_only),
+    "simple_line": ("mpe2.simple_line.simple_line", _landmarks_only),
+    "simple_push": ("mpe2.simple_push.simple_push", _push),
+    "simple_reference": ("mpe2.simple_reference.simple_reference", _reference),
+    "simple_speaker_listener": ("mpe2.simple_speaker_listener.simple_speaker_listener", _speaker_listener),
 }
 #: The scenarios with declared entity layouts.
 LAYOUT_SCENARIOS = tuple(sorted(_BUILDERS))
