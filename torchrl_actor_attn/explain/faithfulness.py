@@ -15,7 +15,7 @@ from .._validation import check_int
 from ..evaluation.episodes import play_episode
 from ..evaluation.statistics import bootstrap_ratio_ci
 from ..modules.actor import ActorAttentionNet
-from ..modules.local_actor import LocalActorAttentionNet
+from ..modules.local_actor import LocalActorAttention, LocalActorAttentionNet
 from .record import explain_episode
 
 # ---------------------------------------------------------------------------------------- faithfulness
@@ -694,8 +694,6 @@ def _suite(policy, sampled: torch.Tensor, baseline, extra: dict) -> tuple[dict, 
 
 def _local_actors(policy) -> dict[str, LocalActorAttentionNet] | None:
     """``{group: net}`` of an ac-local policy across several groups, else ``None``."""
-    from ..modules.local_actor import LocalActorAttention
-
     if not isinstance(policy, torch.nn.Module):
         return None
     actors = [m for m in policy.modules() if isinstance(m, LocalActorAttention)]
