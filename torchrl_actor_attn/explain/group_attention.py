@@ -12,7 +12,8 @@ the agents of ``g``:
 * **uniform**: what uniform attention gives, ``|h| / (N - 1)`` (``|h| - 1`` for ``h = g``).
 
 Each has a t-interval over episodes. The actor-attention and (optionally) the critic's attention,
-mean over heads, are scored alike.
+mean over heads, are scored alike. ``ac-local``'s attention over the entities an agent observes is
+mapped to the agents and landmarks behind its slots, and the landmarks are one more target.
 """
 
 from __future__ import annotations
