@@ -4,6 +4,7 @@ evaluation, tables and figures): the paper's experiments, shells over :mod:`~tor
 from __future__ import annotations
 
 import argparse
+import json
 import sys
 from pathlib import Path
 
@@ -116,6 +117,8 @@ def run_report(args: argparse.Namespace) -> int:
         raise ValueError(f"{str(sweep_dir)!r} is not a sweep folder (no sweep.json)")
     out = check_output_dir(args.out or sweep_dir, "--out")
 
+    if json.loads((sweep_dir / "sweep.json").read_text())["config"].get("scenario", "simple_spread") != "simple_spread":
+        return _scenario_report(args, sweep_dir, out, episodes, seed)
     from ..experiments.report import build_report, write_report, write_run_evidence
 
     report = build_report(sweep_dir, episodes=episodes, seed=seed, command=command_line(args),
@@ -127,6 +130,25 @@ def run_report(args: argparse.Namespace) -> int:
     pending = report["pending"]
     print(f"{report['finished']} of {report['finished'] + len(pending)} runs evaluated"
           + (f"; not finished: {', '.join(pending)}" if pending else ""))
+    for kind, path in files.items():
+        print(f"{kind}: {path}")
+    return 0
+
+
+def _scenario_report(args, sweep_dir: Path, out: Path, episodes: int, seed: int) -> int:
+    """``report`` of a sweep on another scenario: every group's return (experiments/scenario_report.py)."""
+    from ..experiments.scenario_report import build_scenario_report, write_scenario_report
+
+    report = build_scenario_report(sweep_dir, episodes=episodes, seed=seed, command=command_line(args),
+                                   progress=args.progress_bar)
+    elsewhere = out.resolve() != sweep_dir.resolve()
+    files = write_scenario_report(report, out, sweep_dir if elsewhere else None)
+    pending = report["pending"]
+    print(f"{report['scenario']}: {report['finished']} of {report['finished'] + len(pending)} runs evaluated"
+          + (f"; not finished: {', '.join(pending)}" if pending else ""))
+    for variant, entry in report["variants"].items():
+        parts = ", ".join(f"{m} {entry['best'][m]['mean']:.3f}" for m in ["mean_return", *report["groups"]])
+        print(f"  {variant} ({len(entry['seeds'])} seeds, best.pt): {parts}")
     for kind, path in files.items():
         print(f"{kind}: {path}")
     return 0
