@@ -79,6 +79,14 @@ def test_faithfulness_and_explain_report_the_true_partner_on_rover_tower(tmp_pat
     assert main(["explain", str(run / "last.pt"), "--steps", "1-2", "--no-gif", "--out", str(tmp_path / "ex")]) == 0
     assert "rover agents on their true partner" in capsys.readouterr().out
     assert "ground_truth" in json.loads((tmp_path / "ex" / "seed0.json").read_text())
+    # One rover under two pairings, one row each (its actor-attention and the critic's).
+    assert main(["explain", str(run / "last.pt"), "--compare-seeds", "0", "3", "--agent", "rover_1", "--steps", "1-2",
+                 "--out", str(tmp_path / "cmp")]) == 0
+    assert {p.name for p in (tmp_path / "cmp").iterdir()} == {"agent_rover_1_seeds_0_3.png",
+                                                              "agent_rover_1_seeds_0_3_critic.png"}
+    capsys.readouterr()
+    assert main(["explain", str(run / "last.pt"), "--compare-seeds", "0", "--agent", "rover_9", "--out", str(tmp_path)]) == 2
+    assert "--agent 'rover_9' is not an agent of the env: rover_0" in capsys.readouterr().err
 
 
 def test_attention_per_group_sums_to_one_and_faithfulness_reports_it_on_simple_tag(tmp_path, capsys):

@@ -33,6 +33,11 @@ def add_parsers(sub) -> None:
     ex.add_argument("--out", default="explain", help="output folder")
     ex.add_argument("--no-critic", action="store_true", help="do not record the critic's attention")
     ex.add_argument("--no-gif", action="store_true", help="skip the GIF")
+    ex.add_argument("--compare-seeds", type=int, nargs="+", default=None, metavar="SEED",
+                    help="instead of one episode's grid: --agent's attention in each of these episodes, one row "
+                         "each, in one figure (Rover-Tower: a rover under different pairings)")
+    ex.add_argument("--agent", default=None,
+                    help="the agent of --compare-seeds, by name (e.g. rover_0) or index (default: the first)")
     ex.set_defaults(func=run_explain)
     sc = sub.add_parser("scenes", help="find and draw cooperative scenes (Table III criterion) in seeded episodes")
     add_policy_arguments(sc)
@@ -74,6 +79,10 @@ def run_explain(args: argparse.Namespace) -> int:
 
     policy, env, config, source = load_policy_from_args(args)
     critic = None if args.no_critic else load_critic_from_args(args, env)
+    if args.compare_seeds is not None:
+        return _compare_seeds(args, policy, env, config, critic, steps, out)
+    elif args.agent is not None:
+        raise ValueError("--agent names the agent of --compare-seeds; pass --compare-seeds too")
     episode = explain_episode(policy, env, seed, steps, critic=critic)
     meta = {**source, "variant": config.variant, "command": command_line(args)}
     if attention_ground_truth(config.scenario) is not None:  # the attention has a right answer: score it
@@ -89,6 +98,42 @@ def run_explain(args: argparse.Namespace) -> int:
         print(f"{kind}: {path}")
     if not args.no_critic:
         no_critic_note(args)
+    return 0
+
+
+def _agent_index(name: str | None, names: list[str]) -> int:
+    if name is None:
+        return 0
+    if name in names:
+        return names.index(name)
+    if name.isdigit() and int(name) < len(names):
+        return int(name)
+    raise ValueError(f"--agent {name!r} is not an agent of the env: {', '.join(names)} (or an index below {len(names)})")
+
+
+def _compare_seeds(args, policy, env, config, critic, steps, out) -> int:
+    """``explain --compare-seeds``: one agent's attention in several episodes, one row each."""
+    from ..envs.scenarios import attention_ground_truth
+    from ..envs.utils import env_world
+    from ..explain import draw_agent_across_episodes, explain_episode
+
+    seeds = [check_seed(s, "--compare-seeds") for s in args.compare_seeds]
+    episodes = [explain_episode(policy, env, s, steps, critic=critic) for s in seeds]
+    names = list(episodes[0].agent_names or [f"agent_{i}" for i in range(episodes[0].n_agents)])
+    agent = _agent_index(args.agent, names)
+    truth = attention_ground_truth(config.scenario)
+    titles = []
+    for s in seeds:
+        title = f"{config.variant}, seed {s}: {names[agent]}"
+        if truth is not None:  # the episode's pairing: reset the env to that seed and read it
+            env.reset(seed=s)
+            title += f" (true partner: {truth(env_world(env))[names[agent]]})"
+        titles.append(title)
+    stem = f"agent_{names[agent]}_seeds_{'_'.join(map(str, seeds))}"
+    for source in ("actor", "critic") if critic is not None else ("actor",):
+        path = out / (f"{stem}.png" if source == "actor" else f"{stem}_critic.png")
+        draw_agent_across_episodes(episodes, agent, steps, titles=titles, source=source, path=path)
+        print(f"{source}: {path}")
     return 0
 
 

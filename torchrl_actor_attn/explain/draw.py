@@ -403,6 +403,63 @@ def draw_attention_grid(
     return result
 
 
+def draw_agent_across_episodes(
+    episodes: Sequence[ExplanationEpisode],
+    agent: int,
+    steps: Iterable[int] | None = None,
+    *,
+    titles: Sequence[str] | None = None,
+    source: str = "actor",
+    path: str | os.PathLike | None = None,
+    panel_size: float = 2.2,
+    dpi: int = 100,
+) -> np.ndarray:
+    """One agent's attention in several episodes: a :func:`draw_attention_grid` row per episode,
+    stacked (Rover-Tower: a rover's attention under two different pairings).
+
+    Args:
+        episodes: recorded episodes of one env (the agent is ``agent`` in each).
+        agent: the agent's index (a row of ``actor_attention``).
+        steps: steps (columns), the same for every episode; default the first episode's ``steps``.
+        titles: one title per episode (default: its seed).
+        source: ``"actor"`` or ``"critic"``.
+        path: also write the PNG there (atomically).
+        panel_size, dpi: as in :func:`draw_attention_grid`.
+
+    Returns:
+        the ``HxWx3`` uint8 image.
+
+    Raises:
+        ValueError: no episodes, titles of another count, or an agent an episode does not have.
+
+    Example:
+        >>> ep = ExplanationEpisode(
+        ...     agent_pos=[[[-1, 0], [0, 1], [1, 0]]] * 2, landmark_pos=[[0, 0]],
+        ...     actor_attention=[[[0, 0.8, 0.2], [0.5, 0, 0.5], [0.1, 0.9, 0]]])
+        >>> one = draw_attention_grid(ep, [1], targets=[2], dpi=40).image
+        >>> both = draw_agent_across_episodes([ep, ep], 2, [1], dpi=40)
+        >>> both.shape == (2 * one.shape[0], one.shape[1], 3)
+        True
+    """
+    if not episodes:
+        raise ValueError("pass at least one episode")
+    if titles is not None and len(titles) != len(episodes):
+        raise ValueError(f"{len(titles)} titles for {len(episodes)} episodes")
+    steps = episodes[0].steps if steps is None else tuple(steps)
+    for ep in episodes:
+        if not 0 <= agent < ep.n_agents:
+            raise ValueError(f"agent {agent} is not in an episode of {ep.n_agents} agents")
+    images = [draw_attention_grid(ep, steps, targets=[agent], source=source, panel_size=panel_size, dpi=dpi,
+                                  title=None if titles is None else titles[k]).image
+              for k, ep in enumerate(episodes)]
+    width = max(im.shape[1] for im in images)  # pad to one width (tick labels may differ by a pixel)
+    image = np.concatenate([np.pad(im, ((0, 0), (0, width - im.shape[1]), (0, 0)), constant_values=255)
+                            for im in images])
+    if path is not None:
+        _save_png(image, path)
+    return image
+
+
 def _targets(episode: ExplanationEpisode, targets) -> tuple[int, ...]:
     if targets is None:
         return tuple(range(episode.n_agents))
