@@ -59,6 +59,7 @@ DIFFERENCES = (
     ("head-share", "ac-head", "sharing the actor's attention head"),
     ("mlp-head-share", "ac-head", "sharing both"),
     ("ac-head", "no-head", "both heads, against neither"),
+    ("ac-local", "ac-head", "decentralising the actor-attention (beyond the paper)"),
 )
 #: The steps of each paper table's order that are its claims: Table I ranks all four placements
 #: of the heads (each adjacent pair of its order); Table II claims only that not sharing is best
@@ -66,8 +67,10 @@ DIFFERENCES = (
 CLAIMED_STEPS = {"table_i": "adjacent", "table_ii": "best"}
 
 METRICS = ("paper_mean_reward", "collision_episodes", "final_coverage")
-#: Ours and MAAC: Tables III-IV compare them over seeds, and every seed's policy is kept.
-ALL_SEED_POLICIES = ("ac-head", "c-head")
+#: Ours, MAAC and the decentralised actor: each plays Tables III-IV, and every seed's policy is kept.
+ALL_SEED_POLICIES = ("ac-head", "c-head", "ac-local")
+#: Tables III-IV's comparison over seeds (the paper's): ours - MAAC.
+COOPERATION_PAIR = ("ac-head", "c-head")
 #: The total-row counts of Tables III-IV that the report compares over seeds.
 COOPERATION_METRICS = ("cooperative_actions", "collision_episodes", "conflicts", "cedes", "cede_rate")
 CHECKPOINTS = ("best", "last")
@@ -160,7 +163,7 @@ def add_statistics(report: dict[str, Any]) -> dict[str, Any]:
                                        v[d["b"]]["best"]["paper_mean_reward"]["per_seed"], d["paper"]))
     coop = report.get("cooperation") or {}
     for m, d in coop.get("difference", {}).items():
-        a, b = (coop["variants"][name][m]["per_seed"] for name in ALL_SEED_POLICIES)
+        a, b = (coop["variants"][name][m]["per_seed"] for name in COOPERATION_PAIR)
         d.update(difference_statistics(a, b, d.get("paper")))
     report["statistics"] = _STATISTICS
     return report
@@ -403,8 +406,8 @@ def build_report(sweep_dir: str | Path, episodes: int = 100, seed: int = 0, comm
                 "variants": {v: {m: {"per_seed": {str(k): x for k, x in sorted(per[m].items())},
                                      **mean_ci(list(per[m].values()))} for m in COOPERATION_METRICS}
                              for v, per in together.items()}}
-        if set(ALL_SEED_POLICIES) <= set(together):
-            a, b = (together[v] for v in ALL_SEED_POLICIES)
+        if set(COOPERATION_PAIR) <= set(together):
+            a, b = (together[v] for v in COOPERATION_PAIR)
             paper_coop = paper_cooperation()
             coop["difference"] = {}
             for m in COOPERATION_METRICS:
@@ -559,7 +562,7 @@ def robust_lines(report: dict[str, Any]) -> list[str]:
                   "these seeds; the verdict is the t-interval's)", "", *_COMPARISON_HEADER]
         lines += [_comparison_row(f"{d['a']} - {d['b']}", d) for d in diffs] + [""]
     if coop:
-        pair = " - ".join(ALL_SEED_POLICIES)
+        pair = " - ".join(COOPERATION_PAIR)
         lines += [f"**Tables III-IV's comparisons, re-judged** ({pair} per seed, totals over the target agents)",
                   "", *(h.replace("a - b", "count") for h in _COMPARISON_HEADER)]
         lines += [_comparison_row(m.replace("_", " "), d, 2 if m == "cede_rate" else 1) for m, d in coop.items()] + [""]
@@ -572,8 +575,11 @@ def _verdict_sentence(d: dict[str, Any]) -> str:
     """One comparison in words: the paper's value, ours with its t-interval and verdict, whether the
     interval rules out the paper's size of effect, and the seeds a power-0.8 test would need."""
     power, paper = d["power"], d.get("paper")
-    said = (f"- {d['a']} - {d['b']} ({d['claim']}): the paper has {_f(paper, 2)}; here {d['mean']:+.3f} {_ci(d)} "
-            f"over {d['n']} seeds: {d['verdict']}.")
+    if paper is None:  # a comparison beyond the paper
+        said = f"- {d['a']} - {d['b']} ({d['claim']}): not in the paper; here {d['mean']:+.3f} {_ci(d)} over {d['n']} seeds."
+    else:
+        said = (f"- {d['a']} - {d['b']} ({d['claim']}): the paper has {_f(paper, 2)}; here {d['mean']:+.3f} {_ci(d)} "
+                f"over {d['n']} seeds: {d['verdict']}.")
     if paper is not None and d.get("ci95") is not None and not d["ci95"][0] <= paper <= d["ci95"][1]:
         said += f" The interval excludes the paper's {paper:+.2f}: these seeds rule out an effect that large."
     if power.get("mde") is not None:
@@ -635,13 +641,13 @@ def markdown_tables(report: dict[str, Any]) -> str:
         rows = [(name, {m: coop["variants"][name][m] for m in COOPERATION_METRICS}) for name in ALL_SEED_POLICIES
                 if name in coop["variants"]]
         if diff:
-            rows.append((f"{ALL_SEED_POLICIES[0]} - {ALL_SEED_POLICIES[1]}", diff))
+            rows.append((" - ".join(COOPERATION_PAIR), diff))
         for name, stats in rows:
             digits = {m: 2 if m == "cede_rate" else 1 for m in COOPERATION_METRICS}
             lines.append(f"| {name} | {stats['cooperative_actions']['n']} | " + " | ".join(
                 f"{_f(stats[m]['mean'], digits[m])} {_ci(stats[m], digits[m])}" for m in COOPERATION_METRICS) + " |")
         if diff:
-            pair = f"{ALL_SEED_POLICIES[0]} - {ALL_SEED_POLICIES[1]}"
+            pair = " - ".join(COOPERATION_PAIR)
             lines.append(f"| paper: {pair} | 1 | " + " | ".join(
                 _f(diff[m].get("paper"), 1) for m in COOPERATION_METRICS) + " |")
             lines.append("| paper's sign | | " + " | ".join(diff[m].get("verdict", "-") for m in COOPERATION_METRICS) + " |")
