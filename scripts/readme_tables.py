@@ -341,6 +341,24 @@ def scenario_envs_table(d: dict) -> str:
     return "\n".join(rows) + "\n"
 
 
+def evidence_budgets_table(d: dict) -> str:
+    """The cost per episode of the runs beyond simple_spread N=3, against the paper's task, and the budgets it implies."""
+    budgets = d["config"]["budgets"]
+    rows = ["| contender | scenario | variant | arguments | s / episode | vs baseline | "
+            + " | ".join(f"{b // 1000}k episodes, min per core" for b in budgets) + " |",
+            "| --- |" + " --- |" * (5 + len(budgets))]
+    for name, r in d["results"].items():
+        kwargs = ", ".join(f"{k}={v}" for k, v in r["kwargs"].items()) or "–"
+        rows.append(f"| {name} | {r['scenario']} | {r['variant']} | {kwargs} | {r['s_per_episode']:.3f} | "
+                    f"**{r['over_baseline']:.2f}x** | "
+                    + " | ".join(f"{r['projected_min_per_core'][str(b)]:.0f}" for b in budgets) + " |")
+    c = d["config"]
+    rows += ["", f"Training loop (collection + updates) per episode, medians of {c['rounds']} alternating runs of "
+                 f"{c['episodes']} episodes; {c['num_envs']} envs, batch {c['batch_size']}, {c['precision']}, "
+                 f"{c['threads']} thread; baseline `{c['baseline']}` measured in the same run."]
+    return "\n".join(rows) + "\n"
+
+
 def quickstart_table(d: dict) -> str:
     """The quickstart's train command, timed, and the defaults against ``--preset maac``."""
     rows = ["| command | resolved settings | wall clock | training loop, episodes/min |", "| --- | --- | --- | --- |"]
@@ -424,7 +442,7 @@ def pretrained_table() -> str:
 BENCHES = {"bench_collection": collection_table, "bench_update": update_table, "bench_scaling": scaling_table,
            "bench_training": training_table, "bench_training_process": process_table,
            "bench_quickstart": quickstart_table, "bench_critic_scaling": critic_scaling_table,
-           "bench_scenario_envs": scenario_envs_table,
+           "bench_scenario_envs": scenario_envs_table, "bench_evidence_budgets": evidence_budgets_table,
            # The same benchmarks on a CPU without bfloat16 hardware (another session's machine).
            "bench_update_avx2": update_table, "bench_update_avx2_b256": update_table,
            "bench_training_avx2": training_table}
