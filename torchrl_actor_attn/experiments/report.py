@@ -715,15 +715,18 @@ def kept_policies(report: dict[str, Any]) -> list[str]:
     return kept
 
 
-def write_run_evidence(sweep_dir: str | Path, report: dict[str, Any], out: str | Path) -> list[Path]:
+def write_run_evidence(sweep_dir: str | Path, report: dict[str, Any], out: str | Path, *,
+                       columns: dict[str, str] | None = None, keep: set[str] | None = None) -> list[Path]:
     """Copy what a committed sweep needs beside its report into ``out``; returns the files written.
 
     ``out/sweep.json`` (the manifest), and for every finished run ``out/runs/<name>/``: its
-    :data:`RUN_EVIDENCE` files, ``curve.csv`` (the evaluations during training) and, for the runs
-    of :func:`kept_policies`, ``policy.pt``: the policy of its ``best.pt`` alone (a pretrained
-    export, a few hundred kB), which ``actor-attn eval`` / ``cooperate`` / ``explain`` accept as
-    CHECKPOINT; a ``policy.pt`` of a run no longer kept (another seed became its variant's best) is
-    removed. Every file is written atomically; the run folders are only read.
+    :data:`RUN_EVIDENCE` files, ``curve.csv`` (the evaluations during training: ``columns`` maps
+    each column to its key in ``report["curves"]``, by default the paper's metric) and, for the
+    runs in ``keep`` (by default :func:`kept_policies`), ``policy.pt``: the policy of its
+    ``best.pt`` alone (a pretrained export, a few hundred kB), which ``actor-attn eval`` /
+    ``cooperate`` / ``explain`` accept as CHECKPOINT; a ``policy.pt`` of a run no longer kept
+    (another seed became its variant's best) is removed. Every file is written atomically; the run
+    folders are only read.
     """
     from ..checkpoint import atomic_write_bytes, atomic_write_text
     from ..pretrained import export_policy
@@ -731,7 +734,8 @@ def write_run_evidence(sweep_dir: str | Path, report: dict[str, Any], out: str |
 
     sweep_dir, out = Path(sweep_dir), Path(out)
     written = [atomic_write_text(out / MANIFEST, (sweep_dir / MANIFEST).read_text())]
-    keep = set(kept_policies(report))
+    columns = columns or {"eval_paper_mean_reward": "paper_mean_reward"}
+    keep = set(kept_policies(report)) if keep is None else keep
     for variant, by_seed in report["curves"].items():
         for seed, history in by_seed.items():
             name = run_name(variant, int(seed))
@@ -739,7 +743,8 @@ def write_run_evidence(sweep_dir: str | Path, report: dict[str, Any], out: str |
             for file in RUN_EVIDENCE:
                 if (src / file).is_file():
                     written.append(atomic_write_text(dst / file, (src / file).read_text()))
-            rows = ["episodes,eval_paper_mean_reward"] + [f"{h['episodes']},{h['paper_mean_reward']!r}" for h in history]
+            rows = [",".join(["episodes", *columns])]
+            rows += [",".join([str(h["episodes"]), *(repr(h[k]) for k in columns.values())]) for h in history]
             written.append(atomic_write_text(dst / "curve.csv", "\n".join(rows) + "\n"))
             if name in keep and (src / "best.pt").is_file():
                 export_policy(src / "best.pt", dst / "policy.pt", name)

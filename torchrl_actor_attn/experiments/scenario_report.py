@@ -24,12 +24,12 @@ from ..evaluation.statistics import mean_ci, paired_difference
 from .report import (
     _REFERENCE_STYLES,
     CHECKPOINTS,
-    RUN_EVIDENCE,
     VARIANT_COLORS,
     _cached_beside,
     _pyplot,
     _save,
     training_minutes,
+    write_run_evidence,
 )
 
 __all__ = ["build_scenario_report", "scenario_references", "write_scenario_report"]
@@ -229,8 +229,7 @@ def write_scenario_report(report: dict[str, Any], out: str | Path, sweep_dir: st
     policy alone as ``policy.pt``, which ``explain`` and ``faithfulness`` accept) under
     ``out/runs/``, so that ``sweep --restore`` and this report work from the committed copy."""
     from ..checkpoint import atomic_write_text
-    from ..pretrained import export_policy
-    from .sweep import MANIFEST, run_name
+    from .sweep import run_name
 
     out = Path(out)
     files = {"json": atomic_write_text(out / "report.json", json.dumps(report, indent=2) + "\n")}
@@ -242,20 +241,8 @@ def write_scenario_report(report: dict[str, Any], out: str | Path, sweep_dir: st
         md += ["![learning curves](report_curves.png)", ""]
     files["md"] = atomic_write_text(out / "report.md", "\n".join(md))
     if sweep_dir is not None:
-        sweep_dir = Path(sweep_dir)
-        atomic_write_text(out / MANIFEST, (sweep_dir / MANIFEST).read_text())
         metrics = [TOTAL, *report["groups"]]
-        for variant, by_seed in report["curves"].items():
-            for seed, history in by_seed.items():
-                name = run_name(variant, int(seed))
-                src, dst = sweep_dir / name, out / "runs" / name
-                for file in RUN_EVIDENCE:
-                    if (src / file).is_file():
-                        atomic_write_text(dst / file, (src / file).read_text())
-                rows = [",".join(["episodes", *metrics])]
-                rows += [",".join([str(h["episodes"]), *(repr(h[m]) for m in metrics)]) for h in history]
-                atomic_write_text(dst / "curve.csv", "\n".join(rows) + "\n")
-                if (src / "best.pt").is_file():
-                    export_policy(src / "best.pt", dst / "policy.pt", name)
+        every_run = {run_name(v, int(seed)) for v, by_seed in report["curves"].items() for seed in by_seed}
+        write_run_evidence(sweep_dir, report, out, columns={m: m for m in metrics}, keep=every_run)
         files["runs"] = out / "runs"
     return files
