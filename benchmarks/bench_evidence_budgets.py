@@ -20,6 +20,7 @@ Usage::
 from __future__ import annotations
 
 import argparse
+import os
 import statistics
 import tempfile
 from pathlib import Path
@@ -100,8 +101,6 @@ def main(argv: list[str] | None = None) -> int:
     rows = [[n, f"{r['s_per_episode']:.3f}", f"{r['over_baseline']:.2f}x",
              *(f"{r['projected_min_per_core'][str(b)]:.0f}" for b in BUDGETS)] for n, r in results.items()]
     print(C.fmt_table(rows, ["contender", "s/episode", "vs baseline", *(f"{b // 1000}k min" for b in BUDGETS)]))
-    import os
-
     machine["load_average_at_end"] = list(os.getloadavg())
     data = {"benchmark": "bench_evidence_budgets", "machine": machine,
             "config": {"episodes": args.episodes, "rounds": args.rounds, "seed": args.seed, "num_envs": 12,
