@@ -189,6 +189,13 @@ def write_json(path: Path, data: dict) -> Path:
     return atomic_write_text(path, json.dumps(data, indent=2) + "\n")
 
 
+def write_result(path: Path, data: dict) -> Path:
+    """Write a benchmark's result atomically, its ``machine`` (from :func:`machine_info`) stamped with the
+    load average at the end, so that a reader sees whether the machine stayed quiet for the whole run."""
+    data["machine"]["load_average_at_end"] = list(os.getloadavg())
+    return write_json(path, data)
+
+
 def fmt_table(rows: list[list], headers: list[str]) -> str:
     cells = [headers] + [[str(c) for c in r] for r in rows]
     widths = [max(len(r[i]) for r in cells) for i in range(len(headers))]

@@ -23,7 +23,6 @@ from __future__ import annotations
 
 import argparse
 import json
-import os
 import statistics
 import subprocess
 import sys
@@ -170,13 +169,12 @@ def main() -> None:
                 print(f"collect N={n} workers={workers}: {sps:.0f} steps/s", flush=True)
     collect = {w: {n: {"steps_per_s": statistics.median(v), "runs": v}
                    for n, v in per.items()} for w, per in collect.items()}
-    info["load_average_at_end"] = list(os.getloadavg())
     result = {"benchmark": "bench_critic_scaling", "machine": info,
               "config": {"n_agents": args.n_agents, "batch_sizes": args.batch_sizes, "reps": args.reps,
                          "env_agents": args.env_agents, "workers": args.workers, "frames": args.frames,
                          "variants": VARIANTS, "hidden": 128, "n_heads": 4, "threads": 1},
               "update": update, "collection": collect}
-    C.write_json(args.out, result)
+    C.write_result(args.out, result)
     plot(result, args.out.with_suffix(".png"))
     print(f"wrote {args.out} and {args.out.with_suffix('.png')}")
 

@@ -20,7 +20,6 @@ Usage::
 from __future__ import annotations
 
 import argparse
-import os
 import statistics
 import tempfile
 from pathlib import Path
@@ -101,14 +100,13 @@ def main(argv: list[str] | None = None) -> int:
     rows = [[n, f"{r['s_per_episode']:.3f}", f"{r['over_baseline']:.2f}x",
              *(f"{r['projected_min_per_core'][str(b)]:.0f}" for b in BUDGETS)] for n, r in results.items()]
     print(C.fmt_table(rows, ["contender", "s/episode", "vs baseline", *(f"{b // 1000}k min" for b in BUDGETS)]))
-    machine["load_average_at_end"] = list(os.getloadavg())
     data = {"benchmark": "bench_evidence_budgets", "machine": machine,
             "config": {"episodes": args.episodes, "rounds": args.rounds, "seed": args.seed, "num_envs": 12,
                        "batch_size": 256, "precision": "bfloat16", "threads": 1, "baseline": args.contenders[0],
                        "budgets": list(BUDGETS)},
             "results": results, "note": args.note}
     if args.out is not None:
-        print(f"written: {C.write_json(args.out, data)}")
+        print(f"written: {C.write_result(args.out, data)}")
     return 0
 
 

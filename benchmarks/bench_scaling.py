@@ -30,7 +30,6 @@ Usage::
 from __future__ import annotations
 
 import argparse
-import os
 import resource
 import time
 from pathlib import Path
@@ -221,7 +220,6 @@ def main(argv: list[str] | None = None) -> dict:
               f"median of {args.env_repeats}")
         print(C.fmt_table(env_rows, ["N", "joint steps/s (cpu)", "joint steps/s (wall)", "agent steps/s (cpu)"]))
 
-    info["load_average_at_end"] = list(os.getloadavg())
     data = {
         "benchmark": "bench_scaling",
         "config": {"n_agents": args.n_agents, "batch_size": args.batch_size, "hidden": args.hidden,
@@ -234,7 +232,7 @@ def main(argv: list[str] | None = None) -> dict:
         "results": results,
         "env_steps": env_out,
     }
-    C.write_json(args.out, data)
+    C.write_result(args.out, data)
     print(f"\nwrote {args.out}")
     return data
 

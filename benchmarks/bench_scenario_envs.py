@@ -22,7 +22,6 @@ from __future__ import annotations
 
 import argparse
 import functools
-import os
 import sys
 import time
 from pathlib import Path
@@ -98,12 +97,11 @@ def main(argv: list[str] | None = None) -> int:
         print(f"{scenario}: " + ", ".join(f"{k} {v:.0f}" for k, v in best.items())
               + f" steps/s; lean/stock {results[scenario]['lean_over_stock']:.2f}x, "
               f"serial {results[scenario]['serial_lean_over_serial_stock']:.2f}x")
-    machine["load_average_at_end"] = list(os.getloadavg())
     data = {"benchmark": "bench_scenario_envs", "machine": machine,
             "config": {"frames": args.frames, "num_envs": args.num_envs, "repeats": args.repeats, "seed": args.seed},
             "results": results, "note": args.note}
     if args.out is not None:
-        print(f"written: {C.write_json(args.out, data)}")
+        print(f"written: {C.write_result(args.out, data)}")
     return 0
 
 

@@ -53,7 +53,6 @@ Usage::
 from __future__ import annotations
 
 import argparse
-import os
 import statistics
 import tempfile
 import time
@@ -289,7 +288,6 @@ def main(argv: list[str] | None = None) -> dict:
              for name, r in process_results.items()],
             ["config", "procs", "agents", "envs", "batch", "wall s", "frames/s", "updates/s", "startup s",
              "waited for data s", "x in-process", "x in-process after startup"]))
-    info["load_average_at_end"] = list(os.getloadavg())
     data = {
         "benchmark": "bench_training",
         "config": {"variant": "ac-head", "episodes_per_run": args.episodes, "rounds": args.rounds,
@@ -303,7 +301,7 @@ def main(argv: list[str] | None = None) -> dict:
                         "in-process Collector, procs>=1 MultiAsyncCollector workers; weights synced with "
                         "update_policy_weights_() after every update round; no evaluation or checkpoints",
     }
-    C.write_json(args.out, data)
+    C.write_result(args.out, data)
     print(f"\nwrote {args.out}")
     return data
 

@@ -38,7 +38,6 @@ from __future__ import annotations
 
 import argparse
 import contextlib
-import os
 import tempfile
 from pathlib import Path
 
@@ -398,7 +397,6 @@ def main(argv: list[str] | None = None) -> dict:
         print(prof.key_averages(group_by_input_shape=True).table(
             sort_by="self_cpu_time_total", row_limit=30, max_name_column_width=32, max_shapes_column_width=70))
 
-    info["load_average_at_end"] = list(os.getloadavg())
     data = {
         "benchmark": "bench_update",
         "config": {"batch_size": args.batch_size, "n_agents": n, "obs_dim": obs_dim, "n_actions": N_ACTIONS,
@@ -412,7 +410,7 @@ def main(argv: list[str] | None = None) -> dict:
         "matmul": roofline,
         "sweep_package_vs_loop": sweep,
     }
-    C.write_json(args.out, data)
+    C.write_result(args.out, data)
     print(f"\nwrote {args.out}")
     return data
 
