@@ -49,6 +49,7 @@ def test_report_evaluates_finished_runs_with_cached_results(sweep_dir, monkeypat
     assert set(report["variants"]) == {"ac-head", "c-head", "a-head"}
     ac = report["variants"]["ac-head"]
     assert ac["seeds"] == [0, 1] and ac["paper"] == {"table_i": -1.66, "table_ii": -1.66}
+    assert report["paper_setting"] and "not the paper's" not in markdown_tables(report)
     # The per-seed values are evaluate()'s on the same seeded episodes: recomputed here directly.
     from torchrl_actor_attn.evaluation.evaluator import evaluate
     from torchrl_actor_attn.training.restore import load_policy
@@ -106,6 +107,26 @@ def test_report_evaluates_finished_runs_with_cached_results(sweep_dir, monkeypat
     # Another episode count does not match the cache: evaluated again.
     with pytest.raises(AssertionError, match="evaluated again"):
         evaluate_checkpoint(sweep_dir / "ac-head__s0" / "best.pt", episodes=3, seed=0)
+
+
+@pytest.mark.filterwarnings("ignore::UserWarning")
+def test_a_sweep_of_another_setting_shows_no_paper_values(tmp_path):
+    """The paper's Tables I-IV are N=3's: a sweep at N=4 is judged against nothing, and says so."""
+    from torchrl_actor_attn.training import TrainConfig, Trainer
+
+    config = {k: v for k, v in TINY.items() if k != "progress"} | {"n_agents": 4}
+    s = Sweep("n4", ["ac-head", "c-head"], [0], config, root=tmp_path).validate()
+    s.folder.mkdir(parents=True)
+    write_manifest(s, None, {"command": "actor-attn sweep ..."})
+    for run in s.runs():
+        Trainer(TrainConfig(**TINY, n_agents=4, variant=run.variant, seed=run.seed, run_dir=str(run.run_dir))).run()
+    report = build_report(s.folder, episodes=1, seed=0)
+    assert not report["paper_setting"] and report["setting"] == {"n_agents": 4, "max_cycles": 25, "local_ratio": 0.5}
+    assert all(entry["paper"] == {} for entry in report["variants"].values())
+    assert [(d["paper"], d["verdict"]) for d in report["differences"]] == [(None, "-")]
+    coop = report["cooperation"]["difference"]
+    assert all(d["paper"] is None and d["verdict"] == "-" for d in coop.values())
+    assert "Setting n_agents=4, max_cycles=25, local_ratio=0.5, not the paper's n_agents=3" in markdown_tables(report)
 
 
 @pytest.mark.filterwarnings("ignore::UserWarning")

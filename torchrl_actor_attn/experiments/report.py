@@ -71,6 +71,9 @@ METRICS = ("paper_mean_reward", "collision_episodes", "final_coverage")
 ALL_SEED_POLICIES = ("ac-head", "c-head", "ac-local")
 #: Tables III-IV's comparison over seeds (the paper's): ours - MAAC.
 COOPERATION_PAIR = ("ac-head", "c-head")
+
+#: The paper's task (DESIGN.md): its Tables I-IV are compared only with sweeps of this setting.
+PAPER_SETTING = {"n_agents": 3, "max_cycles": 25, "local_ratio": 0.5}
 #: The total-row counts of Tables III-IV that the report compares over seeds.
 COOPERATION_METRICS = ("cooperative_actions", "collision_episodes", "conflicts", "cedes", "cede_rate")
 CHECKPOINTS = ("best", "last")
@@ -376,7 +379,9 @@ def build_report(sweep_dir: str | Path, episodes: int = 100, seed: int = 0, comm
                 for m in COOPERATION_METRICS:
                     if total[m] is not None:
                         per[m][run.seed] = float(total[m])
-    paper = paper_values()
+    # Another N, episode length or reward mix is another task: the paper's numbers say nothing about it.
+    paper_setting = all(manifest["config"].get(k) == v for k, v in PAPER_SETTING.items())
+    paper = paper_values() if paper_setting else {}
     variants = {}
     for variant in manifest["grid"]["variants"]:
         if variant not in values:
@@ -408,7 +413,7 @@ def build_report(sweep_dir: str | Path, episodes: int = 100, seed: int = 0, comm
                              for v, per in together.items()}}
         if set(COOPERATION_PAIR) <= set(together):
             a, b = (together[v] for v in COOPERATION_PAIR)
-            paper_coop = paper_cooperation()
+            paper_coop = paper_cooperation() if paper_setting else {}
             coop["difference"] = {}
             for m in COOPERATION_METRICS:
                 d = paired_difference(a[m], b[m])
@@ -419,6 +424,8 @@ def build_report(sweep_dir: str | Path, episodes: int = 100, seed: int = 0, comm
         "command": command,
         "grid": manifest["grid"],
         "budget_episodes": budget,
+        "setting": {k: manifest["config"].get(k) for k in PAPER_SETTING},
+        "paper_setting": paper_setting,
         "evaluation": {"episodes": episodes, "seed": seed, "deterministic": True,
                        "note": "the same seeded episodes as results/reference_policies.json when seed is 0 "
                                "and episodes 100; 'best' is best.pt, the paper's choice (the best evaluation "
@@ -433,6 +440,10 @@ def build_report(sweep_dir: str | Path, episodes: int = 100, seed: int = 0, comm
         "curves": curves,
         "cooperation": coop,
     })
+
+
+def _setting(setting: dict[str, Any]) -> str:
+    return ", ".join(f"{k}={v}" for k, v in setting.items())
 
 
 def _paper_of(paper: dict, variant: str) -> float | None:
@@ -605,7 +616,10 @@ def markdown_tables(report: dict[str, Any]) -> str:
     ev = report["evaluation"]
     lines = [f"Sweep `{report['sweep']}`: {report['finished']} finished runs of {report['budget_episodes']} "
              f"episodes, evaluated on {ev['episodes']} seeded episodes from seed {ev['seed']}."
-             + (f" Not finished: {', '.join(report['pending'])}." if report["pending"] else ""), ""]
+             + (f" Not finished: {', '.join(report['pending'])}." if report["pending"] else "")
+             + ("" if report.get("paper_setting", True) else
+                f" Setting {_setting(report['setting'])}, not the paper's {_setting(PAPER_SETTING)}: "
+                "the paper's values are not shown."), ""]
     v = report["variants"]
     for key, (title, rows) in TABLES.items():
         present = _present(key, rows, v)
