@@ -166,6 +166,31 @@ def test_max_runs_trains_the_first_runs_in_training_order_and_leaves_the_rest(tm
         launch(Sweep("a", ["ac-head", "c-head"], [0, 1], dict(TINY), root=root), max_runs=0)
 
 
+def test_a_second_launch_skips_the_runs_another_process_is_training(tmp_path, monkeypatch, capsys):
+    """Two launches of one sweep share its runs: a run whose lock a live process holds is "running",
+    not resumed a second time (its worker would only wait for the lock and fail)."""
+    from torchrl_actor_attn.cli import main
+    from torchrl_actor_attn.experiments.sweep import plan
+    from torchrl_actor_attn.training.run_lock import RunLock
+
+    todo_seen = []
+    monkeypatch.setattr(sweep_mod, "_run_local", lambda s, todo, jobs, threads, bar, *_: todo_seen.append(todo) or {})
+    root = tmp_path / "sweeps"
+    s = Sweep("b", ["ac-head", "c-head"], [0], dict(TINY), root=root).validate()
+    write_manifest(s, None, {})
+    busy = _finished_run(root / "b" / "ac-head__s0", "ac-head", 0)
+    (busy / "summary.json").unlink()  # partial: what the first launch is training
+    argv = ["sweep", "--name", "b", "--variants", "ac-head", "c-head", "--seeds", "0", "--root", str(root),
+            *TINY_FLAGS, "--progress-bar", "false"]
+    with RunLock(busy):  # flock: taken for the launch's own check too, as from another process
+        assert [(r.name, st) for r, st in plan(s)] == [("c-head__s0", "missing"), ("ac-head__s0", "running")]
+        assert main([*argv, "--max-runs", "1"]) == 0
+        assert [r.name for r in todo_seen[-1]] == ["c-head__s0"]
+        assert "0 resumed, 1 started, 1 running in another process (skipped)" in capsys.readouterr().out
+        assert main([*argv, "--dry-run"]) == 0 and re.search(r"ac-head__s0 +running", capsys.readouterr().out)
+    assert [(r.name, st) for r, st in plan(s)] == [("ac-head__s0", "partial"), ("c-head__s0", "missing")]
+
+
 @pytest.mark.parametrize(("capability", "precision", "in_float32"),
                          [("AVX2", "bfloat16", True), ("AVX512", "bfloat16", False), ("AVX2", "float32", False)])
 def test_a_local_launch_records_how_this_machine_computes(tmp_path, monkeypatch, capability, precision, in_float32):

@@ -59,13 +59,13 @@ def _dry_run(sweep, adopt, restore) -> int:
     from ..experiments.sweep import plan
 
     rows = plan(sweep, adopt, restore)
-    if any(status == "partial" for _, status in rows):
+    if any(status in ("partial", "running") for _, status in rows):
         from ..checkpoint import load_checkpoint
     budget = TrainConfig.from_dict(sweep.settings).episodes
     print(f"sweep {sweep.name} in {sweep.folder}: {len(rows)} runs of {budget} episodes, in training order")
     for run, status in rows:
         done = ""
-        if status == "partial" and (run.run_dir / "last.pt").is_file():
+        if status in ("partial", "running") and (run.run_dir / "last.pt").is_file():
             done = f"  ({load_checkpoint(run.run_dir / 'last.pt')['counters']['episodes']} episodes done)"
         print(f"  {run.name:24s} {status}{done}")
     return 0
@@ -82,10 +82,11 @@ def run_sweep(args: argparse.Namespace) -> int:
                     progress=args.progress_bar, command=command_line(args), adopt=args.adopt,
                     restore=args.restore, max_runs=args.max_runs)
     counts = {s: sum(result.before[n] == s for n in result.trained) for s in ("partial", "missing")}
-    finished = sum(v == "finished" for v in result.before.values())
-    left = len(result.before) - finished - len(result.trained)
+    finished, running = (sum(v == s for v in result.before.values()) for s in ("finished", "running"))
+    left = len(result.before) - finished - running - len(result.trained)
     print(f"sweep {sweep.name}: {len(result.before)} runs ({finished} already finished, "
           f"{counts['partial']} resumed, {counts['missing']} started"
+          f"{f', {running} running in another process (skipped)' if running else ''}"
           f"{f', {left} left for a later launch (--max-runs)' if left else ''}), {result.jobs} at a time with "
           f"{result.threads} thread(s) each, in {result.folder}")
     if result.requeued:

@@ -293,7 +293,11 @@ def _host_arithmetic(config: TrainConfig) -> dict[str, Any]:
 
 
 def run_status(run: SweepRun, episodes: int) -> str:
-    """``"finished"`` (``summary.json`` at the budget), ``"partial"`` (a config, maybe ``last.pt``) or ``"missing"``."""
+    """``"finished"`` (``summary.json`` at the budget), ``"running"`` (another live process holds
+    the run's lock: e.g. a second launch of the sweep), ``"partial"`` (a config, maybe ``last.pt``)
+    or ``"missing"``."""
+    from ..training.run_lock import live_holder
+
     summary = run.run_dir / "summary.json"
     if summary.is_file():
         try:
@@ -301,6 +305,8 @@ def run_status(run: SweepRun, episodes: int) -> str:
                 return "finished"
         except ValueError:  # summary.json is written atomically; a bad one is not ours to trust
             pass
+    if live_holder(run.run_dir) is not None:
+        return "running"
     return "partial" if (run.run_dir / "config.json").is_file() else "missing"
 
 
@@ -395,7 +401,8 @@ def check_restorable(sweep: Sweep, evidence: str | Path) -> tuple[dict[str, Any]
 
 
 def training_order(runs: list[SweepRun], status: dict[str, str]) -> list[SweepRun]:
-    """The unfinished runs in the order they are trained: partial runs first, then seed-major.
+    """The runs left to train, in the order they are trained: partial runs first, then seed-major;
+    not those finished or running in another process.
 
     Seed-major (every variant's first seed before any second seed) keeps the variants at about
     the same number of finished seeds when a long sweep stops part-way, so a report is balanced.
@@ -407,7 +414,7 @@ def training_order(runs: list[SweepRun], status: dict[str, str]) -> list[SweepRu
     """
     seed_rank = {s: i for i, s in enumerate(dict.fromkeys(r.seed for r in runs))}
     variant_rank = {v: i for i, v in enumerate(dict.fromkeys(r.variant for r in runs))}
-    todo = [r for r in runs if status.get(r.name) != "finished"]
+    todo = [r for r in runs if status.get(r.name) not in ("finished", "running")]
     return sorted(todo, key=lambda r: (status.get(r.name) != "partial", seed_rank[r.seed], variant_rank[r.variant]))
 
 
@@ -532,7 +539,7 @@ def plan(sweep: Sweep, adopt: list[str | Path] = (), restore: str | Path | None 
     """What :func:`launch` would do, without doing it: every run with its status, in training
     order (finished runs last), after the same checks as ``launch``; nothing is written.
 
-    A status is ``"finished"``, ``"partial"`` (resumed from its ``last.pt``), ``"missing"``
+    A status is ``"finished"``, ``"running"`` (in another process: skipped), ``"partial"`` (resumed from its ``last.pt``), ``"missing"``
     (started), ``"adopt"`` (copied from ``adopt``) or ``"restore"`` (copied from ``restore``).
 
     Example:

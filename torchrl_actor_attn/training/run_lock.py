@@ -50,6 +50,37 @@ def lock_holder(run_dir: str | os.PathLike) -> dict[str, Any] | None:
         return None
 
 
+def live_holder(run_dir: str | os.PathLike) -> dict[str, Any] | None:
+    """Who holds ``run_dir``'s lock now, if a live process does (``{}`` when its file says
+    nothing); ``None`` when the folder is free. Takes nothing: the lock is tried and let go at once.
+
+    Example:
+        >>> import tempfile
+        >>> d = tempfile.mkdtemp()
+        >>> live_holder(d) is None
+        True
+        >>> with RunLock(d):  # flock: another open file, in this process too, finds it taken
+        ...     live_holder(d)["pid"] == os.getpid()
+        True
+        >>> live_holder(d) is None
+        True
+    """
+    import fcntl
+
+    path = Path(run_dir) / LOCK_FILE
+    try:
+        f = open(path)
+    except OSError:  # no lock file: never locked
+        return None
+    with f:
+        try:
+            fcntl.flock(f, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except BlockingIOError:
+            return lock_holder(run_dir) or {}
+        fcntl.flock(f, fcntl.LOCK_UN)
+    return None
+
+
 class RunLock:
     """``with RunLock(run_dir):`` holds ``run_dir/.lock`` exclusively, or raises :class:`RunLocked`.
 
