@@ -459,7 +459,9 @@ def _signal_then_resume(run_args, reference, tmp_path, sig, episodes: int = 40) 
     proc.send_signal(sig)
     err = proc.communicate(timeout=120)[1]
     print(f"{sig.name} after {delay:.3f} s: exit {proc.returncode}")
-    if proc.returncode != 0:  # 0: the signal came after the run had finished its loop
+    if proc.returncode == -sig:  # after the run finished and let go of its handler, in the interpreter's exit
+        assert json.loads((run_dir / "summary.json").read_text())["episodes"] >= episodes, err[-2000:]
+    elif proc.returncode != 0:  # 0: the signal came after the run had finished its loop
         assert proc.returncode == 75, err[-2000:]
         assert f"{sig.name} received: checkpointed at episode" in err and "--resume" in err
         assert load_checkpoint(run_dir / "last.pt")["counters"]["episodes"] < episodes
