@@ -71,7 +71,6 @@ METRICS = ("paper_mean_reward", "collision_episodes", "final_coverage")
 ALL_SEED_POLICIES = ("ac-head", "c-head", "ac-local")
 #: Tables III-IV's comparison over seeds (the paper's): ours - MAAC.
 COOPERATION_PAIR = ("ac-head", "c-head")
-
 #: The paper's task (DESIGN.md): its Tables I-IV are compared only with sweeps of this setting.
 PAPER_SETTING = {"n_agents": 3, "max_cycles": 25, "local_ratio": 0.5}
 #: The total-row counts of Tables III-IV that the report compares over seeds.
@@ -380,7 +379,8 @@ def build_report(sweep_dir: str | Path, episodes: int = 100, seed: int = 0, comm
                     if total[m] is not None:
                         per[m][run.seed] = float(total[m])
     # Another N, episode length or reward mix is another task: the paper's numbers say nothing about it.
-    paper_setting = all(manifest["config"].get(k) == v for k, v in PAPER_SETTING.items())
+    setting = {k: manifest["config"].get(k) for k in PAPER_SETTING}
+    paper_setting = setting == PAPER_SETTING
     paper = paper_values() if paper_setting else {}
     variants = {}
     for variant in manifest["grid"]["variants"]:
@@ -424,7 +424,7 @@ def build_report(sweep_dir: str | Path, episodes: int = 100, seed: int = 0, comm
         "command": command,
         "grid": manifest["grid"],
         "budget_episodes": budget,
-        "setting": {k: manifest["config"].get(k) for k in PAPER_SETTING},
+        "setting": setting,
         "paper_setting": paper_setting,
         "evaluation": {"episodes": episodes, "seed": seed, "deterministic": True,
                        "note": "the same seeded episodes as results/reference_policies.json when seed is 0 "
