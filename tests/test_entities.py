@@ -12,7 +12,9 @@ from torchrl_actor_attn.envs.entities import (
     Field,
     Token,
     entity_layouts,
+    layouts_of_world,
 )
+from torchrl_actor_attn.envs.scenarios import list_scenarios
 from torchrl_actor_attn.envs.utils import base_env
 from torchrl_actor_attn.modules.scripted import reference_policy
 
@@ -34,6 +36,9 @@ CASES = [
     ("simple_push", {}),
     ("simple_reference", {}),
     ("simple_speaker_listener", {}),
+    ("simple_crypto", {}),
+    ("simple_world_comm", {}),
+    ("simple_world_comm", {"num_good": 1, "num_adversaries": 2, "num_obstacles": 2, "num_food": 1, "num_forests": 3}),
 ]
 
 
@@ -44,6 +49,7 @@ def _raw(env):
 
 def test_every_declared_scenario_is_tested():
     assert {scenario for scenario, _ in CASES} == set(LAYOUT_SCENARIOS)
+    assert set(list_scenarios()) - set(LAYOUT_SCENARIOS) == {"simple"}  # mpe2's one-agent scenario: no others to attend to
 
 
 @pytest.mark.parametrize("scenario,kwargs", CASES, ids=[f"{s}-{'-'.join(map(str, k.values())) or 'full'}" for s, k in CASES])
@@ -106,9 +112,44 @@ def test_simple_spreads_observation_layout_is_its_declared_entity_layout():
     assert names == ["landmark 0", "landmark 1", "adversary_1", "adversary_2", "agent_0"]
 
 
+def test_world_comms_forests_hide_agents_and_crypto_maps_its_key_to_a_landmark():
+    # Random episodes seldom put agents in forests: set the state by hand.
+    env = make_env("simple_world_comm")
+    env.reset(seed=0)
+    raw, layouts = _raw(env), entity_layouts(env)
+    world = raw.world
+    leader, adversary, prey = world.agents[0], world.agents[1], world.agents[-1]
+    world.forests[0].state.p_pos = np.array([0.5, 0.5])
+    world.forests[1].state.p_pos = np.array([-0.5, -0.5])
+    for a in world.agents:
+        a.state.p_pos = np.array([0.0, 0.9])  # outside both forests
+    prey.state.p_pos = np.array([0.5, 0.5])  # hidden in forest 0
+    adversary.state.p_pos = np.array([-0.5, -0.5])  # in forest 1
+    group_of = {name: g for g, names in env.group_map.items() for name in names}
+    for a in world.agents:
+        np.testing.assert_allclose(layouts[group_of[a.name]].rebuild(a, world), raw.scenario.observation(a, world), atol=1e-6)
+    prey_slot = next(t for t in layouts["adversary"].entities if t.ref == ("other", len(world.agents) - 2))
+    obs = layouts["adversary"].rebuild(adversary, world)
+    assert not obs[prey_slot.index].any()  # the adversary cannot see the prey in the other forest
+    assert layouts["leadadversary"].rebuild(leader, world)[prey_slot.index[:2]].any()  # the leader sees everyone
+    assert [t.kind for t in layouts["adversary"].entities][:6] == ["landmark", "food", "food", "forest", "forest", "leader"]
+
+    env = make_env("simple_crypto")
+    env.reset(seed=3)
+    raw, layouts = _raw(env), entity_layouts(env)
+    alice = next(a for a in raw.world.agents if a.speaker)
+    key_slot = [t.kind for t in layouts["alice"].entities].index("key")
+    key = layouts["alice"].resolve(alice, raw.world)[key_slot]
+    assert key in raw.world.landmarks and np.array_equal(key.color, alice.key)
+    assert [t.kind for t in layouts["eve"].entities] == ["agent"] and layouts["eve"].self_token is None
+
+
 def test_an_undeclared_scenario_is_named():
+    class Unknown:  # a scenario of a module with no declared layout
+        pass
+
     with pytest.raises(ValueError, match="no entity layout.*declared: collect_treasure, rover_tower, simple_adversary"):
-        entity_layouts(make_env("simple_crypto"))
+        layouts_of_world(Unknown(), None, {})
 
 
 @pytest.mark.parametrize("tokens,match", [

@@ -118,6 +118,10 @@ def test_ac_local_attention_per_group_covers_the_landmarks_and_its_suite_runs_pe
         assert sum(t["uniform_mass"] for t in targets.values()) == pytest.approx(1.0)
         assert targets["landmarks"]["uniform_mass"] == pytest.approx(2 / 5)
     assert r["actor"]["adversary"]["agent"]["uniform_mass"] == pytest.approx(1 / 5)
+    crypto = make_env("simple_crypto", max_cycles=3)
+    r = group_attention(make_policy(crypto, "ac-local", hidden=8), crypto, episodes=1)
+    assert set(r["actor"]["eve"]) == {"alice"} and r["actor"]["eve"]["alice"]["uniform_mass"] == 1.0  # eve never sees bob
+    assert {h: t["uniform_mass"] for h, t in r["actor"]["bob"].items()} == {"alice": 0.5, "landmarks": 0.5}  # its message, the key
     report = _tiny_run_faithfulness("simple_tag", tmp_path / "run", tmp_path / "tag.json", variant="ac-local")
     ranks = report["suite"]["rank_agreement"]
     assert set(ranks) == {"adversary", "agent"}  # one decentralised net per group, each on its own observations

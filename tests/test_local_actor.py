@@ -7,7 +7,7 @@ import pytest
 import torch
 
 from torchrl_actor_attn import make_policy, make_simple_spread_env
-from torchrl_actor_attn.envs import make_env
+from torchrl_actor_attn.envs import entities, make_env
 from torchrl_actor_attn.envs.layout import ObservationLayout
 from torchrl_actor_attn.modules.local_actor import LocalActorAttentionNet
 from torchrl_actor_attn.training import TrainConfig
@@ -69,18 +69,20 @@ def test_padded_slots_get_no_attention():
     assert torch.allclose(att.sum(-1), torch.ones(2, 3))
 
 
-def test_the_loss_reads_the_entity_attention_and_other_envs_are_refused():
+def test_the_loss_reads_the_entity_attention_and_other_envs_are_refused(monkeypatch):
     _, policy, critic, loss, _ = build_components(TrainConfig(variant="ac-local", hidden=16, n_heads=2))
     assert "actor_attention_entropy" in loss.out_keys
     assert loss.tensor_keys.actor_attention == ("agent", "entity_attention")
     with pytest.raises(ValueError, match="ac-local.*needs the entity layout.*no entity layout is declared"):
-        make_policy(make_env("simple_crypto"), "ac-local", hidden=8)
+        env = make_env("simple_crypto")
+        monkeypatch.delitem(entities._BUILDERS, "simple_crypto")  # as a scenario with no declared layout
+        make_policy(env, "ac-local", hidden=8)
 
 
 @pytest.mark.parametrize("scenario,kwargs", [("simple_tag", {}), ("simple_adversary", {}), ("rover_tower", {}),
                                              ("collect_treasure", {"num_collectors": 3, "num_deposits": 2}),
                                              ("simple_push", {}), ("simple_reference", {}), ("simple_speaker_listener", {}),
-                                             ("simple_line", {}),
+                                             ("simple_line", {}), ("simple_crypto", {}), ("simple_world_comm", {}),
                                              ("simple_spread", {"N": 6, "num_agent_neighbors": 2})])
 def test_across_groups_and_partial_observability_each_agent_acts_from_its_own_observation(scenario, kwargs):
     torch.manual_seed(0)

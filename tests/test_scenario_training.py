@@ -134,7 +134,8 @@ def test_explanation_episode_with_groups_and_moving_landmarks():
         ExplanationEpisode(agent_pos=np.zeros((3, 3, 2)), landmark_pos=landmarks[:2], actor_attention=att)
 
 
-@pytest.mark.parametrize("scenario,kwargs", [("simple_tag", "{}"), ("simple_spread", '{"num_agent_neighbors": 1}')])
+@pytest.mark.parametrize("scenario,kwargs", [("simple_tag", "{}"), ("simple_spread", '{"num_agent_neighbors": 1}'),
+                                             ("simple_world_comm", "{}"), ("simple_crypto", "{}")])
 def test_ac_local_trains_and_explains_across_groups_and_partial_observability(tmp_path, scenario, kwargs):
     run = tmp_path / "run"
     assert main(["train", "--scenario", scenario, "--scenario-kwargs", kwargs, "--variant", "ac-local", *TINY,
@@ -144,7 +145,9 @@ def test_ac_local_trains_and_explains_across_groups_and_partial_observability(tm
     assert main(["explain", str(run / "best.pt"), "--steps", "1-2", "--no-gif", "--out", str(tmp_path / "explain")]) == 0
     episode = json.loads((tmp_path / "explain" / "seed0.json").read_text())["episode"]
     agents, landmarks = np.array(episode["actor_attention"]), np.array(episode["landmark_attention"])
-    np.testing.assert_allclose(agents.sum(-1) + landmarks.sum(-1), 1.0, atol=1e-4)
+    total = agents.sum(-1) + landmarks.sum(-1)
+    # A row is empty only where every slot the agent sees is all zero (simple_crypto's eve before alice speaks).
+    assert (np.isclose(total, 1.0, atol=1e-4) | (total == 0)).all() and np.isclose(total[1:], 1.0, atol=1e-4).all()
 
 
 def test_best_checkpoint_by_one_groups_return(tmp_path, capsys):

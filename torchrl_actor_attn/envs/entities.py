@@ -33,7 +33,8 @@ import numpy as np
 
 __all__ = ["LAYOUT_SCENARIOS", "EntityLayout", "Field", "Token", "entity_layouts", "layouts_of_world"]
 
-QUANTITIES = ("rel_pos", "pos", "vel", "good_vel", "comm", "color", "index", "holding", "cargo", "type")
+QUANTITIES = ("rel_pos", "pos", "vel", "good_vel", "comm", "color", "index", "holding", "cargo", "type",
+              "seen_rel_pos", "seen_vel", "in_forest")
 _P = 2  # mpe2's dim_p
 
 
@@ -44,9 +45,12 @@ class Field:
     ``quantity``: ``rel_pos`` (entity position minus the observer's), ``pos``, ``vel``, ``good_vel``
     (the velocity of a good agent, zero for an adversary: simple_tag), ``comm`` (the entity's
     message ``state.c``), ``color`` (its RGB colour, which names a goal in simple_push,
-    simple_reference and simple_speaker_listener), ``index`` (one-hot of the entity's number ``i``), and collect_treasure's
+    simple_reference and simple_speaker_listener), ``index`` (one-hot of the entity's number ``i``), collect_treasure's
     one-hots: ``holding`` (the treasure type a collector holds, zero when empty), ``cargo``
-    (``[deposit type | held type]`` of any agent) and ``type`` (a treasure's type).
+    (``[deposit type | held type]`` of any agent) and ``type`` (a treasure's type), and
+    simple_world_comm's forests: ``seen_rel_pos`` / ``seen_vel`` (``rel_pos`` / ``vel``, zero while
+    a forest hides the entity from the observer) and ``in_forest`` (``+1`` / ``-1`` per forest: the
+    entity is in it or not).
     """
 
     quantity: str
@@ -66,9 +70,10 @@ class Token:
 
     Args:
         kind: the entity type (tokens of one kind share an encoder): ``self``, ``landmark``,
-            ``agent``, ``adversary``, ``goal``, ``partner``.
+            ``agent``, ``adversary``, ``goal``, ``partner``, ``treasure``, ``key``, ``food``, ``forest``, ``leader``.
         ref: which entity: ``("self",)``, ``("landmark", k)`` (k-th landmark, boundaries skipped),
-            ``("other", j)`` (j-th other agent in world order, the observer skipped),
+            ``("other", j)`` (j-th other agent in world order, the observer skipped), ``("key",)`` (the
+            landmark whose colour is the speaker's key: simple_crypto),
             ``("nearest_landmark", r)`` / ``("nearest_other", r)`` (r-th nearest, closest first),
             ``("nearest_live_landmark", r)`` (the r-th nearest landmark still alive, collect_treasure's
             treasures: dead ones come last and read as zeros), or ``("attr", name)`` (the
@@ -169,7 +174,7 @@ class EntityLayout:
             elif what == "attr":
                 names.append(arg[0])
             else:
-                names.append(f"{what.replace('_', ' ')} {arg[0]}" + (" (padding)" if t.padding else ""))
+                names.append(" ".join([what.replace("_", " "), *map(str, arg)]) + (" (padding)" if t.padding else ""))
         return names
 
     def resolve(self, agent, world) -> list:
@@ -190,7 +195,7 @@ class EntityLayout:
             if entity is None:
                 continue  # a padded slot stays zero
             for f in t.fields:
-                obs[f.start:f.start + f.width] = _quantity(f, entity, agent)
+                obs[f.start:f.start + f.width] = _quantity(f, entity, agent, world)
         return obs
 
 
@@ -200,6 +205,9 @@ def _resolve(ref: tuple, agent, others: list, landmarks: list):
         return agent
     if what == "attr":
         return getattr(agent, arg[0])
+    if what == "key":  # simple_crypto: the key is a landmark's colour (its one-hot)
+        key = next(a for a in [agent, *others] if a.speaker).key  # alice's (mpe2 keeps the others' unset)
+        return next(lm for lm in landmarks if np.array_equal(lm.color, key))
     pool = {"landmark": landmarks, "other": others, "nearest_landmark": landmarks, "nearest_other": others,
             "nearest_live_landmark": landmarks}[what]
     if what.startswith("nearest"):
@@ -212,7 +220,26 @@ def _resolve(ref: tuple, agent, others: list, landmarks: list):
     return None if what == "nearest_live_landmark" and entity is not None and not entity.alive else entity
 
 
-def _quantity(field: Field, entity, agent) -> np.ndarray:
+def _forests_holding(entity, world) -> list[bool]:
+    """simple_world_comm's ``is_collision(entity, forest)`` for each forest, computed as mpe2 does."""
+    return [bool(np.sqrt(np.sum(np.square(entity.state.p_pos - f.state.p_pos))) < entity.size + f.size)
+            for f in world.forests]
+
+
+def _seen(entity, agent, world) -> bool:
+    """simple_world_comm: the observer sees ``entity`` when both share a forest, when neither is in
+    one, or when the observer is the leader (mpe2's ``observation``)."""
+    mine, theirs = _forests_holding(agent, world), _forests_holding(entity, world)
+    return agent.leader or any(a and b for a, b in zip(mine, theirs)) or not (any(mine) or any(theirs))
+
+
+def _quantity(field: Field, entity, agent, world) -> np.ndarray:
+    if field.quantity in ("seen_rel_pos", "seen_vel"):
+        if not _seen(entity, agent, world):
+            return 0.0
+        return entity.state.p_vel if field.quantity == "seen_vel" else entity.state.p_pos - agent.state.p_pos
+    if field.quantity == "in_forest":
+        return np.where(_forests_holding(entity, world), 1.0, -1.0)
     if field.quantity == "rel_pos":
         return entity.state.p_pos - agent.state.p_pos
     if field.quantity == "pos":
@@ -405,6 +432,58 @@ def _speaker_listener(scenario, world, group_agents: dict[str, list]) -> dict[st
     return layouts
 
 
+def _crypto(scenario, world, group_agents: dict[str, list]) -> dict[str, EntityLayout]:
+    """simple_crypto: alice (the speaker) sees the goal's colour and the key, bob the key and alice's
+    message, eve alice's message only. The goal and the key are landmark colours, so both map to a
+    landmark; nothing has a position or a self slot."""
+    layouts, width = {}, len(world.landmarks[0].color)
+    for group, agents in group_agents.items():
+        observer = agents[0]
+        others = [a for a in world.agents if a is not observer]
+        speaker = next((j for j, o in enumerate(others) if o.speaker), None)  # None: alice herself
+        b = _Builder()
+        if observer.speaker:
+            b.token("goal", ("attr", "goal_a"), b.field("color", width))
+        if not observer.adversary:
+            b.token("key", ("key",), b.field("color", width))
+        if speaker is not None:
+            b.token("agent", ("other", speaker), b.field("comm", world.dim_c))
+        layouts[group] = b.layout(len(agents))
+    return layouts
+
+
+def _world_comm(scenario, world, group_agents: dict[str, list]) -> dict[str, EntityLayout]:
+    """simple_world_comm: as simple_tag, with food and forests among the landmarks, other agents hidden
+    by forests (zeros), the observer's own forest flags and, for the adversaries, the leader's message."""
+    layouts = {}
+    kinds = ["landmark"] * (len(world.landmarks) - len(world.food) - len(world.forests)) \
+        + ["food"] * len(world.food) + ["forest"] * len(world.forests)
+    for group, agents in group_agents.items():
+        observer = agents[0]
+        others = [a for a in world.agents if a is not observer]
+        b = _Builder()
+        me = b.token("self", ("self",), b.field("vel"), b.field("pos"))
+        for k, kind in enumerate(kinds):
+            b.token(kind, ("landmark", k), b.field("rel_pos"))
+        # The leader is a kind of its own: the other adversaries also read its message.
+        slots = [b.token("leader" if o.leader and observer.adversary else "adversary" if o.adversary else "agent",
+                         ("other", j), b.field("seen_rel_pos")) for j, o in enumerate(others)]
+
+        good = [k for k, o in zip(slots, others) if not o.adversary]  # whose velocities follow
+        if observer.adversary:
+            for k in good:
+                b.extend(k, b.field("seen_vel"))
+            b.extend(me, b.field("in_forest", len(world.forests)))
+            # The leader's message (world.agents[0]): its own for the leader, another agent's for the rest.
+            b.extend(me if observer.leader else slots[0], b.field("comm", world.dim_c))
+        else:
+            b.extend(me, b.field("in_forest", len(world.forests)))
+            for k in good:
+                b.extend(k, b.field("seen_vel"))
+        layouts[group] = b.layout(len(agents))
+    return layouts
+
+
 #: Scenario name -> (the module of its mpe2 ``Scenario`` class, the layout builder).
 _BUILDERS = {
     "simple_spread": ("mpe2.simple_spread.simple_spread", _spread),
@@ -417,6 +496,8 @@ _BUILDERS = {
     "simple_push": ("mpe2.simple_push.simple_push", _push),
     "simple_reference": ("mpe2.simple_reference.simple_reference", _reference),
     "simple_speaker_listener": ("mpe2.simple_speaker_listener.simple_speaker_listener", _speaker_listener),
+    "simple_crypto": ("mpe2.simple_crypto.simple_crypto", _crypto),
+    "simple_world_comm": ("mpe2.simple_world_comm.simple_world_comm", _world_comm),
 }
 #: The scenarios with declared entity layouts.
 LAYOUT_SCENARIOS = tuple(sorted(_BUILDERS))

@@ -28,7 +28,7 @@ from ..evaluation.statistics import mean_ci
 __all__ = ["group_attention"]
 
 #: Entity kinds of the layouts that are landmarks, not agents (simple_adversary's goal is one).
-_LANDMARK_KINDS = ("landmark", "treasure", "goal")
+_LANDMARK_KINDS = ("landmark", "treasure", "goal", "key", "food", "forest")
 
 
 def group_attention(policy, env, *, episodes: int = 100, seed: int = 0, critic=None,
@@ -53,8 +53,10 @@ def group_attention(policy, env, *, episodes: int = 100, seed: int = 0, critic=N
         ``actor`` and ``critic`` (``None`` without a critic): source group -> target group ->
         ``mass`` and ``per_agent`` (each a mean with its 95% t-interval) and ``uniform_mass``,
         ``uniform_per_agent``. For ``ac-local`` the uniform reference spreads over every entity
-        slot of the source group's layout (under partial observability the slots a target group
-        fills vary from step to step, and the reference is the full-observability one).
+        slot of the source group's layout, each counted for the group it shows (under partial
+        observability the slots a target group fills vary from step to step, and the reference is
+        the full-observability one). A target an agent never observes (simple_crypto's eve does
+        not see bob) is left out.
 
     Raises:
         ValueError: the env has one group, or the policy writes no actor-attention.
@@ -99,8 +101,11 @@ def group_attention(policy, env, *, episodes: int = 100, seed: int = 0, critic=N
     layouts = None
     if local:
         from ..envs.entities import entity_layouts
+        from ..envs.utils import env_world
 
         layouts = entity_layouts(env)
+        group_of = {name: h for h, g in enumerate(groups) for name in env.group_map[g]}
+        world_order = [a.name for a in env_world(env).agents]
 
     def uniform(a: int, b: int | None) -> tuple[float, int]:
         """(uniform mass, entities seen) of group ``a``'s agents on group ``b`` (``None``: the landmarks)."""
@@ -108,8 +113,16 @@ def group_attention(policy, env, *, episodes: int = 100, seed: int = 0, critic=N
             seen = sizes[b] - (a == b)  # an agent does not attend to itself
             return seen / (n - 1), seen
         slots = [t for t in layouts[groups[a]].entities if not t.padding]
-        is_landmark = [t.kind in _LANDMARK_KINDS for t in slots]
-        seen = sum(is_landmark) if b is None else min(sizes[b] - (a == b), len(slots) - sum(is_landmark))
+        on_agents = [t for t in slots if t.kind not in _LANDMARK_KINDS]
+        if b is None:
+            seen = len(slots) - len(on_agents)
+        elif all(t.ref[0] == "other" for t in on_agents):
+            # Fixed slots: slot ("other", j) shows the same group's agent to every observer of group a
+            # (groups are contiguous in the world's order), so count those of group b.
+            others = [name for name in world_order if name != env.group_map[groups[a]][0]]
+            seen = sum(group_of[others[t.ref[1]]] == b for t in on_agents)
+        else:  # nearest-first slots: which groups fill them varies; as many as could
+            seen = min(sizes[b] - (a == b), len(on_agents))
         return seen / len(slots), seen
 
     def summary(source: str) -> dict[str, Any] | None:
