@@ -467,9 +467,22 @@ PAPER_SWEEP = ("actor-attn sweep --name paper --variants ac-head a-head no-head 
                "--eval-every 2000 --jobs 2")
 
 
-def tables_block() -> str:
-    """Tables I and II from the committed sweep reports (``results/sweeps/<NAME>/report.json``)."""
+def paper_reports() -> list[Path]:
+    """The committed sweep reports of the paper's task (``results/sweeps/<NAME>/report.json`` on
+    simple_spread in the paper's setting); a scenario's report, or simple_spread's at another N, is
+    not one (its evidence belongs under ``results/scenarios/``) and is left out of these tables."""
     reports = sorted((RESULTS / "sweeps").glob("*/report.json")) if (RESULTS / "sweeps").is_dir() else []
+    keep = []
+    for path in reports:
+        report = json.loads(path.read_text())
+        if "scenario" not in report and report.get("paper_setting", True):  # older reports: the paper's setting
+            keep.append(path)
+    return keep
+
+
+def tables_block() -> str:
+    """Tables I and II from the committed sweep reports of the paper's task (:func:`paper_reports`)."""
+    reports = paper_reports()
     if not reports:
         return ("_Not yet run._ The sweep behind these tables has not been run yet; the tables appear here once "
                 "`results/sweeps/<NAME>/report.json` is committed:\n\n"
@@ -486,7 +499,7 @@ def tables_block() -> str:
 def headline_block() -> str:
     """The README's short results table: per variant of the committed sweep reports, the mean over
     seeds with its 95% t-interval beside the paper's value."""
-    reports = sorted((RESULTS / "sweeps").glob("*/report.json")) if (RESULTS / "sweeps").is_dir() else []
+    reports = paper_reports()
     if not reports:
         return "_Not yet run._ The headline table appears here once `results/sweeps/<NAME>/report.json` is committed.\n"
     from torchrl_actor_attn.experiments.report import TABLES

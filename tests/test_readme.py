@@ -80,6 +80,18 @@ def test_readme_headline_table_is_the_sweep_report():
         assert f"**{stat['mean']:.3f}** [{lo:.3f}, {hi:.3f}]" in block, name
 
 
+def test_results_tables_take_only_the_paper_tasks_reports(tmp_path, monkeypatch):
+    import json
+
+    script = _tables_script()
+    monkeypatch.setattr(script, "RESULTS", tmp_path)
+    for name, report in [("paper", {}), ("seeds", {"paper_setting": True}), ("n6", {"paper_setting": False}),
+                         ("tag", {"scenario": "simple_tag"})]:
+        (tmp_path / "sweeps" / name).mkdir(parents=True)
+        (tmp_path / "sweeps" / name / "report.json").write_text(json.dumps(report))
+    assert [p.parent.name for p in script.paper_reports()] == ["paper", "seeds"]
+
+
 def test_committed_sweep_reports_carry_their_run_evidence():
     """Each finished run a committed report counts has its evidence committed beside it (a clean
     clone sees only what git tracks: an ignore rule that swallows it fails here)."""
