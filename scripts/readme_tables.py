@@ -189,28 +189,31 @@ def faithfulness_table() -> str:
         return "_(no results/explain/faithfulness*.json yet)_\n"
     reports = sorted((json.loads(path.read_text()) for path in files),
                      key=lambda d: (d["checkpoint"], d["baseline"] != "mean", d["baseline"]))
-    rows = ["| actor | neutral value | states | P(KL_most > KL_least) | mean KL most / least | median ratio | "
+    rows = ["| actor | agents | neutral value | states | P(KL_most > KL_least) | mean KL most / least | median ratio | "
             "top-1 agreement [95% CI] | Kendall τ [95% CI] | deletion area [95% CI] | decision flips: most-attended / "
             "random | τ with gradient importance [95% CI] | command |",
-            "| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |"]
+            "| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |"]
     for d in reports:
-        run = Path(d["checkpoint"]).parent.name
+        folder = Path(d["checkpoint"]).parent
+        run = f"{folder.parent.parent.name}/{folder.name}" if folder.parent.name == "runs" else folder.name  # a sweep's run
         ranks, deletion = d.get("rank_agreement", {}), d.get("deletion", {})
+        keys = ranks.get("trained", {}).get("keys")
+        agents = "–" if keys is None else keys + 1  # each agent ranks the N - 1 others
         for key, label in (("trained", f"trained `{run}`"), ("random_actor", "re-initialised")):
             r, ra, dc = d[key], ranks.get(key, {}), deletion.get(key)
             area = {"mean": dc["area_between"], "ci95": dc["area_ci95"]} if dc else None
-            rows.append(f"| {label} | {r['baseline']} | {r['states']} | {r['fraction_most_greater']:.3f} | "
+            rows.append(f"| {label} | {agents} | {r['baseline']} | {r['states']} | {r['fraction_most_greater']:.3f} | "
                         f"{r['mean_kl_most']:.2e} / {r['mean_kl_least']:.2e} | {r['median_ratio']:.2f} | "
                         f"{_ci(ra.get('top1'))} | {_ci(ra.get('kendall_tau'))} | {_ci(area)} | {_flips(ra)} | "
                         f"{_ci(ra.get('gradient', {}).get('kendall_tau'))} | `{d['command']}` |")
         control = ranks.get("trained", {}).get("random_attention")
         if control:
-            rows.append(f"| random attention (vs the trained importances) | {d['baseline']} | {d['states']} | – | – | – | "
+            rows.append(f"| random attention (vs the trained importances) | {agents} | {d['baseline']} | {d['states']} | – | – | – | "
                         f"{_ci(control['top1'])} | {_ci(control['kendall_tau'])} | – | – | – | `{d['command']}` |")
     rows.append("")
     rows.append("Top-1 agreement: the most-attended other agent is the one whose leave-one-out masking changes the "
-                "action distribution most (chance 0.5 with N = 3, where τ = 2·top-1 − 1 and top-1 equals "
-                "P(KL_most > KL_least)). Deletion area: area between the mean KL curves of deleting the others "
+                "action distribution most (chance 1 / (N − 1): 0.5 with N = 3, where τ = 2·top-1 − 1 and top-1 "
+                "equals P(KL_most > KL_least), and 0.2 with N = 6). Deletion area: area between the mean KL curves of deleting the others "
                 "most-attended first vs in random order, over the deleted fraction, in units of the KL with all "
                 "others masked (0 = no better than random). Decision flips: the fraction of (state, agent) pairs "
                 "whose arg-max action changes when the most-attended agent alone is masked, against a random other "
