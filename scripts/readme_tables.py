@@ -532,7 +532,60 @@ def headline_block() -> str:
     return "\n".join(parts)
 
 
-BLOCKS = {"tags": tags_table, "pretrained": pretrained_table, "results:headline": headline_block, "results:tables": tables_block, "results:cooperation": cooperation_table, "results:faithfulness": faithfulness_table, "results:reference": reference_table, "results:learning": learning_table,
+def _group_attention_rows(d: dict) -> list[str]:
+    """A table of a group-attention faithfulness report (``actor-attn faithfulness --episodes``): the
+    attention per agent of each (source, target) group pair, trained vs re-initialised vs uniform."""
+    trained, control = d["trained"], d.get("reinitialized") or {}
+    rows = [f"Attention per group, `{d['command']}` ({trained['episodes']} seeded episodes from seed {trained['seed']}): "
+            "the attention one agent of the source group puts on one agent of the target group, mean over steps, "
+            "agents and episodes [95% t-interval over episodes]; uniform attention beside it.", "",
+            "| source → target | actor, trained | actor, re-initialised | critic, trained (mean over heads) | uniform |",
+            "| --- | --- | --- | --- | --- |"]
+    for source, targets in trained["actor"].items():
+        for target, t in targets.items():
+            again = (control.get("actor") or {}).get(source, {}).get(target)
+            critic = (trained.get("critic") or {}).get(source, {}).get(target)
+            rows.append(f"| {source} → {target} | {_ci(t['per_agent'])} | {_ci(again['per_agent']) if again else '–'} | "
+                        f"{_ci(critic['per_agent']) if critic else '–'} | {t['uniform_per_agent']:.3f} |")
+    return rows + [""]
+
+
+def scenarios_block() -> str:
+    """The committed evidence beyond the paper's task (``results/scenarios/<NAME>/``): each sweep's
+    evaluation with its references, and the attention per group of its faithfulness reports."""
+    folder = RESULTS / "scenarios"
+    reports = sorted(folder.glob("*/report.json")) if folder.is_dir() else []
+    if not reports:
+        return "_(no results/scenarios/*/report.json yet)_\n"
+    from torchrl_actor_attn.experiments.scenario_report import markdown_tables
+
+    parts = []
+    for path in reports:
+        report = json.loads(path.read_text())
+        head = (f"#### `{path.parent.name}`\n\nFrom `{path.as_posix()}` (`{report['command']}`): {report['finished']} "
+                f"finished run{'s' * (report['finished'] != 1)} of {report['budget_episodes']} episodes")
+        if "scenario" in report:
+            parts.append(f"{head} on {report['scenario']}.\n\n{markdown_tables(report)}")
+        else:  # simple_spread off the paper's setting: its metric, with the scripted references
+            setting = ", ".join(f"{k}={v}" for k, v in report["setting"].items())
+            ev = report["evaluation"]
+            rows = [f"{head} on simple_spread ({setting}); paper_mean_reward over {ev['episodes']} seeded episodes "
+                    f"from seed {ev['seed']}, mean over seeds [95% t-interval].", "",
+                    "| | seeds | best.pt | last.pt |", "| --- | --- | --- | --- |"]
+            for name, v in report["variants"].items():
+                best, last = v["best"]["paper_mean_reward"], v["last"]["paper_mean_reward"]
+                rows.append(f"| {name} | {best['n']} | {_ci(best) if best.get('ci95') else _fmt(best['mean'])} | "
+                            f"{_ci(last) if last.get('ci95') else _fmt(last['mean'])} |")
+            rows += [f"| {name} (reference) | – | {_fmt(value)} | {_fmt(value)} |" for name, value in report["references"].items()]
+            parts.append("\n".join(rows) + "\n")
+        for faith in sorted(path.parent.glob("faithfulness*.json")):
+            d = json.loads(faith.read_text())
+            if isinstance(d.get("trained"), dict) and isinstance(d["trained"].get("actor"), dict):
+                parts.append("\n".join(_group_attention_rows(d)))
+    return "\n".join(parts)
+
+
+BLOCKS = {"tags": tags_table, "results:scenarios": scenarios_block, "pretrained": pretrained_table, "results:headline": headline_block, "results:tables": tables_block, "results:cooperation": cooperation_table, "results:faithfulness": faithfulness_table, "results:reference": reference_table, "results:learning": learning_table,
           "bench": bench_block, "quickstart": quickstart_block}
 
 # A Markdown link or image target: ](target) or ](target "title").
