@@ -214,6 +214,7 @@ def _curves(report: dict[str, Any], path: Path) -> Path | None:
             ax.axhline(ref[metric], ls=ls, lw=0.9, color="0.45", label=f"{name} ({ref[metric]:.2f})")
         ax.set_title("all agents" if metric == TOTAL else f"group {metric}", fontsize=9)
         ax.set_xlabel("training episodes")
+        ax.xaxis.set_major_formatter(lambda x, _: f"{x / 1000:g}k")  # "12500" labels run into each other
         ax.grid(alpha=0.3)
     axes[0][0].set_ylabel("eval mean episode return")
     axes[0][0].legend(fontsize=7, loc="best")
