@@ -562,7 +562,7 @@ def scenarios_block() -> str:
     parts = []
     for path in reports:
         report = json.loads(path.read_text())
-        head = (f"#### `{path.parent.name}`\n\nFrom `{path.as_posix()}` (`{report['command']}`): {report['finished']} "
+        head = (f"### `{path.parent.name}`\n\nFrom `{path.as_posix()}` (`{report['command']}`): {report['finished']} "
                 f"finished run{'s' * (report['finished'] != 1)} of {report['budget_episodes']} episodes")
         if "scenario" in report:
             parts.append(f"{head} on {report['scenario']}.\n\n{markdown_tables(report)}")
