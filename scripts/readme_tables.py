@@ -176,9 +176,12 @@ def scaling_table(d: dict) -> str:
 
 
 def _ci(r: dict | None, digits: int = 3) -> str:
-    """``mean [lo, hi]`` of a ``{"mean", "ci95"}`` entry, or a dash where the file has none."""
+    """``mean [lo, hi]`` of a ``{"mean", "ci95"}`` entry, the mean alone where it has no interval
+    (one seed), or a dash where the file has none."""
     if not r:
         return "–"
+    if r.get("ci95") is None:
+        return _fmt(r["mean"], digits)
     mean, lo, hi = (round(x, digits) + 0.0 for x in (r["mean"], *r["ci95"]))  # + 0.0: no "-0.000"
     return f"{mean:.{digits}f} [{lo:.{digits}f}, {hi:.{digits}f}]"
 
@@ -574,8 +577,7 @@ def scenarios_block() -> str:
                     "| | seeds | best.pt | last.pt |", "| --- | --- | --- | --- |"]
             for name, v in report["variants"].items():
                 best, last = v["best"]["paper_mean_reward"], v["last"]["paper_mean_reward"]
-                rows.append(f"| {name} | {best['n']} | {_ci(best) if best.get('ci95') else _fmt(best['mean'])} | "
-                            f"{_ci(last) if last.get('ci95') else _fmt(last['mean'])} |")
+                rows.append(f"| {name} | {best['n']} | {_ci(best)} | {_ci(last)} |")
             rows += [f"| {name} (reference) | – | {_fmt(value)} | {_fmt(value)} |" for name, value in report["references"].items()]
             parts.append("\n".join(rows) + "\n")
         for faith in sorted(path.parent.glob("faithfulness*.json")):
