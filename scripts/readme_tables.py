@@ -186,12 +186,22 @@ def _ci(r: dict | None, digits: int = 3) -> str:
     return f"{mean:.{digits}f} [{lo:.{digits}f}, {hi:.{digits}f}]"
 
 
+def _faithfulness_reports() -> list[dict]:
+    """Every committed masking-suite report: simple_spread's (``results/explain/``) and the ``suite`` of
+    each scenario's faithfulness report (``results/scenarios/<NAME>/``), scenario reports after."""
+    reports = [json.loads(path.read_text()) for path in sorted(RESULTS.glob("explain/faithfulness*.json"))]
+    for path in sorted(RESULTS.glob("scenarios/*/faithfulness*.json")):
+        d = json.loads(path.read_text())
+        if "suite" in d:
+            reports.append({**d["suite"], "checkpoint": d["checkpoint"], "command": d["command"],
+                            "scenario": d["scenario"]})
+    return sorted(reports, key=lambda d: ("scenario" in d, d["checkpoint"], d["baseline"] != "mean", d["baseline"]))
+
+
 def faithfulness_table() -> str:
-    files = sorted((RESULTS / "explain").glob("faithfulness*.json")) if (RESULTS / "explain").is_dir() else []
-    if not files:
+    reports = _faithfulness_reports()
+    if not reports:
         return "_(no results/explain/faithfulness*.json yet)_\n"
-    reports = sorted((json.loads(path.read_text()) for path in files),
-                     key=lambda d: (d["checkpoint"], d["baseline"] != "mean", d["baseline"]))
     rows = ["| actor | agents | neutral value | states | P(KL_most > KL_least) | mean KL most / least | median ratio | "
             "top-1 agreement [95% CI] | Kendall τ [95% CI] | deletion area [95% CI] | decision flips: most-attended / "
             "random | τ with gradient importance [95% CI] | command |",
@@ -199,6 +209,8 @@ def faithfulness_table() -> str:
     for d in reports:
         folder = Path(d["checkpoint"]).parent
         run = f"{folder.parent.parent.name}/{folder.name}" if folder.parent.name == "runs" else folder.name  # a sweep's run
+        if "scenario" in d:
+            run = f"{d['scenario']}: {run}"
         ranks, deletion = d.get("rank_agreement", {}), d.get("deletion", {})
         keys = ranks.get("trained", {}).get("keys")
         agents = "–" if keys is None else keys + 1  # each agent ranks the N - 1 others
@@ -216,14 +228,14 @@ def faithfulness_table() -> str:
     rows.append("")
     rows.append("Top-1 agreement: the most-attended other agent is the one whose leave-one-out masking changes the "
                 "action distribution most (chance 1 / (N − 1): 0.5 with N = 3, where τ = 2·top-1 − 1 and top-1 "
-                "equals P(KL_most > KL_least), and 0.2 with N = 6). Deletion area: area between the mean KL curves of deleting the others "
+                "equals P(KL_most > KL_least); 0.2 with N = 6, 0.333 on simple_tag's 4 agents, 0.143 on Rover-Tower's and collect_treasure's 8). Deletion area: area between the mean KL curves of deleting the others "
                 "most-attended first vs in random order, over the deleted fraction, in units of the KL with all "
                 "others masked (0 = no better than random). Decision flips: the fraction of (state, agent) pairs "
                 "whose arg-max action changes when the most-attended agent alone is masked, against a random other "
                 "agent (Serrano & Smith 2019). τ with gradient importance: Kendall τ between the attention and "
                 "|gradient × (input − neutral value)| of the chosen action's log-probability per other agent, a "
                 "second reference ranking. CIs: bootstrap over episodes (20 of 25 steps). "
-                "Deletion curves: the `.png` beside each JSON in `results/explain/`.")
+                "Deletion curves: the `.png` beside each JSON (`results/explain/`, `results/scenarios/<NAME>/`).")
     return "\n".join(rows) + "\n"
 
 
@@ -553,6 +565,25 @@ def _group_attention_rows(d: dict) -> list[str]:
     return rows + [""]
 
 
+def _ground_truth_rows(d: dict) -> list[str]:
+    """A table of a ground-truth faithfulness report (``actor-attn faithfulness --episodes`` on Rover-Tower):
+    the attention of each group on its true partner, trained vs re-initialised vs uniform."""
+    trained, control = d["trained"], d["reinitialized"]
+    rows = [f"Attention on the true partner, `{d['command']}` ({trained['episodes']} seeded episodes from seed "
+            f"{trained['seed']}): the weight an agent puts on its partner and how often the partner has its row's "
+            "largest weight, mean over steps and agents [95% t-interval over episodes]; uniform attention puts "
+            f"{d['uniform']:.3f} on every other agent.", "",
+            "| group | attention | on partner, trained | top-1, trained | on partner, re-initialised | "
+            "top-1, re-initialised | trained, per head |", "| --- | --- | --- | --- | --- | --- | --- |"]
+    for attention in ("actor", "critic"):
+        for group, t in (trained.get(attention) or {}).items():
+            again = (control.get(attention) or {}).get(group) or {}
+            heads = " / ".join(f"{h:.3f}" for h in t.get("heads", [])) or "–"
+            rows.append(f"| {group} | {attention} | {_ci(t['mean_attention'])} | {_ci(t['top1'])} | "
+                        f"{_ci(again.get('mean_attention'))} | {_ci(again.get('top1'))} | {heads} |")
+    return rows + [""]
+
+
 def scenarios_block() -> str:
     """The committed evidence beyond the paper's task (``results/scenarios/<NAME>/``): each sweep's
     evaluation with its references, and the attention per group of its faithfulness reports."""
@@ -582,7 +613,9 @@ def scenarios_block() -> str:
             parts.append("\n".join(rows) + "\n")
         for faith in sorted(path.parent.glob("faithfulness*.json")):
             d = json.loads(faith.read_text())
-            if isinstance(d.get("trained"), dict) and isinstance(d["trained"].get("actor"), dict):
+            if "uniform" in d:  # a scenario with a right answer
+                parts.append(f"Variant `{d['variant']}`. " + "\n".join(_ground_truth_rows(d)))
+            elif isinstance(d.get("trained"), dict) and isinstance(d["trained"].get("actor"), dict):
                 parts.append("\n".join(_group_attention_rows(d)))
     return "\n".join(parts)
 

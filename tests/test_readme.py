@@ -92,6 +92,37 @@ def test_results_tables_take_only_the_paper_tasks_reports(tmp_path, monkeypatch)
     assert [p.parent.name for p in script.paper_reports()] == ["paper", "seeds"]
 
 
+def test_scenario_faithfulness_reports_are_tabled(tmp_path, monkeypatch):
+    """A ground-truth report (Rover-Tower) gets its partner table, and a scenario's masking suite joins
+    simple_spread's in the faithfulness table, named by its scenario."""
+    import json
+
+    from torchrl_actor_attn.envs import make_env
+    from torchrl_actor_attn.explain import ground_truth_report
+    from torchrl_actor_attn.modules.actor import make_policy
+
+    script = _tables_script()
+    env = make_env("rover_tower", n_pairs=2, n_landmarks=2)
+    report = ground_truth_report(make_policy(env, hidden=8), env, "rover_tower", fresh_policy=make_policy(env, hidden=8),
+                                 episodes=2)
+    report = {**report, "command": "actor-attn faithfulness R/best.pt", "variant": "ac-head"}
+    rows = script._ground_truth_rows(report)
+    assert [r.split(" | ")[:2] for r in rows if r.startswith("| rover") or r.startswith("| tower")] == [
+        ["| rover", "actor"], ["| tower", "actor"]]
+    assert "uniform attention puts 0.333" in rows[0]
+
+    monkeypatch.setattr(script, "RESULTS", tmp_path)
+    suite = {"baseline": "mean", "states": 3}
+    (tmp_path / "explain").mkdir()
+    (tmp_path / "explain" / "faithfulness.json").write_text(json.dumps({**suite, "checkpoint": "runs/a/best.pt"}))
+    (tmp_path / "scenarios" / "rover").mkdir(parents=True)
+    (tmp_path / "scenarios" / "rover" / "faithfulness_x.json").write_text(json.dumps(
+        {**report, "checkpoint": "sweeps/rover/x/best.pt", "scenario": "rover_tower", "suite": suite}))
+    (tmp_path / "scenarios" / "rover" / "faithfulness_y.json").write_text(json.dumps(report))  # no suite (c-head)
+    assert [(d["checkpoint"], d.get("scenario")) for d in script._faithfulness_reports()] == [
+        ("runs/a/best.pt", None), ("sweeps/rover/x/best.pt", "rover_tower")]
+
+
 def test_committed_sweep_reports_carry_their_run_evidence():
     """Each finished run a committed report counts has its evidence committed beside it (a clean
     clone sees only what git tracks: an ignore rule that swallows it fails here)."""
