@@ -42,6 +42,17 @@ def _describe(info: dict[str, Any]) -> str:
     return " ".join(parts)
 
 
+def _try_lock(f) -> bool:
+    """Take ``f``'s exclusive ``flock`` without waiting; ``False`` when another open file holds it."""
+    import fcntl
+
+    try:
+        fcntl.flock(f, fcntl.LOCK_EX | fcntl.LOCK_NB)
+    except BlockingIOError:
+        return False
+    return True
+
+
 def lock_holder(run_dir: str | os.PathLike) -> dict[str, Any] | None:
     """What the lock file of ``run_dir`` says about its holder (``None`` without a readable one)."""
     try:
@@ -73,9 +84,7 @@ def live_holder(run_dir: str | os.PathLike) -> dict[str, Any] | None:
     except OSError:  # no lock file: never locked
         return None
     with f:
-        try:
-            fcntl.flock(f, fcntl.LOCK_EX | fcntl.LOCK_NB)
-        except BlockingIOError:
+        if not _try_lock(f):
             return lock_holder(run_dir) or {}
         fcntl.flock(f, fcntl.LOCK_UN)
     return None
@@ -115,8 +124,6 @@ class RunLock:
         return self.run_dir.resolve()
 
     def acquire(self) -> None:
-        import fcntl
-
         self.run_dir.mkdir(parents=True, exist_ok=True)
         with _guard:
             if self._key in _held:  # this process holds it already
@@ -124,18 +131,14 @@ class RunLock:
                 return
         f = open(self.run_dir / LOCK_FILE, "a+")
         deadline = time.monotonic() + self.wait
-        while True:
-            try:
-                fcntl.flock(f, fcntl.LOCK_EX | fcntl.LOCK_NB)
-                break
-            except BlockingIOError:
-                if time.monotonic() >= deadline:
-                    f.close()
-                    holder = lock_holder(self.run_dir)
-                    who = _describe(holder) if holder else "another process"
-                    raise RunLocked(f"run folder {str(self.run_dir)!r} is in use by {who}; wait for it to finish "
-                                    f"or stop it (the lock is {str(self.run_dir / LOCK_FILE)!r})") from None
-                time.sleep(min(1.0, max(0.01, deadline - time.monotonic())))
+        while not _try_lock(f):
+            if time.monotonic() >= deadline:
+                f.close()
+                holder = lock_holder(self.run_dir)
+                who = _describe(holder) if holder else "another process"
+                raise RunLocked(f"run folder {str(self.run_dir)!r} is in use by {who}; wait for it to finish "
+                                f"or stop it (the lock is {str(self.run_dir / LOCK_FILE)!r})")
+            time.sleep(min(1.0, max(0.01, deadline - time.monotonic())))
         stale = lock_holder(self.run_dir)
         if stale and stale.get("pid") is not None:  # the holder died without releasing: say what was taken over
             warnings.warn(f"run folder {str(self.run_dir)!r}: took over the stale lock of {_describe(stale)}, "
