@@ -134,6 +134,23 @@ def test_agent_colours_radii_landmarks_and_borders_are_where_the_world_puts_them
     assert len(set(E.AGENT_COLORS[:4])) == 4 and E.ARROW_COLOR not in E.AGENT_COLORS
 
 
+def test_marked_agent_gets_a_dashed_ring_and_nothing_else_changes():
+    ep = _episode(n_agents=3, steps=1)
+    plain = E.draw_attention_grid(ep, [1], targets=[0], values=False)
+    marked = E.draw_attention_grid(ep, [1], targets=[0], values=False, mark=2)
+    panel = marked.panel(0, 1)
+    changed = np.argwhere(np.abs(plain.image.astype(int) - marked.image.astype(int)).max(-1) > 0)
+    assert len(changed) > 0
+    centre = np.array(marked.pixel(panel, ep.agent_pos[0][2]))
+    radius_px = np.linalg.norm(changed - centre, axis=1)
+    ring = np.linalg.norm(np.array(marked.pixel(panel, ep.agent_pos[0][2] + [1.9 * 0.15, 0.0])) - centre)
+    assert np.all(np.abs(radius_px - ring) < 4), (radius_px.min(), radius_px.max(), ring)  # only the ring
+    with pytest.raises(ValueError, match="mark must be an agent index"):
+        E.draw_attention_grid(ep, [1], mark=7)
+    with pytest.raises(ValueError, match="1 marks for 2 episodes"):
+        E.draw_agent_across_episodes([ep, ep], 0, [1], marks=[2])
+
+
 def test_grid_size_grows_by_one_panel_per_row_and_column():
     ep = _episode(steps=4)
     small = E.draw_attention_grid(ep, [1], targets=[0], dpi=50).image.shape

@@ -122,17 +122,19 @@ def _compare_seeds(args, policy, env, config, critic, steps, out) -> int:
     names = list(episodes[0].agent_names or [f"agent_{i}" for i in range(episodes[0].n_agents)])
     agent = _agent_index(args.agent, names)
     truth = attention_ground_truth(config.scenario)
-    titles = []
+    titles, marks = [], []
     for s in seeds:
-        title = f"{config.variant}, seed {s}: {names[agent]}"
+        title, partner = f"{config.variant}, seed {s}: {names[agent]}", None
         if truth is not None:  # the episode's pairing: reset the env to that seed and read it
             env.reset(seed=s)
-            title += f" (true partner: {truth(env_world(env))[names[agent]]})"
+            partner = truth(env_world(env)).get(names[agent])
+            title += f" (true partner: {partner}, dashed ring)" if partner else ""
         titles.append(title)
+        marks.append(names.index(partner) if partner else None)
     stem = f"agent_{names[agent]}_seeds_{'_'.join(map(str, seeds))}"
     for source in ("actor", "critic") if critic is not None else ("actor",):
         path = out / (f"{stem}.png" if source == "actor" else f"{stem}_critic.png")
-        draw_agent_across_episodes(episodes, agent, steps, titles=titles, source=source, path=path)
+        draw_agent_across_episodes(episodes, agent, steps, titles=titles, marks=marks, source=source, path=path)
         print(f"{source}: {path}")
     return 0
 

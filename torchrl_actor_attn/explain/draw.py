@@ -230,8 +230,9 @@ def _in_arena(points: np.ndarray) -> np.ndarray:
 
 def _draw_panel(ax, episode: ExplanationEpisode, step: int, target: int, attention: np.ndarray,
                 view: tuple[float, float, float], max_width: float, values: bool,
-                border_width: float, landmark_attention: np.ndarray | None = None):
-    """Draw one Fig. 4 panel; return the arrow widths and attention values by other agent, then by landmark."""
+                border_width: float, landmark_attention: np.ndarray | None = None, mark: int | None = None):
+    """Draw one Fig. 4 panel (``mark``: an agent ringed in dashes); return the arrow widths and attention
+    values by other agent, then by landmark."""
     from matplotlib.patches import Circle
 
     cx, cy, half = view
@@ -255,6 +256,9 @@ def _draw_panel(ax, episode: ExplanationEpisode, step: int, target: int, attenti
     for i, p in enumerate(pos):
         ax.add_patch(Circle(p, episode.agent_size[i], facecolor=_agent_color(episode, i), edgecolor="black",
                             linewidth=1.6 if i == target else 0.6, zorder=3))
+    if mark is not None:
+        ax.add_patch(Circle(pos[mark], 1.9 * episode.agent_size[mark], facecolor="none", edgecolor="black",
+                            linestyle=(0, (2, 1.5)), linewidth=1.0, zorder=3.6))
     widths, shown = {}, {}
     row = attention[step - 1, target]
     for j in range(episode.n_agents):
@@ -319,6 +323,7 @@ def draw_attention_grid(
     max_width: float | None = None,
     values: bool = True,
     border_width: float = 4.0,
+    mark: int | None = None,
 ) -> AttentionFigure:
     """Draw the paper's Fig. 4: rows = target agents, columns = steps, arrows ∝ attention.
 
@@ -344,6 +349,7 @@ def draw_attention_grid(
             view's side.
         values: write the attention values on the arrows.
         border_width: width (points) of the coloured panel border.
+        mark: an agent drawn with a dashed ring in every panel (Rover-Tower: the true partner).
 
     Returns:
         an :class:`AttentionFigure` (image and per-panel geometry, including the arrow widths).
@@ -361,6 +367,9 @@ def draw_attention_grid(
     """
     steps = episode._check_steps(episode.steps if steps is None else steps)
     targets = _targets(episode, targets)
+    if mark is not None and (isinstance(mark, bool) or not isinstance(mark, numbers.Integral)
+                             or not 0 <= mark < episode.n_agents):
+        raise ValueError(f"mark must be an agent index in [0, {episode.n_agents}), got {mark!r}")
     attention = episode.attention(source)
     landmark_attention = episode.landmark_attention if source == "actor" else None
     panel_size = check_positive(panel_size, "panel_size")
@@ -385,7 +394,7 @@ def draw_attention_grid(
             y0 = height - title_h - top - (r + 1) * panel_size - r * gap
             ax = fig.add_axes((x0 / width, y0 / height, panel_size / width, panel_size / height))
             drawn = _draw_panel(ax, episode, step, target, attention, view, max_width, values, border_width,
-                                landmark_attention)
+                                landmark_attention, mark)
             if r == 0:
                 ax.set_title(f"step {step}", fontsize=9)
             if c == 0:
@@ -409,6 +418,7 @@ def draw_agent_across_episodes(
     steps: Iterable[int] | None = None,
     *,
     titles: Sequence[str] | None = None,
+    marks: Sequence[int | None] | None = None,
     source: str = "actor",
     path: str | os.PathLike | None = None,
     panel_size: float = 2.2,
@@ -422,6 +432,7 @@ def draw_agent_across_episodes(
         agent: the agent's index (a row of ``actor_attention``).
         steps: steps (columns), the same for every episode; default the first episode's ``steps``.
         titles: one title per episode (default: its seed).
+        marks: one agent per episode to ring in dashes (its true partner), or ``None``.
         source: ``"actor"`` or ``"critic"``.
         path: also write the PNG there (atomically).
         panel_size, dpi: as in :func:`draw_attention_grid`.
@@ -430,7 +441,7 @@ def draw_agent_across_episodes(
         the ``HxWx3`` uint8 image.
 
     Raises:
-        ValueError: no episodes, titles of another count, or an agent an episode does not have.
+        ValueError: no episodes, titles or marks of another count, or an agent an episode does not have.
 
     Example:
         >>> ep = ExplanationEpisode(
@@ -445,12 +456,15 @@ def draw_agent_across_episodes(
         raise ValueError("pass at least one episode")
     if titles is not None and len(titles) != len(episodes):
         raise ValueError(f"{len(titles)} titles for {len(episodes)} episodes")
+    if marks is not None and len(marks) != len(episodes):
+        raise ValueError(f"{len(marks)} marks for {len(episodes)} episodes")
     steps = episodes[0].steps if steps is None else tuple(steps)
     for ep in episodes:
         if not 0 <= agent < ep.n_agents:
             raise ValueError(f"agent {agent} is not in an episode of {ep.n_agents} agents")
     images = [draw_attention_grid(ep, steps, targets=[agent], source=source, panel_size=panel_size, dpi=dpi,
-                                  title=None if titles is None else titles[k]).image
+                                  title=None if titles is None else titles[k],
+                                  mark=None if marks is None else marks[k]).image
               for k, ep in enumerate(episodes)]
     width = max(im.shape[1] for im in images)  # pad to one width (tick labels may differ by a pixel)
     image = np.concatenate([np.pad(im, ((0, 0), (0, width - im.shape[1]), (0, 0)), constant_values=255)
