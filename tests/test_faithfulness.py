@@ -147,6 +147,20 @@ def test_rank_agreement_of_an_actor_that_ignores_its_attention(n):
     assert r["kendall_tau"]["mean"] == 0.0 and r["undefined_tau"] == r["pairs"]
 
 
+def test_top1_splits_ties_of_the_attention_as_of_the_importance():
+    """Uniform attention (ac-uniform) ties every key: its top-1 is chance, not whether the first key
+    happens to be the most important."""
+    from torchrl_actor_attn.explain.faithfulness import _top1
+
+    n = 5
+    valid = ~torch.eye(n, dtype=torch.bool)
+    uniform = valid.double() / (n - 1)
+    importance = torch.arange(n * n, dtype=torch.double).reshape(n, n)  # distinct: one most important key
+    assert torch.allclose(_top1(uniform, importance, 0.0, valid), torch.full((n,), 1 / (n - 1), dtype=torch.double))
+    peaked = torch.where(importance == importance.masked_fill(~valid, -1).amax(-1, keepdim=True), 0.9, 0.02) * valid
+    assert torch.equal(_top1(peaked, importance, 0.0, valid), torch.ones(n, dtype=torch.double))
+
+
 @pytest.mark.parametrize("n", [3, 4, 5])
 def test_erasing_the_most_attended_agent_flips_the_decision_and_gradients_rank_as_attention(n):
     order = _order(n)

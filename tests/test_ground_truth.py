@@ -19,8 +19,8 @@ from torchrl_actor_attn.modules.scripted import RoverTowerOracle
 class _KnownAttention:
     """The oracle's actions, with an actor-attention of 1 on each agent's true partner (or on another agent)."""
 
-    def __init__(self, env, wrong: bool = False):
-        self.env, self.wrong, self.oracle = env, wrong, RoverTowerOracle()
+    def __init__(self, env, wrong: bool = False, uniform: bool = False):
+        self.env, self.wrong, self.uniform, self.oracle = env, wrong, uniform, RoverTowerOracle()
         self.names = [n for g in env.group_map for n in env.group_map[g]]
 
     def __call__(self, td):
@@ -33,6 +33,8 @@ class _KnownAttention:
             if self.wrong:  # the agent after the partner, skipping itself
                 j = (j + 1) % n if (j + 1) % n != i else (j + 2) % n
             att[i, j] = 1.0
+        if self.uniform:  # every weight tied: 1 / (N - 1) off the diagonal
+            att = (1 - torch.eye(n)) / (n - 1)
         td.set(("rover", "actor_attention"), att[:4])
         td.set(("tower", "actor_attention"), att[4:])
         return td
@@ -46,6 +48,16 @@ def test_a_known_attention_scores_exactly(wrong, expected):
         assert r["actor"][group]["mean_attention"]["mean"] == pytest.approx(expected)
         assert r["actor"][group]["top1"]["mean"] == pytest.approx(expected)
     assert r["critic"] is None and r["uniform"] == pytest.approx(1 / 7)
+
+
+def test_a_uniform_attention_splits_its_ties():
+    """Uniform rows tie every other agent for the largest weight: top-1 is 1 / (N - 1), as by chance,
+    not the first index's hit."""
+    env = make_env("rover_tower", max_cycles=4)
+    r = partner_attention(_KnownAttention(env, uniform=True), env, "rover_tower", episodes=2)
+    for group in ("rover", "tower"):
+        assert r["actor"][group]["top1"]["mean"] == pytest.approx(1 / 7)
+        assert r["actor"][group]["mean_attention"]["mean"] == pytest.approx(1 / 7)
 
 
 def test_an_untrained_attention_sits_near_uniform_and_other_scenarios_are_refused():
@@ -87,6 +99,14 @@ def test_faithfulness_and_explain_report_the_true_partner_on_rover_tower(tmp_pat
     capsys.readouterr()
     assert main(["explain", str(run / "last.pt"), "--compare-seeds", "0", "--agent", "rover_9", "--out", str(tmp_path)]) == 2
     assert "--agent 'rover_9' is not an agent of the env: rover_0" in capsys.readouterr().err
+
+
+def test_faithfulness_of_an_mlp_actor_scores_the_critic_alone(tmp_path, capsys):
+    """c-head (MAAC: an MLP actor) has no actor-attention: its report scores the critic's attention only."""
+    report = _tiny_run_faithfulness("rover_tower", tmp_path / "run", tmp_path / "c.json", variant="c-head")
+    assert report["trained"]["actor"] is None and report["reinitialized"]["actor"] is None
+    assert set(report["trained"]["critic"]) == {"rover", "tower"} and "suite" not in report
+    assert "trained critic attention of the rover agents" in capsys.readouterr().out
 
 
 def test_attention_per_group_sums_to_one_and_faithfulness_reports_it_on_simple_tag(tmp_path, capsys):

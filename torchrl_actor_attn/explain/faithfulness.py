@@ -291,13 +291,16 @@ def _most(att: torch.Tensor, valid: torch.Tensor) -> torch.Tensor:
 
 
 def _top1(att: torch.Tensor, importance: torch.Tensor, tie_tol: float, valid: torch.Tensor) -> torch.Tensor:
-    """1 where the most-attended key is the most important one; ``1/k`` if ``k`` tie for the top."""
-    most = _most(att, valid).unsqueeze(-1)
-    imp = importance.masked_fill(~valid, -math.inf)
-    is_max = (imp >= imp.amax(-1, keepdim=True) - tie_tol) & valid
-    shape = torch.broadcast_shapes(att.shape, importance.shape)
-    most, is_max = most.expand(*shape[:-1], 1), is_max.expand(shape)
-    return is_max.gather(-1, most).squeeze(-1).double() / is_max.sum(-1).double()
+    """1 where the most-attended key is the most important one. Ties on either side are broken at
+    random in expectation: ``|A ∩ I| / (|A| |I|)`` for the sets ``A`` of keys tied for the largest
+    attention (within 1e-6: uniform attention ties them all) and ``I`` tied for the largest importance."""
+    def tied(x: torch.Tensor, tol: float) -> torch.Tensor:
+        x = x.masked_fill(~valid, -math.inf)
+        return (x >= x.amax(-1, keepdim=True) - tol) & valid
+
+    top_att, top_imp = tied(att, 1e-6), tied(importance, tie_tol)
+    both = (top_att & top_imp).sum(-1).double()
+    return both / (top_att.sum(-1).double() * top_imp.sum(-1).double())
 
 
 def _random_rows(shape, valid: torch.Tensor, generator: torch.Generator) -> torch.Tensor:

@@ -5,7 +5,9 @@ Where a scenario says whom each agent should attend to (Rover-Tower: each rover 
 directly, with no importance estimate in between:
 
 * **mean attention on the partner**: the weight an agent's row puts on its true partner;
-* **top-1 hit rate**: how often the partner has the row's largest weight.
+* **top-1 hit rate**: how often the partner has the row's largest weight (a tie for the largest
+  counts ``1 / k`` among ``k`` tied agents, as a random tie-break would on average, so uniform
+  attention scores ``1 / (N - 1)`` here too).
 
 Both are averaged over every step of seeded episodes and over the agents of each group, with a
 t-interval over episodes. Uniform attention scores ``1 / (N - 1)`` on the first by construction,
@@ -39,8 +41,9 @@ def partner_attention(policy, env, scenario: str, *, episodes: int = 100, seed: 
     """Score ``policy``'s actor-attention (and ``critic``'s attention) against the scenario's true partners.
 
     Args:
-        policy: a policy writing every group's ``(group, "actor_attention")`` (``make_policy(env)``
-            of a variant with an actor head).
+        policy: the policy played; its every group's ``(group, "actor_attention")`` is scored when it
+            writes one (a variant with an actor head: ``make_policy(env)``), and only the critic's
+            attention otherwise (c-head, c-uniform).
         env: the scenario's env (:func:`~torchrl_actor_attn.envs.make_env`).
         scenario: its name; it must declare a ground truth (``rover_tower``).
         episodes: seeded episodes ``seed, seed + 1, ...``.
@@ -50,7 +53,7 @@ def partner_attention(policy, env, scenario: str, *, episodes: int = 100, seed: 
         deterministic: arg-max actions.
 
     Returns:
-        ``{"episodes", "seed", "n_agents", "uniform", "actor": {group: scores}, "critic": ... or None}``,
+        ``{"episodes", "seed", "n_agents", "uniform", "actor": {group: scores} or None, "critic": ... or None}``,
         where ``scores`` are ``{"mean_attention": {mean, ci95, ...}, "top1": {...}}`` for the group's
         agents that have a partner, and the critic's also ``"heads"``: the mean attention on the
         partner of each head.
@@ -85,7 +88,8 @@ def partner_attention(policy, env, scenario: str, *, episodes: int = 100, seed: 
                 partner[index[name]] = index[other]
 
         def on_step(td, rows=rows):
-            rows["actor"].append(torch.cat([td.get((g, "actor_attention")) for g in groups], dim=-2).numpy())
+            if (groups[0], "actor_attention") in td.keys(True):
+                rows["actor"].append(torch.cat([td.get((g, "actor_attention")) for g in groups], dim=-2).numpy())
             if critic is not None:
                 keys = [key for g in groups for key in ((g, "observation"), (g, "action"))]
                 out = critic(td.select(*keys).clone())
@@ -101,7 +105,9 @@ def partner_attention(policy, env, scenario: str, *, episodes: int = 100, seed: 
                 heads_k = np.take_along_axis(att[:, agents], partner[agents][None, :, None, None], -1)[..., 0]
                 att = att.mean(axis=2)  # [T, agents, H] per head above; mean over heads from here
             on_partner = att[:, agents, partner[agents]]  # [T, agents]
-            hit = att[:, agents].argmax(-1) == partner[agents]
+            mine_rows = att[:, agents]  # [T, agents, N]
+            top = np.isclose(mine_rows, mine_rows.max(-1, keepdims=True), rtol=0.0, atol=1e-6)
+            hit = np.take_along_axis(top, partner[agents][None, :, None], -1)[..., 0] / top.sum(-1)  # ties split
             for g in groups:
                 mine = [a for a, i in enumerate(agents) if group_of[i] == g]
                 if mine:
