@@ -202,7 +202,7 @@ def faithfulness_table() -> str:
     reports = _faithfulness_reports()
     if not reports:
         return "_(no results/explain/faithfulness*.json yet)_\n"
-    rows = ["| actor | agents | neutral value | states | P(KL_most > KL_least) | mean KL most / least | median ratio | "
+    rows = ["| actor | agents / ranked keys | neutral value | states | P(KL_most > KL_least) | mean KL most / least | median ratio | "
             "top-1 agreement [95% CI] | Kendall τ [95% CI] | deletion area [95% CI] | decision flips: most-attended / "
             "random | τ with gradient importance [95% CI] | command |",
             "| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |"]
@@ -212,8 +212,8 @@ def faithfulness_table() -> str:
         if "scenario" in d:
             run = f"{d['scenario']}: {run}"
         ranks, deletion = d.get("rank_agreement", {}), d.get("deletion", {})
-        keys = ranks.get("trained", {}).get("keys")
-        agents = "–" if keys is None else keys + 1  # each agent ranks the N - 1 others
+        trained = ranks.get("trained", {})
+        agents = f"{trained['n_agents']} / {trained['keys']}" if "keys" in trained else "–"
         for key, label in (("trained", f"trained `{run}`"), ("random_actor", "re-initialised")):
             r, ra, dc = d[key], ranks.get(key, {}), deletion.get(key)
             area = {"mean": dc["area_between"], "ci95": dc["area_ci95"]} if dc else None
@@ -226,7 +226,9 @@ def faithfulness_table() -> str:
             rows.append(f"| random attention (vs the trained importances) | {agents} | {d['baseline']} | {d['states']} | – | – | – | "
                         f"{_ci(control['top1'])} | {_ci(control['kendall_tau'])} | – | – | – | `{d['command']}` |")
     rows.append("")
-    rows.append("Top-1 agreement: the most-attended other agent is the one whose leave-one-out masking changes the "
+    rows.append("Ranked keys: what each agent's attention ranks, the N − 1 other agents (ac-head) or the entity slots "
+                "of its own observation (ac-local: landmarks and the agents it sees). "
+                "Top-1 agreement: the most-attended other agent is the one whose leave-one-out masking changes the "
                 "action distribution most (chance 1 / (N − 1): 0.5 with N = 3, where τ = 2·top-1 − 1 and top-1 "
                 "equals P(KL_most > KL_least); 0.2 with N = 6, 0.333 on simple_tag's 4 agents, 0.143 on Rover-Tower's and collect_treasure's 8). Deletion area: area between the mean KL curves of deleting the others "
                 "most-attended first vs in random order, over the deleted fraction, in units of the KL with all "
