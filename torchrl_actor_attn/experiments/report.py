@@ -342,7 +342,9 @@ def build_report(sweep_dir: str | Path, episodes: int = 100, seed: int = 0, comm
 
     With ``cooperation``, the ``best.pt`` of every finished run of :data:`ALL_SEED_POLICIES`
     (ac-head and c-head: ours and MAAC) also plays Tables III-IV (:func:`cooperate_checkpoint`,
-    ``episodes`` per target from ``seed``), summarised over seeds with the paired difference.
+    ``episodes`` per target from ``seed``), summarised over seeds with the paired difference. A sweep
+    with scenario arguments (mpe2's partial observability) skips them: the counts place agents and
+    landmarks by hand, which only the full-observation simple_spread env can.
     """
     from tqdm.auto import tqdm
 
@@ -370,7 +372,7 @@ def build_report(sweep_dir: str | Path, episodes: int = 100, seed: int = 0, comm
         minutes.setdefault(run.variant, {})[str(run.seed)] = training_minutes(run.run_dir)
     bar.close()
     together = {}
-    if cooperation:
+    if cooperation and not manifest["config"].get("scenario_kwargs"):
         for run in finished:
             if run.variant in ALL_SEED_POLICIES:
                 total = cooperate_checkpoint(run.run_dir / "best.pt", episodes, seed)["rows"][-1]
