@@ -343,11 +343,12 @@ def build_report(sweep_dir: str | Path, episodes: int = 100, seed: int = 0, comm
     With ``cooperation``, the ``best.pt`` of every finished run of :data:`ALL_SEED_POLICIES`
     (ac-head and c-head: ours and MAAC) also plays Tables III-IV (:func:`cooperate_checkpoint`,
     ``episodes`` per target from ``seed``), summarised over seeds with the paired difference. A sweep
-    with scenario arguments (mpe2's partial observability) skips them: the counts place agents and
-    landmarks by hand, which only the full-observation simple_spread env can.
+    whose ``TrainConfig.paper_task`` is false (mpe2's partial observability) skips them: the counts
+    place agents and landmarks by hand, which only the full-observation simple_spread env can.
     """
     from tqdm.auto import tqdm
 
+    from ..training.config import TrainConfig
     from .sweep import MANIFEST, SweepRun, run_status
 
     sweep_dir = Path(sweep_dir)
@@ -372,7 +373,7 @@ def build_report(sweep_dir: str | Path, episodes: int = 100, seed: int = 0, comm
         minutes.setdefault(run.variant, {})[str(run.seed)] = training_minutes(run.run_dir)
     bar.close()
     together = {}
-    if cooperation and not manifest["config"].get("scenario_kwargs"):
+    if cooperation and TrainConfig.from_dict(manifest["config"], strict=False).paper_task:
         for run in finished:
             if run.variant in ALL_SEED_POLICIES:
                 total = cooperate_checkpoint(run.run_dir / "best.pt", episodes, seed)["rows"][-1]
