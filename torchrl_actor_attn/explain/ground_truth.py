@@ -28,6 +28,7 @@ from ..envs.scenarios import attention_ground_truth
 from ..envs.utils import env_world
 from ..evaluation.episodes import play_episode
 from ..evaluation.statistics import mean_ci
+from .faithfulness import _top1
 
 __all__ = ["ground_truth_report", "partner_attention"]
 
@@ -105,9 +106,12 @@ def partner_attention(policy, env, scenario: str, *, episodes: int = 100, seed: 
                 heads_k = np.take_along_axis(att[:, agents], partner[agents][None, :, None, None], -1)[..., 0]
                 att = att.mean(axis=2)  # [T, agents, H] per head above; mean over heads from here
             on_partner = att[:, agents, partner[agents]]  # [T, agents]
-            mine_rows = att[:, agents]  # [T, agents, N]
-            top = np.isclose(mine_rows, mine_rows.max(-1, keepdims=True), rtol=0.0, atol=1e-6)
-            hit = np.take_along_axis(top, partner[agents][None, :, None], -1)[..., 0] / top.sum(-1)  # ties split
+            # the suite's top-1 against a one-hot importance on the partner: ties split the same way
+            rows_agents = np.arange(len(agents))
+            is_partner, valid = torch.zeros(len(agents), len(names)), torch.ones(len(agents), len(names), dtype=torch.bool)
+            is_partner[rows_agents, partner[agents]] = 1.0
+            valid[rows_agents, agents] = False  # an agent's own column
+            hit = _top1(torch.from_numpy(att[:, agents]), is_partner, 0.0, valid).numpy()  # [T, agents]
             for g in groups:
                 mine = [a for a, i in enumerate(agents) if group_of[i] == g]
                 if mine:
