@@ -130,6 +130,27 @@ def test_a_sweep_of_another_setting_shows_no_paper_values(tmp_path):
 
 
 @pytest.mark.filterwarnings("ignore::UserWarning")
+def test_a_partial_observability_sweep_reports_without_tables_iii_iv(tmp_path, monkeypatch):
+    """mpe2's ``num_agent_neighbors`` is another env (not the paper task): the report evaluates its
+    runs but never plays the Tables III-IV counts, which place agents in the full-observation env."""
+    import torchrl_actor_attn.experiments.report as report_mod
+    from torchrl_actor_attn.training import TrainConfig, Trainer
+
+    partial = {"scenario_kwargs": {"num_agent_neighbors": 1}}
+    config = {k: v for k, v in TINY.items() if k != "progress"} | partial
+    s = Sweep("po", ["ac-local", "ac-head"], [0], config, root=tmp_path).validate()
+    s.folder.mkdir(parents=True)
+    write_manifest(s, None, {"command": "actor-attn sweep ..."})
+    for run in s.runs():
+        Trainer(TrainConfig(**TINY, **partial, variant=run.variant, seed=run.seed, run_dir=str(run.run_dir))).run()
+    monkeypatch.setattr(report_mod, "cooperate_checkpoint", lambda *a, **k: pytest.fail("played Tables III-IV"))
+    report = build_report(s.folder, episodes=1, seed=0)
+    assert report["finished"] == 2 and report["cooperation"] == {}
+    assert [(d["a"], d["b"]) for d in report["differences"]] == [("ac-local", "ac-head")]
+    assert "Tables III-IV" not in markdown_tables(report)
+
+
+@pytest.mark.filterwarnings("ignore::UserWarning")
 def test_report_files_and_readme_block(sweep_dir, tmp_path, monkeypatch):
     from torchrl_actor_attn.cli import main
 
