@@ -69,6 +69,25 @@ def test_padded_slots_get_no_attention():
     assert torch.allclose(att.sum(-1), torch.ones(2, 3))
 
 
+def test_a_zeroed_slot_is_erased_from_the_attention_and_the_rest_renormalised():
+    """Why ``faithfulness --baseline zeros`` is the exact attention erasure (Serrano & Smith 2019)
+    for ac-local: a slot set to zeros reads as padding, so its weight goes to the other slots in
+    proportion, ``att'_k = att_k / (1 - att_j)``, and nothing else about the head changes."""
+    torch.manual_seed(0)
+    net = LocalActorAttentionNet(ObservationLayout(3), 5, hidden=16)
+    obs = torch.randn(4, 3, 18)
+    att = net(obs)[1]
+    slots = net.layout.entities
+    for j, slot in enumerate(slots):
+        erased = obs.clone()
+        erased[:, 0, slot.index] = 0.0  # agent 0's slot j, every column (an agent slot's message too)
+        att2 = net(erased)[1]
+        rest = [k for k in range(len(slots)) if k != j]
+        assert (att2[:, 0, j] == 0).all()
+        torch.testing.assert_close(att2[:, 0, rest], att[:, 0, rest] / (1 - att[:, 0, j : j + 1]))
+        assert torch.equal(att2[:, 1:], att[:, 1:])
+
+
 def test_the_loss_reads_the_entity_attention_and_other_envs_are_refused(monkeypatch):
     _, policy, critic, loss, _ = build_components(TrainConfig(variant="ac-local", hidden=16, n_heads=2))
     assert "actor_attention_entropy" in loss.out_keys
