@@ -161,6 +161,28 @@ def test_top1_splits_ties_of_the_attention_as_of_the_importance():
     assert torch.equal(_top1(peaked, importance, 0.0, valid), torch.ones(n, dtype=torch.double))
 
 
+def test_the_erasure_and_deletion_order_breaks_exact_ties_at_random():
+    """Uniform attention ranks no key above another: its "most-attended" key (decision flips) and
+    its deletion order are drawn at random, not key 0 first; distinct attention keeps its order."""
+    from torchrl_actor_attn.explain.faithfulness import _attention_order
+
+    n, rows = 5, 4000
+    valid = ~torch.eye(n, dtype=torch.bool)
+    g = torch.Generator().manual_seed(0)
+    order = _attention_order((valid.double() / (n - 1)).expand(rows, n, n), valid, g)  # [rows, N, K]
+    assert (order[..., -1] == torch.arange(n)).all()  # the agent itself (invalid) is last
+    first = torch.nn.functional.one_hot(order[..., 0], n).double().mean(0)  # [N, K]: how often key k leads
+    assert torch.allclose(first, valid.double() / (n - 1), atol=0.03)
+    att = torch.softmax(torch.randn(rows, n, n, generator=g), -1).masked_fill(~valid, 0.0)
+    plain = att.masked_fill(~valid, -1.0).argsort(-1, descending=True)
+    assert torch.equal(_attention_order(att, valid, g), plain)
+    half = att.clone()
+    half[..., 1:3] = 2.0  # a partial tie above every other weight: agent 0 leads with key 1 or 2, equally often
+    lead = _attention_order(half, valid, g)[..., 0]
+    share = (lead[:, 0] == 1).double().mean()
+    assert torch.isin(lead[:, 0], torch.tensor([1, 2])).all() and 0.45 < float(share) < 0.55
+
+
 @pytest.mark.parametrize("n", [3, 4, 5])
 def test_erasing_the_most_attended_agent_flips_the_decision_and_gradients_rank_as_attention(n):
     order = _order(n)

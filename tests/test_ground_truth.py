@@ -109,6 +109,24 @@ def test_faithfulness_of_an_mlp_actor_scores_the_critic_alone(tmp_path, capsys):
     assert "trained critic attention of the rover agents" in capsys.readouterr().out
 
 
+def test_faithfulness_of_a_policy_only_file_needs_no_critic(tmp_path, capsys):
+    """``report --out`` keeps a run's policy without its critic: ``faithfulness`` says to pass
+    ``--no-critic``, and with it scores the actor-attention alone."""
+    from torchrl_actor_attn.pretrained import export_policy
+
+    run = tmp_path / "run"
+    _tiny_run_faithfulness("rover_tower", run, tmp_path / "full.json")
+    export_policy(run / "last.pt", tmp_path / "policy.pt", "ac-head__s0")
+    capsys.readouterr()
+    args = ["faithfulness", str(tmp_path / "policy.pt"), "--episodes", "2", "--states", "12", "--draws", "2",
+            "--out", str(tmp_path / "policy.json")]
+    assert main(args) == 2 and "pass --no-critic to leave the critic's attention out" in capsys.readouterr().err
+    assert main([*args, "--no-critic"]) == 0
+    report = json.loads((tmp_path / "policy.json").read_text())
+    full = json.loads((tmp_path / "full.json").read_text())
+    assert report["trained"]["critic"] is None and report["trained"]["actor"] == full["trained"]["actor"]
+
+
 def test_attention_per_group_sums_to_one_and_faithfulness_reports_it_on_simple_tag(tmp_path, capsys):
     from torchrl_actor_attn.explain import group_attention
 

@@ -161,12 +161,16 @@ def load_policy_from_args(args: argparse.Namespace, *, simple_spread_only: str |
 
 def load_critic_from_args(args: argparse.Namespace, env):
     """The trained critic of CHECKPOINT (``None`` without a critic head); ``None`` for ``--pretrained``,
-    whose exports hold no critic."""
-    if args.pretrained is not None:
+    whose exports hold no critic, and with ``--no-critic``."""
+    if args.pretrained is not None or args.no_critic:
         return None
+    from ..checkpoint import CheckpointError
     from ..training.restore import load_critic
 
-    return load_critic(args.checkpoint, env)
+    try:
+        return load_critic(args.checkpoint, env)
+    except CheckpointError as err:  # e.g. the policy-only policy.pt that report --out keeps
+        raise CheckpointError(f"{err}; pass --no-critic to leave the critic's attention out") from err
 
 
 def no_critic_note(args: argparse.Namespace) -> None:

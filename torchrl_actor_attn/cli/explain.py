@@ -25,13 +25,19 @@ from ._common import (
 )
 
 
+def _add_no_critic(parser) -> None:
+    parser.add_argument("--no-critic", action="store_true",
+                        help="leave the critic's attention out (a policy-only file, such as the policy.pt that "
+                             "report --out keeps, holds no critic)")
+
+
 def add_parsers(sub) -> None:
     ex = sub.add_parser("explain", help="Fig. 4 of one seeded episode: PNG grid, GIF, attention-over-time plot")
     add_policy_arguments(ex)
     ex.add_argument("--seed", type=int, default=0, help="reset seed of the episode")
     ex.add_argument("--steps", default="1-4", help="steps (columns) of the grid, e.g. 1-4 or 1,5,9")
     ex.add_argument("--out", default="explain", help="output folder")
-    ex.add_argument("--no-critic", action="store_true", help="do not record the critic's attention")
+    _add_no_critic(ex)
     ex.add_argument("--no-gif", action="store_true", help="skip the GIF")
     ex.add_argument("--compare-seeds", type=int, nargs="+", default=None, metavar="SEED",
                     help="instead of one episode's grid: --agent's attention in each of these episodes, one row "
@@ -47,6 +53,7 @@ def add_parsers(sub) -> None:
     sc.add_argument("--steps", default="1-4", help="steps (columns) of each grid")
     sc.add_argument("--at-radius", type=float, default=0.15, help="distance within which an agent is at a landmark")
     sc.add_argument("--out", default="scenes", help="output folder")
+    _add_no_critic(sc)
     sc.set_defaults(func=run_scenes)
     fa = sub.add_parser("faithfulness", help="does masking the most-attended agent change the policy more? (JSON)")
     add_policy_arguments(fa)
@@ -60,6 +67,7 @@ def add_parsers(sub) -> None:
     fa.add_argument("--episodes", type=int, default=100,
                     help="episodes scored on a scenario whose attention has a ground truth (rover_tower) or with "
                          "several agent groups (attention per group)")
+    _add_no_critic(fa)
     fa.add_argument("--out", default=None,
                     help="JSON output path (default: beside the checkpoint, or NAME.faithfulness.json); "
                          "the deletion-curve PNG goes beside it")
@@ -78,7 +86,7 @@ def run_explain(args: argparse.Namespace) -> int:
     from ..explain import partner_attention
 
     policy, env, config, source = load_policy_from_args(args)
-    critic = None if args.no_critic else load_critic_from_args(args, env)
+    critic = load_critic_from_args(args, env)
     if args.compare_seeds is not None:
         return _compare_seeds(args, policy, env, config, critic, steps, out)
     elif args.agent is not None:

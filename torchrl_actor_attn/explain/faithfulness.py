@@ -290,6 +290,15 @@ def _most(att: torch.Tensor, valid: torch.Tensor) -> torch.Tensor:
     return att.masked_fill(~valid, -math.inf).argmax(-1)
 
 
+def _attention_order(att: torch.Tensor, valid: torch.Tensor, g: torch.Generator) -> torch.Tensor:
+    """``[*B, N, K]``: the keys by decreasing attention, invalid keys last, keys of exactly equal
+    attention in a random order (from ``g``). Uniform attention ties every key: ranked by index,
+    its "most-attended" key would be key 0, a choice the attention never made."""
+    x = att.masked_fill(~valid, -math.inf)
+    perm = torch.rand(x.shape, generator=g).argsort(-1)
+    return perm.gather(-1, torch.argsort(x.gather(-1, perm), dim=-1, descending=True, stable=True))
+
+
 def _top1(att: torch.Tensor, importance: torch.Tensor, tie_tol: float, valid: torch.Tensor) -> torch.Tensor:
     """1 where the most-attended key is the most important one. Ties on either side are broken at
     random in expectation: ``|A ∩ I| / (|A| |I|)`` for the sets ``A`` of keys tied for the largest
@@ -495,7 +504,7 @@ def rank_agreement(
         (mean leave-one-out KL of the most-, second-most-, ... attended other agent),
         ``random_attention`` (``top1``, ``kendall_tau``), ``decision_flip`` (``most_attended``,
         ``random_key``: the fraction of pairs whose arg-max action changes when that one key is
-        masked; Serrano & Smith 2019) and ``gradient`` (``kendall_tau``, ``top1`` against the
+        masked; Serrano & Smith 2019; keys tied for the most attention are picked at random) and ``gradient`` (``kendall_tau``, ``top1`` against the
         gradient importance ``|grad x (input - baseline)|`` of the chosen action's log-probability
         summed over each key's entries, and ``kendall_tau_with_leave_one_out`` between the two
         reference rankings).
@@ -522,14 +531,16 @@ def rank_agreement(
     rand_att = _random_rows((draws, obs.shape[0]), valid, g)
     rand_top1 = _top1(rand_att, imp, tie_tol, valid).mean(0)
     rand_tau = _kendall_tau(rand_att, imp, tie_tol, valid)[0].mean(0)
-    # Importance of the r-th most-attended key (invalid keys sorted last by their -1 attention).
-    order = att.masked_fill(~valid, -1.0).argsort(-1, descending=True)[..., :n_keys]
-    by_rank = imp.gather(-1, order).mean((0, 1))
+    random_keys = _random_keys((draws, obs.shape[0]), valid, g)
+    # Importance of the r-th most-attended key (ties at random: drawn after the controls' draws,
+    # so that an attention without ties gets the controls it got before ties were broken).
+    order = _attention_order(att, valid, g)
+    by_rank = imp.gather(-1, order[..., :n_keys]).mean((0, 1))
     # Decision flips (Serrano & Smith 2019): does erasing the most-attended key change the arg-max
     # action, more often than erasing a random one?
     with _eval_mode(keys.net):
         k = att.shape[-1]
-        erase = torch.cat([_most(att, valid).unsqueeze(0), _random_keys((draws, obs.shape[0]), valid, g)])
+        erase = torch.cat([order[..., 0].unsqueeze(0), random_keys])
         erased = keys.masked_logits(obs, base, torch.nn.functional.one_hot(erase, k).bool())  # [1 + draws, S, N, A]
         flips = (erased.argmax(-1) != logits.argmax(-1)).double()
         grad = keys.gradient_importance(obs, base)  # a second reference ranking, from gradients
@@ -574,7 +585,7 @@ def deletion_curve(
     """The policy change as the other agents are masked one by one, most-attended first vs at random.
 
     Per (state, target agent ``i``): the other agents are masked *cumulatively* in agent ``i``'s
-    attention input (the masking of :func:`faithfulness`), in decreasing order of ``att_ij``, and,
+    attention input (the masking of :func:`faithfulness`), in decreasing order of ``att_ij`` (exact ties in a random order), and,
     as the control, in ``draws`` uniformly random orders; after each deletion
     ``KL(pi_i(.|s) || pi_i(.|masked))`` is measured. Both curves start at 0 (nothing masked) and end
     at the same value (all ``N - 1`` others masked). A faithful attention puts the agents the
@@ -609,14 +620,15 @@ def deletion_curve(
     k = torch.arange(1, m + 1).view(-1, 1, 1, 1)  # deletions 1 .. (number of keys)
     with _eval_mode(keys.net):
         logits, att = keys(obs)
-        # rank[s, i, j]: position of key j in i's deletion order; invalid keys last (never masked).
-        rank = att.masked_fill(~keys.valid, -math.inf).argsort(-1, descending=True).argsort(-1)
-        kl_att = _masked_kl(keys, obs, base, logits, rank < k)  # [m, S, N]
-        kl_rand = torch.zeros_like(kl_att)
+        kl_rand = 0.0
         for _ in range(draws):  # a loop over random orders, not agents: bounds the batch's memory
             rank_r = torch.rand(s, *keys.valid.shape, generator=g).masked_fill(~keys.valid, math.inf).argsort(-1).argsort(-1)
-            kl_rand += _masked_kl(keys, obs, base, logits, rank_r < k)
-        kl_rand /= draws
+            kl_rand = kl_rand + _masked_kl(keys, obs, base, logits, rank_r < k)
+        kl_rand = kl_rand / draws  # [m, S, N]
+        # rank[s, i, j]: position of key j in i's deletion order; invalid keys last (never masked),
+        # ties at random (after the random orders: see rank_agreement).
+        rank = _attention_order(att, keys.valid, g).argsort(-1)
+        kl_att = _masked_kl(keys, obs, base, logits, rank < k)
     zero = kl_att.new_zeros(1, s, n)
     diff = torch.cat([zero, kl_att - kl_rand])  # [m + 1, S, N(i)]
     # Trapezoid over x = k / m, per pair; normalised by the mean KL with every key masked.
