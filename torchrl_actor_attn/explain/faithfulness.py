@@ -504,9 +504,10 @@ def rank_agreement(
         (mean leave-one-out KL of the most-, second-most-, ... attended other agent),
         ``random_attention`` (``top1``, ``kendall_tau``), ``decision_flip`` (``most_attended``,
         ``random_key``: the fraction of pairs whose arg-max action changes when that one key is
-        masked; Serrano & Smith 2019; keys tied for the most attention are picked at random) and ``gradient`` (``kendall_tau``, ``top1`` against the
-        gradient importance ``|grad x (input - baseline)|`` of the chosen action's log-probability
-        summed over each key's entries, and ``kendall_tau_with_leave_one_out`` between the two
+        masked; Serrano & Smith 2019; keys tied for the most attention are picked at random) and
+        ``gradient`` (``kendall_tau``, ``top1`` against the gradient importance
+        ``|grad x (input - baseline)|`` of the chosen action's log-probability summed over each
+        key's entries, and ``kendall_tau_with_leave_one_out`` between the two
         reference rankings).
 
     **Keys.** For an :class:`ActorAttentionNet` the keys are the other agents; for ac-local's
@@ -585,9 +586,9 @@ def deletion_curve(
     """The policy change as the other agents are masked one by one, most-attended first vs at random.
 
     Per (state, target agent ``i``): the other agents are masked *cumulatively* in agent ``i``'s
-    attention input (the masking of :func:`faithfulness`), in decreasing order of ``att_ij`` (exact ties in a random order), and,
-    as the control, in ``draws`` uniformly random orders; after each deletion
-    ``KL(pi_i(.|s) || pi_i(.|masked))`` is measured. Both curves start at 0 (nothing masked) and end
+    attention input (the masking of :func:`faithfulness`), in decreasing order of ``att_ij`` (exact
+    ties in a random order), and, as the control, in ``draws`` uniformly random orders; after each
+    deletion ``KL(pi_i(.|s) || pi_i(.|masked))`` is measured. Both curves start at 0 (nothing masked) and end
     at the same value (all ``N - 1`` others masked). A faithful attention puts the agents the
     action depends on first, so its curve rises faster.
 
