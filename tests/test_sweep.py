@@ -231,8 +231,11 @@ def test_adopt_refuses_unfinished_runs_taken_slots_and_non_runs(tmp_path, monkey
     with pytest.raises(ValueError, match=r"two runs for the same \(variant, seed\)"):
         launch(s, adopt=[done, done])
     launch(s, progress=False, adopt=[done])
-    with pytest.raises(ValueError, match=r"slot .*c-head__s1' already exists"):
-        launch(s, progress=False, adopt=[done])
+    launch(s, progress=False, adopt=[done])  # the same command again goes on: the slot holds this run
+    other = _finished_run(tmp_path / "o", "c-head", 1)
+    (other / "summary.json").write_text(json.dumps({"episodes": 12, "best": 1.0}))
+    with pytest.raises(ValueError, match=r"slot .*c-head__s1' already exists and holds another run"):
+        launch(s, progress=False, adopt=[other])
 
 
 def test_dry_run_plans_without_writing(tmp_path, capsys):

@@ -310,13 +310,16 @@ def run_status(run: SweepRun, episodes: int) -> str:
     return "partial" if (run.run_dir / "config.json").is_file() else "missing"
 
 
-def check_adoptable(sweep: Sweep, source: str | Path, flag: str = "--adopt") -> SweepRun:
-    """The slot that the finished run in ``source`` (trained outside the sweep) may fill.
+def check_adoptable(sweep: Sweep, source: str | Path, flag: str = "--adopt") -> SweepRun | None:
+    """The slot that the finished run in ``source`` (trained outside the sweep) may fill, or
+    ``None`` where that slot already holds this very run (an earlier launch of the same command
+    adopted it, so relaunching the command goes on with the sweep).
 
     A run counts as one of the sweep's only if it was trained with the sweep's settings: its
     ``config.json`` must equal the sweep's resolved config in every setting but the per-run ones
     (variant, seed, folder) and the runtime knobs (threads, progress), its (variant, seed) must be
-    in the grid, it must be finished, and the slot must be empty (see :func:`adopt_run`).
+    in the grid, it must be finished, and the slot must be empty or hold the same run, judged by
+    a byte-equal ``summary.json`` (see :func:`adopt_run`).
 
     Raises:
         ValueError: naming what does not match (a setting, the grid, an unfinished run, a taken slot).
@@ -340,8 +343,18 @@ def check_adoptable(sweep: Sweep, source: str | Path, flag: str = "--adopt") -> 
         raise ValueError(f"{flag} {str(source)!r} has not finished its {want['episodes']} episodes; "
                          "finish it first (actor-attn train --resume) or let the sweep train the slot")
     if run.run_dir.exists():
-        raise ValueError(f"{flag} {str(source)!r}: the sweep's slot {str(run.run_dir)!r} already exists")
+        if _read_bytes(run.run_dir / "summary.json") == _read_bytes(source / "summary.json"):
+            return None
+        raise ValueError(f"{flag} {str(source)!r}: the sweep's slot {str(run.run_dir)!r} already exists "
+                         "and holds another run")
     return run
+
+
+def _read_bytes(path: Path) -> bytes | None:
+    try:
+        return path.read_bytes()
+    except OSError:
+        return None
 
 
 def adopt_run(run: SweepRun, source: str | Path) -> None:
@@ -521,9 +534,13 @@ def _check_folder(sweep: Sweep, adopt, restore) -> tuple[dict[str, Any] | None, 
     checked; nothing is written."""
     check_output_dir(sweep.folder, "the sweep folder (--root/--name)")
     old = check_manifest(sweep)
-    adopted = {check_adoptable(sweep, source): source for source in adopt}
-    if len(adopted) < len(adopt):
-        raise ValueError("--adopt names two runs for the same (variant, seed)")
+    adopted = {}
+    for source in adopt:
+        run = check_adoptable(sweep, source)  # None: an earlier launch adopted it already
+        if run in adopted:
+            raise ValueError("--adopt names two runs for the same (variant, seed)")
+        if run is not None:
+            adopted[run] = source
     restored = {}
     if restore is not None:
         manifest, restored = check_restorable(sweep, restore)
