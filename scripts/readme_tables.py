@@ -530,16 +530,18 @@ def headline_block() -> str:
         variants, seen = report["variants"], set()
         rows = ["| variant | paper's table | seeds | paper_mean_reward, mean [95% CI] | paper |",
                 "| --- | --- | --- | --- | --- |"]
-        for key, (_, table_rows) in TABLES.items():
-            for name, label in table_rows:
-                if name not in variants or name in seen:
-                    continue
-                seen.add(name)
-                stat = variants[name]["best"]["paper_mean_reward"]
-                ci = "" if stat.get("ci95") is None else f" [{_fmt(stat['ci95'][0])}, {_fmt(stat['ci95'][1])}]"
-                tables = "/".join(k.split("_")[1].upper() for k in TABLES if variants[name]["paper"].get(k) is not None)
-                rows.append(f"| {label} | {tables or '–'} | {stat['n']} | **{_fmt(stat['mean'])}**{ci} | "
-                            f"{_fmt(variants[name]['paper'].get(key), 2)} |")
+        # the paper's variants in its tables' order, then those beyond the paper (e.g. ac-local)
+        named = [(key, name, label) for key, (_, table_rows) in TABLES.items() for name, label in table_rows]
+        named += [(None, name, f"{name} (beyond the paper)") for name in variants]
+        for key, name, label in named:
+            if name not in variants or name in seen:
+                continue
+            seen.add(name)
+            stat = variants[name]["best"]["paper_mean_reward"]
+            ci = "" if stat.get("ci95") is None else f" [{_fmt(stat['ci95'][0])}, {_fmt(stat['ci95'][1])}]"
+            tables = "/".join(k.split("_")[1].upper() for k in TABLES if variants[name]["paper"].get(k) is not None)
+            rows.append(f"| {label} | {tables or '–'} | {stat['n']} | **{_fmt(stat['mean'])}**{ci} | "
+                        f"{_fmt(variants[name]['paper'].get(key), 2) if key else '–'} |")
         ev = report["evaluation"]
         rows += ["", f"Sweep `{report['sweep']}` (`{path.as_posix()}`): {report['finished']} finished runs of "
                      f"{report['budget_episodes']} episodes; `best.pt` of each run on {ev['episodes']} seeded episodes "
