@@ -492,12 +492,15 @@ def paper_reports() -> list[Path]:
     simple_spread in the paper's setting); a scenario's report, or simple_spread's at another N, is
     not one (its evidence belongs under ``results/scenarios/``) and is left out of these tables."""
     reports = sorted((RESULTS / "sweeps").glob("*/report.json")) if (RESULTS / "sweeps").is_dir() else []
+    from torchrl_actor_attn.experiments.report import TABLES
+
+    paper_variants = {name for _, rows in TABLES.values() for name, _ in rows}
     keep = []
     for path in reports:
         report = json.loads(path.read_text())
         if "scenario" not in report and report.get("paper_setting", True):  # older reports: the paper's setting
-            keep.append(path)
-    return keep
+            keep.append((not set(report["variants"]) <= paper_variants, path))
+    return [path for _, path in sorted(keep)]  # the paper's variants first, sweeps beyond the paper after
 
 
 def tables_block() -> str:
