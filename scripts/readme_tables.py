@@ -499,7 +499,7 @@ def paper_reports() -> list[Path]:
     for path in reports:
         report = json.loads(path.read_text())
         if "scenario" not in report and report.get("paper_setting", True):  # older reports: the paper's setting
-            keep.append((not set(report["variants"]) <= paper_variants, path))
+            keep.append((not set(report.get("variants", {})) <= paper_variants, path))
     return [path for _, path in sorted(keep)]  # the paper's variants first, sweeps beyond the paper after
 
 

@@ -86,10 +86,12 @@ def test_results_tables_take_only_the_paper_tasks_reports(tmp_path, monkeypatch)
     script = _tables_script()
     monkeypatch.setattr(script, "RESULTS", tmp_path)
     for name, report in [("paper", {}), ("seeds", {"paper_setting": True}), ("n6", {"paper_setting": False}),
-                         ("tag", {"scenario": "simple_tag"})]:
+                         ("tag", {"scenario": "simple_tag"}), ("local", {"variants": {"ac-local": {}, "ac-head": {}}}),
+                         ("zeta", {"variants": {"ac-head": {}}})]:
         (tmp_path / "sweeps" / name).mkdir(parents=True)
         (tmp_path / "sweeps" / name / "report.json").write_text(json.dumps(report))
-    assert [p.parent.name for p in script.paper_reports()] == ["paper", "seeds"]
+    # a sweep with a variant beyond the paper's tables comes after the paper's own sweeps
+    assert [p.parent.name for p in script.paper_reports()] == ["paper", "seeds", "zeta", "local"]
 
 
 def test_scenario_faithfulness_reports_are_tabled(tmp_path, monkeypatch):
