@@ -553,8 +553,8 @@ def robust_lines(report: dict[str, Any]) -> list[str]:
         ...      "verdict": "not resolved"}]}
         >>> print(robust_lines(r)[-2])  # doctest: +NORMALIZE_WHITESPACE
         - x - y (c): the paper has -0.07; here +0.060 [-0.080, 0.200] over 3 seeds: not resolved. At 3 seeds the
-        paired t-test detects a true difference of 0.250 with power 0.8; the difference seen here would need
-        17 seeds to be resolved, the paper's 14 (at the spread of these seeds).
+        paired t-test detects a true difference of 0.250 with power 0.8; with that power it needs 17 seeds to
+        find the difference seen here, 14 to find the paper's (at the spread of these seeds).
     """
     v, lines = report["variants"], []
     robust = {n: e["best"]["paper_mean_reward"].get("robust") for n, e in v.items()}
@@ -598,11 +598,12 @@ def _verdict_sentence(d: dict[str, Any]) -> str:
         said += f" The interval excludes the paper's {paper:+.2f}: these seeds rule out an effect that large."
     if power.get("mde") is not None:
         said += f" At {d['n']} seeds the paired t-test detects a true difference of {power['mde']:.3f} with power {POWER}"
+        # Seeds for power 0.8, not "to be resolved": a difference already resolved can still need more.
         observed = power.get("seeds_for_observed")
-        said += ("; the difference seen here would need "
-                 + (f"{observed} seeds" if observed is not None else "more than 10,000 seeds") + " to be resolved")
+        said += ("; with that power it needs "
+                 + (f"{observed} seeds" if observed is not None else "more than 10,000 seeds") + " to find the difference seen here")
         if paper is not None and power.get("seeds_for_paper") is not None:
-            said += f", the paper's {power['seeds_for_paper']}"
+            said += f", {power['seeds_for_paper']} to find the paper's"
         said += " (at the spread of these seeds)."
     return said
 
