@@ -555,3 +555,12 @@ def test_a_chunk_both_checkpoints_need_is_refused_by_name(tmp_path):
     with pytest.raises(CheckpointError, match=f"no usable checkpoint.*{oldest.name}.* is damaged"):
         Trainer(TrainConfig(**{**SMALL, "episodes": 12, "run_dir": str(run_dir)}), resume=True)
     assert (run_dir / "last.pt").exists()  # nothing moved aside when neither is usable
+
+
+def test_a_sparse_attention_run_resumes_bit_exact_and_rebuilds_its_mapping(tmp_path):
+    """--actor-attention is a model setting: saved in config.json, rebuilt on --resume (and by load_policy)."""
+    run = ["--variant", "ac-local", "--actor-attention", "entmax15", *KILL_RUN[:1], "16", *KILL_RUN[2:]]
+    reference = tmp_path / "reference"
+    _run_cli("train", *run, "--run-dir", str(reference))
+    assert json.loads((reference / "config.json").read_text())["actor_attention"] == "entmax15"
+    _signal_then_resume(run, reference, tmp_path, signal.SIGTERM, episodes=16)

@@ -266,7 +266,7 @@ def _group_faithfulness(args, policy, env, config, source, out, plot) -> int:
     critic = load_critic_from_args(args, env)
     with torch.random.fork_rng(devices=[]):
         torch.manual_seed(args.random_seed)
-        fresh_policy = make_policy(env, config.variant, hidden=config.hidden)
+        fresh_policy = make_policy(env, config.variant, hidden=config.hidden, actor_attention=config.actor_attention)
     report = {**source, "variant": config.variant, "scenario": config.scenario, "command": command_line(args),
               "trained": group_attention(policy, env, episodes=episodes, seed=args.seed, critic=critic),
               "reinitialized": group_attention(fresh_policy, env, episodes=episodes, seed=args.seed)}
@@ -298,7 +298,7 @@ def _ground_truth_faithfulness(args, policy, env, config, source, out, plot) -> 
     critic = load_critic_from_args(args, env)
     with torch.random.fork_rng(devices=[]):
         torch.manual_seed(args.random_seed)
-        fresh_policy = make_policy(env, config.variant, hidden=config.hidden)
+        fresh_policy = make_policy(env, config.variant, hidden=config.hidden, actor_attention=config.actor_attention)
         fresh_critic = (make_critic(env, config.variant, hidden=config.hidden, n_heads=config.n_heads)
                         if critic is not None and get_variant(config.variant).critic_head else None)
     report = ground_truth_report(policy, env, config.scenario, fresh_policy=fresh_policy, episodes=episodes,

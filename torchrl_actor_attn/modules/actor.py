@@ -20,7 +20,8 @@ from .._validation import (
 )
 from ..envs.utils import env_dims, group_dims
 from ..variants import Variant, get_variant
-from .agent_layers import AgentLinear, AgentMLP, agent_major_linear, others_index, scale_grad
+from .agent_layers import AgentLinear, AgentMLP, key_value_agent_major, others_index
+from .attention_maps import attention_weights, check_attention_map
 from .groups import AgentGroups, AgentGroupSpec, CrossGroupModule, group_specs
 
 
@@ -52,6 +53,9 @@ class ActorAttentionNet(nn.Module):
         share_head: one attention head (``W^q, W^k, W^v``) for all agents ("head-share").
         uniform: fix the attention at ``1/(N-1)`` on every other agent (the uniform control): the
             query is multiplied by zero, so the parameters and the code path stay the same.
+        attention: the mapping from scores to weights, ``"softmax"`` (the paper's), ``"sparsemax"``
+            or ``"entmax15"`` (:mod:`~torchrl_actor_attn.modules.attention_maps`: exact zeros, so an
+            agent with weight 0 has no local influence on the action).
 
     Forward:
         ``observation [*B, n_agents, obs_dim]`` -> ``(logits [*B, n_agents, n_actions],
@@ -89,15 +93,17 @@ class ActorAttentionNet(nn.Module):
         share_encoder: bool = False,
         share_head: bool = False,
         uniform: bool = False,
+        attention: str = "softmax",
     ) -> None:
         super().__init__()
         check_n_agents(n_agents)
+        self.attention = check_attention_map(attention, "attention")
         for value, name in (
             (obs_dim, "obs_dim"), (n_actions, "n_actions"), (hidden, "hidden"), (attend_dim, "attend_dim")
         ):
             check_positive_int(value, name)
-        if not head and (share_encoder or share_head or uniform):
-            raise ValueError("share_encoder/share_head/uniform need the attention head (head=True)")
+        if not head and (share_encoder or share_head or uniform or attention != "softmax"):
+            raise ValueError("share_encoder/share_head/uniform/attention need the attention head (head=True)")
         self.n_agents, self.obs_dim, self.n_actions, self.hidden = n_agents, obs_dim, n_actions, hidden
         self.attend_dim = attend_dim
         self.head, self.share_encoder, self.share_head = head, share_encoder, share_head
@@ -151,17 +157,11 @@ class ActorAttentionNet(nn.Module):
         q = self.query.forward_agent_major(e_own)  # [N, *B, d]
         if self.uniform:  # zero scores: softmax gives exactly 1/(N-1), with the same graph
             q = q * 0.0
-        # Keys and values in one product: [W_k | W_v], the key part with a zero bias.
-        w_kv = torch.cat([scale_grad(self.key.weight, self.key.grad_scale),
-                          scale_grad(self.value.weight, self.value.grad_scale)], dim=-1)
-        b_v = scale_grad(self.value.bias, self.value.grad_scale)
-        b_kv = torch.cat([torch.zeros_like(b_v), b_v], dim=-1)
-        kv = agent_major_linear(e_oth, w_kv, b_kv, shared=self.share_head)  # [N, N-1, *B, 2d]
-        k, v = kv.unflatten(-1, (2, d)).unbind(-2)
+        k, v = key_value_agent_major(self.key, self.value, e_oth)  # [N, N-1, *B, d] each
         v = act(v)
         scores = (k * q.unsqueeze(1)).sum(-1) / math.sqrt(d)  # [N(i), N-1, *B]
-        att = torch.softmax(scores, dim=1)
-        x = (att.unsqueeze(-1) * v).sum(1)  # [N, *B, d]
+        att = attention_weights(scores, self.attention, dim=1)
+        x = (att.unsqueeze(-1).to(v.dtype) * v).sum(1)  # [N, *B, d]
         h = act(self.mlp_actor.forward_agent_major(obs))
         logits = self.policy.forward_agent_major(torch.cat([h, x], dim=-1)).movedim(0, -2)
         # [*B, N, N] with an exact zero diagonal: row i holds att_ij at the columns j != i.
@@ -201,8 +201,8 @@ class ActorAttention(CheckedModule):
         logits_key: output key of the action logits; defaults to ``(group, "logits")``.
         attention_key: output key of the actor-attention; defaults to ``(group, "actor_attention")``.
             Not written when ``head=False``.
-        **net_kwargs: ``hidden``, ``attend_dim``, ``head``, ``share_encoder``, ``share_head``, ``uniform``
-            of the network.
+        **net_kwargs: ``hidden``, ``attend_dim``, ``head``, ``share_encoder``, ``share_head``, ``uniform``,
+            ``attention`` of the network.
 
     Example:
         >>> from tensordict import TensorDict
@@ -260,7 +260,7 @@ class CrossGroupActorAttentionNet(nn.Module):
     Args:
         group_map: group name -> :class:`AgentGroupSpec`.
         **net_kwargs: ``hidden``, ``attend_dim``, ``head``, ``share_encoder``, ``share_head``,
-            ``uniform`` of :class:`~torchrl_actor_attn.modules.ActorAttentionNet`.
+            ``uniform``, ``attention`` of :class:`~torchrl_actor_attn.modules.ActorAttentionNet`.
 
     Example:
         >>> net = CrossGroupActorAttentionNet({"adversary": AgentGroupSpec(3, 16, 5),
@@ -335,7 +335,8 @@ def make_cross_group_policy(module: CrossGroupActorAttention) -> ProbabilisticTe
     return policy
 
 
-def make_policy(env, variant: str | Variant = "ac-head", *, hidden: int = 128, group: str | None = None) -> ProbabilisticActor:
+def make_policy(env, variant: str | Variant = "ac-head", *, hidden: int = 128, group: str | None = None,
+                actor_attention: str = "softmax") -> ProbabilisticActor:
     """Build the actor of a paper variant for a TorchRL multi-agent env with discrete actions.
 
     Sizes and keys come from the env's specs: the group from ``env.group_map`` (the only group,
@@ -355,6 +356,8 @@ def make_policy(env, variant: str | Variant = "ac-head", *, hidden: int = 128, g
         hidden: hidden width of every layer.
         group: the one agent group to control; ``None`` for the env's only group or, in an env with
             several, all of them (each agent attends over every agent of every group).
+        actor_attention: the actor head's mapping from scores to weights: ``"softmax"`` (the
+            paper's), ``"sparsemax"`` or ``"entmax15"`` (exact zeros); needs an actor head.
 
     Example:
         >>> from torchrl_actor_attn import make_simple_spread_env
@@ -369,10 +372,14 @@ def make_policy(env, variant: str | Variant = "ac-head", *, hidden: int = 128, g
         (torch.Size([3]), torch.Size([1, 4]))
     """
     v = get_variant(variant)
+    check_attention_map(actor_attention)
+    if actor_attention != "softmax" and (not v.actor_head or v.uniform_actor):
+        raise ValueError(f"actor_attention={actor_attention!r} needs a learned actor head; variant {v.name!r} has "
+                         f"{'uniform attention' if v.uniform_actor else 'none'}")
     net_kwargs = dict(hidden=hidden, head=v.actor_head, share_encoder=v.share_encoder, share_head=v.share_head,
-                      uniform=v.uniform_actor)
+                      uniform=v.uniform_actor, attention=actor_attention)
     if v.local_actor:
-        return _make_local_policy(env, v, hidden, group)
+        return _make_local_policy(env, v, hidden, group, actor_attention)
     if group is None and len(getattr(env, "group_map", None) or {}) > 1:
         return make_cross_group_policy(CrossGroupActorAttention(group_specs(env), **net_kwargs))
     group, n_agents, obs_dim, n_actions = env_dims(env, group)
@@ -393,7 +400,7 @@ def _categorical_actor(module, env, group: str) -> ProbabilisticActor:
     )
 
 
-def _make_local_policy(env, variant: Variant, hidden: int, group: str | None):
+def _make_local_policy(env, variant: Variant, hidden: int, group: str | None, attention: str):
     """The ac-local policy: one :class:`~torchrl_actor_attn.modules.local_actor.LocalActorAttention`
     per group on its declared entity layout (:func:`~torchrl_actor_attn.envs.entities.entity_layouts`);
     several groups are sampled together as :func:`make_cross_group_policy` does."""
@@ -413,7 +420,7 @@ def _make_local_policy(env, variant: Variant, hidden: int, group: str | None):
         if (layouts[g].n_agents, layouts[g].obs_dim) != (n_agents, obs_dim):
             raise ValueError(f"group {g!r}: the env's observation is {n_agents} x {obs_dim}, its declared entity "
                              f"layout {layouts[g].n_agents} x {layouts[g].obs_dim} (a transform changed it?)")
-        actors[g] = LocalActorAttention(layouts[g], n_actions, group=g, hidden=hidden)
+        actors[g] = LocalActorAttention(layouts[g], n_actions, group=g, hidden=hidden, attention=attention)
     if len(actors) == 1:
         return _categorical_actor(actors[names[0]], env, names[0])
     module = TensorDictSequential(*actors.values())

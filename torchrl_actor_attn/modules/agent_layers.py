@@ -116,6 +116,31 @@ def agent_major_linear(
     return out.view(*x.shape[:-1], weight.shape[-1])
 
 
+def key_value_agent_major(key: AgentLinear, value: AgentLinear, x: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+    """Keys (``key`` has no bias) and values of agent-major ``x [N, *M, in]`` in one product.
+
+    ``[W_k | W_v]`` is applied with a bias that is zero on the key part: one ``baddbmm`` instead
+    of two, same values as ``key.forward_agent_major(x), value.forward_agent_major(x)``.
+
+    Example:
+        >>> k, v = AgentLinear(3, 4, 2, bias=False), AgentLinear(3, 4, 2)
+        >>> x = torch.randn(3, 5, 4)
+        >>> keys, values = key_value_agent_major(k, v, x)
+        >>> bool(torch.allclose(keys, k.forward_agent_major(x))), bool(torch.allclose(values, v.forward_agent_major(x)))
+        (True, True)
+    """
+    if key.bias is not None or value.bias is None or key.shared != value.shared:
+        raise ValueError("key_value_agent_major needs a bias-free key layer and a value layer with a bias, "
+                         "both per-agent or both shared")
+    w_kv = torch.cat([scale_grad(key.weight, key.grad_scale), scale_grad(value.weight, value.grad_scale)], dim=-1)
+    b_v = scale_grad(value.bias, value.grad_scale)
+    b_kv = torch.cat([torch.zeros_like(b_v), b_v], dim=-1)
+    kv = agent_major_linear(x, w_kv, b_kv, shared=key.shared)
+    if key.out_features == value.out_features:  # unbind's backward is one stack, a slice's a zero fill each
+        return kv.unflatten(-1, (2, key.out_features)).unbind(-2)
+    return kv[..., : key.out_features], kv[..., key.out_features:]
+
+
 class AgentMLP(nn.Module):
     """A stack of :class:`AgentLinear` layers with LeakyReLU between them (and none at the end).
 

@@ -11,6 +11,7 @@ conclusion names this as its limit. Here agent ``i``'s head attends over the ent
   paper's non-shared head);
 * query from agent ``i``'s self slot (its velocity and position), keys and values from the tokens,
   ``att_ik = softmax_k(q_i . k_ik / sqrt(d))`` over landmarks and agents together;
+  (or sparsemax / 1.5-entmax with ``attention=``, exact zeros);
 * MLP actor ``h_i = M_i(self slot)`` (``self_only=True``, default): the entities reach the action only
   through the head, so the attention is the only route by which what agent ``i`` sees of the others
   enters its policy; ``self_only=False`` lets ``M_i`` read the whole observation (as ac-head's does),
@@ -39,7 +40,8 @@ from torch import nn
 from .._validation import CheckedModule, check_agent_features, check_positive_int
 from ..envs.entities import EntityLayout
 from ..envs.layout import ObservationLayout
-from .agent_layers import AgentLinear, AgentMLP
+from .agent_layers import AgentLinear, AgentMLP, key_value_agent_major, scale_grad
+from .attention_maps import attention_weights, check_attention_map
 
 __all__ = ["LocalActorAttention", "LocalActorAttentionNet"]
 
@@ -56,6 +58,9 @@ class LocalActorAttentionNet(nn.Module):
         hidden: hidden width.
         attend_dim: width of query, key and value.
         self_only: the MLP actor reads the self slot only (default) or the whole observation.
+        attention: ``"softmax"`` (default), ``"sparsemax"`` or ``"entmax15"``
+            (:mod:`~torchrl_actor_attn.modules.attention_maps`): the sparse mappings give unattended
+            slots weight exactly 0, and such a slot has no local influence on the action.
 
     Forward:
         ``observation [*B, N, obs_dim]`` -> ``(logits [*B, N, n_actions], entity_attention [*B, N, E])``
@@ -69,7 +74,7 @@ class LocalActorAttentionNet(nn.Module):
     """
 
     def __init__(self, layout: EntityLayout | ObservationLayout, n_actions: int, *, hidden: int = 128,
-                 attend_dim: int = 32, self_only: bool = True) -> None:
+                 attend_dim: int = 32, self_only: bool = True, attention: str = "softmax") -> None:
         super().__init__()
         if isinstance(layout, ObservationLayout):
             layout = layout.entities()
@@ -81,32 +86,41 @@ class LocalActorAttentionNet(nn.Module):
             check_positive_int(value, name)
         if not isinstance(self_only, bool):
             raise TypeError(f"self_only must be a bool, got {self_only!r}")
+        self.attention = check_attention_map(attention, "attention")
         entities = layout.entities
         if not entities:
             raise ValueError("the layout has no entity slots to attend over")
         self.layout, self.n_agents, self.obs_dim, self.n_actions = layout, n, layout.obs_dim, n_actions
         self.hidden, self.attend_dim, self.self_only = hidden, attend_dim, self_only
         self.n_entities = len(entities)
-        # One encoder per entity kind (per agent: the paper's non-shared head); the slots of one kind
-        # are gathered with one index, so the forward pass has no loop over entities or agents.
+        # One encoder per entity kind (per agent: the paper's non-shared head). All slots are encoded
+        # by ONE batched product: each slot's input is gathered to the widest kind's width (zero
+        # columns past its own) and multiplied by its kind's weights, zero-padded to that width, so
+        # the forward pass has no loop over entities, kinds or agents, and no join of token blocks.
         self.kinds = list(dict.fromkeys(t.kind for t in entities))
-        index, presence, order = {}, {}, []
-        for kind in self.kinds:
-            slots = [k for k, t in enumerate(entities) if t.kind == kind]
-            order += slots
-            index[kind] = torch.tensor([entities[k].index for k in slots])  # [E_k, w_k]
+        width = max(len(t.index) for t in entities)
+        zero_column = layout.obs_dim  # the index of a zero column appended to the observation
+        index, presence, kind_of_slot = [], [], []
+        for t in entities:
+            index.append(list(t.index) + [zero_column] * (width - len(t.index)))
             # Columns that tell padding: the relative position (zero only for padding), else all.
-            columns = [f.quantity for f in entities[slots[0]].fields for _ in range(f.width)]
-            presence[kind] = torch.tensor([c for c, q in enumerate(columns) if q == "rel_pos"] or range(len(columns)))
+            columns = [f.quantity for f in t.fields for _ in range(f.width)]
+            tell = [c for c, q in enumerate(columns) if q == "rel_pos"] or range(len(columns))
+            presence.append([c in tell for c in range(width)])
+            kind_of_slot.append(self.kinds.index(t.kind))
         own = layout.self_token.index if layout.self_token is not None else []
         # Index tensors as plain attributes, not buffers: the loss's functional copies of the actor
         # (and its target) would otherwise hold them as parameters to update.
-        self._indices = {"index": index, "presence": presence, "order": torch.argsort(torch.tensor(order)),
+        self._indices = {"index": torch.tensor(index),  # [E, width] in observation order
+                         "presence": torch.tensor(presence),  # [E, width]
+                         "kind": torch.tensor(kind_of_slot),  # [E]
                          "padding": torch.tensor([t.padding for t in entities]),
                          "own": torch.tensor(own, dtype=torch.long)}
+        self._width = width
         self._on_device: dict = {}
         own_width = max(len(own), 1)  # no self slot (simple_adversary): the encoder's bias is the query
-        self.encoders = nn.ModuleDict({kind: AgentLinear(n, index[kind].shape[-1], hidden) for kind in self.kinds})
+        widths = {t.kind: len(t.index) for t in entities}
+        self.encoders = nn.ModuleDict({kind: AgentLinear(n, widths[kind], hidden) for kind in self.kinds})
         self.self_encoder = AgentLinear(n, own_width, hidden)
         self.query = AgentLinear(n, hidden, attend_dim, bias=False)
         self.key = AgentLinear(n, hidden, attend_dim, bias=False)
@@ -124,23 +138,47 @@ class LocalActorAttentionNet(nn.Module):
         check_agent_features(observation, "observation", self.n_agents, self.obs_dim)
         act = nn.functional.leaky_relu
         ix = self._gather_indices(observation.device)
-        own = observation[..., ix["own"]] if ix["own"].numel() else observation[..., :1] * 0
-        slots = [observation[..., ix["index"][kind]] for kind in self.kinds]  # [*B, N, E_k, w_k]
-        tokens = torch.cat([act(self.encoders[kind](x, agent_dim=-3)) for kind, x in zip(self.kinds, slots)],
-                           dim=-2)[..., ix["order"], :]  # [*B, N, E, H] in observation order
+        # Agent-major and slot-major ([N, E, *B, ...], as ActorAttentionNet's [N, N-1, *B, ...]): every
+        # per-agent layer is one baddbmm over contiguous rows (slots x batch folded together).
+        obs = observation.movedim(-2, 0)  # [N, *B, F]
+        own = obs[..., ix["own"]] if ix["own"].numel() else obs[..., :1] * 0
+        padded_obs = torch.cat([obs, obs.new_zeros(*obs.shape[:-1], 1)], dim=-1)
+        slots = padded_obs[..., ix["index"]].movedim(-2, 1).contiguous()  # [N, E, *B, width]
+        tokens = act(self._encode_slots(slots, ix["kind"]))  # [N, E, *B, H]
         # A slot whose relative position is exactly zero is padding (mpe2's partial observability
         # zero-pads missing entities; a real entity at exactly the agent's position has probability
         # zero): never attended.
-        padded = torch.cat([x[..., ix["presence"][kind]].eq(0).all(-1) for kind, x in zip(self.kinds, slots)],
-                           dim=-1)[..., ix["order"]] | ix["padding"]
-        q = self.query(act(self.self_encoder(own)))  # [*B, N, d]
-        k = self.key(tokens, agent_dim=-3)
-        v = act(self.value(tokens, agent_dim=-3))
-        scores = (k * q.unsqueeze(-2)).sum(-1) / math.sqrt(self.attend_dim)
-        attention = torch.softmax(scores.masked_fill(padded, float("-inf")), dim=-1).nan_to_num(0.0)
-        x = (attention.unsqueeze(-1) * v).sum(-2)
-        h = act(self.mlp_actor(own if self.self_only else observation))
-        return self.policy(torch.cat([h, x], dim=-1)), attention
+        lead = (1,) * (obs.dim() - 2)
+        presence = ix["presence"].view(-1, *lead, self._width)
+        padded = (slots.eq(0) | ~presence).all(-1) | ix["padding"].view(-1, *lead)  # [N, E, *B]
+        q = self.query.forward_agent_major(act(self.self_encoder.forward_agent_major(own)))  # [N, *B, d]
+        k, v = key_value_agent_major(self.key, self.value, tokens)  # [N, E, *B, d] each, one product
+        scores = (k * q.unsqueeze(1)).sum(-1) / math.sqrt(self.attend_dim)  # [N, E, *B]
+        att = attention_weights(scores, self.attention, dim=1, mask=padded)
+        x = (att.unsqueeze(-1).to(v.dtype) * act(v)).sum(1)  # [N, *B, d]
+        h = act(self.mlp_actor.forward_agent_major(own if self.self_only else obs))
+        logits = self.policy.forward_agent_major(torch.cat([h, x], dim=-1)).movedim(0, -2)
+        return logits, att.movedim(1, -1).movedim(0, -2)
+
+    def _encode_slots(self, slots: torch.Tensor, kind: torch.Tensor) -> torch.Tensor:
+        """Every slot through its kind's encoder in one product: ``[N, E, *B, width] -> [N, E, *B, H]``.
+
+        The kinds' weights ``[N, w_k, H]`` are zero-padded to ``width`` rows and gathered per slot
+        (``[N, E, width, H]``, small); the rows ``*B`` of every (agent, slot) pair then go through
+        one ``baddbmm``.
+        """
+        weights, biases = [], []
+        for name in self.kinds:  # the kinds' parameters (2 in simple_spread), not the data
+            enc = self.encoders[name]
+            w = scale_grad(enc.weight, enc.grad_scale)
+            weights.append(nn.functional.pad(w, (0, 0, 0, self._width - w.shape[-2])))
+            biases.append(scale_grad(enc.bias, enc.grad_scale))
+        weight = torch.stack(weights, 1)[:, kind]  # [N, E, width, H]
+        bias = torch.stack(biases, 1)[:, kind]  # [N, E, H]
+        n, e = slots.shape[:2]
+        rows = slots.reshape(n * e, -1, self._width)
+        out = torch.baddbmm(bias.reshape(n * e, 1, -1), rows, weight.reshape(n * e, self._width, -1))
+        return out.view(*slots.shape[:-1], out.shape[-1])
 
 
 class LocalActorAttention(CheckedModule):

@@ -174,7 +174,7 @@ def load_export(path: str | os.PathLike, env=None, *, sha256: str | None = None,
         if n_agents != config.n_agents:
             raise ValueError(f"pretrained export {source!r} was trained with n_agents={config.n_agents}; "
                              f"the env has {n_agents} agents")
-    policy = make_policy(env, config.variant, hidden=config.hidden)
+    policy = make_policy(env, config.variant, hidden=config.hidden, actor_attention=config.actor_attention)
     load_state_dict_checked(policy, state.get("policy"), source, f"{config.variant!r} policy")
     return policy, env, config
 

@@ -192,7 +192,7 @@ def build_components(config: TrainConfig, env=None, device: str | torch.device |
     env = env or make_training_env(config, seed=config.seed)
     # Moved before the loss is built, so that the loss's functional parameters are these very
     # tensors (the collector's policy and the loss's actor share weights, no copy to sync).
-    policy = make_policy(env, config.variant, hidden=config.hidden).to(device)
+    policy = make_policy(env, config.variant, hidden=config.hidden, actor_attention=config.actor_attention).to(device)
     critic = make_critic(env, config.variant, hidden=config.hidden, n_heads=config.n_heads).to(device)
     loss = MAACLoss(
         policy,

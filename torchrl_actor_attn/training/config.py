@@ -31,6 +31,10 @@ SCENARIO_NAMES = ("collect_treasure", "rover_tower", "simple", "simple_adversary
                   "simple_line", "simple_push", "simple_reference", "simple_speaker_listener", "simple_spread",
                   "simple_tag", "simple_world_comm")
 
+#: The actor heads' mappings from scores to weights (:data:`torchrl_actor_attn.modules.attention_maps.ATTENTION_MAPS`;
+#: a test keeps the two equal), named here so that the CLI's parser needs no import of torch.
+ACTOR_ATTENTIONS = ("softmax", "sparsemax", "entmax15")
+
 #: The arithmetic a run trains with; ``"auto"`` (a config's default) is resolved to one of them when
 #: a run starts (:func:`~torchrl_actor_attn.training.bfloat16.resolve_precision`) and saved so.
 PRECISIONS = ("float32", "bfloat16")
@@ -99,6 +103,8 @@ class TrainConfig:
     max_cycles: int = _f(25, "steps per episode")
     local_ratio: float = _f(0.5, "weight of the local (collision) reward in mpe2's reward")
     hidden: int = _f(128, "hidden width of actor and critic")
+    actor_attention: str = _f("softmax", "the actor head's mapping from scores to weights: 'softmax' (the paper's), "
+                                         "'sparsemax' or 'entmax15' (exact zeros: an ignored key has weight 0)")
     n_heads: int = _f(4, "critic attention heads")
     buffer_size: int = _f(1_000_000, "replay buffer capacity in joint steps")
     batch_size: int = _f(256, "transitions per gradient step (MAAC: 1024)")
@@ -204,6 +210,12 @@ class TrainConfig:
         for name in ("learn_alpha", "normalize_rewards", "progress"):
             if not isinstance(getattr(self, name), bool):
                 problems.append(f"{name} must be a bool, got {getattr(self, name)!r}")
+        if self.actor_attention not in ACTOR_ATTENTIONS:
+            problems.append(f"actor_attention must be one of {', '.join(ACTOR_ATTENTIONS)}, got {self.actor_attention!r}")
+        elif self.actor_attention != "softmax" and self.variant in VARIANTS and (
+                not VARIANTS[self.variant].actor_head or VARIANTS[self.variant].uniform_actor):
+            problems.append(f"actor_attention={self.actor_attention!r} needs a learned actor head; variant "
+                            f"{self.variant!r} has {'uniform attention' if VARIANTS[self.variant].uniform_actor else 'none'}")
         if self.precision not in ("auto", *PRECISIONS):
             problems.append(f"precision must be one of auto, {', '.join(PRECISIONS)}, got {self.precision!r}")
         check(check_device_spec, self.device)

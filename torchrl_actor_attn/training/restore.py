@@ -50,7 +50,7 @@ def load_policy(checkpoint: str | os.PathLike, env=None, *, device: str | torch.
     state = load_checkpoint(checkpoint, map_location=target)
     config = TrainConfig.from_dict(state["config"], strict=False)
     env = env or make_training_env(config)
-    policy = make_policy(env, config.variant, hidden=config.hidden).to(target)
+    policy = make_policy(env, config.variant, hidden=config.hidden, actor_attention=config.actor_attention).to(target)
     try:
         load_state_dict_checked(policy, state.get("policy"), checkpoint, f"{config.variant!r} policy")
     except CheckpointError as err:

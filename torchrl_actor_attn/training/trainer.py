@@ -38,6 +38,7 @@ from ..checkpoint import (
     write_buffer_chunk,
 )
 from ..variants import get_variant
+from .allocator import keep_freed_memory
 from .bfloat16 import resolve_precision
 from .components import (
     RewardNormalizer,
@@ -97,6 +98,7 @@ class Trainer:
         if resume and overwrite:
             raise ValueError("resume and overwrite exclude each other: continue the run or replace it")
         torch.set_num_threads(config.threads)
+        keep_freed_memory()  # the update's MB-sized activations reuse heap memory (training/allocator.py)
         self.device = resolve_device(config.device)
         if config.precision == "auto":  # saved resolved, so that the run resumes as it started
             self.config = config = dataclasses.replace(config, precision=resolve_precision("auto", self.device))
