@@ -459,13 +459,25 @@ def pretrained_table() -> str:
     return "\n".join(rows + [""] + commands) + "\n"
 
 
+def variant_update_table(d: dict) -> str:
+    """``bench_variant_update``: one full update per variant, each against the baseline in the same run."""
+    base = d["config"]["baseline"]
+    rows = [f"| N | precision | variant | CPU ms / update (median) | x {base} |", "| --- | --- | --- | --- | --- |"]
+    for n, r in d["results"].items():
+        for name, t in r["variants"].items():
+            rows.append(f"| {n} | {r['precision']} | {name} | {1000 * t['cpu_s_median']:.1f} | "
+                        f"{t['ratio_to_baseline_cpu']:.2f} |")
+    return "\n".join(rows) + "\n"
+
+
 BENCHES = {"bench_collection": collection_table, "bench_update": update_table, "bench_scaling": scaling_table,
            "bench_training": training_table, "bench_training_process": process_table,
            "bench_quickstart": quickstart_table, "bench_critic_scaling": critic_scaling_table,
            "bench_scenario_envs": scenario_envs_table, "bench_evidence_budgets": evidence_budgets_table,
            # The same benchmarks on a CPU without bfloat16 hardware (another session's machine).
            "bench_update_avx2": update_table, "bench_update_avx2_b256": update_table,
-           "bench_training_avx2": training_table}
+           "bench_training_avx2": training_table,
+           "bench_variant_update": variant_update_table, "bench_variant_update_glibc": variant_update_table}
 
 
 def bench_block() -> str:

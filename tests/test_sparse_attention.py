@@ -231,3 +231,32 @@ def test_todays_ac_local_checkpoints_give_the_same_logits():
             logits, attention = net(ref["observation"])
         torch.testing.assert_close(logits, ref["logits"], rtol=0, atol=1e-5, msg=name)
         torch.testing.assert_close(attention, ref["entity_attention"], rtol=0, atol=1e-6, msg=name)
+
+
+@pytest.mark.parametrize("variant", ["ac-head", "ac-local"])
+def test_sparsity_counts_exact_zeros_among_attendable_keys_only(variant):
+    from torchrl_actor_attn.envs import make_env
+    from torchrl_actor_attn.explain.sparsity import attention_sparsity
+
+    # Partial observability pads slots: they are never attendable, so softmax's share stays 0.
+    env = make_env("simple_spread", N=4, num_agent_neighbors=2, max_cycles=4) if variant == "ac-local" \
+        else make_simple_spread_env(max_cycles=4)
+    soft = attention_sparsity(make_policy(env, variant, hidden=8), env, episodes=2)
+    assert soft["exact_zero_share"] == 0.0 and soft["mean_keys_kept"] == soft["mean_attendable_keys"]
+    sparse_policy = make_policy(env, variant, hidden=8, actor_attention="sparsemax")
+    _sharpen(next(m for m in sparse_policy.modules() if isinstance(m, (ActorAttentionNet, LocalActorAttentionNet))))
+    sparse = attention_sparsity(sparse_policy, env, episodes=2)
+    assert sparse["rows"] == soft["rows"] and sparse["keys"] == soft["keys"]
+    assert 0 < sparse["exact_zero_share"] < 1 and 1 <= sparse["mean_keys_kept"] < sparse["mean_attendable_keys"]
+    assert sum(sparse["kept_histogram"]) == sparse["rows"] and sparse["kept_histogram"][0] == 0
+
+
+def test_sparsity_of_a_policy_across_groups_skips_each_agents_own_column():
+    from torchrl_actor_attn.envs import make_env
+    from torchrl_actor_attn.explain.sparsity import attention_sparsity
+
+    env = make_env("simple_tag", max_cycles=3)
+    s = attention_sparsity(make_policy(env, hidden=8), env, episodes=1)
+    assert s["rows"] == 4 * 3 and s["mean_attendable_keys"] == 3 and s["exact_zero_share"] == 0.0
+    with pytest.raises(ValueError, match="no actor attention head"):
+        attention_sparsity(make_policy(env, "c-head", hidden=8), env, episodes=1)

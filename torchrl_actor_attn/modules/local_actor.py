@@ -148,9 +148,7 @@ class LocalActorAttentionNet(nn.Module):
         # A slot whose relative position is exactly zero is padding (mpe2's partial observability
         # zero-pads missing entities; a real entity at exactly the agent's position has probability
         # zero): never attended.
-        lead = (1,) * (obs.dim() - 2)
-        presence = ix["presence"].view(-1, *lead, self._width)
-        padded = (slots.eq(0) | ~presence).all(-1) | ix["padding"].view(-1, *lead)  # [N, E, *B]
+        padded = self._padded(slots, ix)  # [N, E, *B]
         q = self.query.forward_agent_major(act(self.self_encoder.forward_agent_major(own)))  # [N, *B, d]
         k, v = key_value_agent_major(self.key, self.value, tokens)  # [N, E, *B, d] each, one product
         scores = (k * q.unsqueeze(1)).sum(-1) / math.sqrt(self.attend_dim)  # [N, E, *B]
@@ -159,6 +157,28 @@ class LocalActorAttentionNet(nn.Module):
         h = act(self.mlp_actor.forward_agent_major(own if self.self_only else obs))
         logits = self.policy.forward_agent_major(torch.cat([h, x], dim=-1)).movedim(0, -2)
         return logits, att.movedim(1, -1).movedim(0, -2)
+
+    def attendable(self, observation: torch.Tensor) -> torch.Tensor:
+        """``[*B, N, E]`` bool: the slots each agent can attend (not padding), whatever the mapping.
+
+        Example:
+            >>> net = LocalActorAttentionNet(ObservationLayout(3), 5, hidden=8)
+            >>> obs = torch.randn(2, 3, 18)
+            >>> obs[0, 1, 4:6] = 0.0  # agent 1's first landmark slot reads as padding
+            >>> net.attendable(obs)[0, 1].tolist()
+            [False, True, True, True, True]
+        """
+        check_agent_features(observation, "observation", self.n_agents, self.obs_dim)
+        ix = self._gather_indices(observation.device)
+        obs = observation.movedim(-2, 0)
+        slots = torch.cat([obs, obs.new_zeros(*obs.shape[:-1], 1)], dim=-1)[..., ix["index"]].movedim(-2, 1)
+        return ~self._padded(slots, ix).movedim(1, -1).movedim(0, -2)
+
+    def _padded(self, slots: torch.Tensor, ix: dict) -> torch.Tensor:
+        """``[N, E, *B]``: slots whose telling columns are all exactly zero, or declared padding."""
+        lead = (1,) * (slots.dim() - 3)
+        presence = ix["presence"].view(-1, *lead, self._width)
+        return (slots.eq(0) | ~presence).all(-1) | ix["padding"].view(-1, *lead)
 
     def _encode_slots(self, slots: torch.Tensor, kind: torch.Tensor) -> torch.Tensor:
         """Every slot through its kind's encoder in one product: ``[N, E, *B, width] -> [N, E, *B, H]``.
