@@ -548,6 +548,9 @@ def headline_block() -> str:
         # the paper's variants in its tables' order, then those beyond the paper (e.g. ac-local)
         named = [(key, name, label) for key, (_, table_rows) in TABLES.items() for name, label in table_rows]
         named += [(None, name, f"{name} (beyond the paper)") for name in variants]
+        mapping = report.get("actor_attention", "softmax")  # older reports: the paper's softmax
+        if mapping != "softmax":  # the same variant names, another model: say so in every row
+            named = [(None, name, f"{name}, {mapping} actor-attention (beyond the paper)") for _, name, _ in named]
         for key, name, label in named:
             if name not in variants or name in seen:
                 continue

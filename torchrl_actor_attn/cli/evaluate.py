@@ -64,10 +64,18 @@ def run_eval(args: argparse.Namespace) -> int:
     from ..evaluation.returns import evaluate_returns
 
     policy, env, config, source = load_policy_from_args(args)
+    # A sparse actor-attention's exact zeros, over the same episodes (softmax has none by construction).
+    sparsity = {}
+    if config.actor_attention != "softmax" and not args.sample:
+        from ..explain.sparsity import attention_sparsity
+
+        sparsity = {"actor_attention": config.actor_attention,
+                    "sparsity": attention_sparsity(policy, env, episodes=episodes, seed=seed)}
     if config.scenario != "simple_spread":  # no paper metric: every group's return
         result = evaluate_returns(policy, env, episodes=episodes, seed=seed, deterministic=not args.sample)
         report = {**source, "variant": config.variant, "scenario": config.scenario,
-                  "scenario_kwargs": config.scenario_kwargs, "command": command_line(args), **result.to_dict()}
+                  "scenario_kwargs": config.scenario_kwargs, "command": command_line(args), **result.to_dict(),
+                  **sparsity}
         atomic_write_text(out, json.dumps(report, indent=2))
         groups = ", ".join(f"{g} {r:.3f}" for g, r in result.group_return.items())
         print(f"{config.variant} on {config.scenario}: mean return {result.mean_return:.3f} "
@@ -76,12 +84,16 @@ def run_eval(args: argparse.Namespace) -> int:
         return 0
     result = evaluate(policy, env=env, episodes=episodes, seed=seed, deterministic=not args.sample)
     report = {**source, "variant": config.variant,
-              "command": command_line(args), **result.to_dict()}
+              "command": command_line(args), **result.to_dict(), **sparsity}
     atomic_write_text(out, json.dumps(report, indent=2))
     print(f"{config.variant}: paper_mean_reward {result.paper_mean_reward:.3f} "
           f"(± {result.paper_mean_reward_std:.3f} over {result.episodes} episodes), "
           f"team return {result.team_return:.2f}, collision episodes {result.collision_episodes}, "
           f"spawn overlaps {result.spawn_overlap_episodes}, final coverage {result.final_coverage:.2f}")
+    if sparsity:
+        s = sparsity["sparsity"]
+        print(f"{config.actor_attention} actor-attention: {s['exact_zero_share']:.3f} of attendable weights exactly 0, "
+              f"{s['mean_keys_kept']:.2f} of {s['mean_attendable_keys']:.2f} keys kept per row")
     print(f"written: {out}")
     return 0
 

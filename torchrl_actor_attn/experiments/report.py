@@ -429,6 +429,7 @@ def build_report(sweep_dir: str | Path, episodes: int = 100, seed: int = 0, comm
         "budget_episodes": budget,
         "setting": setting,
         "paper_setting": paper_setting,
+        "actor_attention": manifest["config"].get("actor_attention", "softmax"),
         "evaluation": {"episodes": episodes, "seed": seed, "deterministic": True,
                        "note": "the same seeded episodes as results/reference_policies.json when seed is 0 "
                                "and episodes 100; 'best' is best.pt, the paper's choice (the best evaluation "
