@@ -49,6 +49,7 @@ def main(argv: list[str] | None = None) -> dict:
     p.add_argument("--threads", type=int, default=1)
     p.add_argument("--allocator", choices=["trainer", "glibc"], default="trainer",
                    help="'trainer': the Trainer's allocator settings (training/allocator.py); 'glibc': glibc's defaults")
+    p.add_argument("--note", default=None, help="what else ran on the machine (written into the JSON)")
     p.add_argument("--out", type=Path, default=C.ROOT / "results" / "bench_variant_update.json")
     args = p.parse_args(argv)
     if args.baseline not in args.variants:
@@ -89,6 +90,7 @@ def main(argv: list[str] | None = None) -> dict:
         "timing_note": "cpu_s = process CPU time, wall_s = wall clock; medians over interleaved repetitions; "
                        "ratios within this run",
         "results": results,
+        "note": args.note,
     }
     C.write_result(args.out, data)
     print(f"wrote {args.out}")

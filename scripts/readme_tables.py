@@ -477,7 +477,8 @@ BENCHES = {"bench_collection": collection_table, "bench_update": update_table, "
            # The same benchmarks on a CPU without bfloat16 hardware (another session's machine).
            "bench_update_avx2": update_table, "bench_update_avx2_b256": update_table,
            "bench_training_avx2": training_table,
-           "bench_variant_update": variant_update_table, "bench_variant_update_glibc": variant_update_table}
+           "bench_variant_update": variant_update_table, "bench_variant_update_glibc": variant_update_table,
+           "bench_variant_update_sparsemax": variant_update_table}
 
 
 def bench_block() -> str:

@@ -3,12 +3,11 @@
 An update allocates and frees the same few-MB activations hundreds of times a second (ac-local at
 N=6: ``[6, 11, 256, 128]`` tokens, 4 MB in bfloat16). glibc serves blocks that large with ``mmap``
 and returns them to the kernel on ``free``, or trims them off the heap top, so every new one is
-touched page by page again: a leaky ReLU over such a block measured 2.1 ms in an update against
-0.2 ms on reused memory. Raising the mmap and trim thresholds keeps freed blocks in the heap for
-reuse: an ac-local update at N=6 took 0.82x the time, ac-head 0.97x
-(``benchmarks/bench_variant_update.py --allocator glibc`` against the default, same machine). The
-cost is that the process keeps up to its peak working set of activations (tens of MB here)
-instead of handing it back between updates.
+touched page by page again: in a profile of an ac-local update the leaky ReLU over such a block
+took ten times as long as over reused memory. Raising the mmap and trim thresholds keeps freed
+blocks in the heap for reuse (``benchmarks/bench_variant_update.py`` against ``--allocator glibc``,
+``results/bench_variant_update*.json``). The cost is that the process keeps up to its peak working
+set of activations (tens of MB here) instead of handing it back between updates.
 
 It acts only on glibc (Linux); elsewhere it does nothing.
 """
