@@ -15,7 +15,7 @@ ROOT = Path(__file__).resolve().parents[1]
 PACKAGE = "torchrl_actor_attn"
 
 LAYERS = [
-    ("foundation", ("_checks", "_paths", "_validation", "_lazy", "variants", "checkpoint")),
+    ("foundation", ("_checks", "_console", "_paths", "_validation", "_lazy", "variants", "checkpoint")),
     ("envs", ("envs",)),
     ("models", ("modules", "objectives")),
     ("evaluation", ("evaluation",)),

@@ -50,6 +50,7 @@ import sys
 
 # Only torch-free modules at import time: ``actor-attn --help`` and a bad flag answer in a fraction
 # of a second; each subcommand imports torch, TorchRL and the package's modules when it runs.
+from .._console import quiet_upstream
 from . import evaluate, experiments, explain, train
 
 
@@ -68,6 +69,7 @@ def build_parser() -> argparse.ArgumentParser:
 
 def main(argv: list[str] | None = None) -> int:
     argv = sys.argv[1:] if argv is None else list(argv)
+    quiet_upstream()
     args = build_parser().parse_args(argv)
     args.argv = argv  # the command as given, for the reports (not sys.argv: main may be called from code)
     try:

@@ -814,4 +814,7 @@ def _worker_run(run_dir: Path, task: dict[str, Any], early: StopRequest) -> int:
 
 
 if __name__ == "__main__":
+    from .._console import quiet_upstream
+
+    quiet_upstream()  # a worker of `actor-attn sweep` is a command-line process too
     sys.exit(_worker(sys.argv[1:]))

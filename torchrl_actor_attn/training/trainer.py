@@ -481,6 +481,9 @@ class Trainer:
             frames_per_batch=frames_per_batch,
             total_frames=_round_up(remaining, frames_per_batch),
             exploration_type=ExplorationType.RANDOM,
+            # The policies are not recurrent: they need no InitTracker or primer, so none is added
+            # (what torchrl < 0.15 did, now said explicitly instead of warned about).
+            auto_register_policy_transforms=False,
             **devices,
         )
         sub_envs = _sub_envs(collector.env.base_env)
