@@ -7,7 +7,9 @@ subcommands:
   eval          evaluate a checkpoint on seeded episodes (paper mean reward, returns, collisions,
                 coverage); JSON beside the checkpoint or to --out
   explain       Fig. 4 of one seeded episode: the actor-attention grid (PNG), a GIF and the
-                attention over time, into the --out folder
+                attention over time, into the --out folder; --html adds the browser viewer
+  view          an episode file (the .json that explain and scenes write) as one self-contained
+                HTML page: playback, attention arrows, sources, timeline; no server, no network
   scenes        find cooperative scenes (the Table III criterion) in seeded episodes and draw the
                 best --top ones, with a scenes.json report, into the --out folder
   faithfulness  does masking the most-attended agent change the policy more than masking the
@@ -37,7 +39,8 @@ example:
   actor-attn explain --pretrained ac-head --seed 3 --out explain
   actor-attn train --variant ac-head --episodes 20000 --run-dir runs/ac
   actor-attn eval runs/ac/best.pt --episodes 100
-  actor-attn explain runs/ac/best.pt --seed 3 --out explain
+  actor-attn explain runs/ac/best.pt --seed 3 --out explain --html
+  actor-attn view explain/seed3.json
   actor-attn sweep --name t1 --variants ac-head c-head a-head no-head --seeds 0 1 2 --jobs 2
   actor-attn report sweeps/t1
   actor-attn cooperate runs/ac/best.pt --targets 0 1 2 --episodes 100 --out coop.json

@@ -1,5 +1,6 @@
-"""``actor-attn explain`` (Fig. 4 of one episode), ``scenes`` (cooperative scenes found and drawn)
-and ``faithfulness`` (is the actor-attention the policy's reason?)."""
+"""``actor-attn explain`` (Fig. 4 of one episode), ``scenes`` (cooperative scenes found and drawn),
+``faithfulness`` (is the actor-attention the policy's reason?) and ``view`` (an episode file as one
+HTML page for the browser)."""
 
 from __future__ import annotations
 
@@ -31,6 +32,12 @@ def _add_no_critic(parser) -> None:
                              "report --out keeps, holds no critic)")
 
 
+def _add_html(parser) -> None:
+    parser.add_argument("--html", action="store_true",
+                        help="also write the episode as one self-contained HTML page (<stem>.html, made from the "
+                             "JSON; open it in a browser: no server, no network)")
+
+
 def add_parsers(sub) -> None:
     ex = sub.add_parser("explain", help="Fig. 4 of one seeded episode: PNG grid, GIF, attention-over-time plot")
     add_policy_arguments(ex)
@@ -39,6 +46,7 @@ def add_parsers(sub) -> None:
     ex.add_argument("--out", default="explain", help="output folder")
     _add_no_critic(ex)
     ex.add_argument("--no-gif", action="store_true", help="skip the GIF")
+    _add_html(ex)
     ex.add_argument("--compare-seeds", type=int, nargs="+", default=None, metavar="SEED",
                     help="instead of one episode's grid: --agent's attention in each of these episodes, one row "
                          "each, in one figure (Rover-Tower: a rover under different pairings)")
@@ -54,6 +62,7 @@ def add_parsers(sub) -> None:
     sc.add_argument("--at-radius", type=float, default=0.15, help="distance within which an agent is at a landmark")
     sc.add_argument("--out", default="scenes", help="output folder")
     _add_no_critic(sc)
+    _add_html(sc)
     sc.set_defaults(func=run_scenes)
     fa = sub.add_parser("faithfulness", help="does masking the most-attended agent change the policy more? (JSON)")
     add_policy_arguments(fa)
@@ -72,6 +81,11 @@ def add_parsers(sub) -> None:
                     help="JSON output path (default: beside the checkpoint, or NAME.faithfulness.json); "
                          "the deletion-curve PNG goes beside it")
     fa.set_defaults(func=run_faithfulness)
+    vi = sub.add_parser("view", help="an episode file (the .json that explain writes) as one self-contained HTML page")
+    vi.add_argument("episode", metavar="EPISODE.json", help="an episode file written by actor-attn explain or scenes")
+    vi.add_argument("--out", default=None, help="the HTML file (default: EPISODE.html beside the JSON)")
+    vi.add_argument("--title", default=None, help="the page's title (default: variant and seed)")
+    vi.set_defaults(func=run_view)
 
 
 def run_explain(args: argparse.Namespace) -> int:
@@ -91,8 +105,9 @@ def run_explain(args: argparse.Namespace) -> int:
         return _compare_seeds(args, policy, env, config, critic, steps, out)
     elif args.agent is not None:
         raise ValueError("--agent names the agent of --compare-seeds; pass --compare-seeds too")
-    episode = explain_episode(policy, env, seed, steps, critic=critic)
-    meta = {**source, "variant": config.variant, "command": command_line(args)}
+    truth_of = attention_ground_truth(config.scenario)
+    episode = explain_episode(policy, env, seed, steps, critic=critic, partners=truth_of)
+    meta = {**source, "variant": config.variant, "scenario": config.scenario, "command": command_line(args)}
     if attention_ground_truth(config.scenario) is not None:  # the attention has a right answer: score it
         truth = partner_attention(policy, env, config.scenario, episodes=1, seed=seed, critic=critic)
         meta["ground_truth"] = truth
@@ -101,7 +116,7 @@ def run_explain(args: argparse.Namespace) -> int:
                 print(f"{source_name} attention of the {group} agents on their true partner: "
                       f"{r['mean_attention']['mean']:.3f} (top-1 {r['top1']['mean']:.3f}; uniform {truth['uniform']:.3f})")
     files = write_explanation(episode, out, f"seed{seed}", gif=not args.no_gif, meta=meta,
-                              title=f"{config.variant}, seed {seed}: actor-attention")
+                              title=f"{config.variant}, seed {seed}: actor-attention", html=args.html)
     for kind, path in files.items():
         print(f"{kind}: {path}")
     if not args.no_critic:
@@ -184,13 +199,30 @@ def run_scenes(args: argparse.Namespace) -> int:
     for rank, scene in enumerate(ranked, 1):
         episode = explain_episode(policy, env, scene.seed, steps, critic=critic)
         files = write_explanation(episode, out, f"scene{rank}_seed{scene.seed}_agent{scene.target}",
-                                  title=f"scene {rank}, {scene.describe()}",
-                                  meta={"scene": scene.to_dict(), "command": report["command"]})
+                                  title=f"scene {rank}, {scene.describe()}", html=args.html,
+                                  meta={**source, "variant": config.variant, "scenario": config.scenario,
+                                        "scene": scene.to_dict(), "command": report["command"]})
         report["scenes"].append({"rank": rank, **scene.to_dict(), "files": files})
         print(f"scene {rank} (score {scene.score:.3f}): {scene.describe()} -> {files['grid']}")
     atomic_write_text(out / "scenes.json", json.dumps(report, indent=2))
     print(f"{len(best)} of {args.episodes} episodes have a cooperative scene; written: {out / 'scenes.json'}")
     no_critic_note(args)
+    return 0
+
+
+def run_view(args: argparse.Namespace) -> int:
+    from pathlib import Path
+
+    episode = Path(args.episode)
+    if not episode.is_file():
+        raise ValueError(f"EPISODE {str(episode)!r}: no such file (the .json that actor-attn explain writes)")
+    out = check_output_file(args.out if args.out is not None else episode.with_suffix(".html"), "--out")
+    if out.resolve() == episode.resolve():
+        raise ValueError(f"--out {str(out)!r} is the episode file itself; give the page another name")
+
+    from ..explain.viewer import write_viewer
+
+    print(f"html: {write_viewer(episode, out, title=args.title)}")
     return 0
 
 

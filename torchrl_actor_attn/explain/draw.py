@@ -26,7 +26,7 @@ import numpy as np
 
 from .._validation import check_int, check_positive
 from ..checkpoint import atomic_write_bytes, atomic_write_text
-from .record import ExplanationEpisode, explain_episode
+from .record import EPISODE_FORMAT, ExplanationEpisode, explain_episode
 
 #: Agent colours by index: agent_0 red, agent_1 green, agent_2 blue (the paper's), then more.
 AGENT_COLORS = (
@@ -666,12 +666,15 @@ def write_explanation(
     title: str | None = None,
     gif: bool = True,
     meta: dict[str, Any] | None = None,
+    html: bool = False,
 ) -> dict[str, str]:
     """Write the Fig. 4 grid (PNG), the episode GIF, the over-time plot and the episode as JSON.
 
     Files: ``<stem>.png``, ``<stem>.gif``, ``<stem>_over_time.png``, ``<stem>.json`` (and, with
-    critic attention, ``<stem>_critic.png``: the same grid with the critic's attention). ``meta``
-    (e.g. the command that made them) is stored in the JSON beside the episode.
+    critic attention, ``<stem>_critic.png``: the same grid with the critic's attention; with
+    ``html``, ``<stem>.html``: the browser viewer, :func:`~torchrl_actor_attn.explain.viewer.write_viewer`,
+    made from the JSON file just written). ``meta`` (e.g. the command that made them) is stored in
+    the JSON beside the episode and ``"format":`` :data:`~torchrl_actor_attn.explain.record.EPISODE_FORMAT`.
 
     Returns:
         kind -> path of every file written.
@@ -688,8 +691,13 @@ def write_explanation(
     if gif:
         files["gif"] = out_dir / f"{stem}.gif"
         save_attention_gif(episode, files["gif"])
-    atomic_write_text(files["episode"], json.dumps({**(meta or {}), "files": {k: str(v) for k, v in files.items()},
+    if html:
+        files["html"] = out_dir / f"{stem}.html"
+    atomic_write_text(files["episode"], json.dumps({"format": EPISODE_FORMAT, **{k: v for k, v in (meta or {}).items() if k != "format"},
+                                                    "files": {k: str(v) for k, v in files.items()},
                                                     "episode": episode.to_dict()}))
+    if html:  # one source: the page is made from the file just written
+        from .viewer import write_viewer
+
+        write_viewer(files["episode"], files["html"], title=title)
     return {k: str(v) for k, v in files.items()}
-
-

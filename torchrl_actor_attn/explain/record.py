@@ -7,12 +7,19 @@ episode 0 of ``evaluate(policy, env, seed=seed)`` (same reset, same torch seed, 
 **Steps.** Step ``s`` (1-based, as in the paper) shows the state in which the agents chose their
 ``s``-th action, and the attention of that decision: ``agent_pos[s - 1]`` and
 ``actor_attention[s - 1]``.
+
+**The episode file.** :meth:`ExplanationEpisode.to_dict` is the ``"episode"`` entry of the JSON file
+that ``actor-attn explain`` writes (:func:`~torchrl_actor_attn.explain.write_explanation`), beside the
+command's metadata and ``"format": EPISODE_FORMAT``; :func:`load_episode` reads it back (files written
+before the format was versioned load too). The format is documented in ``docs/viewer.md``.
 """
 
 from __future__ import annotations
 
+import json
 import numbers
-from collections.abc import Iterable, Sequence
+import os
+from collections.abc import Callable, Iterable, Sequence
 from dataclasses import dataclass
 from typing import Any
 
@@ -22,6 +29,11 @@ import torch
 from .._validation import check_seed
 from ..envs.utils import env_group, env_world
 from ..evaluation.episodes import play_episode
+
+#: The ``"format"`` of the episode JSON that :func:`~torchrl_actor_attn.explain.write_explanation`
+#: writes; :func:`load_episode` reads this one and the files written before it (no ``"format"``).
+EPISODE_FORMAT = "torchrl_actor_attn.episode.1"
+_FORMAT_PREFIX = "torchrl_actor_attn.episode."
 
 # ---------------------------------------------------------------------------------------- record
 
@@ -54,6 +66,9 @@ class ExplanationEpisode:
         landmark_attention: ``[T, N, L]`` attention on the landmarks (``ac-local``'s actor attends
             over landmarks and agents: a row of ``actor_attention`` and ``landmark_attention``
             together sums to one), or ``None``.
+        partners: each agent's true partner (an agent index) where the scenario declares one
+            (Rover-Tower: a rover's own tower; :func:`~torchrl_actor_attn.envs.scenarios.attention_ground_truth`),
+            ``None`` for an agent without one; ``None`` for a scenario without a ground truth.
 
     Example:
         >>> ep = ExplanationEpisode(
@@ -78,6 +93,7 @@ class ExplanationEpisode:
     agent_groups: tuple[str, ...] | None = None
     agent_names: tuple[str, ...] | None = None
     landmark_attention: np.ndarray | None = None
+    partners: tuple[int | None, ...] | None = None
 
     def __post_init__(self):
         self.agent_pos = _as_array(self.agent_pos, "agent_pos", 3)
@@ -128,6 +144,13 @@ class ExplanationEpisode:
                 if len(value) != n:
                     raise ValueError(f"{name} must name each of the {n} agents, got {list(value)}")
                 setattr(self, name, value)
+        if self.partners is not None:
+            partners = tuple(self.partners)
+            if len(partners) != n or any(
+                    p is not None and (isinstance(p, bool) or not isinstance(p, numbers.Integral) or not 0 <= p < n)
+                    for p in partners):
+                raise ValueError(f"partners must give each of the {n} agents an agent index or None, got {list(partners)}")
+            self.partners = tuple(None if p is None else int(p) for p in partners)
         self.steps = tuple(self.steps) if self.steps else tuple(range(1, t1))
         self._check_steps(self.steps)
 
@@ -169,8 +192,33 @@ class ExplanationEpisode:
                 raise ValueError(f"steps must be ints in [1, {self.n_steps}] (1-based), got {list(steps)}")
         return tuple(int(s) for s in steps)
 
+    def ignored(self) -> dict[str, np.ndarray]:
+        """The keys with *exactly* zero attention, as boolean masks beside each attention array.
+
+        ``"ignored"`` is ``[T, N, N]`` beside ``actor_attention`` (an agent's own column is never a key:
+        ``False``), ``"landmark_ignored"`` ``[T, N, L]`` beside ``landmark_attention`` and
+        ``"critic_ignored"`` ``[T, N, H, N]`` beside ``critic_attention``, where the episode has them.
+        Sparse attention (sparsemax, entmax) gives exact zeros, and so do ac-local's padding slots;
+        the masks are taken from the unrounded values (the JSON rounds them to 5 decimals).
+
+        Example:
+            >>> ep = ExplanationEpisode(agent_pos=np.zeros((2, 3, 2)), landmark_pos=np.ones((1, 2)),
+            ...                         actor_attention=[[[0, 1, 0], [0.5, 0, 0.5], [0, 1, 0]]])
+            >>> ep.ignored()["ignored"][0].astype(int).tolist()
+            [[0, 0, 1], [0, 0, 0], [1, 0, 0]]
+        """
+        n = self.n_agents
+        off_diagonal = ~np.eye(n, dtype=bool)
+        out = {"ignored": (self.actor_attention == 0) & off_diagonal}
+        if self.landmark_attention is not None:
+            out["landmark_ignored"] = self.landmark_attention == 0
+        if self.critic_attention is not None:
+            out["critic_ignored"] = (self.critic_attention == 0) & off_diagonal[None, :, None, :]
+        return out
+
     def to_dict(self) -> dict[str, Any]:
-        """JSON-ready lists of every recorded array."""
+        """JSON-ready lists of every recorded array (the ``"episode"`` entry of the episode file),
+        with the :meth:`ignored` masks beside the attention."""
         out: dict[str, Any] = {"seed": self.seed, "steps": list(self.steps), "n_steps": self.n_steps}
         for name in ("agent_groups", "agent_names"):
             if getattr(self, name) is not None:
@@ -181,7 +229,102 @@ class ExplanationEpisode:
             out[name] = None if value is None else np.round(np.asarray(value, dtype=float), 5).tolist()
         if self.actions is not None:
             out["actions"] = np.asarray(self.actions).astype(int).tolist()
+        for name, mask in self.ignored().items():
+            out[name] = mask.tolist()
+        if self.partners is not None:
+            out["partners"] = list(self.partners)
         return out
+
+    @classmethod
+    def from_dict(cls, data: dict[str, Any]) -> ExplanationEpisode:
+        """The episode of a :meth:`to_dict` dict (the ``"episode"`` entry of an episode file).
+
+        Entries it does not know (the ``ignored`` masks, which it recomputes, and fields added by later
+        versions) are skipped; a missing or malformed entry raises a ``ValueError`` naming it.
+
+        Example:
+            >>> ep = ExplanationEpisode(agent_pos=np.zeros((2, 3, 2)), landmark_pos=np.ones((1, 2)),
+            ...                         actor_attention=[[[0, 1, 0], [0.5, 0, 0.5], [0, 1, 0]]], seed=4)
+            >>> back = ExplanationEpisode.from_dict(ep.to_dict())
+            >>> back.seed, back.actor_attention.shape
+            (4, (1, 3, 3))
+            >>> ExplanationEpisode.from_dict({"agent_pos": []})
+            Traceback (most recent call last):
+            ...
+            ValueError: the episode has no 'landmark_pos'
+        """
+        if not isinstance(data, dict):
+            raise TypeError(f"an episode must be a dict (ExplanationEpisode.to_dict()), got {type(data).__name__}")
+        for name in ("agent_pos", "landmark_pos", "actor_attention"):
+            if data.get(name) is None:
+                raise ValueError(f"the episode has no {name!r}")
+        fields = ("agent_pos", "landmark_pos", "actor_attention", "critic_attention", "actions", "rewards",
+                  "agent_size", "landmark_size", "seed", "steps", "agent_groups", "agent_names",
+                  "landmark_attention", "partners")
+        kwargs = {name: data[name] for name in fields if data.get(name) is not None}
+        try:
+            return cls(**kwargs)
+        except TypeError as err:  # a list of strings where numbers belong: bad input, not a bug here
+            raise ValueError(f"malformed episode: {err}") from None
+
+
+def load_episode(path: str | os.PathLike) -> tuple[ExplanationEpisode, dict[str, Any]]:
+    """Read an episode file (the ``<stem>.json`` that ``actor-attn explain`` writes).
+
+    Files of :data:`EPISODE_FORMAT` and files written before the format was versioned (no
+    ``"format"`` entry) load; a missing file raises ``FileNotFoundError``, anything else unusable
+    a ``ValueError`` that names the file and the problem.
+
+    Args:
+        path: the JSON file.
+
+    Returns:
+        ``(episode, document)``: the :class:`ExplanationEpisode`, and the whole file as a dict
+        (the command's metadata, ``"files"``, ``"episode"``), upgraded to :data:`EPISODE_FORMAT`:
+        ``"format"`` set and the ``ignored`` masks filled in where an older file has none (taken
+        from its rounded values there). Entries the episode class does not know, such as an
+        ``importance`` array beside the attention, stay in ``document["episode"]``.
+
+    Example:
+        >>> import json, tempfile, pathlib
+        >>> ep = ExplanationEpisode(agent_pos=np.zeros((2, 3, 2)), landmark_pos=np.ones((1, 2)),
+        ...                         actor_attention=[[[0, 1, 0], [0.5, 0, 0.5], [0, 1, 0]]])
+        >>> path = pathlib.Path(tempfile.mkdtemp()) / "old.json"
+        >>> _ = path.write_text(json.dumps({"episode": ep.to_dict()}))  # no "format": an old file
+        >>> episode, document = load_episode(path)
+        >>> document["format"], episode.n_agents
+        ('torchrl_actor_attn.episode.1', 3)
+        >>> _ = path.write_text(json.dumps({"format": "torchrl_actor_attn.episode.9", "episode": {}}))
+        >>> load_episode(path)  # doctest: +ELLIPSIS
+        Traceback (most recent call last):
+        ...
+        ValueError: ...old.json: episode format 'torchrl_actor_attn.episode.9' is newer than this package reads (torchrl_actor_attn.episode.1); update torchrl_actor_attn
+    """
+    path = os.fspath(path)
+    with open(path, encoding="utf-8") as f:
+        text = f.read()
+    try:
+        document = json.loads(text)
+    except json.JSONDecodeError as err:
+        raise ValueError(f"{path}: not a JSON file ({err})") from None
+    if not isinstance(document, dict) or not isinstance(document.get("episode"), dict):
+        raise ValueError(f"{path}: not an episode file (expected a JSON object with an \"episode\" entry, as "
+                         "actor-attn explain writes)")
+    fmt = document.get("format")
+    if fmt is not None and fmt != EPISODE_FORMAT:
+        version = fmt[len(_FORMAT_PREFIX):] if isinstance(fmt, str) and fmt.startswith(_FORMAT_PREFIX) else ""
+        if version.isdigit() and int(version) > int(EPISODE_FORMAT[len(_FORMAT_PREFIX):]):
+            raise ValueError(f"{path}: episode format {fmt!r} is newer than this package reads ({EPISODE_FORMAT}); "
+                             "update torchrl_actor_attn")
+        raise ValueError(f"{path}: unknown episode format {fmt!r} (this package reads {EPISODE_FORMAT})")
+    try:
+        episode = ExplanationEpisode.from_dict(document["episode"])
+    except (ValueError, TypeError) as err:
+        raise ValueError(f"{path}: {err}") from None
+    upgraded = dict(document["episode"])
+    for name, mask in episode.ignored().items():
+        upgraded.setdefault(name, mask.tolist())
+    return episode, {**document, "format": EPISODE_FORMAT, "episode": upgraded}
 
 
 def _as_array(value, name: str, ndim: int) -> np.ndarray:
@@ -226,6 +369,7 @@ def explain_episode(
     critic=None,
     deterministic: bool = True,
     max_steps: int | None = None,
+    partners: Callable[[Any], dict[str, str]] | None = None,
 ) -> ExplanationEpisode:
     """Play one seeded episode with ``policy`` and record what the explanation figures need.
 
@@ -248,6 +392,9 @@ def explain_episode(
         deterministic: arg-max actions (``True``) or sampled ones.
         max_steps: steps to play at most (default: the env's ``max_cycles``; a ``ValueError``
             says so when the env does not tell it).
+        partners: the scenario's ground truth, a function of the mpe2 world after the reset ->
+            ``{agent name: partner name}`` (:func:`~torchrl_actor_attn.envs.scenarios.attention_ground_truth`);
+            recorded as :attr:`ExplanationEpisode.partners`.
 
     Returns:
         an :class:`ExplanationEpisode`.
@@ -271,6 +418,8 @@ def explain_episode(
     agents_of = {g: [by_name[name] for name in env.group_map[g]] for g in groups}
     layouts = _local_layouts(policy, env, groups)
     records: dict[str, list] = {k: [] for k in ("pos", "lm", "att", "latt", "catt", "act", "logits", "rew", "obs")}
+    joint_names = [a.name for a in agents]
+    partner_of: list = []
     slots: list = []  # ac-local: the entity behind each attention slot of each agent, in the current state
 
     def joined(td, leaf: str, dim: int = -2):
@@ -304,6 +453,10 @@ def explain_episode(
 
     def on_reset(td) -> None:
         positions()
+        if partners is not None:
+            truth = partners(world)
+            partner_of[:] = [joint_names.index(truth[name]) if truth.get(name) in joint_names else None
+                             for name in joint_names]
 
     def on_step(td) -> None:
         # td is the transition: its root holds what the policy saw and wrote, the world the next state
@@ -361,6 +514,7 @@ def explain_episode(
         agent_groups=None if names is None else tuple(g for g in groups for _ in env.group_map[g]),
         agent_names=None if names is None else tuple(names),
         landmark_attention=np.stack(records["latt"]) if records["latt"] else None,
+        partners=tuple(partner_of) if partners is not None else None,
     )
 
 
