@@ -16,6 +16,9 @@ What this module gives:
 * :func:`find_cooperative_scenes` scans seeded episodes for cooperative scenes (the Table III
   criterion: the target ends at a landmark other than the one nearest its start, while another
   agent takes that one) and ranks them.
+* :func:`load_episode` reads the episode file back (format :data:`EPISODE_FORMAT`, older files too), and
+  :func:`~torchrl_actor_attn.explain.viewer.write_viewer` (``actor-attn view``) turns it into one
+  self-contained HTML page: playback, attention arrows, the source toggle, the timeline.
 * :func:`scene_image` is the TensorBoard hook: the Fig. 4 grid of one episode as an ``HxWx3``
   uint8 array (tag ``explain/scene``).
 * :func:`faithfulness` checks that the attention is faithful to the policy: masking the input of
@@ -68,13 +71,14 @@ from .faithfulness import (
 )
 from .ground_truth import ground_truth_report, partner_attention
 from .group_attention import group_attention
-from .record import ExplanationEpisode, explain_episode
+from .record import EPISODE_FORMAT, ExplanationEpisode, explain_episode, load_episode
 from .scenes import CooperativeScene, cooperative_scenes, find_cooperative_scenes
 
 __all__ = [
     "AGENT_COLORS",
     "AGENT_COLOR_NAMES",
     "ARROW_COLOR",
+    "EPISODE_FORMAT",
     "AttentionFigure",
     "CooperativeScene",
     "ExplanationEpisode",
@@ -91,6 +95,7 @@ __all__ = [
     "ground_truth_report",
     "group_attention",
     "leave_one_out_importance",
+    "load_episode",
     "parse_steps",
     "partner_attention",
     "plot_attention_over_time",

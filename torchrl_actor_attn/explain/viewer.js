@@ -115,9 +115,8 @@
   var headSelect = el("select", { id: "head", "aria-label": "critic head" });
   headSelect.appendChild(el("option", { value: "critic", text: "mean of " + heads.length + " heads" }));
   heads.forEach(function (s) { headSelect.appendChild(el("option", { value: s.id, text: "head " + s.id.split("-")[1] })); });
-  headSelect.disabled = !sourceById.critic;
   headSelect.addEventListener("change", function () { radios.critic.checked = true; setSource(headSelect.value); });
-  sourceBox.appendChild(el("div", { style: "margin-left: 22px" }, [headSelect]));
+  if (sourceById.critic) sourceBox.appendChild(el("div", { style: "margin-left: 22px" }, [headSelect]));
   radios.importance = radio("importance", sourceById.importance ? sourceById.importance.label :
                             "importance (not in this episode)", !!sourceById.importance);
   radios.actor.checked = true;
