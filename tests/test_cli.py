@@ -305,7 +305,8 @@ def test_help_describes_every_subcommand(capsys):
     text = capsys.readouterr().out
     parser = build_parser()
     names = next(a for a in parser._actions if isinstance(a, argparse._SubParsersAction)).choices
-    assert set(names) == {"train", "eval", "explain", "scenes", "faithfulness", "cooperate", "sweep", "report"}
+    assert set(names) == {"train", "eval", "explain", "scenes", "faithfulness", "cooperate", "sweep", "report",
+                          "view"}
     for name in names:  # one described line per subcommand in the description (not only argparse's list)
         assert re.search(rf"^  {name} {{2,}}\S", text, re.M), name
 

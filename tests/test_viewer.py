@@ -27,7 +27,7 @@ from torchrl_actor_attn.explain import (
     explain_episode,
     load_episode,
 )
-from torchrl_actor_attn.explain.viewer import episode_page, page_data, write_viewer
+from torchrl_actor_attn.explain.viewer import CHROMIUM_ARGS, episode_page, page_data, write_viewer
 
 ROOT = Path(__file__).resolve().parents[1]
 OLD_FILE = ROOT / "results" / "explain" / "episode" / "seed0.json"  # written before the format was versioned
@@ -192,9 +192,7 @@ def browser():
     if chromium is None:
         pytest.skip("no chromium executable (apt-get install chromium)")
     with sync_api.sync_playwright() as p:
-        b = p.chromium.launch(executable_path=chromium, args=[
-            "--no-sandbox", "--disable-gpu", "--disable-background-networking", "--disable-component-update",
-            "--disable-sync", "--no-first-run"])
+        b = p.chromium.launch(executable_path=chromium, args=list(CHROMIUM_ARGS))
         yield b
         b.close()
 
@@ -404,3 +402,17 @@ def test_multi_group_episode_colours_groups_and_rings_the_true_partner(open_page
         {j: np.round(critic[3, 3, :, j].mean(), 5) for j in range(8) if j != 3}, abs=1e-9)
     assert _check_colours(page, 1) >= 2
     assert page.errors == []
+
+
+def test_screenshot_script_writes_the_docs_picture(browser, tmp_path):
+    import subprocess
+    import sys
+
+    from PIL import Image
+
+    out = tmp_path / "shot.png"
+    proc = subprocess.run([sys.executable, "scripts/viewer_screenshot.py", str(EXAMPLE), "--step", "2", "--agents", "0,2",
+                           "--out", str(out)], cwd=ROOT, capture_output=True, text=True)
+    assert proc.returncode == 0, proc.stderr
+    with Image.open(out) as im:
+        assert im.format == "PNG" and im.size[0] == 1100

@@ -40,13 +40,18 @@ from .draw import (
 )
 from .record import EPISODE_FORMAT, ExplanationEpisode, load_episode
 
-__all__ = ["IMPORTANCE_COLOR", "episode_page", "page_data", "write_viewer"]
+__all__ = ["CHROMIUM_ARGS", "IMPORTANCE_COLOR", "episode_page", "page_data", "write_viewer"]
 
 #: Colour of the importance arrows (apart from the attention's :data:`~torchrl_actor_attn.explain.ARROW_COLOR`).
 IMPORTANCE_COLOR = "#785ef0"
 #: Colour of the marks of steps where the most-attended key is not the most important one.
 MISMATCH_COLOR = "#dc267f"
 _ASSETS = ("viewer.css", "viewer.js")
+#: Flags for a headless Chromium that opens a page and nothing else (no sandbox for root in CI, no
+#: GPU, no background fetches): the browser tests and ``scripts/viewer_screenshot.py`` launch the
+#: system's ``chromium`` with them through Playwright (``executable_path=shutil.which("chromium")``).
+CHROMIUM_ARGS = ("--no-sandbox", "--disable-gpu", "--disable-background-networking", "--disable-component-update",
+                 "--disable-sync", "--no-first-run")
 
 
 def _array(episode: dict[str, Any], name: str, shape: tuple[int, ...]) -> np.ndarray | None:
