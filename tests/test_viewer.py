@@ -416,3 +416,12 @@ def test_screenshot_script_writes_the_docs_picture(browser, tmp_path):
     assert proc.returncode == 0, proc.stderr
     with Image.open(out) as im:
         assert im.format == "PNG" and im.size[0] == 1100
+
+
+@pytest.mark.parametrize("page, title", [(EXAMPLE, "ac-head, seed 3: actor-attention"),
+                                         (EXAMPLE.parent / "rover" / "seed0.html", "ac-head, seed 0: actor-attention")])
+def test_committed_example_pages_are_current(page, title):
+    """The committed pages are what today's viewer makes of their JSON (after a change to the viewer:
+    ``actor-attn view results/explain/viewer/seed3.json --title "..."``, see results/explain/README.md)."""
+    assert page.read_text() == episode_page(load_episode(page.with_suffix(".json"))[1], title=title), \
+        f"{page} is stale: rerun actor-attn view {page.with_suffix('.json').relative_to(ROOT)} --title {title!r}"

@@ -262,6 +262,8 @@ class ExplanationEpisode:
                   "agent_size", "landmark_size", "seed", "steps", "agent_groups", "agent_names",
                   "landmark_attention", "partners")
         kwargs = {name: data[name] for name in fields if data.get(name) is not None}
+        if isinstance(kwargs["landmark_pos"], list) and not kwargs["landmark_pos"]:
+            kwargs["landmark_pos"] = np.zeros((0, 2))  # a scenario without landmarks: [] in the JSON
         try:
             return cls(**kwargs)
         except TypeError as err:  # a list of strings where numbers belong: bad input, not a bug here

@@ -78,7 +78,7 @@
     return ctx;
   }
   var wctx = setupCanvas(worldCanvas, SIZE, SIZE);
-  var tctx = setupCanvas(tlCanvas, SIZE, TL_H);
+  var tctx = setupCanvas(tlCanvas, SIZE, TL_H), tlHeight = TL_H;
 
   // agent checkboxes
   D.agents.forEach(function (a, i) {
@@ -333,14 +333,36 @@
     }
     return out;
   }
+  function styleOf(ser) {  // each key's line: its colour, and a dash of its own among keys of one colour
+    var seen = {};
+    return ser.map(function (x) {
+      var color = x.kind === "agent" ? D.agents[x.index].color : D.colors.landmark_arrow;
+      seen[color] = (seen[color] || 0) + 1;
+      return { color: color, dash: DASHES[(seen[color] - 1) % DASHES.length] };
+    });
+  }
+  function legendLayout(ctx, ser) {  // [{x, y}] of each key's legend entry below the plot, and the height used
+    ctx.font = "10px sans-serif";
+    var x = TL_PAD.left, row = 0, out = [];
+    ser.forEach(function (s) {
+      var w = 24 + ctx.measureText(keyName(s.kind, s.index)).width + 12;
+      if (x + w > SIZE - TL_PAD.right && x > TL_PAD.left) { x = TL_PAD.left; row++; }
+      out.push({ x: x, y: TL_H + 2 + row * 14 });
+      x += w;
+    });
+    return { at: out, height: ser.length ? (row + 1) * 14 + 4 : 0 };
+  }
   function drawTimeline() {
-    var ctx = tctx, i = focus(), src = sourceNow();
-    ctx.clearRect(0, 0, SIZE, TL_H);
+    var i = focus(), src = sourceNow();
+    var ser = i === null ? [] : series(src, i), styles = styleOf(ser), legend = legendLayout(tctx, ser);
+    if (tlHeight !== TL_H + legend.height) { tlHeight = TL_H + legend.height; tctx = setupCanvas(tlCanvas, SIZE, tlHeight); }
+    var ctx = tctx;
+    ctx.clearRect(0, 0, SIZE, tlHeight);
     ctx.fillStyle = "#fff";
-    ctx.fillRect(0, 0, SIZE, TL_H);
+    ctx.fillRect(0, 0, SIZE, tlHeight);
     var note = document.getElementById("timeline-note");
     if (i === null) { note.textContent = "pick an agent to see its attention over time"; return; }
-    var ser = series(src, i), lo = 0, hi = 1;
+    var lo = 0, hi = 1;
     if (src.kind === "importance") {
       hi = 1e-12;
       ser.forEach(function (x) { x.values.forEach(function (v) { lo = Math.min(lo, v); hi = Math.max(hi, v); }); });
@@ -368,19 +390,27 @@
       ctx.stroke();
       ctx.restore();
     }
-    var partner = D.partners ? D.partners[i] : null, seen = {};
-    ser.forEach(function (x) {
-      var color = x.kind === "agent" ? D.agents[x.index].color : D.colors.landmark_arrow;
-      var group = x.kind === "agent" ? (D.agents[x.index].group || "") : "landmark";
-      seen[color + group] = (seen[color + group] || 0) + 1;
+    var partner = D.partners ? D.partners[i] : null;
+    ser.forEach(function (x, n) {
+      var thick = x.kind === "agent" && x.index === partner ? 3.5 : 1.6;
       ctx.save();
-      ctx.setLineDash(DASHES[(seen[color + group] - 1) % DASHES.length]);
-      ctx.strokeStyle = color;
-      ctx.lineWidth = x.kind === "agent" && x.index === partner ? 3.5 : 1.6;
+      ctx.setLineDash(styles[n].dash);
+      ctx.strokeStyle = styles[n].color;
+      ctx.lineWidth = thick;
       ctx.beginPath();
       x.values.forEach(function (v, t) { if (t === 0) ctx.moveTo(timelineX(t + 1), y(v)); else ctx.lineTo(timelineX(t + 1), y(v)); });
       ctx.stroke();
+      var at = legend.at[n];  // the legend entry: a piece of the line and the key's name
+      ctx.beginPath();
+      ctx.moveTo(at.x, at.y + 6);
+      ctx.lineTo(at.x + 20, at.y + 6);
+      ctx.stroke();
       ctx.restore();
+      ctx.fillStyle = "#333";
+      ctx.font = "10px sans-serif";
+      ctx.textAlign = "left";
+      ctx.textBaseline = "middle";
+      ctx.fillText(keyName(x.kind, x.index), at.x + 24, at.y + 6);
     });
     // ignored keys: a grey × at zero
     ctx.strokeStyle = "#777";
