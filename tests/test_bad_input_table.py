@@ -43,8 +43,10 @@ from torchrl_actor_attn.evaluation.cooperation import wilson_interval
 from torchrl_actor_attn.evaluation.statistics import t_quantile
 from torchrl_actor_attn.experiments.sweep import Sweep, launch, write_manifest
 from torchrl_actor_attn.explain import (
+    ExplanationEpisode,
     deletion_curve,
     explain_episode,
+    load_episode,
     parse_steps,
     plot_deletion_curves,
     rank_agreement,
@@ -186,6 +188,13 @@ CLI_CASES = {
     "scenes out in /proc": Cli(["scenes", CK, "--out", "/proc/s"], 2, r"--out '/proc/s': cannot create it"),
     "scenes both": Cli(["scenes", "junk.pt", "--pretrained", "ac-head"], 2, r"not both \(got 'junk.pt' and --pretrained"),
     "scenes pretrained top 0": Cli(["scenes", "--pretrained", "ac-head", "--top", "0"], 2, r"--top must be an int >= 1"),
+    # view
+    "view missing file": Cli(["view", "missing.json"], 2, r"EPISODE 'missing.json': no such file"),
+    "view not JSON": Cli(["view", "AFILE"], 2, r"AFILE: not a JSON file"),
+    "view a checkpoint": Cli(["view", "junk.pt", "--out", "junk.html"], 2, r"junk.pt: not a JSON file"),
+    "view out a folder": Cli(["view", "AFILE", "--out", "run"], 2, r"--out 'run' is a folder; expected a file path"),
+    "view out onto itself": Cli(["view", "AFILE", "--out", "AFILE"], 2, r"--out 'AFILE' is the episode file itself"),
+    "view out in /proc": Cli(["view", "AFILE", "--out", "/proc/v.html"], 2, r"--out '/proc/v.html': cannot write it"),
     # faithfulness
     "faithfulness states 0": Cli(["faithfulness", CK, "--states", "0"], 2, r"--states must be an int >= 1, got 0"),
     "faithfulness random-seed": Cli(["faithfulness", CK, "--random-seed", "-1"], 2, r"--random-seed must be an int in"),
@@ -441,6 +450,12 @@ LIB_CASES = {
                            r"seed must be an int in \[0, 4294967295\].*got -1"),
     "explain not a policy": Lib(lambda c: explain_episode(None, c["env"]), TypeError,
                                 r"policy must be a callable TensorDict module"),
+    "load_episode corrupt": Lib(lambda c: load_episode(c["root"] / "AFILE"), ValueError, r"AFILE: not a JSON file"),
+    "ExplanationEpisode.from_dict no attention": Lib(
+        lambda c: ExplanationEpisode.from_dict({"agent_pos": [[[0, 0]]], "landmark_pos": [[0, 0]]}), ValueError,
+        r"^the episode has no 'actor_attention'$"),
+    "ExplanationEpisode.from_dict a list": Lib(lambda c: ExplanationEpisode.from_dict([1]), TypeError,
+                                               r"an episode must be a dict"),
     "parse_steps word": Lib(lambda c: parse_steps("abc"), ValueError, r"^bad step 'abc': expected an int >= 1$"),
     "rank_agreement draws 0": Lib(lambda c: rank_agreement(c["policy"], states=torch.randn(4, 3, 18), draws=0),
                                   ValueError, r"^draws must be an int >= 1, got 0"),
@@ -524,5 +539,5 @@ def test_library_bad_input(ctx, monkeypatch, case: Lib):
 
 def test_the_table_covers_every_subcommand_and_is_large():
     commands = {case.argv[0] for case in CLI_CASES.values() if case.argv}
-    assert commands == {"train", "eval", "explain", "scenes", "faithfulness", "cooperate", "sweep", "report"}
+    assert commands == {"train", "eval", "explain", "scenes", "faithfulness", "cooperate", "sweep", "report", "view"}
     assert len(CLI_CASES) + len(LIB_CASES) >= 40

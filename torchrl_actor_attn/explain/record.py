@@ -303,10 +303,12 @@ def load_episode(path: str | os.PathLike) -> tuple[ExplanationEpisode, dict[str,
         ValueError: ...old.json: episode format 'torchrl_actor_attn.episode.9' is newer than this package reads (torchrl_actor_attn.episode.1); update torchrl_actor_attn
     """
     path = os.fspath(path)
-    with open(path, encoding="utf-8") as f:
-        text = f.read()
+    with open(path, "rb") as f:
+        data = f.read()
     try:
-        document = json.loads(text)
+        document = json.loads(data.decode("utf-8"))
+    except UnicodeDecodeError:
+        raise ValueError(f"{path}: not a JSON file (not UTF-8 text)") from None
     except json.JSONDecodeError as err:
         raise ValueError(f"{path}: not a JSON file ({err})") from None
     if not isinstance(document, dict) or not isinstance(document.get("episode"), dict):
