@@ -178,9 +178,11 @@ def _episodes(root: Path) -> dict[str, Path]:
     pages["rover"] = explain_episode(make_policy(env, hidden=8), env, seed=3, critic=make_critic(env, hidden=8, n_heads=2),
                                      partners=attention_ground_truth("rover_tower")).to_dict()
     out = {}
+    scene = {"seed": 1, "target": 0, "taker": 1, "initial_landmark": 0, "final_landmark": 2, "score": 0.1}
     for name, episode in pages.items():
         path = root / f"{name}.json"
-        path.write_text(json.dumps({"format": EPISODE_FORMAT, "command": f"test {name}", "episode": episode}))
+        meta = {"scene": scene} if name == "spread" else {}  # as actor-attn scenes writes it
+        path.write_text(json.dumps({"format": EPISODE_FORMAT, "command": f"test {name}", **meta, "episode": episode}))
         out[name] = write_viewer(path)
     return out
 
@@ -255,6 +257,16 @@ def test_committed_example_loads_without_errors(open_page):
     page = open_page(EXAMPLE)
     assert page.errors == [] and all(u.startswith(("file:", "data:")) for u in page.requests)
     assert page.page.evaluate("viewer.data.n_steps") == 25
+
+
+def test_episode_facts_list_returns_collisions_and_the_cooperative_scene(open_page, pages):
+    page = open_page(pages["spread"])
+    facts = page.page.inner_text("#facts")
+    returns = np.asarray(page.data["rewards"]).sum(axis=0)
+    assert f"agent_0 (red) {returns[0]:.3f}" in facts and "collisions" in facts
+    assert "agent_0 (red) ends at landmark_2, not landmark_0" in facts and "agent_1 (green) takes" in facts
+    assert "most-attended key is not the most important one in 1 of 24" in facts
+    assert page.page.evaluate("viewer.state.agents") == [0]  # the scene's target is chosen first
 
 
 def test_slider_and_keys_draw_that_steps_attention(open_page, pages):

@@ -268,10 +268,14 @@
     });
     landmarksLayer(true);  // small ones above: a covered landmark shows as a dot inside the agent
     // cooperative scene: the target's landmark at the start (dashed) and where it ends (solid)
+    var marks = [];
     if (D.scene && typeof D.scene.initial_landmark === "number") {
-      var tc = D.agents[D.scene.target].color;
-      ring(ctx, lm[D.scene.initial_landmark], 2.2 * D.landmarks[D.scene.initial_landmark].size, tc, [3, 3]);
-      ring(ctx, lm[D.scene.final_landmark], 2.2 * D.landmarks[D.scene.final_landmark].size, tc, []);
+      var tc = D.agents[D.scene.target].color, big = 1.3 * Math.max.apply(null, D.agents.map(function (a) { return a.size; }));
+      [[D.scene.initial_landmark, [3, 3], "start's nearest"], [D.scene.final_landmark, [], "ends here"]].forEach(function (m) {
+        var r = Math.max(2.2 * D.landmarks[m[0]].size, big), c = toCanvas(lm[m[0]][0], lm[m[0]][1]);
+        ring(ctx, lm[m[0]], r, tc, m[1]);  // outside an agent's disc on the landmark
+        marks.push([c[0], c[1] + r * scale + 8, m[2], tc]);  // written after the arrows, above them
+      });
     }
     // true partners of the chosen agents (dashed ring, as the PNG's mark)
     if (D.partners) {
@@ -304,6 +308,7 @@
       var mx = (d.x0 + d.x1) / 2, my = (d.y0 + d.y1) / 2;
       label(ctx, mx, my, d.ignored ? "×" : d.value.toFixed(2), d.ignored ? "#777" : "#000");
     });
+    marks.forEach(function (m) { label(ctx, m[0], m[1], m[2], m[3]); });
     ctx.font = "12px sans-serif";
     ctx.fillStyle = "#000";
     ctx.textAlign = "left";
