@@ -20,31 +20,42 @@ from pathlib import Path
 
 
 def screenshot(page: Path, out: Path, *, step: int = 1, agents: list[int] | None = None, source: str = "actor",
-               width: int = 1100, height: int = 900) -> list[str]:
-    """Write ``out`` (PNG) from ``page``; return the problems seen (console errors, page errors, requests)."""
-    from playwright.sync_api import sync_playwright
+               width: int = 1100, height: int = 900, browser=None) -> list[str]:
+    """Write ``out`` (PNG) from ``page``; return the problems seen (console errors, page errors, requests).
 
+    ``browser``: a Playwright browser to use (the tests pass theirs); by default the system's Chromium
+    is launched for this one picture.
+    """
     from torchrl_actor_attn.checkpoint import atomic_write_bytes
-    from torchrl_actor_attn.explain.viewer import CHROMIUM_ARGS
 
-    chromium = shutil.which("chromium") or shutil.which("chromium-browser")
-    if chromium is None:
-        raise SystemExit("no chromium executable: apt-get install chromium")
+    if browser is None:
+        from playwright.sync_api import sync_playwright
+
+        from torchrl_actor_attn.explain.viewer import CHROMIUM_ARGS
+
+        chromium = shutil.which("chromium") or shutil.which("chromium-browser")
+        if chromium is None:
+            raise SystemExit("no chromium executable: apt-get install chromium")
+        with sync_playwright() as p:
+            launched = p.chromium.launch(executable_path=chromium, args=list(CHROMIUM_ARGS))
+            try:
+                return screenshot(page, out, step=step, agents=agents, source=source, width=width, height=height,
+                                  browser=launched)
+            finally:
+                launched.close()
     problems: list[str] = []
-    with sync_playwright() as p:
-        browser = p.chromium.launch(executable_path=chromium, args=list(CHROMIUM_ARGS))
-        try:
-            tab = browser.new_page(viewport={"width": width, "height": height}, device_scale_factor=1)
-            tab.on("console", lambda m: problems.append(f"console {m.type}: {m.text}") if m.type == "error" else None)
-            tab.on("pageerror", lambda e: problems.append(f"page error: {e}"))
-            tab.on("request", lambda r: None if r.url.startswith(("file:", "data:")) else problems.append(f"request {r.url}"))
-            tab.goto(page.resolve().as_uri())
-            tab.wait_for_selector("body[data-ready=true]")
-            tab.evaluate("([s, a, src]) => { viewer.setSource(src); if (a) viewer.setAgents(a); viewer.setStep(s); }",
-                         [step, agents, source])
-            png = tab.screenshot(full_page=True)
-        finally:
-            browser.close()
+    tab = browser.new_page(viewport={"width": width, "height": height}, device_scale_factor=1)
+    try:
+        tab.on("console", lambda m: problems.append(f"console {m.type}: {m.text}") if m.type == "error" else None)
+        tab.on("pageerror", lambda e: problems.append(f"page error: {e}"))
+        tab.on("request", lambda r: None if r.url.startswith(("file:", "data:")) else problems.append(f"request {r.url}"))
+        tab.goto(Path(page).resolve().as_uri())
+        tab.wait_for_selector("body[data-ready=true]")
+        tab.evaluate("([s, a, src]) => { viewer.setSource(src); if (a) viewer.setAgents(a); viewer.setStep(s); }",
+                     [step, agents, source])
+        png = tab.screenshot(full_page=True)
+    finally:
+        tab.close()
     atomic_write_bytes(out, lambda f: f.write(png))
     return problems
 

@@ -416,18 +416,23 @@ def test_multi_group_episode_colours_groups_and_rings_the_true_partner(open_page
     assert page.errors == []
 
 
-def test_screenshot_script_writes_the_docs_picture(browser, tmp_path):
-    import subprocess
-    import sys
+def test_screenshot_script_writes_the_docs_picture(browser, tmp_path, monkeypatch):
+    import importlib.util
 
     from PIL import Image
 
+    spec = importlib.util.spec_from_file_location("viewer_screenshot", ROOT / "scripts" / "viewer_screenshot.py")
+    script = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(script)
     out = tmp_path / "shot.png"
-    proc = subprocess.run([sys.executable, "scripts/viewer_screenshot.py", str(EXAMPLE), "--step", "2", "--agents", "0,2",
-                           "--out", str(out)], cwd=ROOT, capture_output=True, text=True)
-    assert proc.returncode == 0, proc.stderr
+    assert script.screenshot(EXAMPLE, out, step=2, agents=[0, 2], browser=browser) == []
     with Image.open(out) as im:
         assert im.format == "PNG" and im.size[0] == 1100
+    broken = tmp_path / "broken.html"
+    broken.write_text(EXAMPLE.read_text() +
+                      "<script>console.error('boom')</script>")
+    problems = script.screenshot(broken, tmp_path / "b.png", browser=browser)
+    assert any("boom" in p for p in problems)
 
 
 @pytest.mark.parametrize("page, title", [(EXAMPLE, "ac-head, seed 3: actor-attention"),
