@@ -287,6 +287,32 @@ def test_slider_and_keys_draw_that_steps_attention(open_page, pages):
     assert rows == [["1", att[1, 0, 1]], ["2", att[1, 0, 2]]]
 
 
+def _wait(page, condition: str, timeout: float = 5.0) -> None:
+    """Poll ``condition`` in the page (``wait_for_function`` evaluates a string, which the page's CSP forbids)."""
+    import time
+
+    end = time.monotonic() + timeout
+    while not page.page.evaluate(condition):
+        assert time.monotonic() < end, f"timed out waiting for {condition}"
+        page.page.wait_for_timeout(50)
+
+
+def test_play_pause_and_speed(open_page, pages):
+    page = open_page(pages["spread"])
+    page.page.select_option("#speed", "4")  # 8 steps a second
+    page.page.click("#play")
+    assert page.page.inner_text("#play") == "Pause"
+    _wait(page, "viewer.state.step >= 3")
+    page.page.click("#play")
+    stopped = page.page.evaluate("viewer.state.step")
+    page.page.wait_for_timeout(300)
+    assert page.page.evaluate("[viewer.state.playing, viewer.state.step]") == [False, stopped]
+    page.page.click("#title")
+    page.page.keyboard.press(" ")  # space plays from the page too, and stops at the last step
+    _wait(page, "!viewer.state.playing")
+    assert page.page.evaluate("viewer.state.step") == 8 and page.page.inner_text("#play") == "Play"
+
+
 def test_zero_weight_keys_show_as_ignored(open_page, pages):
     page = open_page(pages["spread"])
     page.step(3)

@@ -573,13 +573,15 @@
   playButton.addEventListener("click", function () { play(!state.playing); });
   speedSelect.addEventListener("change", function () { state.speed = Number(speedSelect.value); if (state.playing) play(true); });
   document.addEventListener("keydown", function (e) {
-    var tag = e.target && e.target.tagName;
-    if (tag === "SELECT" || (tag === "INPUT" && e.target.type === "range")) return;  // they handle their own keys
+    var tag = e.target && e.target.tagName, type = tag === "INPUT" ? e.target.type : "";
+    // controls that handle their own keys: the slider, the radios, the selects; space on a box or a button
+    if (tag === "SELECT" || tag === "TEXTAREA" || type === "range" || type === "radio" || type === "text") return;
+    if ((tag === "INPUT" || tag === "BUTTON") && e.key === " ") return;
     if (e.key === "ArrowRight") { setStep(state.step + 1); e.preventDefault(); }
     else if (e.key === "ArrowLeft") { setStep(state.step - 1); e.preventDefault(); }
     else if (e.key === "Home") { setStep(1); e.preventDefault(); }
     else if (e.key === "End") { setStep(T); e.preventDefault(); }
-    else if (e.key === " " && tag !== "BUTTON") { play(!state.playing); e.preventDefault(); }
+    else if (e.key === " ") { play(!state.playing); e.preventDefault(); }
   });
   tlCanvas.addEventListener("click", function (e) {
     var r = tlCanvas.getBoundingClientRect();
