@@ -2,7 +2,7 @@
 
 Usage::
 
-    python scripts/viewer_screenshot.py results/explain/viewer/seed3.html --step 6 --agents 0 \\
+    python scripts/viewer_screenshot.py results/explain/viewer/seed3.html --step 4 --agents 1 \\
         --out results/explain/viewer/seed3_viewer.png
 
 It needs ``playwright`` (the ``test`` extra) and the system's Chromium (``apt-get install chromium``);

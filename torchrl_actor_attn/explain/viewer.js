@@ -187,14 +187,23 @@
     ctx.fillText(text, x, y);
   }
   // An arrow from disc edge to disc edge, shaft width w (world units), as draw.py's _arrow.
-  function arrow(ctx, start, end, r0, r1, w, color, hollow) {
+  // With several agents chosen, each arrow moves off its centre line by `side` pixels (to its right), so
+  // that the arrows i -> j and j -> i lie side by side instead of on top of each other.
+  function shifted(a, b, side) {
+    var len = Math.hypot(b[0] - a[0], b[1] - a[1]);
+    if (!side || len < 1e-6) return [a, b];
+    var nx = -(b[1] - a[1]) / len * side, ny = (b[0] - a[0]) / len * side;
+    return [[a[0] + nx, a[1] + ny], [b[0] + nx, b[1] + ny]];
+  }
+  function arrow(ctx, start, end, r0, r1, w, color, hollow, side) {
     var dx = end[0] - start[0], dy = end[1] - start[1], dist = Math.hypot(dx, dy);
     if (dist > r0 + r1 + 1e-6) {
       var ux = dx / dist, uy = dy / dist;
       start = [start[0] + r0 * ux, start[1] + r0 * uy];
       end = [end[0] - r1 * ux, end[1] - r1 * uy];
     }
-    var a = toCanvas(start[0], start[1]), b = toCanvas(end[0], end[1]);
+    var ab = shifted(toCanvas(start[0], start[1]), toCanvas(end[0], end[1]), side ? side(w * scale) : 0);
+    var a = ab[0], b = ab[1];
     var len = Math.hypot(b[0] - a[0], b[1] - a[1]);
     var geom = { x0: a[0], y0: a[1], x1: b[0], y1: b[1], width_px: w * scale };
     if (len < 1e-6) return geom;
@@ -217,14 +226,15 @@
     }
     return geom;
   }
-  function ignoredLine(ctx, start, end, r0, r1) {
+  function ignoredLine(ctx, start, end, r0, r1, side) {
     var dx = end[0] - start[0], dy = end[1] - start[1], dist = Math.hypot(dx, dy);
     if (dist > r0 + r1 + 1e-6) {
       var ux = dx / dist, uy = dy / dist;
       start = [start[0] + r0 * ux, start[1] + r0 * uy];
       end = [end[0] - r1 * ux, end[1] - r1 * uy];
     }
-    var a = toCanvas(start[0], start[1]), b = toCanvas(end[0], end[1]);
+    var ab = shifted(toCanvas(start[0], start[1]), toCanvas(end[0], end[1]), side ? side(0) : 0);
+    var a = ab[0], b = ab[1];
     ctx.save();
     ctx.setLineDash([4, 4]);
     ctx.strokeStyle = "#9a9a9a";
@@ -285,6 +295,8 @@
       });
     }
     drawn = [];
+    var side = state.agents.length > 1 ? function (wp) { return wp / 2 + 2; } : null;
+    var along = state.agents.length > 1 ? 0.4 : 0.5;  // where the value is written: apart for i -> j and j -> i
     state.agents.forEach(function (i) {
       var keys = keysOf(src, s, i), k = rowScale(src, keys);
       keys.forEach(function (key) {
@@ -292,12 +304,12 @@
         var r1 = key.kind === "agent" ? D.agents[key.index].size : D.landmarks[key.index].size;
         var geom, w = 0;
         if (key.ignored) {
-          geom = ignoredLine(ctx, pos[i], end, D.agents[i].size, r1);
+          geom = ignoredLine(ctx, pos[i], end, D.agents[i].size, r1, side);
         } else {
           w = MAX_WIDTH * Math.abs(key.value) * k;
           var color = src.kind === "importance" ? D.colors.importance :
             (key.kind === "agent" ? D.colors.arrow : D.colors.landmark_arrow);
-          geom = arrow(ctx, pos[i], end, D.agents[i].size, r1, w, color, src.kind === "importance" && key.value < 0);
+          geom = arrow(ctx, pos[i], end, D.agents[i].size, r1, w, color, src.kind === "importance" && key.value < 0, side);
         }
         drawn.push({ agent: i, kind: key.kind, index: key.index, key: key.kind === "agent" ? D.agents[key.index].name :
                      D.landmarks[key.index].name, value: key.value, ignored: key.ignored, width: w,
@@ -305,7 +317,7 @@
       });
     });
     drawn.forEach(function (d) {  // values on top of every arrow
-      var mx = (d.x0 + d.x1) / 2, my = (d.y0 + d.y1) / 2;
+      var mx = d.x0 + along * (d.x1 - d.x0), my = d.y0 + along * (d.y1 - d.y0);
       label(ctx, mx, my, d.ignored ? "×" : d.value.toFixed(2), d.ignored ? "#777" : "#000");
     });
     marks.forEach(function (m) { label(ctx, m[0], m[1], m[2], m[3]); });
