@@ -160,8 +160,9 @@ def test_cli_explain_html_writes_the_page_from_its_json(tmp_path):
 # ------------------------------------------------------------------------------ in a browser
 def _episodes(root: Path) -> dict[str, Path]:
     """Episode files and their pages: simple_spread ac-head with a critic (one key set to exactly
-    zero, an importance beside the attention), ac-local (entity slots, landmarks included) and
-    Rover-Tower (two groups, true partners)."""
+    zero, an importance beside the attention), ac-local (entity slots, landmarks included),
+    Rover-Tower (two groups, true partners) and collect_treasure's ac-local (two groups, moving
+    landmarks)."""
     torch.manual_seed(0)
     pages = {}
     env = make_simple_spread_env(max_cycles=8)
@@ -177,6 +178,8 @@ def _episodes(root: Path) -> dict[str, Path]:
     env = make_env("rover_tower", max_cycles=6)
     pages["rover"] = explain_episode(make_policy(env, hidden=8), env, seed=3, critic=make_critic(env, hidden=8, n_heads=2),
                                      partners=attention_ground_truth("rover_tower")).to_dict()
+    env = make_env("collect_treasure", max_cycles=6)  # two groups, ac-local's slots, treasures that move
+    pages["treasure"] = explain_episode(make_policy(env, "ac-local", hidden=8), env, seed=0).to_dict()
     out = {}
     scene = {"seed": 1, "target": 0, "taker": 1, "initial_landmark": 0, "final_landmark": 2, "score": 0.1}
     for name, episode in pages.items():
@@ -245,12 +248,16 @@ def _values(drawn, agent):
     return {d["index"]: d["value"] for d in drawn if d["agent"] == agent and d["kind"] == "agent"}
 
 
-@pytest.mark.parametrize("name", ["spread", "local", "rover"])
+@pytest.mark.parametrize("name", ["spread", "local", "rover", "treasure"])
 def test_page_loads_from_disk_without_errors_or_network(open_page, pages, name):
     page = open_page(pages[name])
+    assert page.page.title() and page.page.get_attribute("#world", "data-step") == "1"
+    n = page.page.evaluate("viewer.data.agents.length")
+    page.page.evaluate(f"viewer.setAgents({list(range(n))})")  # every agent's arrows, at every step
+    for k in range(1, page.page.evaluate("viewer.data.n_steps") + 1):
+        page.step(k)
     assert page.errors == []
     assert all(url.startswith(("file:", "data:")) for url in page.requests), page.requests
-    assert page.page.title() and page.page.get_attribute("#world", "data-step") == "1"
 
 
 def test_committed_example_loads_without_errors(open_page):
