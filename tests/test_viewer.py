@@ -160,7 +160,8 @@ def test_cli_explain_html_writes_the_page_from_its_json(tmp_path):
 # ------------------------------------------------------------------------------ in a browser
 def _episodes(root: Path) -> dict[str, Path]:
     """Episode files and their pages: simple_spread ac-head with a critic (one key set to exactly
-    zero, an importance beside the attention), ac-local (entity slots, landmarks included),
+    zero, an importance beside the attention), ac-local with sparsemax (entity slots, landmarks
+    included, exact zeros from the model),
     Rover-Tower (two groups, true partners) and collect_treasure's ac-local (two groups, moving
     landmarks)."""
     torch.manual_seed(0)
@@ -174,7 +175,11 @@ def _episodes(root: Path) -> dict[str, Path]:
     raw["importance"] = np.round(importance, 5).tolist()  # ... except at step 5 for agent_0
     pages["spread"] = raw
     env = make_simple_spread_env(max_cycles=6)
-    pages["local"] = explain_episode(make_policy(env, "ac-local", hidden=8), env, seed=2).to_dict()
+    local = make_policy(env, "ac-local", hidden=8, actor_attention="sparsemax")
+    with torch.no_grad():  # sharper scores than a fresh net's: sparsemax gives exact zeros
+        for p in local.parameters():
+            p.mul_(4)
+    pages["local"] = explain_episode(local, env, seed=2).to_dict()
     env = make_env("rover_tower", max_cycles=6)
     pages["rover"] = explain_episode(make_policy(env, hidden=8), env, seed=3, critic=make_critic(env, hidden=8, n_heads=2),
                                      partners=attention_ground_truth("rover_tower")).to_dict()
@@ -327,6 +332,23 @@ def test_zero_weight_keys_show_as_ignored(open_page, pages):
     assert ignored == {1: False, 2: True}
     assert page.page.get_attribute("#keys-table tr[data-index='2']", "data-ignored") == "true"
     assert "ignored" in page.page.inner_text("#keys-table tr[data-index='2']")
+
+
+def test_sparse_attention_zeros_are_drawn_as_the_files_ignored_masks(open_page, pages):
+    page = open_page(pages["local"])
+    d = page.data
+    ignored = {"agent": np.asarray(d["ignored"]), "landmark": np.asarray(d["landmark_ignored"])}
+    values = {"agent": np.asarray(d["actor_attention"]), "landmark": np.asarray(d["landmark_attention"])}
+    assert ignored["agent"].sum() + ignored["landmark"].sum() > 0  # sparsemax zeroed some keys
+    page.page.evaluate("viewer.setAgents([0, 1, 2])")
+    seen = 0
+    for k in range(1, d["n_steps"] + 1):
+        page.step(k)
+        for a in page.drawn():
+            assert a["ignored"] == bool(ignored[a["kind"]][k - 1, a["agent"], a["index"]])
+            assert a["ignored"] == (values[a["kind"]][k - 1, a["agent"], a["index"]] == 0)
+            seen += a["ignored"]
+    assert seen == ignored["agent"].sum() + ignored["landmark"].sum()
 
 
 def test_source_toggle_switches_between_actor_critic_heads_and_importance(open_page, pages):
