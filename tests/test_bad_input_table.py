@@ -398,7 +398,7 @@ LIB_CASES = {
     "actor n_agents 1": Lib(lambda c: ActorAttentionNet(1, 18, 5), ValueError, r"n_agents must be an int >= 2"),
     "actor hidden 0": Lib(lambda c: ActorAttentionNet(3, 18, 5, hidden=0), ValueError, r"hidden must be an int >= 1, got 0"),
     "actor share without head": Lib(lambda c: ActorAttentionNet(3, 18, 5, head=False, share_head=True), ValueError,
-                                    r"share_encoder/share_head/uniform need the attention head"),
+                                    r"share_encoder/share_head/uniform/attention need the attention head"),
     "actor obs width": Lib(lambda c: ActorAttentionNet(3, 18, 5, hidden=8)(torch.randn(4, 3, 17)), ValueError,
                            r"observation must have shape \[\*batch, n_agents=3, 18\], got \(4, 3, 17\)"),
     "actor int obs": Lib(lambda c: ActorAttentionNet(3, 18, 5, hidden=8)(torch.ones(4, 3, 18, dtype=torch.long)),
