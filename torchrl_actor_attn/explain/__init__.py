@@ -24,6 +24,10 @@ What this module gives:
   on the action and compares that ranking with the attention (top-1 agreement, Kendall's tau), and
   :func:`deletion_curve` masks the others one by one, most-attended first vs at random
   (:func:`plot_deletion_curves` draws both curves).
+* :func:`key_importance` scores every key the attention ranks with Captum (Shapley value sampling,
+  feature ablation, integrated gradients) against a stated baseline (``resample``, ``mean``,
+  ``zeros``); :func:`cascading_randomization`, :func:`sufficiency_comprehensiveness` and
+  :func:`adversarial_attention` are the field's sanity checks of an attention explanation.
 
 **Coordinates.** Everything is drawn by matplotlib (Agg canvas, no display needed) in *fixed world
 coordinates* read from the mpe2 world (``world.agents[i].state.p_pos``, ``world.landmarks[k]
@@ -60,7 +64,6 @@ from .faithfulness import (
     deletion_curve,
     faithfulness,
     faithfulness_report,
-    leave_one_out_importance,
     plot_deletion_curves,
     rank_agreement,
     reinitialized_actor,
@@ -68,7 +71,14 @@ from .faithfulness import (
 )
 from .ground_truth import ground_truth_report, partner_attention
 from .group_attention import group_attention
+from .importance import KeyInputs, key_importance
 from .record import ExplanationEpisode, explain_episode
+from .sanity import (
+    adversarial_attention,
+    cascading_randomization,
+    logits_given_attention,
+    sufficiency_comprehensiveness,
+)
 from .scenes import CooperativeScene, cooperative_scenes, find_cooperative_scenes
 
 __all__ = [
@@ -78,8 +88,11 @@ __all__ = [
     "AttentionFigure",
     "CooperativeScene",
     "ExplanationEpisode",
+    "KeyInputs",
     "Panel",
     "actor_net",
+    "adversarial_attention",
+    "cascading_randomization",
     "cooperative_scenes",
     "deletion_curve",
     "draw_agent_across_episodes",
@@ -90,7 +103,8 @@ __all__ = [
     "find_cooperative_scenes",
     "ground_truth_report",
     "group_attention",
-    "leave_one_out_importance",
+    "key_importance",
+    "logits_given_attention",
     "parse_steps",
     "partner_attention",
     "plot_attention_over_time",
@@ -100,6 +114,7 @@ __all__ = [
     "sample_states",
     "save_attention_gif",
     "scene_image",
+    "sufficiency_comprehensiveness",
     "write_explanation",
 ]
 

@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import contextlib
 import math
 import numbers
 import os
@@ -16,6 +15,7 @@ from ..evaluation.episodes import play_episode
 from ..evaluation.statistics import bootstrap_ratio_ci
 from ..modules.actor import ActorAttentionNet
 from ..modules.local_actor import LocalActorAttention, LocalActorAttentionNet
+from .importance import METHODS, KeyInputs, _action_mask, check_baseline, eval_mode, key_importance
 from .record import explain_episode
 
 # ---------------------------------------------------------------------------------------- faithfulness
@@ -78,73 +78,6 @@ def reinitialized_actor(policy, seed: int = 0) -> ActorAttentionNet | LocalActor
     return fresh
 
 
-class _Keys:
-    """What the suite needs of an attention actor, whatever its keys are.
-
-    ``valid [N, K]``: the keys agent ``i`` attends over (ActorAttentionNet: the other agents, K = N,
-    diagonal excluded; ac-local: its ``K`` entity slots, padding excluded). :meth:`masked_logits`
-    replaces key ``k`` by its baseline in agent ``i``'s attention input only, for a batch of masks.
-    """
-
-    def __init__(self, net, action_mask: torch.Tensor | None = None):
-        self.net, self.action_mask = net, action_mask
-        self.local = isinstance(net, LocalActorAttentionNet)
-        n = net.n_agents
-        if self.local:
-            entities = net.layout.entities
-            self.valid = ~torch.tensor([t.padding for t in entities]).expand(n, len(entities))
-            columns = torch.zeros(len(entities), net.obs_dim, dtype=torch.bool)  # [K, D]: the entries of slot k
-            for k, t in enumerate(entities):
-                columns[k, t.index] = True
-            self.columns = columns
-        else:
-            self.valid = ~torch.eye(n, dtype=torch.bool)
-        counts = self.valid.sum(-1)
-        if not bool((counts == counts[0]).all()):
-            raise ValueError("every agent must attend over the same number of keys")
-        self.n_keys = int(counts[0])
-
-    def __call__(self, obs: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
-        """``(logits [S, N, A], attention [S, N, K])``; actions an agent's group lacks at a large negative logit."""
-        logits, att = self.net(obs)
-        return self._mask(logits), att
-
-    def _mask(self, logits: torch.Tensor) -> torch.Tensor:
-        # Across groups the net pads every agent's logits to the widest group's action count.
-        return logits if self.action_mask is None else logits.masked_fill(~self.action_mask, -1e4)
-
-    def masked_logits(self, obs: torch.Tensor, base: torch.Tensor, mask: torch.Tensor) -> torch.Tensor:
-        """Logits ``[M, S, N, A]`` for masks ``[M, S, N(i), K]`` (True: key ``k`` at its baseline for agent ``i``)."""
-        m, (s, n, d) = mask.shape[0], obs.shape
-        if self.local:  # agent i's own observation holds its keys: replace their entries in its row
-            cols = (mask.to(torch.float32) @ self.columns.to(torch.float32)) > 0  # [M, S, N, D]
-            logits, _ = self.net(torch.where(cols, base, obs).reshape(m * s, n, d))
-        else:  # the others argument of ActorAttentionNet: what agent i's head sees of agent j
-            seen = torch.where(mask.unsqueeze(-1), base, obs.unsqueeze(1))  # [M, S, N(i), N(j), D]
-            logits, _ = self.net(obs.expand(m, s, n, d).reshape(m * s, n, d), seen.reshape(m * s, n, n, d))
-        return self._mask(logits.reshape(m, s, n, -1))
-
-    def gradient_importance(self, obs: torch.Tensor, base: torch.Tensor) -> torch.Tensor:
-        """``[S, N, K]``: |gradient x (input - baseline)| of agent ``i``'s chosen log-probability,
-        summed over key ``k``'s entries in ``i``'s attention input (a first-order estimate of what
-        masking ``k`` does, from one backward pass)."""
-        with torch.enable_grad():
-            if self.local:
-                x = obs.clone().requires_grad_(True)
-                logits, _ = self.net(x)
-            else:
-                n = obs.shape[1]
-                x = obs.unsqueeze(1).expand(-1, n, -1, -1).clone().requires_grad_(True)  # [S, N(i), N(j), D]
-                logits, _ = self.net(obs, x)
-            logp = self._mask(logits).log_softmax(-1)
-            chosen = logp.gather(-1, logp.argmax(-1, keepdim=True)).sum()
-            (grad,) = torch.autograd.grad(chosen, x)
-        contribution = grad * (x.detach() - (base if self.local else base.unsqueeze(0)))
-        if self.local:
-            return (contribution.unsqueeze(-2) * self.columns).sum(-1).abs()  # [S, N, K]
-        return contribution.sum(-1).abs().masked_fill(~self.valid, 0.0)
-
-
 def sample_states(policy, env, states: int = 500, seed: int = 0, *, deterministic: bool = True) -> torch.Tensor:
     """Observations ``[states, N, obs_dim]`` met by ``policy`` in seeded episodes.
 
@@ -189,19 +122,12 @@ def _kl(logits_p: torch.Tensor, logits_q: torch.Tensor) -> torch.Tensor:
     return (logp.exp() * (logp - logq)).sum(-1).clamp_min(0.0)
 
 
-def _prepare(policy, env, states, seed, baseline, what: str):
-    """The actor's keys (:class:`_Keys`), the observations ``[S, N, obs_dim]`` and the neutral value ``[N, obs_dim]``."""
+def _prepare(policy, env, states, seed, baseline, what: str, random_seed: int = 0) -> KeyInputs:
+    """The actor's keys on the observations (:class:`~torchrl_actor_attn.explain.importance.KeyInputs`:
+    the states ``[S, N, obs_dim]``, every key's entries and their baseline)."""
     net = actor_net(policy)
     n, d = net.n_agents, net.obs_dim
-    groups = _cross_groups(policy)
-    action_mask = None
-    if groups is not None:
-        sizes, counts = torch.tensor(groups.sizes), torch.tensor(groups.n_actions)
-        action_mask = torch.arange(groups.max_actions) < counts.repeat_interleave(sizes).unsqueeze(-1)  # [N, A]
-    keys = _Keys(net, action_mask)
-    if keys.n_keys < 2:
-        need = f"entity slots to rank, got {keys.n_keys}" if keys.local else f"agents, got {n}"
-        raise ValueError(f"{what}: needs >= {2 if keys.local else 3} {need}")
+    check_baseline(baseline)
     if isinstance(states, torch.Tensor):
         obs = states.detach().to(torch.float32)
         if obs.dim() != 3 or obs.shape[1:] != (n, d) or obs.shape[0] < 1:
@@ -214,35 +140,19 @@ def _prepare(policy, env, states, seed, baseline, what: str):
         obs = sample_states(policy, env, int(states), seed)
     else:
         raise TypeError(f"states must be an int or a tensor [S, N, obs_dim], got {type(states).__name__}")
-    if isinstance(baseline, str):
-        if baseline == "mean":
-            base = obs.mean(0)
-        elif baseline == "zeros":
-            base = torch.zeros(n, d)
-        else:
-            raise ValueError(f"baseline must be 'mean', 'zeros' or a tensor [N, obs_dim], got {baseline!r}")
-    elif isinstance(baseline, torch.Tensor):
-        if baseline.shape != (n, d):
-            raise ValueError(f"baseline tensor must be [n_agents={n}, obs_dim={d}], got {list(baseline.shape)}")
-        base = baseline.to(torch.float32)
-    else:
-        raise TypeError(f"baseline must be a str or a tensor, got {type(baseline).__name__}")
-    return keys, obs, base
+    keys = KeyInputs(net, obs[:1], "zeros", action_mask=_action_mask(policy))  # checks the keys before the work
+    if keys.n_keys < 2:
+        need = f"entity slots to rank, got {keys.n_keys}" if keys.local else f"agents, got {n}"
+        raise ValueError(f"{what}: needs >= {2 if keys.local else 3} {need}")
+    return KeyInputs(net, obs, baseline, action_mask=_action_mask(policy), seed=random_seed)
 
 
-@contextlib.contextmanager
-def _eval_mode(net: torch.nn.Module):
-    was_training = net.training
-    net.eval()
-    try:
-        yield
-    finally:
-        net.train(was_training)
+_eval_mode = eval_mode
 
 
-def _masked_kl(keys: _Keys, obs: torch.Tensor, base: torch.Tensor, logits: torch.Tensor, mask: torch.Tensor) -> torch.Tensor:
+def _masked_kl(keys: KeyInputs, mask: torch.Tensor) -> torch.Tensor:
     """``KL(pi_i(.|s) || pi_i(.|masked))`` ``[M, S, N]`` for masks ``[M, S, N(i), K]``, one batched pass."""
-    return _kl(logits, keys.masked_logits(obs, base, mask))
+    return _kl(keys.logits, keys.masked_logits(mask))
 
 
 def _mean_ci(values: torch.Tensor, block: int, *, resamples: int = 2000, seed: int = 0) -> dict[str, Any]:
@@ -331,7 +241,7 @@ def faithfulness(
     states: int | torch.Tensor = 500,
     seed: int = 0,
     *,
-    baseline: str | torch.Tensor = "mean",
+    baseline: str | torch.Tensor = "resample",
     tie_tol: float = 1e-10,
 ) -> dict[str, Any]:
     """Does the actor-attention say which other agent the action depends on?
@@ -343,12 +253,12 @@ def faithfulness(
     :meth:`ActorAttentionNet.forward`), and measure ``KL(pi_i(.|original) || pi_i(.|masked))``.
     A faithful attention changes the policy more when the most-attended agent is masked.
 
-    **Neutral value.** ``baseline="mean"`` (default) uses the mean of agent ``j``'s observation over
-    the sampled states: an "average agent j" that stays inside the data distribution on average,
-    so the change measures the information lost about ``j`` rather than the network's reaction to
-    an impossible input. ``"zeros"`` uses all-zero observations (an agent at the origin, at rest,
-    on top of every landmark and every other agent: off-distribution). A tensor ``[N, obs_dim]``
-    gives an explicit value per agent ``j``.
+    **Baseline** (the value of a removed key; see :mod:`torchrl_actor_attn.explain.importance`):
+    ``"resample"`` (default) takes the same key from another sampled state, drawn at random per
+    (state, agent, key), so the change measures the information lost about this state's key
+    rather than the network's reaction to an impossible input; ``"mean"`` uses the key's mean over
+    the states; ``"zeros"`` all-zero entries (an agent at the origin, at rest: off-distribution).
+    A tensor ``[N, obs_dim]`` gives an explicit neutral observation per agent.
 
     Args:
         policy: the policy (or its :class:`ActorAttentionNet`, e.g. :func:`reinitialized_actor`).
@@ -356,7 +266,7 @@ def faithfulness(
         states: number of states to sample with :func:`sample_states` (episodes from ``seed``), or
             the observations themselves ``[S, N, obs_dim]``.
         seed: first episode seed for sampling.
-        baseline: ``"mean"``, ``"zeros"`` or a tensor ``[N, obs_dim]``.
+        baseline: ``"resample"``, ``"mean"``, ``"zeros"`` or a tensor ``[N, obs_dim]``.
         tie_tol: ``|KL_most - KL_least| <= tie_tol`` counts as a tie (half a win each).
 
     Returns:
@@ -372,15 +282,14 @@ def faithfulness(
         >>> r["pairs"], 0.0 <= r["fraction_most_greater"] <= 1.0
         (96, True)
     """
-    keys, obs, base = _prepare(policy, env, states, seed, baseline,
-                               "faithfulness compares the most- and least-attended agents")
+    keys = _prepare(policy, env, states, seed, baseline, "faithfulness compares the most- and least-attended agents")
+    obs, att = keys.obs, keys.attention
     with _eval_mode(keys.net):
-        logits, att = keys(obs)
         most = _most(att, keys.valid)  # [S, N]
         least = att.masked_fill(~keys.valid, math.inf).argmin(-1)
         # Both masks in one batched pass: [2, S, N(i), K], True where i's head sees the baseline.
         masks = torch.nn.functional.one_hot(torch.stack([most, least]), att.shape[-1]).bool()
-        kls = _masked_kl(keys, obs, base, logits, masks)
+        kls = _masked_kl(keys, masks)
     kl_most, kl_least = kls
     diff = kl_most - kl_least
     ties = diff.abs() <= tie_tol
@@ -393,7 +302,7 @@ def faithfulness(
     return {
         "states": int(obs.shape[0]),
         "pairs": int(kl_most.numel()),
-        "baseline": baseline if isinstance(baseline, str) else "tensor",
+        "baseline": keys.baseline_name,
         "fraction_most_greater": float(wins.mean()),
         "ties": int(ties.sum()),
         "mean_kl_most": float(kl_most.mean()),
@@ -416,143 +325,113 @@ def _random_seed(random_seed) -> torch.Generator:
 
 
 @torch.no_grad()
-def leave_one_out_importance(
-    policy, env=None, states: int | torch.Tensor = 500, seed: int = 0, *, baseline: str | torch.Tensor = "mean",
-) -> tuple[torch.Tensor, torch.Tensor]:
-    """How much each other agent matters to each agent's action, by leaving it out of the head.
-
-    ``importance[s, i, j] = KL(pi_i(.|s) || pi_i(.|s with s_j replaced by the baseline in agent
-    i's attention input only))``, the masking of :func:`faithfulness` applied to every ``j != i``
-    (diagonal 0). Returned with the actor-attention ``att[s, i, j]`` of the same states.
-
-    Args:
-        policy, env, states, seed, baseline: as in :func:`faithfulness`.
-
-    Returns:
-        ``(importance, attention)``, both ``[S, N, N]``.
-
-    Example:
-        >>> net = ActorAttentionNet(4, 10, 5, hidden=8)
-        >>> imp, att = leave_one_out_importance(net, states=torch.randn(6, 4, 10))
-        >>> imp.shape, bool((imp.diagonal(dim1=-2, dim2=-1) == 0).all()), bool((imp >= 0).all())
-        (torch.Size([6, 4, 4]), True, True)
-    """
-    keys, obs, base = _prepare(policy, env, states, seed, baseline, "leave-one-out importance ranks the other agents")
-    return _loo(keys, obs, base)[:2]
-
-
-def _loo(keys: _Keys, obs, base):
-    with _eval_mode(keys.net):
-        logits, att = keys(obs)
-        k = att.shape[-1]
-        # Mask m leaves key m out of every agent's head: [K(m), S, N(i), K] = (key == m).
-        masks = torch.eye(k, dtype=torch.bool)[:, None, None, :].expand(k, obs.shape[0], keys.net.n_agents, k)
-        kl = _masked_kl(keys, obs, base, logits, masks)  # [K(m), S, N(i)]
-    importance = kl.permute(1, 2, 0).masked_fill(~keys.valid, 0.0)
-    return importance, att, logits
-
-
-@torch.no_grad()
 def rank_agreement(
     policy,
     env=None,
     states: int | torch.Tensor = 500,
     seed: int = 0,
     *,
-    baseline: str | torch.Tensor = "mean",
+    baseline: str | torch.Tensor = "resample",
     draws: int = 20,
     random_seed: int = 0,
     block: int = 1,
-    tie_tol: float = 1e-10,
+    n_samples: int = 25,
+    tie_tol: float = 1e-6,
 ) -> dict[str, Any]:
-    """Does the actor-attention rank the other agents as the policy's dependence on them does?
+    """Does the actor-attention rank the keys as the policy's dependence on them does?
 
-    Per (state, target agent ``i``), the importance of every other agent ``j`` is its leave-one-out
-    KL (:func:`leave_one_out_importance`, the masking of :func:`faithfulness` with the same
-    ``baseline``). Compared with the attention row ``att_i.`` over ``j != i``:
+    Per (state, target agent ``i``), the importance of every key ``k`` of agent ``i``'s attention
+    is its Captum attribution (:func:`~torchrl_actor_attn.explain.importance.key_importance`) of
+    the taken action's log-probability, ranked by absolute value: Shapley value sampling (the
+    reference), single-key ablation and integrated gradients, all against the same ``baseline``.
+    Compared with the attention row ``att_i.``:
 
-    * **top-1 agreement**: 1 if the most-attended agent is the most important one (``1/k`` when
-      ``k`` agents tie for the top importance, so an actor whose action ignores the others scores
-      exactly chance, ``1/(N-1)``);
-    * **Kendall's tau-b** between attention and importance (ties within ``tie_tol`` in the
-      importance count as ties; a row where either ranking is all ties has tau 0 and is counted in
+    * **top-1 agreement**: 1 if the most-attended key is the most important one (``1/k`` when
+      ``k`` keys tie, so an actor whose action ignores its keys scores exactly chance, one over
+      the number of keys);
+    * **Kendall's tau-b** between attention and importance (importance differences within
+      ``tie_tol`` are ties; a row where either ranking is all ties has tau 0 and is counted in
       ``undefined_tau``).
 
-    **Number of agents.** Works for any ``N >= 3``. With ``N = 3`` each target has two others, so
-    tau is ``-1`` or ``1`` (``2·top1 - 1``) and top-1 agreement is the informative number; with
-    more agents tau also scores the order of the rest.
+    With ``N = 3`` agents ac-head ranks two keys, so tau is ``-1`` or ``1`` and top-1 agreement is
+    the informative number.
 
-    **Controls.** ``random_attention``: the same importances compared with random attention rows
-    (``draws`` Dirichlet(1) draws per (state, agent), i.e. a uniformly random ranking; averaged per
-    pair); its expectation is ``1/(N-1)`` for top-1 and 0 for tau. Run this function on
-    :func:`reinitialized_actor` for the re-initialised-actor control.
+    **Controls.** ``random_attention``: the same importances against random attention rows
+    (``draws`` Dirichlet(1) draws per pair); its expectation is chance for top-1 and 0 for tau.
+    Run this function on :func:`reinitialized_actor` for the re-initialised-actor control.
 
     **CI.** Values are averaged over agents per state, then over states; the 95% CI is a percentile
-    bootstrap over blocks of ``block`` consecutive states (pass the episode length when the states
-    come from :func:`sample_states`: steps of one episode are correlated).
+    bootstrap over blocks of ``block`` consecutive states (the episode length for states from
+    :func:`sample_states`: steps of one episode are correlated).
 
     Args:
-        policy, env, states, seed, baseline: as in :func:`faithfulness`.
+        policy, env, states, seed, baseline: as in :func:`faithfulness` (default baseline:
+            ``"resample"``).
         draws: random attention draws per (state, agent).
-        random_seed: seed of the random draws (the bootstrap's resampling has its own fixed seed).
+        random_seed: seed of the random draws, of the resampled baseline and of Shapley's orders.
         block: states per bootstrap block (>= 1).
+        n_samples: key orders of Shapley value sampling.
         tie_tol: importance differences within it are ties.
 
     Returns:
-        a dict with ``top1`` and ``kendall_tau`` (each ``{"mean", "ci95", "blocks"}``),
-        ``chance_top1``, ``undefined_tau``, ``top1_per_agent``, ``mean_importance_by_attention_rank``
-        (mean leave-one-out KL of the most-, second-most-, ... attended other agent),
-        ``random_attention`` (``top1``, ``kendall_tau``), ``decision_flip`` (``most_attended``,
+        a dict with ``importance_method`` and ``baseline``; ``top1`` and ``kendall_tau`` against
+        Shapley (each ``{"mean", "ci95", "blocks"}``), ``chance_top1``, ``undefined_tau``,
+        ``top1_per_agent``, ``mean_importance_by_attention_rank`` (mean ``|Shapley|`` of the most-,
+        second-most-, ... attended key), ``random_attention`` (``top1``, ``kendall_tau``),
+        ``ablation`` and ``integrated_gradients`` (``top1``, ``kendall_tau`` of the attention against
+        that method, ``kendall_tau_with_shapley``), and ``decision_flip`` (``most_attended``,
         ``random_key``: the fraction of pairs whose arg-max action changes when that one key is
-        masked; Serrano & Smith 2019; keys tied for the most attention are picked at random) and
-        ``gradient`` (``kendall_tau``, ``top1`` against the gradient importance
-        ``|grad x (input - baseline)|`` of the chosen action's log-probability summed over each
-        key's entries, and ``kendall_tau_with_leave_one_out`` between the two
-        reference rankings).
+        at its baseline; Serrano & Smith 2019).
 
-    **Keys.** For an :class:`ActorAttentionNet` the keys are the other agents; for ac-local's
-    :class:`~torchrl_actor_attn.modules.local_actor.LocalActorAttentionNet` they are the entity
-    slots of the agent's own observation (landmarks and agents), masked by setting that slot's
-    entries to the baseline; ``chance_top1`` is one over the number of keys.
+    **Keys.** For an :class:`ActorAttentionNet` the keys are the other agents (what agent ``i``'s
+    head sees of them); for ac-local's
+    :class:`~torchrl_actor_attn.modules.local_actor.LocalActorAttentionNet` the entity slots of
+    the agent's own observation; ``chance_top1`` is one over the number of keys.
 
     Example:
         >>> net = ActorAttentionNet(4, 10, 5, hidden=8)
-        >>> r = rank_agreement(net, states=torch.randn(16, 4, 10), draws=4)
-        >>> r["pairs"], r["chance_top1"], -1.0 <= r["kendall_tau"]["mean"] <= 1.0
-        (64, 0.3333333333333333, True)
+        >>> r = rank_agreement(net, states=torch.randn(16, 4, 10), draws=4, n_samples=2)
+        >>> r["pairs"], r["chance_top1"], r["baseline"], -1.0 <= r["kendall_tau"]["mean"] <= 1.0
+        (64, 0.3333333333333333, 'resample', True)
     """
     draws = check_int(draws, "draws", 1)
     block = check_int(block, "block", 1)
     g = _random_seed(random_seed)
-    keys, obs, base = _prepare(policy, env, states, seed, baseline, "rank agreement ranks the other agents")
-    valid, n_keys = keys.valid, keys.n_keys
-    imp, att, logits = _loo(keys, obs, base)
-    top1 = _top1(att, imp, tie_tol, valid)  # [S, N]
-    tau, undefined = _kendall_tau(att, imp, tie_tol, valid)
+    keys = _prepare(policy, env, states, seed, baseline, "rank agreement ranks the other agents", random_seed)
+    valid, n_keys, obs, att = keys.valid, keys.n_keys, keys.obs, keys.attention
+    imp = {m: key_importance(None, keys, method=m, n_samples=n_samples, seed=random_seed).abs() for m in METHODS}
+    shapley = imp["shapley"]
+    top1 = _top1(att, shapley, tie_tol, valid)  # [S, N]
+    tau, undefined = _kendall_tau(att, shapley, tie_tol, valid)
     rand_att = _random_rows((draws, obs.shape[0]), valid, g)
-    rand_top1 = _top1(rand_att, imp, tie_tol, valid).mean(0)
-    rand_tau = _kendall_tau(rand_att, imp, tie_tol, valid)[0].mean(0)
+    rand_top1 = _top1(rand_att, shapley, tie_tol, valid).mean(0)
+    rand_tau = _kendall_tau(rand_att, shapley, tie_tol, valid)[0].mean(0)
     random_keys = _random_keys((draws, obs.shape[0]), valid, g)
-    # Importance of the r-th most-attended key (ties at random: drawn after the controls' draws,
-    # so that an attention without ties gets the controls it got before ties were broken).
+    # Importance of the r-th most-attended key (ties at random: drawn after the controls' draws).
     order = _attention_order(att, valid, g)
-    by_rank = imp.gather(-1, order[..., :n_keys]).mean((0, 1))
-    # Decision flips (Serrano & Smith 2019): does erasing the most-attended key change the arg-max
-    # action, more often than erasing a random one?
-    with _eval_mode(keys.net):
-        k = att.shape[-1]
-        erase = torch.cat([order[..., 0].unsqueeze(0), random_keys])
-        erased = keys.masked_logits(obs, base, torch.nn.functional.one_hot(erase, k).bool())  # [1 + draws, S, N, A]
-        flips = (erased.argmax(-1) != logits.argmax(-1)).double()
-        grad = keys.gradient_importance(obs, base)  # a second reference ranking, from gradients
-    grad_tau = _kendall_tau(att, grad, tie_tol, valid)[0]
-    loo_grad_tau = _kendall_tau(imp, grad, tie_tol, valid)[0]
+    by_rank = shapley.gather(-1, order[..., :n_keys]).mean((0, 1))
+    # Decision flips (Serrano & Smith 2019): does removing the most-attended key change the arg-max
+    # action, more often than removing a random one?
+    k = att.shape[-1]
+    erase = torch.cat([order[..., 0].unsqueeze(0), random_keys])
+    erased = keys.masked_logits(torch.nn.functional.one_hot(erase, k).bool())  # [1 + draws, S, N, A]
+    flips = (erased.argmax(-1) != keys.logits.argmax(-1)).double()
+
+    def versus(method: str) -> dict[str, Any]:
+        return {"top1": _mean_ci(_top1(att, imp[method], tie_tol, valid).mean(-1), block),
+                "kendall_tau": _mean_ci(_kendall_tau(att, imp[method], tie_tol, valid)[0].mean(-1), block),
+                "kendall_tau_with_shapley": _mean_ci(_kendall_tau(shapley, imp[method], tie_tol, valid)[0].mean(-1),
+                                                     block)}
+
     return {
         "states": int(obs.shape[0]),
         "pairs": int(top1.numel()),
         "n_agents": keys.net.n_agents,
         "keys": n_keys,
-        "baseline": baseline if isinstance(baseline, str) else "tensor",
+        "baseline": keys.baseline_name,
+        "importance_method": f"captum ShapleyValueSampling (n_samples={n_samples}) of the taken action's "
+                             f"log-probability, keys grouped by feature_mask, |value| ranked",
+        "n_samples": n_samples,
         "draws": draws,
         "block": block,
         "chance_top1": 1.0 / n_keys,
@@ -563,11 +442,10 @@ def rank_agreement(
         "mean_importance_by_attention_rank": [float(x) for x in by_rank],
         "random_attention": {"top1": _mean_ci(rand_top1.mean(-1), block),
                              "kendall_tau": _mean_ci(rand_tau.mean(-1), block)},
+        "ablation": versus("ablation"),
+        "integrated_gradients": versus("integrated_gradients"),
         "decision_flip": {"most_attended": _mean_ci(flips[0].mean(-1), block),
                           "random_key": _mean_ci(flips[1:].mean(0).mean(-1), block)},
-        "gradient": {"kendall_tau": _mean_ci(grad_tau.mean(-1), block),
-                     "top1": _mean_ci(_top1(att, grad, tie_tol, valid).mean(-1), block),
-                     "kendall_tau_with_leave_one_out": _mean_ci(loo_grad_tau.mean(-1), block)},
     }
 
 
@@ -578,7 +456,7 @@ def deletion_curve(
     states: int | torch.Tensor = 500,
     seed: int = 0,
     *,
-    baseline: str | torch.Tensor = "mean",
+    baseline: str | torch.Tensor = "resample",
     draws: int = 20,
     random_seed: int = 0,
     block: int = 1,
@@ -616,20 +494,20 @@ def deletion_curve(
     draws = check_int(draws, "draws", 1)
     block = check_int(block, "block", 1)
     g = _random_seed(random_seed)
-    keys, obs, base = _prepare(policy, env, states, seed, baseline, "the deletion curve orders the other agents")
+    keys = _prepare(policy, env, states, seed, baseline, "the deletion curve orders the other agents", random_seed)
+    obs, att = keys.obs, keys.attention
     n, s, m = keys.net.n_agents, obs.shape[0], keys.n_keys
     k = torch.arange(1, m + 1).view(-1, 1, 1, 1)  # deletions 1 .. (number of keys)
     with _eval_mode(keys.net):
-        logits, att = keys(obs)
         kl_rand = 0.0
         for _ in range(draws):  # a loop over random orders, not agents: bounds the batch's memory
             rank_r = torch.rand(s, *keys.valid.shape, generator=g).masked_fill(~keys.valid, math.inf).argsort(-1).argsort(-1)
-            kl_rand = kl_rand + _masked_kl(keys, obs, base, logits, rank_r < k)
+            kl_rand = kl_rand + _masked_kl(keys, rank_r < k)
         kl_rand = kl_rand / draws  # [m, S, N]
         # rank[s, i, j]: position of key j in i's deletion order; invalid keys last (never masked),
         # ties at random (after the random orders: see rank_agreement).
         rank = _attention_order(att, keys.valid, g).argsort(-1)
-        kl_att = _masked_kl(keys, obs, base, logits, rank < k)
+        kl_att = _masked_kl(keys, rank < k)
     zero = kl_att.new_zeros(1, s, n)
     diff = torch.cat([zero, kl_att - kl_rand])  # [m + 1, S, N(i)]
     # Trapezoid over x = k / m, per pair; normalised by the mean KL with every key masked.
@@ -642,7 +520,7 @@ def deletion_curve(
         "pairs": s * n,
         "n_agents": n,
         "keys": m,
-        "baseline": baseline if isinstance(baseline, str) else "tensor",
+        "baseline": keys.baseline_name,
         "draws": draws,
         "block": block,
         "deleted": list(range(m + 1)),

@@ -120,6 +120,7 @@ class KeyInputs:
         self.agents = torch.arange(n).repeat(s)  # [S * N]: the agent i of pair b
         with torch.no_grad(), eval_mode(net):
             logits = self._pair_logits(self.x, self.rows, self.agents)
+            self.attention = net(self.obs)[1]  # [S, N, K_att]: the model's attention
         self.logits = logits.view(s, n, -1)  # [S, N, A]: the unmasked policy
         self.actions = logits.argmax(-1)  # [S * N]: the action the (deterministic) policy takes
         self.baseline_name = baseline if isinstance(baseline, str) else "tensor"
