@@ -140,8 +140,9 @@ def test_rank_agreement_of_an_actor_whose_attention_drives_the_policy(n):
 @pytest.mark.parametrize("n", [3, 4, 5])
 def test_rank_agreement_of_an_actor_that_ignores_its_attention(n):
     net = _hand_net(n, _order(n), x_matters=False)
-    imp, _ = E.leave_one_out_importance(net, states=_states(n), baseline=_baseline(n))
-    assert float(imp.abs().max()) == 0.0
+    for method in ("shapley", "ablation", "integrated_gradients"):
+        imp = E.key_importance(net, _states(n), method=method, baseline=_baseline(n), n_samples=4)
+        assert float(imp.abs().max()) == 0.0, method
     r = E.rank_agreement(net, states=_states(n), baseline=_baseline(n))
     assert r["top1"]["mean"] == pytest.approx(1 / (n - 1))  # exactly chance: all tie for the top
     assert r["kendall_tau"]["mean"] == 0.0 and r["undefined_tau"] == r["pairs"]
@@ -184,7 +185,7 @@ def test_the_erasure_and_deletion_order_breaks_exact_ties_at_random():
 
 
 @pytest.mark.parametrize("n", [3, 4, 5])
-def test_erasing_the_most_attended_agent_flips_the_decision_and_gradients_rank_as_attention(n):
+def test_erasing_the_most_attended_agent_flips_the_decision_and_every_captum_method_ranks_as_attention(n):
     order = _order(n)
     net = _hand_net(n, order)
     with torch.no_grad():  # action 1 wins once x_i falls below 0.5: only losing the most-attended agent does that
@@ -193,12 +194,13 @@ def test_erasing_the_most_attended_agent_flips_the_decision_and_gradients_rank_a
     flips = r["decision_flip"]
     assert flips["most_attended"]["mean"] == 1.0
     assert flips["random_key"]["mean"] == pytest.approx(1 / (n - 1), abs=0.08)  # a random agent: the top one by chance
-    # d log pi / d signal_j is proportional to att_ij: the gradient ranks the agents as the attention does.
-    assert r["gradient"]["kendall_tau"]["mean"] == pytest.approx(1.0)
-    assert r["gradient"]["top1"]["mean"] == 1.0 and r["gradient"]["kendall_tau_with_leave_one_out"]["mean"] == pytest.approx(1.0)
+    # x_i = sum_j att_ij signal_j: ablation and integrated gradients rank the agents as the attention does.
+    for method in ("ablation", "integrated_gradients"):
+        assert r[method]["top1"]["mean"] == 1.0, method
+        assert r[method]["kendall_tau_with_shapley"]["mean"] == pytest.approx(1.0), method
     ignoring = E.rank_agreement(_hand_net(n, order, x_matters=False), states=_states(n), baseline=_baseline(n))
     assert ignoring["decision_flip"]["most_attended"]["mean"] == 0.0 == ignoring["decision_flip"]["random_key"]["mean"]
-    assert ignoring["gradient"]["kendall_tau"]["mean"] == 0.0  # every gradient is zero: all ties
+    assert ignoring["integrated_gradients"]["kendall_tau"]["mean"] == 0.0  # every attribution is zero: all ties
 
 
 def test_the_suite_ranks_ac_locals_entity_slots():
@@ -216,13 +218,14 @@ def test_the_suite_ranks_ac_locals_entity_slots():
     with torch.no_grad():  # cut the head's output: no slot matters, so every importance is zero
         net.value.weight.zero_()
         net.value.bias.fill_(-1.0)
-    imp, att = E.leave_one_out_importance(policy, env, states=10)
-    assert imp.shape == att.shape == (10, 3, 5) and float(imp.abs().max()) < 1e-6  # sum_k att_k * c: rounding only
     states = E.sample_states(policy, env, 10)
+    imp = E.key_importance(policy, states, n_samples=4)
+    assert imp.shape == (10, 3, 5) and float(imp.abs().max()) < 1e-5  # sum_k att_k * c: rounding only
     assert E.rank_agreement(net, states=states, tie_tol=1e-6)["top1"]["mean"] == pytest.approx(0.2)
     assert isinstance(E.reinitialized_actor(policy), LocalActorAttentionNet)
-    report = E.faithfulness_report(policy, env, states=10, draws=2)
-    assert report["rank_agreement"]["random_actor"]["keys"] == 5
+    report = E.faithfulness_report(policy, env, states=10, draws=2, n_samples=2, adversarial_steps=5)
+    assert report["rank_agreement"]["random_actor"]["keys"] == 5 and report["baseline"] == "resample"
+    assert report["sanity"]["sufficiency"]["trained"]["k"] == [1, 2, 3, 4]
 
 
 @pytest.mark.parametrize("n", [3, 4, 5])
@@ -237,24 +240,27 @@ def test_rank_agreement_of_an_actor_that_acts_on_its_least_attended_agent(n):
     assert r["mean_importance_by_attention_rank"][-1] > 0 and max(r["mean_importance_by_attention_rank"][:-1]) == 0
 
 
-def test_with_three_agents_top1_is_the_most_vs_least_comparison_and_tau_follows():
+def test_with_three_agents_tau_follows_top1():
     net, obs = ActorAttentionNet(3, 6, 5, hidden=8), torch.randn(40, 3, 6)
-    r = E.rank_agreement(net, states=obs)
-    f = E.faithfulness(net, states=obs)
-    assert r["top1"]["mean"] == pytest.approx(f["fraction_most_greater"])
+    r = E.rank_agreement(net, states=obs, baseline="zeros", n_samples=4)
     assert r["kendall_tau"]["mean"] == pytest.approx(2 * r["top1"]["mean"] - 1, abs=1e-6)
 
 
-def test_leave_one_out_uses_the_faithfulness_masking():
-    """Importance of the most-attended agent = faithfulness's KL_most, for both baselines."""
+def test_ablation_is_the_faithfulness_masking():
+    """Captum's single-key ablation of key k = log pi(a) - log pi(a | k at the baseline), the masking
+    that faithfulness and the deletion curves use, for every baseline."""
+    from torchrl_actor_attn.explain.importance import KeyInputs
+
     net, obs = ActorAttentionNet(4, 6, 5, hidden=8), torch.randn(30, 4, 6)
-    for baseline in ("mean", "zeros"):
-        imp, att = E.leave_one_out_importance(net, states=obs, baseline=baseline)
-        most = att.masked_fill(torch.eye(4, dtype=torch.bool), -1).argmax(-1, keepdim=True)
-        f = E.faithfulness(net, states=obs, baseline=baseline)
-        assert float(imp.gather(-1, most).mean()) == pytest.approx(f["mean_kl_most"], rel=1e-4)
-    imp_mean = E.leave_one_out_importance(net, states=obs)[0]
-    assert not torch.allclose(imp_mean, imp)  # the baseline matters
+    valid = ~torch.eye(4, dtype=torch.bool)
+    for baseline in ("resample", "mean", "zeros"):
+        keys = KeyInputs(net, obs, baseline)
+        imp = E.key_importance(net, keys, method="ablation")
+        masks = torch.eye(4, dtype=torch.bool)[:, None, None, :].expand(4, 30, 4, 4)  # mask m: key m out
+        logp = keys.masked_logits(masks).log_softmax(-1).gather(-1, keys.actions.view(1, 30, 4, 1).expand(4, 30, 4, 1))
+        own = keys.logits.log_softmax(-1).gather(-1, keys.actions.view(30, 4, 1))
+        expected = (own.squeeze(-1).unsqueeze(0) - logp.squeeze(-1)).permute(1, 2, 0).masked_fill(~valid, 0.0)
+        torch.testing.assert_close(imp, expected, atol=1e-5, rtol=1e-4)
 
 
 def test_confidence_interval_resamples_episode_blocks():
@@ -271,10 +277,10 @@ def test_confidence_interval_resamples_episode_blocks():
 
 def test_random_controls_are_seeded():
     net, obs = ActorAttentionNet(4, 6, 5, hidden=8), torch.randn(20, 4, 6)
-    a, b = (E.rank_agreement(net, states=obs, random_seed=3) for _ in range(2))
-    c = E.rank_agreement(net, states=obs, random_seed=4)
+    a, b = (E.rank_agreement(net, states=obs, random_seed=3, baseline="zeros") for _ in range(2))
+    c = E.rank_agreement(net, states=obs, random_seed=4, baseline="zeros")
     assert a == b and a["random_attention"] != c["random_attention"]
-    assert a["top1"] == c["top1"]  # the actor's own numbers do not depend on the seed
+    assert a["ablation"] == c["ablation"]  # a deterministic method on a fixed baseline does not depend on the seed
 
 
 # -- deletion curves -------------------------------------------------------------------------------
@@ -338,8 +344,8 @@ def test_the_suite_runs_across_groups_on_the_block_observations():
     groups = policy.groups
     states = E.sample_states(policy, env, 8)
     assert states.shape == (8, 6, groups.block_width)
-    keys, obs, _ = F._prepare(policy, None, states, 0, "mean", "test")
-    logits, att = keys(obs)
+    keys = F._prepare(policy, None, states, 0, "mean", "test")
+    obs, logits = keys.obs, keys.logits
     net = next(m for m in policy.modules() if isinstance(m, CrossGroupActorAttentionNet))
     offsets = [sum(groups.obs_dims[:k]) for k in range(len(groups))]
     per_group = [part[..., o:o + d] for part, o, d in zip(groups.split(obs, -2), offsets, groups.obs_dims)]

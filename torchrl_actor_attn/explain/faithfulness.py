@@ -407,6 +407,7 @@ def rank_agreement(
     rand_top1 = _top1(rand_att, shapley, tie_tol, valid).mean(0)
     rand_tau = _kendall_tau(rand_att, shapley, tie_tol, valid)[0].mean(0)
     random_keys = _random_keys((draws, obs.shape[0]), valid, g)
+    uniform = valid.to(att.dtype).expand_as(att) / n_keys
     # Importance of the r-th most-attended key (ties at random: drawn after the controls' draws).
     order = _attention_order(att, valid, g)
     by_rank = shapley.gather(-1, order[..., :n_keys]).mean((0, 1))
@@ -442,6 +443,7 @@ def rank_agreement(
         "mean_importance_by_attention_rank": [float(x) for x in by_rank],
         "random_attention": {"top1": _mean_ci(rand_top1.mean(-1), block),
                              "kendall_tau": _mean_ci(rand_tau.mean(-1), block)},
+        "uniform_attention": {"top1": _mean_ci(_top1(uniform, shapley, tie_tol, valid).mean(-1), block)},
         "ablation": versus("ablation"),
         "integrated_gradients": versus("integrated_gradients"),
         "decision_flip": {"most_attended": _mean_ci(flips[0].mean(-1), block),
@@ -574,16 +576,31 @@ def plot_deletion_curves(curves: dict[str, dict[str, Any]], path, *, dpi: int = 
     return _save_png(_render(fig), path)
 
 
-def _suite(policy, sampled: torch.Tensor, baseline, extra: dict) -> tuple[dict, dict, dict, dict]:
-    """(masking, its re-initialised control, rank agreements, deletion curves) of one actor on ``sampled``."""
+def _suite(policy, sampled: torch.Tensor, baseline, extra: dict, checks: dict) -> tuple[dict, ...]:
+    """(masking, its re-initialised control, rank agreements, deletion curves, sanity checks) of one actor."""
+    from .sanity import adversarial_attention, cascading_randomization, sufficiency_comprehensiveness
+
     fresh = reinitialized_actor(policy, extra["random_seed"])
     common = {"states": sampled, "baseline": baseline}
     trained, random = faithfulness(policy, **common), faithfulness(fresh, **common)
-    ranks = {"trained": rank_agreement(policy, **common, **extra),
-             "random_actor": rank_agreement(fresh, **common, **extra)}
+    ranks = {"trained": rank_agreement(policy, **common, **extra, n_samples=checks["n_samples"]),
+             "random_actor": rank_agreement(fresh, **common, **extra, n_samples=checks["n_samples"])}
     deletion = {"trained": deletion_curve(policy, **common, **extra),
                 "random_actor": deletion_curve(fresh, **common, **extra)}
-    return trained, random, ranks, deletion
+    sanity: dict[str, Any] = {}
+    if checks["sanity"]:
+        seed = extra["random_seed"]
+        some = sampled[: checks["adversarial_states"]]
+        sanity = {
+            "randomization": cascading_randomization(policy, sampled, baseline=baseline, n_samples=checks["n_samples"],
+                                                     random_seed=seed),
+            "sufficiency": {name: sufficiency_comprehensiveness(
+                _prepare(model, None, sampled, 0, baseline, "sufficiency ranks the keys", seed), random_seed=seed)
+                for name, model in (("trained", policy), ("random_actor", fresh))},
+            "adversarial": {name: adversarial_attention(model, some, steps=checks["adversarial_steps"], random_seed=seed)
+                            for name, model in (("trained", policy), ("random_actor", fresh))},
+        }
+    return trained, random, ranks, deletion, sanity
 
 
 def _local_actors(policy) -> dict[str, LocalActorAttentionNet] | None:
@@ -606,41 +623,56 @@ def _group_states(policy, env, groups: list[str], states: int, seed: int) -> dic
     return {g: torch.stack(r[:states]).to(torch.float32) for g, r in rows.items()}
 
 
-def faithfulness_report(policy, env, *, states: int = 500, seed: int = 0, baseline: str = "mean",
+def faithfulness_report(policy, env, *, states: int = 500, seed: int = 0, baseline: str = "resample",
                         random_seed: int = 0, draws: int = 20, label: str = "trained",
-                        plot: str | os.PathLike | None = None) -> dict[str, Any]:
+                        plot: str | os.PathLike | None = None, n_samples: int = 25, sanity: bool = True,
+                        adversarial_states: int = 100, adversarial_steps: int = 100) -> dict[str, Any]:
     """The whole faithfulness suite of ``policy`` against a re-initialised actor, as one report.
 
-    :func:`faithfulness` (most- vs least-attended masking), :func:`rank_agreement` and
+    :func:`faithfulness` (most- vs least-attended masking), :func:`rank_agreement` (attention
+    against Captum's Shapley, ablation and integrated-gradients importance) and
     :func:`deletion_curve` on ``states`` states of the policy's own seeded episodes
     (:func:`sample_states`), for the trained actor and for :func:`reinitialized_actor`; the CIs
-    resample whole episodes. With ``plot``, the deletion curves are drawn there
+    resample whole episodes. With ``sanity`` the field's sanity checks too
+    (:mod:`~torchrl_actor_attn.explain.sanity`): cascading randomisation, sufficiency and
+    comprehensiveness at every ``k`` (trained and re-initialised), and adversarial attention on the
+    first ``adversarial_states`` states. With ``plot``, the deletion curves are drawn there
     (:func:`plot_deletion_curves`) and the report names the file.
 
     Args:
         policy, env: the actor-attention policy and its env.
         states, seed: states sampled from the deterministic episodes of seeds ``seed, seed+1, ...``.
-        baseline: the neutral observation of a masked agent, ``"mean"`` or ``"zeros"``.
-        random_seed: seed of the re-initialised actor and of the random attention rows/orders.
+        baseline: the value of a removed key: ``"resample"`` (the same key from another sampled
+            state), ``"mean"`` or ``"zeros"`` (:mod:`~torchrl_actor_attn.explain.importance`).
+        random_seed: seed of the re-initialised actor, the random attention rows/orders, the
+            resampled baseline and Shapley's key orders.
         draws: random attention rows and random deletion orders per (state, agent).
         label: the trained curve's name in the plot.
+        n_samples: key orders of Shapley value sampling.
+        sanity: run the sanity checks.
+        adversarial_states, adversarial_steps: states and Adam steps of the adversarial search.
 
     Returns:
         the report; for ``ac-local`` across several groups (one decentralised net per group) its
-        ``trained``, ``random_actor``, ``rank_agreement`` and ``deletion`` hold one entry per group,
-        each on that group's own observations.
+        ``trained``, ``random_actor``, ``rank_agreement``, ``deletion`` and ``sanity`` hold one entry
+        per group, each on that group's own observations.
     """
     from ..envs.utils import env_max_cycles
 
+    check_baseline(baseline)
     extra = {"draws": draws, "random_seed": random_seed, "block": env_max_cycles(env) or 1}
+    checks = {"n_samples": check_int(n_samples, "n_samples", 1), "sanity": bool(sanity),
+              "adversarial_states": check_int(adversarial_states, "adversarial_states", 1),
+              "adversarial_steps": check_int(adversarial_steps, "adversarial_steps", 1)}
     local = _local_actors(policy)
     if local is None:
-        trained, random, ranks, deletion = _suite(policy, sample_states(policy, env, states, seed), baseline, extra)
+        trained, random, ranks, deletion, checked = _suite(policy, sample_states(policy, env, states, seed), baseline,
+                                                           extra, checks)
         curves = {label: deletion["trained"], "re-initialised actor": deletion["random_actor"]}
     else:  # ac-local across groups: one decentralised net per group, each on its own group's observations
         sampled = _group_states(policy, env, list(local), states, seed)
-        parts = {g: _suite(net, sampled[g], baseline, extra) for g, net in local.items()}
-        trained, random, ranks, deletion = ({g: part[k] for g, part in parts.items()} for k in range(4))
+        parts = {g: _suite(net, sampled[g], baseline, extra, checks) for g, net in local.items()}
+        trained, random, ranks, deletion, checked = ({g: part[k] for g, part in parts.items()} for k in range(5))
         curves = {f"{g}: {name}": deletion[g][key] for g in local
                   for name, key in ((label, "trained"), ("re-initialised actor", "random_actor"))}
     if plot is not None:
@@ -648,23 +680,48 @@ def faithfulness_report(policy, env, *, states: int = 500, seed: int = 0, baseli
         deletion["plot"] = os.path.basename(os.fspath(plot))
     return {
         "states": states, "seed": seed, "baseline": baseline, "random_seed": random_seed, "draws": draws,
-        "method": "per (state, agent i): KL(pi_i(.|s) || pi_i(.|s with s_j replaced by the baseline in agent i's "
-                  "attention input only)) for j = most- and least-attended other agent; states from "
+        "n_samples": n_samples,
+        "baseline_method": BASELINE_METHOD.get(baseline) if isinstance(baseline, str) else "a tensor [N, obs_dim]",
+        "method": "per (state, agent i): KL(pi_i(.|s) || pi_i(.|s with key k at the baseline in agent i's "
+                  "attention input only)) for k = most- and least-attended key; states from "
                   "deterministic episodes of the trained policy (seeds seed, seed+1, ...)",
         "trained": trained,
         "random_actor": random,
-        "rank_agreement_method": "per (state, agent i): importance of each other agent j = the KL above with j alone "
-                                 "masked (leave-one-out); top-1 agreement (most-attended j is the most important; "
-                                 "1/k on k-way ties) and Kendall's tau-b between attention and importance over j != i; "
-                                 "mean over agents, then states, 95% bootstrap CI over episodes; random_attention: "
-                                 "the same importances against Dirichlet(1) attention rows (draws per pair); "
+        "rank_agreement_method": "per (state, agent i): importance of each key k = |Captum attribution| of the taken "
+                                 "action's log-probability to k's entries (grouped by feature_mask) against the "
+                                 "baseline: ShapleyValueSampling (top1, kendall_tau), FeatureAblation (ablation) and "
+                                 "IntegratedGradients (integrated_gradients); top-1 agreement (most-attended key is the "
+                                 "most important; 1/k on k-way ties) and Kendall's tau-b between attention and "
+                                 "importance; mean over agents, then states, 95% bootstrap CI over episodes; "
+                                 "random_attention: the same importances against Dirichlet(1) attention rows (draws "
+                                 "per pair), uniform_attention against uniform rows (exactly chance: all keys tie); "
                                  "decision_flip: the fraction of pairs whose arg-max action changes when the most-"
-                                 "attended key alone is masked, against a random key (Serrano & Smith 2019); gradient: "
-                                 "the same rank statistics against |gradient x (input - baseline)| of the chosen "
-                                 "action's log-probability, summed over each key's entries",
+                                 "attended key alone is at the baseline, against a random key (Serrano & Smith 2019)",
         "rank_agreement": ranks,
-        "deletion_method": "per (state, agent i): the other agents masked cumulatively in agent i's attention input, "
+        "deletion_method": "per (state, agent i): the keys set to the baseline cumulatively in agent i's attention input, "
                            "most-attended first vs random orders (draws per pair); mean KL after each deletion; "
                            "area between the curves over the deleted fraction, divided by the KL with all masked",
         "deletion": deletion,
+        "sanity_method": SANITY_METHOD if checks["sanity"] else None,
+        "sanity": checked,
     }
+
+
+BASELINE_METHOD = {
+    "resample": "a removed key takes the same key's value from another sampled state of the same rollouts, drawn at "
+                "random per (state, agent, key)",
+    "mean": "a removed key takes its mean over the sampled states",
+    "zeros": "a removed key's entries are set to zero (off the data distribution)",
+}
+
+SANITY_METHOD = {
+    "randomization": "cascading parameter randomisation (Adebayo et al. 2018): the actor's layers re-initialised "
+                     "cumulatively, top layer first; mean Spearman rho per (state, agent) row of the attention and of "
+                     "|Shapley| with the trained model's, after each layer",
+    "sufficiency": "ERASER (DeYoung et al. 2020), k = 1 .. K-1: sufficiency = probability of the original action with "
+                   "only the k most-attended keys kept (the rest at the baseline); comprehensiveness = its drop with "
+                   "them removed; random k keys beside both",
+    "adversarial": "Jain & Wallace 2019: per (state, agent), the largest Jensen-Shannon divergence (bits) from the "
+                   "model's attention reached by optimising free attention logits while KL(pi || pi adversarial) <= "
+                   "kl_bound; controls: uniform attention, and a copy whose output ignores its attention",
+}
