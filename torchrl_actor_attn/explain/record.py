@@ -54,6 +54,13 @@ class ExplanationEpisode:
         landmark_attention: ``[T, N, L]`` attention on the landmarks (``ac-local``'s actor attends
             over landmarks and agents: a row of ``actor_attention`` and ``landmark_attention``
             together sums to one), or ``None``.
+        importance: ``[T, N, N]``, the shape of ``actor_attention``: the Shapley importance of
+            every key agent ``i``'s attention ranks, to the log-probability of the action it took
+            (:func:`~torchrl_actor_attn.explain.importance.key_importance`, signed, in nats; 0 where
+            ``actor_attention`` ranks nothing), or ``None``.
+        landmark_importance: ``[T, N, L]``, the shape of ``landmark_attention`` (ac-local), or ``None``.
+        importance_baseline: the baseline of ``importance`` (``"resample"``: each key from another
+            step of the episode; ``"mean"``; ``"zeros"``), or ``None``.
 
     Example:
         >>> ep = ExplanationEpisode(
@@ -78,6 +85,9 @@ class ExplanationEpisode:
     agent_groups: tuple[str, ...] | None = None
     agent_names: tuple[str, ...] | None = None
     landmark_attention: np.ndarray | None = None
+    importance: np.ndarray | None = None
+    landmark_importance: np.ndarray | None = None
+    importance_baseline: str | None = None
 
     def __post_init__(self):
         self.agent_pos = _as_array(self.agent_pos, "agent_pos", 3)
@@ -119,6 +129,14 @@ class ExplanationEpisode:
             if self.landmark_attention.shape != want:
                 raise ValueError(f"landmark_attention must be [T, N, L] = {list(want)}, got "
                                  f"{list(self.landmark_attention.shape)}")
+        for name, like in (("importance", "actor_attention"), ("landmark_importance", "landmark_attention")):
+            value = getattr(self, name)
+            if value is not None:
+                value = _as_array(value, name, 3)
+                if getattr(self, like) is None or value.shape != getattr(self, like).shape:
+                    shape = None if getattr(self, like) is None else list(getattr(self, like).shape)
+                    raise ValueError(f"{name} must have the shape of {like} ({shape}), got {list(value.shape)}")
+                setattr(self, name, value)
         self.agent_size = _sizes(self.agent_size, n, 0.15, "agent_size")
         self.landmark_size = _sizes(self.landmark_size, self.landmark_pos.shape[-2], 0.05, "landmark_size")
         for name in ("agent_groups", "agent_names"):
@@ -160,6 +178,31 @@ class ExplanationEpisode:
             return self.critic_attention.mean(axis=2)
         raise ValueError(f"attention source must be 'actor' or 'critic', got {source!r}")
 
+    def importance_mismatch(self) -> np.ndarray | None:
+        """``[T, N]`` bool: the most-attended key of agent ``i`` at step ``t`` is not its most important one
+        (largest ``|importance|``, over the other agents and, for ac-local, the landmarks); False where no
+        key has any importance. ``None`` without :attr:`importance`.
+
+        Example:
+            >>> ep = ExplanationEpisode(
+            ...     agent_pos=np.zeros((2, 3, 2)), landmark_pos=np.ones((3, 2)),
+            ...     actor_attention=[[[0, .8, .2], [.5, 0, .5], [.1, .9, 0]]],
+            ...     importance=[[[0, .1, -.3], [0, 0, 0], [0, .2, .1]]])
+            >>> ep.importance_mismatch().tolist()
+            [[True, False, False]]
+        """
+        if self.importance is None:
+            return None
+        att, imp = self.actor_attention, np.abs(self.importance)
+        eye = np.eye(self.n_agents, dtype=bool)
+        att = np.where(eye, -np.inf, att)
+        imp = np.where(eye, -np.inf, imp)
+        if self.landmark_attention is not None and self.landmark_importance is not None:
+            att = np.concatenate([att, self.landmark_attention], -1)
+            imp = np.concatenate([imp, np.abs(self.landmark_importance)], -1)
+        some = imp.max(-1) > 0
+        return (att.argmax(-1) != imp.argmax(-1)) & some
+
     def _check_steps(self, steps: Sequence[int]) -> tuple[int, ...]:
         steps = tuple(steps)
         if not steps:
@@ -176,11 +219,14 @@ class ExplanationEpisode:
             if getattr(self, name) is not None:
                 out[name] = list(getattr(self, name))
         for name in ("agent_pos", "landmark_pos", "actor_attention", "critic_attention", "landmark_attention",
-                     "actions", "rewards", "agent_size", "landmark_size"):
+                     "actions", "rewards", "agent_size", "landmark_size", "importance", "landmark_importance"):
             value = getattr(self, name)
             out[name] = None if value is None else np.round(np.asarray(value, dtype=float), 5).tolist()
         if self.actions is not None:
             out["actions"] = np.asarray(self.actions).astype(int).tolist()
+        out["importance_baseline"] = self.importance_baseline
+        mismatch = self.importance_mismatch()
+        out["importance_mismatch"] = None if mismatch is None else mismatch.tolist()
         return out
 
 
@@ -226,6 +272,9 @@ def explain_episode(
     critic=None,
     deterministic: bool = True,
     max_steps: int | None = None,
+    importance: bool = False,
+    baseline: str = "resample",
+    n_samples: int = 25,
 ) -> ExplanationEpisode:
     """Play one seeded episode with ``policy`` and record what the explanation figures need.
 
@@ -248,6 +297,12 @@ def explain_episode(
         deterministic: arg-max actions (``True``) or sampled ones.
         max_steps: steps to play at most (default: the env's ``max_cycles``; a ``ValueError``
             says so when the env does not tell it).
+        importance: also compute, for every step and agent, the Shapley importance of the keys
+            its attention ranks (:func:`~torchrl_actor_attn.explain.importance.key_importance`),
+            into ``importance`` (and ``landmark_importance`` for ac-local).
+        baseline: the importance's baseline; ``"resample"`` takes each key from another step of
+            this episode.
+        n_samples: Shapley value sampling's key orders.
 
     Returns:
         an :class:`ExplanationEpisode`.
@@ -270,7 +325,8 @@ def explain_episode(
     agents = world.agents if names is None else [by_name[name] for name in names]
     agents_of = {g: [by_name[name] for name in env.group_map[g]] for g in groups}
     layouts = _local_layouts(policy, env, groups)
-    records: dict[str, list] = {k: [] for k in ("pos", "lm", "att", "latt", "catt", "act", "logits", "rew", "obs")}
+    records: dict[str, list] = {k: [] for k in ("pos", "lm", "att", "latt", "catt", "act", "logits", "rew", "obs",
+                                                "gobs", "slots")}
     slots: list = []  # ac-local: the entity behind each attention slot of each agent, in the current state
 
     def joined(td, leaf: str, dim: int = -2):
@@ -288,7 +344,10 @@ def explain_episode(
     def entity_attention(td) -> tuple[np.ndarray, np.ndarray]:
         """ac-local's slot attention as ``([N, N] on agents, [N, L] on landmarks)`` of the state it acted in."""
         # One row per agent, groups in order (their slot counts differ, so the rows are not stacked).
-        parts = [row for g in groups for row in td.get((g, "entity_attention")).numpy()]
+        return on_entities([row for g in groups for row in td.get((g, "entity_attention")).numpy()], slots)
+
+    def on_entities(parts, slots) -> tuple[np.ndarray, np.ndarray]:
+        """Per-agent slot rows as ``([N, N] on agents, [N, L] on landmarks)`` for the slots' entities."""
         on_agents, on_landmarks = np.zeros((len(agents), len(agents))), np.zeros((len(agents), len(world.landmarks)))
         agent_index = {id(a): k for k, a in enumerate(agents)}
         landmark_index = {id(lm): k for k, lm in enumerate(world.landmarks)}
@@ -311,6 +370,8 @@ def explain_episode(
         if att is None and layouts is not None:
             att, on_landmarks = entity_attention(td)
             records["latt"].append(on_landmarks)
+            records["slots"].append(list(slots))
+        records["gobs"].append({g: td.get((g, "observation")).clone() for g in groups})
         if att is None:
             raise ValueError(
                 f"the policy wrote no actor-attention at {(groups[0], 'actor_attention')!r}: explanations need a "
@@ -344,6 +405,14 @@ def explain_episode(
             critic.train(critic_training)
     n_steps = len(records["att"])
     steps = tuple(s for s in steps)
+    imp = limp = None
+    if importance:
+        rows = _episode_importance(policy, groups, records["gobs"], layouts is not None, baseline, n_samples)
+        if layouts is None:
+            imp = rows
+        else:
+            resolved = [on_entities(per_agent, step_slots) for per_agent, step_slots in zip(rows, records["slots"])]
+            imp, limp = np.stack([r[0] for r in resolved]), np.stack([r[1] for r in resolved])
     landmarks = np.stack(records["lm"])  # [T + 1, L, 2]
     return ExplanationEpisode(
         agent_pos=np.stack(records["pos"]),
@@ -361,6 +430,27 @@ def explain_episode(
         agent_groups=None if names is None else tuple(g for g in groups for _ in env.group_map[g]),
         agent_names=None if names is None else tuple(names),
         landmark_attention=np.stack(records["latt"]) if records["latt"] else None,
+        importance=imp,
+        landmark_importance=limp,
+        importance_baseline=baseline if importance else None,
     )
+
+
+def _episode_importance(policy, groups: list[str], observations: list[dict], local: bool, baseline: str,
+                        n_samples: int):
+    """Shapley importance of every step's keys: ``[T, N, N]`` (attention over agents), or for ac-local a
+    list over steps of per-agent slot rows (groups in order; their slot counts differ)."""
+    from .faithfulness import _local_actors, actor_net
+    from .importance import key_importance
+
+    stacked = {g: torch.stack([o[g] for o in observations]).to(torch.float32) for g in groups}  # [T, n_g, D_g]
+    if local:
+        nets = _local_actors(policy) or {groups[0]: actor_net(policy)}
+        per_group = [key_importance(nets[g], stacked[g], baseline=baseline, n_samples=n_samples).numpy()
+                     for g in groups]  # [T, n_g, E_g]
+        return [[row for part in per_group for row in part[t]] for t in range(len(observations))]
+    cross = getattr(policy, "groups", None)
+    obs = stacked[groups[0]] if cross is None or len(cross) < 2 else cross.block([stacked[g] for g in cross.names])
+    return key_importance(policy, obs, baseline=baseline, n_samples=n_samples).numpy()
 
 
