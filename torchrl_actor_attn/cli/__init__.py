@@ -7,13 +7,14 @@ subcommands:
   eval          evaluate a checkpoint on seeded episodes (paper mean reward, returns, collisions,
                 coverage); JSON beside the checkpoint or to --out
   explain       Fig. 4 of one seeded episode: the actor-attention grid (PNG), a GIF and the
-                attention over time, into the --out folder
+                attention over time, the Shapley importance beside the attention, into the --out folder
   scenes        find cooperative scenes (the Table III criterion) in seeded episodes and draw the
                 best --top ones, with a scenes.json report, into the --out folder
   faithfulness  does masking the most-attended agent change the policy more than masking the
-                least-attended one? does the attention rank the others as their leave-one-out
-                effect does (top-1, Kendall tau)? deletion curves (JSON + PNG), against a
-                re-initialised actor and random attention
+                least-attended one? does the attention rank its keys as their Shapley importance
+                does (Captum; top-1, Kendall tau)? deletion curves and the sanity checks (cascading
+                randomisation, sufficiency/comprehensiveness, adversarial attention; JSON + PNG),
+                against a re-initialised actor and random attention
   sweep         train a grid of variants x seeds into sweeps/NAME (one run folder each), --jobs at a
                 time locally or as Ray tasks; rerunning it resumes, skips finished runs
   report        evaluate a sweep's best.pt/last.pt checkpoints; report.json, report.md, interval plots

@@ -39,6 +39,12 @@ def add_parsers(sub) -> None:
     ex.add_argument("--out", default="explain", help="output folder")
     _add_no_critic(ex)
     ex.add_argument("--no-gif", action="store_true", help="skip the GIF")
+    ex.add_argument("--no-importance", action="store_true",
+                    help="skip the Shapley importance drawn beside the attention (and stored in the episode JSON)")
+    ex.add_argument("--baseline", choices=["resample", "mean", "zeros"], default="resample",
+                    help="the importance's baseline: a removed key takes its value from another step of the episode "
+                         "(resample), its mean over the episode, or zeros")
+    ex.add_argument("--n-samples", type=int, default=25, help="key orders of Shapley value sampling")
     ex.add_argument("--compare-seeds", type=int, nargs="+", default=None, metavar="SEED",
                     help="instead of one episode's grid: --agent's attention in each of these episodes, one row "
                          "each, in one figure (Rover-Tower: a rover under different pairings)")
@@ -59,7 +65,16 @@ def add_parsers(sub) -> None:
     add_policy_arguments(fa)
     fa.add_argument("--states", type=int, default=500, help="states sampled from the policy's seeded episodes")
     fa.add_argument("--seed", type=int, default=0, help="first episode seed")
-    fa.add_argument("--baseline", choices=["mean", "zeros"], default="mean", help="neutral observation of a masked agent")
+    fa.add_argument("--baseline", choices=["resample", "mean", "zeros"], default="resample",
+                    help="the value of a removed key: the same key from another sampled state (resample), its mean "
+                         "over the states, or zeros")
+    fa.add_argument("--n-samples", type=int, default=25, help="key orders of Shapley value sampling")
+    fa.add_argument("--no-sanity", action="store_true",
+                    help="skip the sanity checks (cascading randomisation, sufficiency/comprehensiveness, "
+                         "adversarial attention)")
+    fa.add_argument("--adversarial-states", type=int, default=100,
+                    help="states (the first of --states) searched for adversarial attention")
+    fa.add_argument("--adversarial-steps", type=int, default=100, help="Adam steps of the adversarial search")
     fa.add_argument("--random-seed", type=int, default=0,
                     help="seed of the re-initialised actor (sanity check) and of the random attention rows/orders")
     fa.add_argument("--draws", type=int, default=20,
@@ -91,7 +106,9 @@ def run_explain(args: argparse.Namespace) -> int:
         return _compare_seeds(args, policy, env, config, critic, steps, out)
     elif args.agent is not None:
         raise ValueError("--agent names the agent of --compare-seeds; pass --compare-seeds too")
-    episode = explain_episode(policy, env, seed, steps, critic=critic)
+    check_int(args.n_samples, "--n-samples", 1)
+    episode = explain_episode(policy, env, seed, steps, critic=critic, importance=not args.no_importance,
+                              baseline=args.baseline, n_samples=args.n_samples)
     meta = {**source, "variant": config.variant, "command": command_line(args)}
     if attention_ground_truth(config.scenario) is not None:  # the attention has a right answer: score it
         truth = partner_attention(policy, env, config.scenario, episodes=1, seed=seed, critic=critic)
@@ -104,6 +121,10 @@ def run_explain(args: argparse.Namespace) -> int:
                               title=f"{config.variant}, seed {seed}: actor-attention")
     for kind, path in files.items():
         print(f"{kind}: {path}")
+    mismatch = episode.importance_mismatch()
+    if mismatch is not None:
+        print(f"most-attended key is not the most important (Shapley, baseline {args.baseline}) in "
+              f"{int(mismatch.sum())} of {mismatch.size} (step, agent) pairs; marked in the figures")
     if not args.no_critic:
         no_critic_note(args)
     return 0
@@ -200,6 +221,9 @@ def run_faithfulness(args: argparse.Namespace) -> int:
     check_seed(args.seed, "--seed")
     check_seed(args.random_seed, "--random-seed")
     check_int(args.draws, "--draws", 1)
+    check_int(args.n_samples, "--n-samples", 1)
+    check_int(args.adversarial_states, "--adversarial-states", 1)
+    check_int(args.adversarial_steps, "--adversarial-steps", 1)
     out = check_output_file(args.out or default_policy_output(args, ".faithfulness.json"), "--out")
     if out.suffix.lower() == ".png":
         raise ValueError(f"--out {str(out)!r}: the deletion-curve plot goes to the same name with .png; "
@@ -221,7 +245,7 @@ def run_faithfulness(args: argparse.Namespace) -> int:
         return _ground_truth_faithfulness(args, policy, env, config, source, out, plot)
     suite = faithfulness_report(policy, env, states=args.states, seed=args.seed, baseline=args.baseline,
                                 random_seed=args.random_seed, draws=args.draws,
-                                label=f"trained ({config.variant})", plot=plot)
+                                label=f"trained ({config.variant})", plot=plot, **_suite_args(args))
     report = {**source, "variant": config.variant, "command": command_line(args), **suite}
     trained, random = report["trained"], report["random_actor"]
     ranks, deletion = report["rank_agreement"], report["deletion"]
@@ -234,17 +258,41 @@ def run_faithfulness(args: argparse.Namespace) -> int:
     for name, key in (("trained", "trained"), ("random actor", "random_actor")):
         r, dc = ranks[key], deletion[key]
         lo, hi = r["top1"]["ci95"]
-        print(f"{name}: top-1 agreement of attention with leave-one-out importance {r['top1']['mean']:.3f} "
-              f"[{lo:.3f}, {hi:.3f}] (chance {r['chance_top1']:.3f}; random attention "
-              f"{r['random_attention']['top1']['mean']:.3f}), Kendall tau {r['kendall_tau']['mean']:.3f}; "
-              f"deletion area between curves {dc['area_between']:.3f}")
-        flips, grad = r["decision_flip"], r["gradient"]
+        print(f"{name}: top-1 agreement of attention with Shapley importance (baseline {r['baseline']}) "
+              f"{r['top1']['mean']:.3f} [{lo:.3f}, {hi:.3f}] (chance {r['chance_top1']:.3f}; random attention "
+              f"{r['random_attention']['top1']['mean']:.3f}), with ablation {r['ablation']['top1']['mean']:.3f}, "
+              f"integrated gradients {r['integrated_gradients']['top1']['mean']:.3f}; Kendall tau "
+              f"{r['kendall_tau']['mean']:.3f}; deletion area between curves {dc['area_between']:.3f}")
+        flips = r["decision_flip"]
         print(f"{name}: erasing the most-attended key flips the action in {flips['most_attended']['mean']:.3f} of "
-              f"the pairs (a random key: {flips['random_key']['mean']:.3f}); Kendall tau of attention with the "
-              f"gradient importance {grad['kendall_tau']['mean']:.3f} (gradient vs leave-one-out "
-              f"{grad['kendall_tau_with_leave_one_out']['mean']:.3f})")
+              f"the pairs (a random key: {flips['random_key']['mean']:.3f})")
+    _print_sanity(report.get("sanity") or {})
     print(f"written: {out}, {plot}")
     return 0
+
+
+def _suite_args(args) -> dict:
+    return {"n_samples": args.n_samples, "sanity": not args.no_sanity, "adversarial_states": args.adversarial_states,
+            "adversarial_steps": args.adversarial_steps}
+
+
+def _print_sanity(sanity: dict) -> None:
+    """One line per sanity check of a faithfulness report (simple_spread's layout: one actor)."""
+    if "randomization" not in sanity:
+        return
+    rnd = sanity["randomization"]
+    print("cascading randomisation (top layer first), Spearman with the trained model: "
+          + ", ".join(f"{layer} att {a:.2f} / imp {i:.2f}"
+                      for layer, a, i in zip(rnd["layers"], rnd["attention"], rnd["importance"], strict=True)))
+    for name in ("trained", "random_actor"):
+        suf = sanity["sufficiency"][name]
+        print(f"{name}: sufficiency at k=1 {suf['sufficiency']['attention'][0]:.3f} (random key "
+              f"{suf['sufficiency']['random'][0]:.3f}; original {suf['original']:.3f}); comprehensiveness at k=1 "
+              f"{suf['comprehensiveness']['attention'][0]:.3f} (random {suf['comprehensiveness']['random'][0]:.3f})")
+        adv = sanity["adversarial"][name]
+        print(f"{name}: adversarial attention within KL {adv['kl_bound']}: median JS {adv['divergence']['median']:.3f} "
+              f"bits (a model ignoring its attention {adv['ignoring_model']['divergence']['median']:.3f}; uniform "
+              f"{adv['uniform']['divergence']['median']:.3f}, within the bound in {adv['uniform']['within_bound']:.2f})")
 
 
 def _group_faithfulness(args, policy, env, config, source, out, plot) -> int:
@@ -272,7 +320,7 @@ def _group_faithfulness(args, policy, env, config, source, out, plot) -> int:
               "reinitialized": group_attention(fresh_policy, env, episodes=episodes, seed=args.seed)}
     report["suite"] = faithfulness_report(policy, env, states=args.states, seed=args.seed, baseline=args.baseline,
                                           random_seed=args.random_seed, draws=args.draws,
-                                          label=f"trained ({config.variant})", plot=plot)
+                                          label=f"trained ({config.variant})", plot=plot, **_suite_args(args))
     atomic_write_text(out, json.dumps(report, indent=2))
     for model in ("trained", "reinitialized"):
         for group, targets in report[model]["actor"].items():
@@ -309,7 +357,7 @@ def _ground_truth_faithfulness(args, policy, env, config, source, out, plot) -> 
 
         report["suite"] = faithfulness_report(policy, env, states=args.states, seed=args.seed, baseline=args.baseline,
                                               random_seed=args.random_seed, draws=args.draws,
-                                              label=f"trained ({config.variant})", plot=plot)
+                                              label=f"trained ({config.variant})", plot=plot, **_suite_args(args))
     atomic_write_text(out, json.dumps(report, indent=2))
     for model in ("trained", "reinitialized"):
         for attention in ("actor", "critic"):
@@ -321,7 +369,7 @@ def _ground_truth_faithfulness(args, policy, env, config, source, out, plot) -> 
     for name, key in (("trained", "trained"), ("random actor", "random_actor")):
         r = report.get("suite", {}).get("rank_agreement", {}).get(key)
         if r:
-            print(f"{name}: top-1 agreement with leave-one-out importance {r['top1']['mean']:.3f} (chance "
+            print(f"{name}: top-1 agreement with Shapley importance (baseline {r['baseline']}) {r['top1']['mean']:.3f} (chance "
                   f"{r['chance_top1']:.3f}), Kendall tau {r['kendall_tau']['mean']:.3f}; decision flips "
                   f"{r['decision_flip']['most_attended']['mean']:.3f} (random key "
                   f"{r['decision_flip']['random_key']['mean']:.3f})")

@@ -40,6 +40,10 @@ ARROW_COLOR = "#ffb000"
 LANDMARK_COLOR = "#000000"
 #: Arrows to landmarks (ac-local's attention over what each agent observes), apart from those to agents.
 LANDMARK_ARROW_COLOR = "#648fff"
+#: Colour of the importance arrows drawn beside the attention (the Shapley importance's share of the row).
+IMPORTANCE_COLOR = "#8c2d04"
+#: Colour of a key whose attention is exactly zero (sparse attention ignores it): a dashed line.
+IGNORED_COLOR = "#9a9a9a"
 
 
 def agent_color(i: int) -> str:
@@ -141,6 +145,10 @@ class Panel:
         landmark_arrow_widths: landmark -> shaft width of its arrow (``ac-local``'s attention on
             landmarks; empty for the other variants).
         landmark_attention: landmark -> the attention value written on its arrow.
+        importance: key -> the importance share drawn beside its attention arrow (``|importance|``
+            over the row's sum): other agents by index, landmarks as ``("landmark", k)``; empty
+            without importance.
+        mismatch: the most-attended key is not the most important one (marked in the panel).
     """
 
     target: int
@@ -151,6 +159,8 @@ class Panel:
     attention: dict[int, float] = field(default_factory=dict)
     landmark_arrow_widths: dict[int, float] = field(default_factory=dict)
     landmark_attention: dict[int, float] = field(default_factory=dict)
+    importance: dict = field(default_factory=dict)
+    mismatch: bool = False
 
 
 @dataclass
@@ -224,15 +234,26 @@ def _limits(episode: ExplanationEpisode, steps: Sequence[int] | None = None) -> 
 ARENA_RADIUS = 10.0
 
 
+def _importance_legend(fig, episode: ExplanationEpisode) -> None:
+    """What the two arrow colours mean, at the figure's top left."""
+    from matplotlib.patches import Patch
+
+    handles = [Patch(color=ARROW_COLOR, label="attention"),
+               Patch(color=IMPORTANCE_COLOR, label=f"Shapley importance share (baseline {episode.importance_baseline})")]
+    fig.legend(handles=handles, loc="upper left", fontsize=6, frameon=False, ncol=2, borderaxespad=0.2)
+
+
 def _in_arena(points: np.ndarray) -> np.ndarray:
     return np.abs(points).max(axis=-1) <= ARENA_RADIUS
 
 
 def _draw_panel(ax, episode: ExplanationEpisode, step: int, target: int, attention: np.ndarray,
                 view: tuple[float, float, float], max_width: float, values: bool,
-                border_width: float, landmark_attention: np.ndarray | None = None, mark: int | None = None):
-    """Draw one Fig. 4 panel (``mark``: an agent ringed in dashes); return the arrow widths and attention
-    values by other agent, then by landmark."""
+                border_width: float, landmark_attention: np.ndarray | None = None, mark: int | None = None,
+                importance: bool = False):
+    """Draw one Fig. 4 panel (``mark``: an agent ringed in dashes; ``importance``: the episode's
+    importance beside the attention, and the mismatch mark); return the arrow widths and attention
+    values by other agent, then by landmark, the importance shares and the mismatch."""
     from matplotlib.patches import Circle
 
     cx, cy, half = view
@@ -261,24 +282,51 @@ def _draw_panel(ax, episode: ExplanationEpisode, step: int, target: int, attenti
                             linestyle=(0, (2, 1.5)), linewidth=1.0, zorder=3.6))
     widths, shown = {}, {}
     row = attention[step - 1, target]
+    share = _importance_share(episode, step, target) if importance else None
     for j in range(episode.n_agents):
         if j != target:
             widths[j] = shown[j] = float(row[j])
-            _arrow(ax, pos[target], pos[j], episode.agent_size[target], episode.agent_size[j], shown[j], max_width, values)
+            _arrow(ax, pos[target], pos[j], episode.agent_size[target], episode.agent_size[j], shown[j], max_width, values,
+                   importance=None if share is None else share.get(j))
     lm_widths, lm_shown = {}, {}
     if landmark_attention is not None:  # ac-local: its attention on the landmarks, drawn the same way
         lm_row = landmark_attention[step - 1, target]
         for k in np.flatnonzero(_in_arena(landmarks)):
             lm_widths[k] = lm_shown[k] = float(lm_row[k])
             _arrow(ax, pos[target], landmarks[k], episode.agent_size[target], episode.landmark_size[k], lm_shown[k],
-                   max_width, values, color=LANDMARK_ARROW_COLOR)
+                   max_width, values, color=LANDMARK_ARROW_COLOR,
+                   importance=None if share is None else share.get(("landmark", int(k))))
+    mismatch = False
+    if share is not None:
+        mismatch = bool(episode.importance_mismatch()[step - 1, target])
+        if mismatch:
+            ax.text(0.03, 0.97, "most attended ≠ most important", transform=ax.transAxes, ha="left", va="top",
+                    fontsize=5.5, color="white", zorder=6,
+                    bbox={"boxstyle": "round,pad=0.2", "facecolor": IMPORTANCE_COLOR, "edgecolor": "none"})
     scale = lambda d: {k: max_width * v for k, v in d.items()}  # noqa: E731
-    return scale(widths), shown, scale(lm_widths), lm_shown
+    return scale(widths), shown, scale(lm_widths), lm_shown, share or {}, mismatch
+
+
+def _importance_share(episode: ExplanationEpisode, step: int, target: int) -> dict | None:
+    """Key -> ``|importance|`` over the row's sum (other agents by index, landmarks as ``("landmark", k)``)."""
+    if episode.importance is None:
+        return None
+    row = np.abs(episode.importance[step - 1, target])
+    keys = {j: float(row[j]) for j in range(episode.n_agents) if j != target}
+    if episode.landmark_importance is not None:
+        keys.update({("landmark", k): float(v) for k, v in enumerate(np.abs(episode.landmark_importance[step - 1, target]))})
+    total = sum(keys.values())
+    return {k: (v / total if total > 0 else 0.0) for k, v in keys.items()}
 
 
 def _arrow(ax, start, end, r0: float, r1: float, a: float, max_width: float, values: bool,
-           color: str | None = None) -> None:
-    """An arrow of shaft width ``max_width * a`` from disc edge to disc edge, with ``a`` written on it."""
+           color: str | None = None, importance: float | None = None) -> None:
+    """An arrow of shaft width ``max_width * a`` from disc edge to disc edge, with ``a`` written on it.
+
+    ``a == 0`` exactly (sparse attention ignores the key): a grey dashed line labelled "0 ignored".
+    ``importance``: the key's importance share, drawn as a second arrow of width ``max_width *
+    importance`` in :data:`IMPORTANCE_COLOR`, beside the first (offset to its left).
+    """
     from matplotlib.patches import FancyArrow
 
     w = max_width * a
@@ -297,10 +345,29 @@ def _arrow(ax, start, end, r0: float, r1: float, a: float, max_width: float, val
         ax.add_patch(FancyArrow(start[0], start[1], delta[0], delta[1], width=w,
                                 length_includes_head=True, head_width=head_w, head_length=head_l,
                                 facecolor=color or ARROW_COLOR, edgecolor="none", zorder=4))
+    elif a == 0:  # exactly zero: the head ignores this key
+        ax.plot([start[0], end[0]], [start[1], end[1]], color=IGNORED_COLOR, linestyle=(0, (3, 2)), linewidth=0.9,
+                zorder=3.8)
+    if importance is not None:
+        u = delta / length
+        side = np.array([-u[1], u[0]]) * 0.45 * max_width  # to the arrow's left
+        wi = max_width * importance
+        if wi > 0:
+            ax.add_patch(FancyArrow(start[0] + side[0], start[1] + side[1], 0.8 * delta[0], 0.8 * delta[1],
+                                    width=wi, length_includes_head=True, head_width=max(2.2 * wi, 0.3 * max_width),
+                                    head_length=min(max(1.4 * wi, 0.3 * max_width), 0.4 * length),
+                                    facecolor=IMPORTANCE_COLOR, edgecolor="none", alpha=0.85, zorder=4.2))
     if values:
         mid = start + 0.5 * delta
-        ax.text(mid[0], mid[1], f"{a:.2f}", ha="center", va="center", fontsize=7, zorder=5,
+        text = "0 ignored" if a == 0 else f"{a:.2f}"
+        ax.text(mid[0], mid[1], text, ha="center", va="center", fontsize=7, zorder=5,
+                color=IGNORED_COLOR if a == 0 else "black",
                 bbox={"boxstyle": "round,pad=0.15", "facecolor": "white", "edgecolor": "none", "alpha": 0.8})
+        if importance is not None:
+            at = start + 0.75 * delta + 1.6 * side
+            ax.text(at[0], at[1], f"{importance:.2f}", ha="center", va="center", fontsize=6, zorder=5,
+                    color=IMPORTANCE_COLOR,
+                    bbox={"boxstyle": "round,pad=0.1", "facecolor": "white", "edgecolor": "none", "alpha": 0.7})
 
 
 def _panel_geometry(fig, ax) -> tuple[tuple[int, int, int, int], np.ndarray]:
@@ -333,7 +400,14 @@ def draw_attention_grid(
     landmarks and the agents at the drawn steps) and an arrow from the row's target
     to every other agent, coloured :data:`ARROW_COLOR`, whose shaft width is ``max_width *
     attention`` and on which the attention value is written. The panel border has the target's
-    colour.
+    colour. A key whose attention is exactly zero (sparse attention ignores it) is a grey dashed
+    line labelled "0 ignored".
+
+    **Importance beside attention.** When the episode holds ``importance``
+    (:func:`explain_episode` with ``importance=True``, as ``actor-attn explain`` records it), each
+    arrow has a second one beside it in :data:`IMPORTANCE_COLOR` whose width is ``max_width`` times
+    the key's share of the row's ``|Shapley importance|``, and a panel whose most-attended key is not
+    the most important one is marked "most attended ≠ most important".
 
     Args:
         episode: the recorded episode (:func:`explain_episode`, or built by hand).
@@ -372,6 +446,7 @@ def draw_attention_grid(
         raise ValueError(f"mark must be an agent index in [0, {episode.n_agents}), got {mark!r}")
     attention = episode.attention(source)
     landmark_attention = episode.landmark_attention if source == "actor" else None
+    with_importance = source == "actor" and episode.importance is not None
     panel_size = check_positive(panel_size, "panel_size")
     dpi = check_int(dpi, "dpi", 10)
     view = _limits(episode, steps)
@@ -394,13 +469,15 @@ def draw_attention_grid(
             y0 = height - title_h - top - (r + 1) * panel_size - r * gap
             ax = fig.add_axes((x0 / width, y0 / height, panel_size / width, panel_size / height))
             drawn = _draw_panel(ax, episode, step, target, attention, view, max_width, values, border_width,
-                                landmark_attention, mark)
+                                landmark_attention, mark, importance=with_importance)
             if r == 0:
                 ax.set_title(f"step {step}", fontsize=9)
             if c == 0:
                 ax.set_ylabel(_agent_label(episode, target), color=_agent_color(episode, target), fontsize=9)
             axes.append((ax, target, step, drawn))
     _group_legend(fig, episode)
+    if with_importance:
+        _importance_legend(fig, episode)
     image = _render(fig)
     panels = []
     for ax, target, step, drawn in axes:
@@ -502,7 +579,8 @@ def _gif_frames(episode: ExplanationEpisode, targets, source, panel_size, dpi) -
             x0 = pad + c * (panel_size + gap)
             ax = fig.add_axes((x0 / width, pad / height, panel_size / width, panel_size / height))
             _draw_panel(ax, episode, step, target, attention, view, max_width, True, 3.0,
-                        episode.landmark_attention if source == "actor" else None)
+                        episode.landmark_attention if source == "actor" else None,
+                        importance=source == "actor" and episode.importance is not None)
         _group_legend(fig, episode)
         frames.append(_render(fig))
     return frames
@@ -573,8 +651,11 @@ def plot_attention_over_time(
     """Plot each agent's attention to each other agent across the episode.
 
     One row per agent ``i``; the left column is the actor-attention ``att[t, i, j]`` for every
-    ``j != i`` (line in agent ``j``'s colour), the right column (when the episode has it) the
-    critic's attention, mean over heads. The dotted line is uniform attention ``1 / (N - 1)``.
+    ``j != i`` (line in agent ``j``'s colour); beside it (when the episode has ``importance``)
+    each other agent's share of the row's ``|Shapley importance|``, with the steps where the
+    most-attended key is not the most important one marked (triangles at the top); the right
+    column (when the episode has it) the critic's attention, mean over heads. The dotted line is
+    uniform attention ``1 / (N - 1)``.
 
     Returns:
         the figure as an ``HxWx3`` uint8 array (also written as PNG to ``path`` if given).
@@ -589,6 +670,8 @@ def plot_attention_over_time(
     dpi = check_int(dpi, "dpi", 10)
     n, t = episode.n_agents, episode.n_steps
     sources = [("actor", "actor-attention")]
+    if episode.importance is not None:
+        sources.append(("importance", f"Shapley importance share (baseline {episode.importance_baseline})"))
     if episode.critic_attention is not None:
         heads = episode.critic_attention.shape[2]
         sources.append(("critic", f"critic attention (mean of {heads} heads)"))
@@ -596,8 +679,17 @@ def plot_attention_over_time(
     fig.patch.set_facecolor("white")
     axes = fig.subplots(n, len(sources), squeeze=False, sharex=True, sharey=True)
     x = np.arange(1, t + 1)
+    mismatch = episode.importance_mismatch()
     for c, (source, label) in enumerate(sources):
-        att = episode.attention(source)
+        if source == "importance":
+            att = np.zeros_like(episode.actor_attention)
+            for step in range(1, t + 1):
+                for i in range(n):
+                    for j, v in _importance_share(episode, step, i).items():
+                        if not isinstance(j, tuple):
+                            att[step - 1, i, j] = v
+        else:
+            att = episode.attention(source)
         for i in range(n):
             ax = axes[i, c]
             for j in range(n):
@@ -605,7 +697,10 @@ def plot_attention_over_time(
                     ax.plot(x, att[:, i, j], color=agent_color(j), marker="o", markersize=2.5,
                             linewidth=1.4, label=f"to {_agent_label(episode, j) if episode.grouped else f'agent_{j}'}")
             ax.axhline(1.0 / (n - 1), color="0.6", linestyle=":", linewidth=1)
-            ax.set_ylim(-0.02, 1.02)
+            if mismatch is not None and source in ("actor", "importance") and mismatch[:, i].any():
+                ax.plot(x[mismatch[:, i]], np.full(int(mismatch[:, i].sum()), 1.0), linestyle="none", marker="v",
+                        color=IMPORTANCE_COLOR, markersize=4, label="most attended ≠ most important")
+            ax.set_ylim(-0.02, 1.05)
             ax.set_xlim(0.5, t + 0.5)
             for spine in ax.spines.values():
                 spine.set_edgecolor(_agent_color(episode, i))

@@ -144,12 +144,19 @@ class TrainingMonitor:
 
     def log_attention_image(self, policy, env, seed: int, step: int) -> None:
         """Log ``explain/actor_attention`` and ``explain/scene``, both drawn from the one episode
-        ``explain_episode(policy, env, seed)``: episode 0 of ``evaluate(policy, env, seed=seed)``."""
+        ``explain_episode(policy, env, seed, importance=True)``: episode 0 of ``evaluate(policy, env,
+        seed=seed)``, each with the Shapley importance beside the attention."""
         from ..explain import explain_episode
         from ..explain.draw import scene_grid_image
 
-        episode = explain_episode(policy, env, seed)
-        image = attention_matrices_image(episode.actor_attention)
+        episode = explain_episode(policy, env, seed, importance=True)
+        share = np.abs(episode.importance)
+        if episode.landmark_importance is not None:  # ac-local: the agents' share of the whole row
+            total = share.sum(-1, keepdims=True) + np.abs(episode.landmark_importance).sum(-1, keepdims=True)
+        else:
+            total = share.sum(-1, keepdims=True)
+        share = np.divide(share, total, out=np.zeros_like(share), where=total > 0)
+        image = attention_matrices_image(episode.actor_attention, importance=share)
         self.logger.experiment.add_image("explain/actor_attention", image, global_step=step, dataformats="HWC")
         scene = scene_grid_image(episode)
         self.logger.experiment.add_image("explain/scene", scene, global_step=step, dataformats="HWC")
@@ -187,11 +194,13 @@ def attention_matrix_image(policy, env, seed: int, group: str = "agent") -> np.n
     return attention_matrices_image(torch.stack(att).numpy())
 
 
-def attention_matrices_image(attention: np.ndarray) -> np.ndarray:
+def attention_matrices_image(attention: np.ndarray, importance: np.ndarray | None = None) -> np.ndarray:
     """Draw ``[T, N, N]`` actor-attention as two ``N x N`` heatmaps, step 1 and the episode mean.
 
     Row ``i`` is agent ``i``'s attention over the other agents, each cell labelled with its value;
-    the result is an ``HxWx3`` uint8 image (Agg canvas, no pyplot state touched).
+    the result is an ``HxWx3`` uint8 image (Agg canvas, no pyplot state touched). With
+    ``importance`` (``[T, N, N]``, each key's share of the row's ``|Shapley importance|``) a second
+    row of the same two heatmaps shows it beside the attention.
 
     Example:
         >>> att = np.full((4, 3, 3), 0.5) * (1 - np.eye(3))
@@ -204,9 +213,15 @@ def attention_matrices_image(attention: np.ndarray) -> np.ndarray:
     if att.ndim != 3 or att.shape[1] != att.shape[2] or att.shape[0] < 1:
         raise ValueError(f"attention must be [T >= 1, N, N], got shape {list(att.shape)}")
     n = att.shape[-1]
-    fig = _figure(6.4, 3.2, dpi=100)
-    axes = fig.subplots(1, 2)
-    for ax, mat, title in ((axes[0], att[0], "step 1"), (axes[1], att.mean(0), "episode mean")):
+    panels = [(att[0], "step 1"), (att.mean(0), "episode mean")]
+    if importance is not None:
+        imp = np.asarray(importance, dtype=np.float64)
+        if imp.shape != att.shape:
+            raise ValueError(f"importance must have the attention's shape {list(att.shape)}, got {list(imp.shape)}")
+        panels += [(imp[0], "importance share, step 1"), (imp.mean(0), "importance share, episode mean")]
+    fig = _figure(6.4, 3.2 * (len(panels) // 2), dpi=100)
+    axes = fig.subplots(len(panels) // 2, 2, squeeze=False).reshape(-1)
+    for ax, (mat, title) in zip(axes, panels):
         ax.imshow(mat, vmin=0, vmax=1, cmap="viridis")
         for i in range(n):
             for j in range(n):
