@@ -8,7 +8,7 @@ Usage (from the repository root)::
 
 Blocks are delimited by ``<!-- NAME:start -->`` / ``<!-- NAME:end -->`` lines; NAME is one of
 ``tags``, ``results:headline``, ``results:reference``, ``results:learning``, ``results:tables``,
-``results:faithfulness``, ``results:cooperation``, ``bench``, ``pretrained`` (from the provenance
+``results:faithfulness``, ``results:evidence`` (``scripts/evidence_table.py``), ``results:cooperation``, ``bench``, ``pretrained`` (from the provenance
 files ``torchrl_actor_attn/pretrained/*.json``). Nothing in them is typed by hand. The generators
 write links relative to the repository root; in a file below it (``docs/results.md``) they are
 rebased to be relative to that file.
@@ -24,6 +24,7 @@ import sys
 from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
+from evidence_table import evidence_table  # noqa: E402
 from tags_table import tags_table  # noqa: E402
 
 RESULTS = Path("results")
@@ -627,7 +628,7 @@ def scenarios_block() -> str:
     return "\n".join(parts)
 
 
-BLOCKS = {"tags": tags_table, "results:scenarios": scenarios_block, "pretrained": pretrained_table, "results:headline": headline_block, "results:tables": tables_block, "results:cooperation": cooperation_table, "results:faithfulness": faithfulness_table, "results:reference": reference_table, "results:learning": learning_table,
+BLOCKS = {"tags": tags_table, "results:scenarios": scenarios_block, "pretrained": pretrained_table, "results:headline": headline_block, "results:tables": tables_block, "results:cooperation": cooperation_table, "results:faithfulness": faithfulness_table, "results:evidence": evidence_table, "results:reference": reference_table, "results:learning": learning_table,
           "bench": bench_block, "quickstart": quickstart_block}
 
 # A Markdown link or image target: ](target) or ](target "title").

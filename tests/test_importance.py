@@ -158,3 +158,62 @@ def test_sufficiency_and_comprehensiveness_of_a_head_attending_to_the_key_the_ac
     assert good["sufficiency"]["attention"][0] == pytest.approx(good["original"], rel=1e-6)
     assert good["sufficiency"]["attention"][0] > good["sufficiency"]["random"][0]
     assert good["comprehensiveness"]["attention"][0] > good["comprehensiveness"]["random"][0] > 0
+
+
+# -- the check in every picture --------------------------------------------------------------------
+
+
+def _episode(**extra):
+    from torchrl_actor_attn.explain import ExplanationEpisode
+
+    return ExplanationEpisode(
+        agent_pos=[[[-1, 0], [0, 1], [1, 0]]] * 2, landmark_pos=[[0, 0], [0, -1], [1, 1]],
+        actor_attention=[[[0, 0.8, 0.2], [0.0, 0, 1.0], [0.1, 0.9, 0]]], **extra)
+
+
+def test_the_grid_draws_importance_beside_attention_marks_mismatches_and_ignored_keys(tmp_path):
+    import json
+
+    import numpy as np
+
+    from torchrl_actor_attn.explain import draw_attention_grid, plot_attention_over_time, write_explanation
+
+    importance = [[[0, 0.1, -0.3], [0.2, 0, 0.6], [0, 0.5, 0]]]  # agent 0: key 2 matters more than key 1
+    ep = _episode(importance=importance, importance_baseline="resample")
+    assert ep.importance_mismatch().tolist() == [[True, False, False]]
+    fig = draw_attention_grid(ep, [1])
+    first, second = fig.panel(0, 1), fig.panel(1, 1)
+    assert first.mismatch and not second.mismatch
+    assert first.importance == pytest.approx({1: 0.25, 2: 0.75})
+    plain = draw_attention_grid(_episode(), [1])
+    assert plain.panel(0, 1).importance == {} and not np.array_equal(plain.image, fig.image)
+    # Agent 1's attention to agent 0 is exactly zero: drawn as "ignored", not as a missing arrow.
+    zero = draw_attention_grid(ep, [1], targets=[1])
+    assert zero.panel(1, 1).attention[0] == 0.0
+    assert plot_attention_over_time(ep, dpi=40).shape[1] > plot_attention_over_time(_episode(), dpi=40).shape[1]
+    files = write_explanation(ep, tmp_path, "e", gif=False)
+    saved = json.loads((tmp_path / "e.json").read_text())["episode"]
+    assert np.asarray(saved["importance"]).shape == np.asarray(saved["actor_attention"]).shape
+    assert saved["importance_baseline"] == "resample" and saved["importance_mismatch"] == [[True, False, False]]
+    assert set(files) == {"grid", "over_time", "episode"}
+    with pytest.raises(ValueError, match="importance must have the shape of actor_attention"):
+        _episode(importance=np.zeros((1, 3, 2)))
+
+
+def test_explain_episode_records_the_importance_of_every_step_in_the_attentions_shape():
+    from torchrl_actor_attn import make_policy, make_simple_spread_env
+    from torchrl_actor_attn.explain import explain_episode
+
+    env = make_simple_spread_env(max_cycles=5)
+    torch.manual_seed(0)
+    policy = make_policy(env, hidden=8)
+    head = explain_episode(policy, env, seed=1, importance=True, n_samples=3)
+    assert head.importance.shape == head.actor_attention.shape == (5, 3, 3)
+    assert (head.importance.diagonal(axis1=-2, axis2=-1) == 0).all() and head.landmark_importance is None
+    # The same importances as key_importance on the episode's own observations (resampled from its other steps).
+    expected = E.key_importance(policy, torch.as_tensor(head.observations, dtype=torch.float32), n_samples=3)
+    assert torch.allclose(torch.as_tensor(head.importance, dtype=torch.float32), expected, atol=1e-6)
+    local = explain_episode(make_policy(env, "ac-local", hidden=8), env, seed=1, importance=True, n_samples=3)
+    assert local.importance.shape == (5, 3, 3) and local.landmark_importance.shape == (5, 3, 3)
+    assert local.importance_mismatch().shape == (5, 3)
+    assert explain_episode(make_policy(env, hidden=8), env, seed=1).importance is None

@@ -284,13 +284,13 @@ def _print_sanity(sanity: dict) -> None:
     print("cascading randomisation (top layer first), Spearman with the trained model: "
           + ", ".join(f"{layer} att {a:.2f} / imp {i:.2f}"
                       for layer, a, i in zip(rnd["layers"], rnd["attention"], rnd["importance"], strict=True)))
-    for name in ("trained", "random_actor"):
+    for label, name in (("trained", "trained"), ("random actor", "random_actor")):
         suf = sanity["sufficiency"][name]
-        print(f"{name}: sufficiency at k=1 {suf['sufficiency']['attention'][0]:.3f} (random key "
+        print(f"{label}: sufficiency at k=1 {suf['sufficiency']['attention'][0]:.3f} (random key "
               f"{suf['sufficiency']['random'][0]:.3f}; original {suf['original']:.3f}); comprehensiveness at k=1 "
               f"{suf['comprehensiveness']['attention'][0]:.3f} (random {suf['comprehensiveness']['random'][0]:.3f})")
         adv = sanity["adversarial"][name]
-        print(f"{name}: adversarial attention within KL {adv['kl_bound']}: median JS {adv['divergence']['median']:.3f} "
+        print(f"{label}: adversarial attention within KL {adv['kl_bound']}: median JS {adv['divergence']['median']:.3f} "
               f"bits (a model ignoring its attention {adv['ignoring_model']['divergence']['median']:.3f}; uniform "
               f"{adv['uniform']['divergence']['median']:.3f}, within the bound in {adv['uniform']['within_bound']:.2f})")
 
