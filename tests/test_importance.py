@@ -176,7 +176,11 @@ def test_the_grid_draws_importance_beside_attention_marks_mismatches_and_ignored
 
     import numpy as np
 
-    from torchrl_actor_attn.explain import draw_attention_grid, plot_attention_over_time, write_explanation
+    from torchrl_actor_attn.explain import (
+        draw_attention_grid,
+        plot_attention_over_time,
+        write_explanation,
+    )
 
     importance = [[[0, 0.1, -0.3], [0.2, 0, 0.6], [0, 0.5, 0]]]  # agent 0: key 2 matters more than key 1
     ep = _episode(importance=importance, importance_baseline="resample")

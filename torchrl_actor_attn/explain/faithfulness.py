@@ -578,7 +578,11 @@ def plot_deletion_curves(curves: dict[str, dict[str, Any]], path, *, dpi: int = 
 
 def _suite(policy, sampled: torch.Tensor, baseline, extra: dict, checks: dict) -> tuple[dict, ...]:
     """(masking, its re-initialised control, rank agreements, deletion curves, sanity checks) of one actor."""
-    from .sanity import adversarial_attention, cascading_randomization, sufficiency_comprehensiveness
+    from .sanity import (
+        adversarial_attention,
+        cascading_randomization,
+        sufficiency_comprehensiveness,
+    )
 
     fresh = reinitialized_actor(policy, extra["random_seed"])
     common = {"states": sampled, "baseline": baseline}

@@ -47,8 +47,8 @@ SCENARIO_TAGS: dict[str, str] = {
     "eval/group_return/<group>": "mean episode return of the group's agents over the evaluation episodes",
 }
 IMAGE_TAGS: dict[str, str] = {
-    "explain/actor_attention": "actor-attention matrices (first step and episode mean) of the evaluation episode with reset seed `eval_seed`, the one `explain/scene` shows, every `image_every` evaluations",
-    "explain/scene": "Fig. 4 grid of one deterministic evaluation episode, reset seed `eval_seed` (rows: target agents, columns: steps 1-4; arrows from the target to each other agent, width proportional to its actor-attention, value written on it), every `image_every` evaluations",
+    "explain/actor_attention": "actor-attention matrices (first step and episode mean) of the evaluation episode with reset seed `eval_seed`, the one `explain/scene` shows, and below them the same matrices of each key's share of the row's Shapley importance (baseline `resample`), every `image_every` evaluations",
+    "explain/scene": "Fig. 4 grid of one deterministic evaluation episode, reset seed `eval_seed` (rows: target agents, columns: steps 1-4; arrows from the target to each other agent, width proportional to its actor-attention, value written on it; beside each, a dark-brown arrow as wide as the key's share of the Shapley importance, and panels whose most-attended key is not the most important one marked), every `image_every` evaluations",
 }
 
 _LOSS_TAGS = {
