@@ -9,6 +9,7 @@ Usage (from the repository root)::
     python scripts/evidence_table.py                      # print the table (Markdown)
     python scripts/evidence_table.py --missing            # print the commands of the rows still to run
     python scripts/evidence_table.py --run pretrained_ac-head local3_ac-local__s0   # run these rows' commands
+    python scripts/evidence_table.py --run rover_ac-head__s0 --quick                 # smaller settings (QUICK)
 
 The table is also the ``results:evidence`` block of docs/explain.md (``scripts/readme_tables.py``).
 """
@@ -28,6 +29,9 @@ EVIDENCE = RESULTS / "evidence"
 #: The settings of every row (a row's JSON records the command it was made with).
 SETTINGS = ["--states", "500", "--n-samples", "25", "--draws", "10", "--adversarial-states", "100",
             "--adversarial-steps", "100", "--baseline", "resample"]
+#: Smaller settings for a first pass where CPU is scarce (``--run NAME --quick``); the JSON records them.
+QUICK = ["--states", "200", "--n-samples", "10", "--draws", "5", "--adversarial-states", "50",
+         "--adversarial-steps", "60", "--baseline", "resample"]
 #: Scenarios whose faithfulness report scores attention per episode too (ground truth, groups): fewer episodes.
 EPISODES = ["--episodes", "20"]
 
@@ -48,9 +52,10 @@ def models() -> dict[str, list[str]]:
     return rows
 
 
-def command(name: str) -> list[str]:
-    """The ``actor-attn faithfulness`` command of row ``name``."""
-    return ["actor-attn", "faithfulness", *models()[name], *SETTINGS, "--out", str(EVIDENCE / f"{name}.json")]
+def command(name: str, quick: bool = False) -> list[str]:
+    """The ``actor-attn faithfulness`` command of row ``name`` (with :data:`QUICK` settings if ``quick``)."""
+    return ["actor-attn", "faithfulness", *models()[name], *(QUICK if quick else SETTINGS),
+            "--out", str(EVIDENCE / f"{name}.json")]
 
 
 def _ci(r: dict | None) -> str:
@@ -124,13 +129,14 @@ def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--missing", action="store_true", help="print the commands of the rows not yet measured")
     parser.add_argument("--run", nargs="+", metavar="NAME", help="run these rows' commands (one after another)")
+    parser.add_argument("--quick", action="store_true", help="with --run: the smaller QUICK settings")
     args = parser.parse_args(argv)
     if args.run:
         unknown = [n for n in args.run if n not in models()]
         if unknown:
             parser.error(f"unknown rows {unknown}; rows: {', '.join(models())}")
         for name in args.run:
-            cmd = command(name)
+            cmd = command(name, args.quick)
             subprocess.run([sys.executable, "-m", "torchrl_actor_attn.cli", *cmd[1:]], check=True)
         return 0
     if args.missing:
