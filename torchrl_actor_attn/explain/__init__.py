@@ -20,8 +20,8 @@ What this module gives:
   uint8 array (tag ``explain/scene``).
 * :func:`faithfulness` checks that the attention is faithful to the policy: masking the input of
   the most-attended other agent must change the action distribution more than masking the
-  least-attended one; :func:`rank_agreement` ranks every other agent by its leave-one-out effect
-  on the action and compares that ranking with the attention (top-1 agreement, Kendall's tau), and
+  least-attended one; :func:`rank_agreement` ranks every key by its Captum importance to the
+  action and compares that ranking with the attention (top-1 agreement, Kendall's tau), and
   :func:`deletion_curve` masks the others one by one, most-attended first vs at random
   (:func:`plot_deletion_curves` draws both curves).
 * :func:`key_importance` scores every key the attention ranks with Captum (Shapley value sampling,
