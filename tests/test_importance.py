@@ -221,3 +221,29 @@ def test_explain_episode_records_the_importance_of_every_step_in_the_attentions_
     assert local.importance.shape == (5, 3, 3) and local.landmark_importance.shape == (5, 3, 3)
     assert local.importance_mismatch().shape == (5, 3)
     assert explain_episode(make_policy(env, hidden=8), env, seed=1).importance is None
+
+
+def test_the_evidence_table_has_a_row_per_committed_model_measured_or_with_its_command(tmp_path, monkeypatch):
+    import importlib.util
+    import json
+    from pathlib import Path
+
+    from torchrl_actor_attn import make_policy, make_simple_spread_env
+
+    root = Path(__file__).resolve().parents[1]
+    spec = importlib.util.spec_from_file_location("evidence_table", root / "scripts" / "evidence_table.py")
+    script = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(script)
+    monkeypatch.setattr(script, "EVIDENCE", tmp_path)
+    env = make_simple_spread_env(max_cycles=5)
+    torch.manual_seed(0)
+    report = E.faithfulness_report(make_policy(env, hidden=8), env, states=10, draws=2, n_samples=2,
+                                   adversarial_states=4, adversarial_steps=3)
+    (tmp_path / "pretrained_ac-head.json").write_text(json.dumps({**report, "command": "actor-attn faithfulness X"}))
+    table = script.evidence_table().splitlines()
+    assert len(table) == 2 + len(script.models()) + 2
+    measured = next(line for line in table if line.startswith("| pretrained_ac-head |"))
+    assert "| 3 / 2 | resample | 10 |" in measured and "`actor-attn faithfulness X`" in measured
+    missing = next(line for line in table if line.startswith("| rover_ac-head__s0 |"))
+    assert "not run yet" in missing and "results/scenarios/rover/runs/ac-head__s0/policy.pt" in missing
+    assert str(tmp_path / "rover_ac-head__s0.json") in missing
