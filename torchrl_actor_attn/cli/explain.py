@@ -203,7 +203,7 @@ def run_scenes(args: argparse.Namespace) -> int:
         "scenes": [],
     }
     for rank, scene in enumerate(ranked, 1):
-        episode = explain_episode(policy, env, scene.seed, steps, critic=critic)
+        episode = explain_episode(policy, env, scene.seed, steps, critic=critic, importance=True)
         files = write_explanation(episode, out, f"scene{rank}_seed{scene.seed}_agent{scene.target}",
                                   title=f"scene {rank}, {scene.describe()}",
                                   meta={"scene": scene.to_dict(), "command": report["command"]})

@@ -93,8 +93,9 @@ def cascading_randomization(policy, states: torch.Tensor, *, baseline: str | tor
         random_seed: seed of the fresh weights, the resampled baseline and Shapley's orders.
 
     Returns:
-        ``{"baseline", "layers": [names, top first], "attention": [mean rho after each step],
-        "importance": [...], "attention_defined", "importance_defined" (rows with a correlation)}``.
+        a dict with ``baseline``, ``layers`` (their names, top first), ``attention`` and
+        ``importance`` (the mean rho after each layer), ``attention_defined`` and
+        ``importance_defined`` (the rows with a correlation).
 
     Example:
         >>> net = ActorAttentionNet(4, 6, 5, hidden=8)
@@ -154,8 +155,9 @@ def sufficiency_comprehensiveness(keys: KeyInputs, *, draws: int = 5, random_see
         random_seed: seed of the random keys and tie breaks.
 
     Returns:
-        ``{"baseline", "k", "original", "sufficiency": {"attention", "random"}, "comprehensiveness":
-        {"attention", "random"}}``, lists over ``k`` of means over the pairs.
+        a dict with ``baseline``, ``k``, ``original`` (the mean probability of the taken action),
+        ``sufficiency`` and ``comprehensiveness`` (each with ``attention`` and ``random``: lists over
+        ``k`` of means over the pairs).
 
     Example:
         >>> net = ActorAttentionNet(4, 6, 5, hidden=8)
@@ -317,8 +319,9 @@ def adversarial_attention(policy, states: torch.Tensor, *, kl_bound: float = 0.0
         random_seed: seed of the starting noise.
 
     Returns:
-        ``{"kl_bound", "steps", "pairs", "divergence": {mean, q10, q25, median, q75, q90},
-        "max_kl", "max_divergence", "uniform": {...}, "ignoring_model": {"divergence": {...}}}``.
+        a dict with ``kl_bound``, ``steps``, ``pairs``, ``divergence`` (``mean``, ``q10``, ``q25``,
+        ``median``, ``q75``, ``q90`` over the pairs), ``max_kl`` (the largest KL of a kept row),
+        ``max_divergence``, ``uniform`` and ``ignoring_model`` (its ``divergence``).
 
     Example:
         >>> net = ActorAttentionNet(3, 6, 5, hidden=8)
