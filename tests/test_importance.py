@@ -247,3 +247,22 @@ def test_the_evidence_table_has_a_row_per_committed_model_measured_or_with_its_c
     missing = next(line for line in table if line.startswith("| rover_ac-head__s0 |"))
     assert "not run yet" in missing and "results/scenarios/rover/runs/ac-head__s0/policy.pt" in missing
     assert str(tmp_path / "rover_ac-head__s0.json") in missing
+
+
+def test_the_local_actors_ablation_is_its_slot_set_to_the_baseline_in_its_own_observation():
+    """Key k of ac-local's agent i is entity slot k of i's own observation: ablating it equals editing
+    those entries of the observation by hand (the attention's column k, the layout's slot k)."""
+    layout = ObservationLayout(3)
+    net = LocalActorAttentionNet(layout, 5, hidden=8)
+    obs = torch.randn(6, 3, 18)
+    keys = KeyInputs(net, obs, "zeros")
+    imp = E.key_importance(net, keys, method="ablation")
+    entities = net.layout.entities
+    with torch.no_grad():
+        own = net(obs)[0].log_softmax(-1).gather(-1, keys.actions.view(6, 3, 1)).squeeze(-1)
+        for k, token in enumerate(entities):
+            for i in range(3):
+                edited = obs.clone()
+                edited[:, i, torch.as_tensor(token.index).reshape(-1)] = 0.0
+                logp = net(edited)[0][:, i].log_softmax(-1).gather(-1, keys.actions.view(6, 3)[:, i:i + 1]).squeeze(-1)
+                torch.testing.assert_close(imp[:, i, k], own[:, i] - logp, atol=1e-5, rtol=1e-4)
