@@ -373,5 +373,6 @@ def _ground_truth_faithfulness(args, policy, env, config, source, out, plot) -> 
                   f"{r['chance_top1']:.3f}), Kendall tau {r['kendall_tau']['mean']:.3f}; decision flips "
                   f"{r['decision_flip']['most_attended']['mean']:.3f} (random key "
                   f"{r['decision_flip']['random_key']['mean']:.3f})")
+    _print_sanity(report.get("suite", {}).get("sanity") or {})
     print(f"written: {out}" + (f", {plot}" if "suite" in report else ""))
     return 0
