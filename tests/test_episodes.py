@@ -157,9 +157,9 @@ def test_tensorboard_images_show_the_eval_seed_episode(setup, monkeypatch):
     drawn = {}
     real_matrices, real_scene = monitoring.attention_matrices_image, draw.scene_grid_image
 
-    def matrices(att):
-        drawn["attention"] = np.array(att)
-        return real_matrices(att)
+    def matrices(att, importance=None):
+        drawn["attention"], drawn["importance"] = np.array(att), importance
+        return real_matrices(att, importance=importance)
 
     def scene(episode, *args, **kwargs):
         drawn["scene"] = episode
@@ -173,8 +173,10 @@ def test_tensorboard_images_show_the_eval_seed_episode(setup, monkeypatch):
     assert set(sink.images) == {"explain/actor_attention", "explain/scene"}
     assert all(step == 3 for _, step in sink.images.values())
 
-    ep = explain_episode(policy, env, eval_seed)
+    ep = explain_episode(policy, env, eval_seed, importance=True)
     np.testing.assert_array_equal(drawn["attention"], ep.actor_attention)
+    np.testing.assert_array_equal(drawn["importance"], monitoring.importance_shares(ep))  # importance beside it
+    np.testing.assert_array_equal(drawn["scene"].importance, ep.importance)
     np.testing.assert_array_equal(drawn["scene"].agent_pos, ep.agent_pos)
     np.testing.assert_array_equal(drawn["scene"].actor_attention, ep.actor_attention)
     assert drawn["scene"].seed == eval_seed

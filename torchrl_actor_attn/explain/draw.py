@@ -720,7 +720,8 @@ def plot_attention_over_time(
 
 def scene_image(policy, env, seed: int = 0, steps: Iterable[int] = range(1, 5), *, critic=None,
                 dpi: int = 70) -> np.ndarray:
-    """The TensorBoard hook: the Fig. 4 grid of one deterministic episode as ``HxWx3`` uint8.
+    """The TensorBoard hook: the Fig. 4 grid of one deterministic episode as ``HxWx3`` uint8, with the
+    Shapley importance beside the attention (:func:`explain_episode` with ``importance=True``).
 
     ``steps`` beyond the episode's end are dropped (all steps if none is left). Logged by :class:`~torchrl_actor_attn.training.monitoring.TrainingMonitor` under ``explain/scene``.
 
@@ -731,7 +732,7 @@ def scene_image(policy, env, seed: int = 0, steps: Iterable[int] = range(1, 5), 
         >>> img.dtype, img.ndim
         (dtype('uint8'), 3)
     """
-    return scene_grid_image(explain_episode(policy, env, seed, (1,), critic=critic), steps, dpi=dpi)
+    return scene_grid_image(explain_episode(policy, env, seed, (1,), critic=critic, importance=True), steps, dpi=dpi)
 
 
 def scene_grid_image(episode: ExplanationEpisode, steps: Iterable[int] = range(1, 5), *,

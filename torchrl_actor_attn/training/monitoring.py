@@ -150,24 +150,20 @@ class TrainingMonitor:
         from ..explain.draw import scene_grid_image
 
         episode = explain_episode(policy, env, seed, importance=True)
-        share = np.abs(episode.importance)
-        if episode.landmark_importance is not None:  # ac-local: the agents' share of the whole row
-            total = share.sum(-1, keepdims=True) + np.abs(episode.landmark_importance).sum(-1, keepdims=True)
-        else:
-            total = share.sum(-1, keepdims=True)
-        share = np.divide(share, total, out=np.zeros_like(share), where=total > 0)
-        image = attention_matrices_image(episode.actor_attention, importance=share)
+        image = attention_matrices_image(episode.actor_attention, importance=importance_shares(episode))
         self.logger.experiment.add_image("explain/actor_attention", image, global_step=step, dataformats="HWC")
         scene = scene_grid_image(episode)
         self.logger.experiment.add_image("explain/scene", scene, global_step=step, dataformats="HWC")
 
 
 def attention_matrix_image(policy, env, seed: int, group: str = "agent") -> np.ndarray:
-    """Play one deterministic episode and draw its actor-attention as ``HxWx3`` uint8 heatmaps.
+    """Play one deterministic episode and draw its actor-attention as ``HxWx3`` uint8 heatmaps, with
+    each key's share of the Shapley importance below them (the ``explain/actor_attention`` image).
 
-    The episode is :func:`~torchrl_actor_attn.evaluation.episodes.play_episode` with ``seed``, the one that
-    ``evaluate(policy, env, seed=seed)`` plays first; it lasts the env's ``max_cycles`` (or until
-    ``done``). See :func:`attention_matrices_image` for the drawing.
+    The episode is :func:`~torchrl_actor_attn.explain.explain_episode` with ``seed`` and
+    ``importance=True``, the one that ``evaluate(policy, env, seed=seed)`` plays first; it lasts the
+    env's ``max_cycles`` (or until ``done``). See :func:`attention_matrices_image` for the drawing.
+    ``group`` is kept for callers of earlier versions: the episode reads every group of the env.
 
     Example:
         >>> from torchrl_actor_attn import make_policy, make_simple_spread_env
@@ -176,22 +172,29 @@ def attention_matrix_image(policy, env, seed: int, group: str = "agent") -> np.n
         >>> img.dtype.name, img.shape[-1]
         ('uint8', 3)
     """
-    from ..evaluation.episodes import play_episode
+    from ..explain import explain_episode
 
-    key = (group, "actor_attention")
-    att: list[torch.Tensor] = []
+    episode = explain_episode(policy, env, seed, (1,), importance=True)
+    return attention_matrices_image(episode.actor_attention, importance=importance_shares(episode))
 
-    def on_step(td: TensorDictBase) -> None:
-        value = td.get(key, None)
-        if value is None:
-            raise ValueError(
-                f"the policy wrote no actor-attention at {key!r}: the image needs a variant with an "
-                "actor head (ac-head, a-head, *-share)"
-            )
-        att.append(value)
 
-    play_episode(policy, env, seed, on_step=on_step)
-    return attention_matrices_image(torch.stack(att).numpy())
+def importance_shares(episode) -> np.ndarray:
+    """``[T, N, N]``: each other agent's share of agent ``i``'s ``|Shapley importance|`` at every step
+    (over the other agents and, for ac-local, the landmarks too); 0 in a row without importance.
+
+    Example:
+        >>> from torchrl_actor_attn.explain import ExplanationEpisode
+        >>> ep = ExplanationEpisode(agent_pos=np.zeros((2, 3, 2)), landmark_pos=np.ones((1, 2)),
+        ...                         actor_attention=[[[0, .5, .5], [.5, 0, .5], [.5, .5, 0]]],
+        ...                         importance=[[[0, 1., -3.], [0, 0, 0], [2., 2., 0]]])
+        >>> importance_shares(ep)[0].tolist()
+        [[0.0, 0.25, 0.75], [0.0, 0.0, 0.0], [0.5, 0.5, 0.0]]
+    """
+    share = np.abs(episode.importance)
+    total = share.sum(-1, keepdims=True)
+    if episode.landmark_importance is not None:  # ac-local: the agents' share of the whole row
+        total = total + np.abs(episode.landmark_importance).sum(-1, keepdims=True)
+    return np.divide(share, total, out=np.zeros_like(share), where=total > 0)
 
 
 def attention_matrices_image(attention: np.ndarray, importance: np.ndarray | None = None) -> np.ndarray:
