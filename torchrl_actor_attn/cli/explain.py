@@ -326,6 +326,12 @@ def _group_faithfulness(args, policy, env, config, source, out, plot) -> int:
         for group, targets in report[model]["actor"].items():
             parts = [f"{h} {r['mass']['mean']:.3f} (uniform {r['uniform_mass']:.3f})" for h, r in targets.items()]
             print(f"{model} actor-attention of the {group} agents on: " + ", ".join(parts) + f" ({episodes} episodes)")
+    for name, key in (("trained", "trained"), ("random actor", "random_actor")):
+        r = report["suite"]["rank_agreement"].get(key) or {}
+        if "top1" in r:
+            print(f"{name}: top-1 agreement with Shapley importance (baseline {r['baseline']}) {r['top1']['mean']:.3f} "
+                  f"(chance {r['chance_top1']:.3f}), Kendall tau {r['kendall_tau']['mean']:.3f}")
+    _print_sanity(report["suite"].get("sanity") or {})
     print(f"written: {out}, {plot}")
     return 0
 
