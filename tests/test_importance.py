@@ -266,3 +266,37 @@ def test_the_local_actors_ablation_is_its_slot_set_to_the_baseline_in_its_own_ob
                 edited[:, i, torch.as_tensor(token.index).reshape(-1)] = 0.0
                 logp = net(edited)[0][:, i].log_softmax(-1).gather(-1, keys.actions.view(6, 3)[:, i:i + 1]).squeeze(-1)
                 torch.testing.assert_close(imp[:, i, k], own[:, i] - logp, atol=1e-5, rtol=1e-4)
+
+
+# -- critics ---------------------------------------------------------------------------------------
+
+
+@pytest.mark.parametrize("n", [3, 5])  # 3: the critic's broadcast path, 5: its matmul path
+def test_critic_importance_removes_a_key_from_one_agents_attention_and_adds_up(n):
+    from torchrl_actor_attn.explain.importance import CriticKeyInputs, q_given_one_hot
+    from torchrl_actor_attn.modules.critic import AttentionCriticNet, one_hot
+
+    net = AttentionCriticNet(n, 4, 5, hidden=16, n_heads=2)
+    g = torch.Generator().manual_seed(0)
+    obs, act = torch.randn(10, n, 4, generator=g), torch.randint(5, (10, n), generator=g)
+    with torch.no_grad():
+        q = net(obs, act)[0]
+        torch.testing.assert_close(q_given_one_hot(net, obs, one_hot(act, 5, obs.dtype)), q, atol=1e-5, rtol=1e-5)
+    keys = CriticKeyInputs(net, obs, act, "resample", seed=1)
+    ablation = E.key_importance(None, keys, method="ablation")  # [S, N, N]
+    # By hand: agent j's observation and action taken from the resampled state, everywhere; read Q_i.
+    with torch.no_grad():
+        for s in range(0, 10, 3):
+            for i in range(n):
+                for k, j in enumerate(keys.key_index[i].tolist()):
+                    src = int(keys.source[s, i, k])
+                    o, a = obs[s].clone(), act[s].clone()
+                    o[j], a[j] = obs[src, j], act[src, j]
+                    moved = net(o.unsqueeze(0), a.unsqueeze(0))[0][0, i, act[s, i]]
+                    assert float(ablation[s, i, j]) == pytest.approx(float(q[s, i, act[s, i]] - moved), abs=1e-5)
+    total = E.key_importance(None, keys, n_samples=3).sum(-1).flatten()  # efficiency
+    f = lambda x: keys.log_prob(x, *keys.forward_args)  # noqa: E731
+    torch.testing.assert_close(total, f(keys.x) - f(keys.baseline), atol=1e-5, rtol=1e-4)
+    assert keys.attention.shape == (10, n, n) and torch.allclose(keys.attention.sum(-1), torch.ones(10, n))
+    with pytest.raises(TypeError, match="AttentionCriticNet"):
+        CriticKeyInputs(ActorAttentionNet(n, 4, 5, hidden=8), obs, act)

@@ -71,7 +71,7 @@ from .faithfulness import (
 )
 from .ground_truth import ground_truth_report, partner_attention
 from .group_attention import group_attention
-from .importance import KeyInputs, key_importance
+from .importance import CriticKeyInputs, KeyInputs, key_importance
 from .record import ExplanationEpisode, explain_episode
 from .sanity import (
     adversarial_attention,
@@ -87,6 +87,7 @@ __all__ = [
     "ARROW_COLOR",
     "AttentionFigure",
     "CooperativeScene",
+    "CriticKeyInputs",
     "ExplanationEpisode",
     "KeyInputs",
     "Panel",

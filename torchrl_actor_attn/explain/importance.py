@@ -26,6 +26,10 @@ takes (its arg-max), to the entries of key ``k`` (grouped into one feature by Ca
 
 Attributions are signed (a key can lower the chosen action's probability); rankings use their
 absolute value.
+
+**Critics.** :class:`CriticKeyInputs` gives a MAAC attention critic the same treatment: agent
+``i``'s keys are the other agents' observations and actions, and the target is ``Q_i`` of the
+action agent ``i`` took (:func:`key_importance` takes it as ``states``).
 """
 
 from __future__ import annotations
@@ -38,7 +42,7 @@ from .._validation import check_int
 from ..modules.actor import ActorAttentionNet
 from ..modules.local_actor import LocalActorAttentionNet
 
-__all__ = ["BASELINES", "METHODS", "KeyInputs", "key_importance"]
+__all__ = ["BASELINES", "METHODS", "CriticKeyInputs", "KeyInputs", "key_importance", "q_given_one_hot"]
 
 BASELINES = ("resample", "mean", "zeros")
 METHODS = ("shapley", "ablation", "integrated_gradients")
@@ -323,3 +327,117 @@ def check_baseline(baseline) -> None:
         raise ValueError(f"baseline must be one of {', '.join(map(repr, BASELINES))} or a tensor [N, obs_dim], "
                          f"got {baseline!r}")
 
+
+
+# ---------------------------------------------------------------------------------------- critics
+
+
+def q_given_one_hot(net, observation: torch.Tensor, actions: torch.Tensor) -> torch.Tensor:
+    """Q-values ``[*B, N, A]`` of an :class:`~torchrl_actor_attn.modules.critic.AttentionCriticNet` whose
+    actions come as (possibly fractional) vectors ``[*B, N, A]``; with one-hot rows it equals the
+    net's own forward pass. Lets Captum move the other agents' actions with their observations.
+
+    Example:
+        >>> from torchrl_actor_attn.modules.critic import AttentionCriticNet, one_hot
+        >>> net = AttentionCriticNet(3, 6, 5, hidden=16, n_heads=2)
+        >>> obs, act = torch.randn(4, 3, 6), torch.randint(5, (4, 3))
+        >>> bool(torch.allclose(q_given_one_hot(net, obs, one_hot(act, 5, obs.dtype)), net(obs, act)[0], atol=1e-6))
+        True
+    """
+    import math
+
+    from ..modules.agent_layers import masked_softmax_over_others
+
+    act = torch.nn.functional.leaky_relu
+    n_heads, d = net.n_heads, net.attend_dim
+    obs = observation.movedim(-2, 0)
+    sa_enc = act(net.state_action_encoder.forward_agent_major(torch.cat([obs, actions.movedim(-2, 0)], dim=-1)))
+    s_enc = act(net.state_encoder.forward_agent_major(obs))
+    wq, wk, wv = (w.movedim(0, 1).flatten(1) for w in (net.head_query, net.head_key, net.head_value))
+    q = (s_enc @ wq).unflatten(-1, (n_heads, d)) * (0.0 if net.uniform else 1.0)
+    k = (sa_enc @ wk).unflatten(-1, (n_heads, d))
+    v = act(sa_enc @ wv + net.head_value_bias.flatten()).unflatten(-1, (n_heads, d))
+    q, k, v = (t.movedim(0, -2) for t in (q, k, v))  # [*B, H, N, d]
+    attention = masked_softmax_over_others((q @ k.transpose(-1, -2)) / math.sqrt(d))
+    heads = (attention @ v).movedim(-2, 0)  # [N, *B, H, d]
+    return net.q_head.forward_agent_major(torch.cat([s_enc, heads.flatten(-2)], dim=-1)).movedim(0, -2)
+
+
+class CriticKeyInputs(KeyInputs):
+    """The keys of a MAAC critic's attention: for agent ``i``, every other agent ``j``'s observation and
+    action (``[o_j, a_j]`` as the critic's state-action encoder reads them), one Captum feature each.
+
+    The target is ``Q_i(o, a)[a_i]``, the value of the action agent ``i`` took. ``o_j`` and ``a_j``
+    reach ``Q_i`` only through ``i``'s attention over ``j`` (the state encoding of ``o_j`` feeds
+    agent ``j``'s own query and Q), so replacing them everywhere removes key ``j`` from ``i``'s
+    attention alone. :attr:`attention` is the critic's attention, mean over heads. Baselines as
+    :class:`KeyInputs`; ``resample`` takes ``(o_j, a_j)`` together from another state.
+
+    Args:
+        net: an :class:`~torchrl_actor_attn.modules.critic.AttentionCriticNet`.
+        obs: observations ``[S, N, obs_dim]``.
+        actions: the actions taken ``[S, N]`` (int).
+        baseline, seed: as :class:`KeyInputs`.
+
+    Example:
+        >>> from torchrl_actor_attn.modules.critic import AttentionCriticNet
+        >>> net = AttentionCriticNet(3, 6, 5, hidden=16, n_heads=2)
+        >>> keys = CriticKeyInputs(net, torch.randn(8, 3, 6), torch.randint(5, (8, 3)))
+        >>> key_importance(None, keys, n_samples=2).shape, keys.attention.shape
+        (torch.Size([8, 3, 3]), torch.Size([8, 3, 3]))
+    """
+
+    def __init__(self, net, obs: torch.Tensor, actions: torch.Tensor, baseline: str | torch.Tensor = "resample", *,
+                 seed: int = 0) -> None:
+        from ..modules.critic import AttentionCriticNet, one_hot
+
+        if not isinstance(net, AttentionCriticNet):
+            raise TypeError(f"net must be an AttentionCriticNet (a critic with attention), got {type(net).__name__}")
+        n, d, a = net.n_agents, net.obs_dim, net.n_actions
+        if not isinstance(obs, torch.Tensor) or obs.dim() != 3 or tuple(obs.shape[1:]) != (n, d) or obs.shape[0] < 1:
+            raise ValueError(f"obs must be a tensor [S >= 1, n_agents={n}, obs_dim={d}]")
+        if not isinstance(actions, torch.Tensor) or tuple(actions.shape) != tuple(obs.shape[:2]):
+            raise ValueError(f"actions must be a tensor [S, n_agents] = {list(obs.shape[:2])}")
+        s = obs.shape[0]
+        self.net, self.action_mask, self.local = net, None, False
+        self.obs_dim = d
+        self.obs = torch.cat([obs.detach().to(torch.float32), one_hot(actions.long(), a, torch.float32)], -1)
+        self.valid = ~torch.eye(n, dtype=torch.bool)
+        self.key_index = torch.arange(n).expand(n, n)[self.valid].view(n, n - 1)
+        self.x = self.obs[:, self.key_index].reshape(s * n, -1).contiguous()
+        self.n_keys = n - 1
+        mask = torch.arange(n - 1).repeat_interleave(d + a)
+        self.feature_mask = mask.unsqueeze(0).contiguous()
+        self.first_column = torch.searchsorted(mask, torch.arange(self.n_keys))
+        self.rows = self.obs.repeat_interleave(n, dim=0)
+        self.agents = torch.arange(n).repeat(s)
+        self.actions = actions.long().reshape(-1)
+        with torch.no_grad(), eval_mode(net):
+            q, attention, _ = net(obs.to(torch.float32), actions.long())
+        self.logits = q  # [S, N, A]: Q-values, in the place of the actor's logits
+        self.attention = attention.mean(-2)  # [S, N, N]: mean over heads
+        self.baseline_name = baseline if isinstance(baseline, str) else "tensor"
+        if isinstance(baseline, torch.Tensor):
+            if tuple(baseline.shape) != (n, d + a):
+                raise ValueError(f"baseline tensor must be [n_agents={n}, obs_dim + n_actions={d + a}]")
+        self.baseline = self._baseline(baseline, seed).contiguous()
+
+    def _baseline(self, baseline, seed: int) -> torch.Tensor:
+        if isinstance(baseline, torch.Tensor):
+            s, n = self.obs.shape[:2]
+            return self._keys_of(baseline.to(torch.float32).expand(s, n, -1))
+        return super()._baseline(baseline, seed)
+
+    def _pair_logits(self, x: torch.Tensor, rows: torch.Tensor, agents: torch.Tensor) -> torch.Tensor:
+        """Q-values ``[B, A]`` of agent ``agents[b]`` with its keys' ``(o_j, a_j)`` set to ``x[b]``."""
+        b = x.shape[0]
+        pick = torch.arange(b)
+        joint = rows.clone()
+        joint[pick.unsqueeze(-1), self.key_index[agents]] = x.view(b, self.n_keys, -1)
+        q = q_given_one_hot(self.net, joint[..., : self.obs_dim], joint[..., self.obs_dim:])
+        return q[pick, agents]
+
+    def log_prob(self, x: torch.Tensor, rows: torch.Tensor, agents: torch.Tensor,
+                 actions: torch.Tensor) -> torch.Tensor:
+        """Captum's forward for a critic: ``Q_i(o, a)[a_i]`` ``[B]`` (the value, not a log-probability)."""
+        return self._pair_logits(x, rows, agents).gather(-1, actions.unsqueeze(-1)).squeeze(-1)
