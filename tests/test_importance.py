@@ -300,3 +300,19 @@ def test_critic_importance_removes_a_key_from_one_agents_attention_and_adds_up(n
     assert keys.attention.shape == (10, n, n) and torch.allclose(keys.attention.sum(-1), torch.ones(10, n))
     with pytest.raises(TypeError, match="AttentionCriticNet"):
         CriticKeyInputs(ActorAttentionNet(n, 4, 5, hidden=8), obs, act)
+
+
+@pytest.mark.parametrize("variant", ["ac-head", "ac-local"])
+def test_explain_records_importance_across_groups(variant):
+    """simple_tag: ac-head attends over every agent of both groups (the block of observations),
+    ac-local over each group's own entity slots; the importance has the attention's shape."""
+    from torchrl_actor_attn import make_policy
+    from torchrl_actor_attn.envs import make_env
+    from torchrl_actor_attn.explain import explain_episode
+
+    env = make_env("simple_tag", max_cycles=4)
+    torch.manual_seed(0)
+    ep = explain_episode(make_policy(env, variant, hidden=8), env, seed=2, steps=(1,), importance=True, n_samples=2)
+    assert ep.importance.shape == ep.actor_attention.shape == (4, 4, 4)
+    assert (ep.landmark_importance is None) == (variant == "ac-head")
+    assert ep.to_dict()["importance_baseline"] == "resample"
