@@ -47,8 +47,8 @@ SCENARIO_TAGS: dict[str, str] = {
     "eval/group_return/<group>": "mean episode return of the group's agents over the evaluation episodes",
 }
 IMAGE_TAGS: dict[str, str] = {
-    "explain/actor_attention": "actor-attention matrices (first step and episode mean) of the evaluation episode with reset seed `eval_seed`, the one `explain/scene` shows, every `image_every` evaluations",
-    "explain/scene": "Fig. 4 grid of one deterministic evaluation episode, reset seed `eval_seed` (rows: target agents, columns: steps 1-4; arrows from the target to each other agent, width proportional to its actor-attention, value written on it), every `image_every` evaluations",
+    "explain/actor_attention": "actor-attention matrices (first step and episode mean) of the evaluation episode with reset seed `eval_seed`, the one `explain/scene` shows, and below them the same matrices of each key's share of the row's Shapley importance (baseline `resample`), every `image_every` evaluations",
+    "explain/scene": "Fig. 4 grid of one deterministic evaluation episode, reset seed `eval_seed` (rows: target agents, columns: steps 1-4; arrows from the target to each other agent, width proportional to its actor-attention, value written on it; beside each, a dark-brown arrow as wide as the key's share of the Shapley importance, and panels whose most-attended key is not the most important one marked), every `image_every` evaluations",
 }
 
 _LOSS_TAGS = {
@@ -144,23 +144,26 @@ class TrainingMonitor:
 
     def log_attention_image(self, policy, env, seed: int, step: int) -> None:
         """Log ``explain/actor_attention`` and ``explain/scene``, both drawn from the one episode
-        ``explain_episode(policy, env, seed)``: episode 0 of ``evaluate(policy, env, seed=seed)``."""
+        ``explain_episode(policy, env, seed, importance=True)``: episode 0 of ``evaluate(policy, env,
+        seed=seed)``, each with the Shapley importance beside the attention."""
         from ..explain import explain_episode
         from ..explain.draw import scene_grid_image
 
-        episode = explain_episode(policy, env, seed)
-        image = attention_matrices_image(episode.actor_attention)
+        episode = explain_episode(policy, env, seed, importance=True)
+        image = attention_matrices_image(episode.actor_attention, importance=importance_shares(episode))
         self.logger.experiment.add_image("explain/actor_attention", image, global_step=step, dataformats="HWC")
         scene = scene_grid_image(episode)
         self.logger.experiment.add_image("explain/scene", scene, global_step=step, dataformats="HWC")
 
 
 def attention_matrix_image(policy, env, seed: int, group: str = "agent") -> np.ndarray:
-    """Play one deterministic episode and draw its actor-attention as ``HxWx3`` uint8 heatmaps.
+    """Play one deterministic episode and draw its actor-attention as ``HxWx3`` uint8 heatmaps, with
+    each key's share of the Shapley importance below them (the ``explain/actor_attention`` image).
 
-    The episode is :func:`~torchrl_actor_attn.evaluation.episodes.play_episode` with ``seed``, the one that
-    ``evaluate(policy, env, seed=seed)`` plays first; it lasts the env's ``max_cycles`` (or until
-    ``done``). See :func:`attention_matrices_image` for the drawing.
+    The episode is :func:`~torchrl_actor_attn.explain.explain_episode` with ``seed`` and
+    ``importance=True``, the one that ``evaluate(policy, env, seed=seed)`` plays first; it lasts the
+    env's ``max_cycles`` (or until ``done``). See :func:`attention_matrices_image` for the drawing.
+    ``group`` is kept for callers of earlier versions: the episode reads every group of the env.
 
     Example:
         >>> from torchrl_actor_attn import make_policy, make_simple_spread_env
@@ -169,29 +172,38 @@ def attention_matrix_image(policy, env, seed: int, group: str = "agent") -> np.n
         >>> img.dtype.name, img.shape[-1]
         ('uint8', 3)
     """
-    from ..evaluation.episodes import play_episode
+    from ..explain import explain_episode
 
-    key = (group, "actor_attention")
-    att: list[torch.Tensor] = []
-
-    def on_step(td: TensorDictBase) -> None:
-        value = td.get(key, None)
-        if value is None:
-            raise ValueError(
-                f"the policy wrote no actor-attention at {key!r}: the image needs a variant with an "
-                "actor head (ac-head, a-head, *-share)"
-            )
-        att.append(value)
-
-    play_episode(policy, env, seed, on_step=on_step)
-    return attention_matrices_image(torch.stack(att).numpy())
+    episode = explain_episode(policy, env, seed, (1,), importance=True)
+    return attention_matrices_image(episode.actor_attention, importance=importance_shares(episode))
 
 
-def attention_matrices_image(attention: np.ndarray) -> np.ndarray:
+def importance_shares(episode) -> np.ndarray:
+    """``[T, N, N]``: each other agent's share of agent ``i``'s ``|Shapley importance|`` at every step
+    (over the other agents and, for ac-local, the landmarks too); 0 in a row without importance.
+
+    Example:
+        >>> from torchrl_actor_attn.explain import ExplanationEpisode
+        >>> ep = ExplanationEpisode(agent_pos=np.zeros((2, 3, 2)), landmark_pos=np.ones((1, 2)),
+        ...                         actor_attention=[[[0, .5, .5], [.5, 0, .5], [.5, .5, 0]]],
+        ...                         importance=[[[0, 1., -3.], [0, 0, 0], [2., 2., 0]]])
+        >>> importance_shares(ep)[0].tolist()
+        [[0.0, 0.25, 0.75], [0.0, 0.0, 0.0], [0.5, 0.5, 0.0]]
+    """
+    share = np.abs(episode.importance)
+    total = share.sum(-1, keepdims=True)
+    if episode.landmark_importance is not None:  # ac-local: the agents' share of the whole row
+        total = total + np.abs(episode.landmark_importance).sum(-1, keepdims=True)
+    return np.divide(share, total, out=np.zeros_like(share), where=total > 0)
+
+
+def attention_matrices_image(attention: np.ndarray, importance: np.ndarray | None = None) -> np.ndarray:
     """Draw ``[T, N, N]`` actor-attention as two ``N x N`` heatmaps, step 1 and the episode mean.
 
     Row ``i`` is agent ``i``'s attention over the other agents, each cell labelled with its value;
-    the result is an ``HxWx3`` uint8 image (Agg canvas, no pyplot state touched).
+    the result is an ``HxWx3`` uint8 image (Agg canvas, no pyplot state touched). With
+    ``importance`` (``[T, N, N]``, each key's share of the row's ``|Shapley importance|``) a second
+    row of the same two heatmaps shows it beside the attention.
 
     Example:
         >>> att = np.full((4, 3, 3), 0.5) * (1 - np.eye(3))
@@ -204,9 +216,15 @@ def attention_matrices_image(attention: np.ndarray) -> np.ndarray:
     if att.ndim != 3 or att.shape[1] != att.shape[2] or att.shape[0] < 1:
         raise ValueError(f"attention must be [T >= 1, N, N], got shape {list(att.shape)}")
     n = att.shape[-1]
-    fig = _figure(6.4, 3.2, dpi=100)
-    axes = fig.subplots(1, 2)
-    for ax, mat, title in ((axes[0], att[0], "step 1"), (axes[1], att.mean(0), "episode mean")):
+    panels = [(att[0], "step 1"), (att.mean(0), "episode mean")]
+    if importance is not None:
+        imp = np.asarray(importance, dtype=np.float64)
+        if imp.shape != att.shape:
+            raise ValueError(f"importance must have the attention's shape {list(att.shape)}, got {list(imp.shape)}")
+        panels += [(imp[0], "importance share, step 1"), (imp.mean(0), "importance share, episode mean")]
+    fig = _figure(6.4, 3.2 * (len(panels) // 2), dpi=100)
+    axes = fig.subplots(len(panels) // 2, 2, squeeze=False).reshape(-1)
+    for ax, (mat, title) in zip(axes, panels):
         ax.imshow(mat, vmin=0, vmax=1, cmap="viridis")
         for i in range(n):
             for j in range(n):
