@@ -29,7 +29,6 @@ from torch import nn
 
 from .._validation import check_int
 from ..modules.actor import ActorAttentionNet
-from ..modules.agent_layers import agent_major_linear, others_index
 from .importance import KeyInputs, eval_mode, key_importance
 
 __all__ = ["adversarial_attention", "cascading_randomization", "logits_given_attention",
@@ -215,35 +214,12 @@ def logits_given_attention(net, obs: torch.Tensor, weights: torch.Tensor) -> tor
         >>> bool(torch.allclose(logits_given_attention(net, obs, att), logits, atol=1e-6))
         True
     """
-    act = nn.functional.leaky_relu
-    if isinstance(net, ActorAttentionNet):
-        n = net.n_agents
-        idx = others_index(n, obs.device)  # [N, N-1]
-        o = obs.movedim(-2, 0)  # [N, S, F]
-        e_oth = act(net.encoder.forward_agent_major(o[idx]))  # [N(i), N-1, S, H]
-        v = act(agent_major_linear(e_oth, net.value.weight, net.value.bias, shared=net.share_head))
-        w = weights.movedim(-2, 0).gather(-1, idx.view(n, *([1] * (weights.dim() - 2)), n - 1).expand(
-            n, *weights.shape[:-2], n - 1))  # [N, S, N-1]
-        x = (w.movedim(-1, 1).unsqueeze(-1) * v).sum(1)  # [N, S, d]
-        h = act(net.mlp_actor.forward_agent_major(o))
-        return net.policy.forward_agent_major(torch.cat([h, x], dim=-1)).movedim(0, -2)
-    ix = net._gather_indices(obs.device)
-    own = obs[..., ix["own"]] if ix["own"].numel() else obs[..., :1] * 0
-    slots = [obs[..., ix["index"][kind]] for kind in net.kinds]
-    tokens = torch.cat([act(net.encoders[kind](x, agent_dim=-3)) for kind, x in zip(net.kinds, slots)],
-                       dim=-2)[..., ix["order"], :]
-    v = act(net.value(tokens, agent_dim=-3))  # [S, N, E, d]
-    x = (weights.unsqueeze(-1) * v).sum(-2)
-    h = act(net.mlp_actor(own if net.self_only else obs))
-    return net.policy(torch.cat([h, x], dim=-1))
+    return net(obs, attention=weights)[0]
 
 
 def _padding(net, obs: torch.Tensor) -> torch.Tensor:
     """``[S, N, E]`` True at ac-local's padding slots (as its forward pass tells them)."""
-    ix = net._gather_indices(obs.device)
-    slots = [obs[..., ix["index"][kind]] for kind in net.kinds]
-    return torch.cat([x[..., ix["presence"][kind]].eq(0).all(-1) for kind, x in zip(net.kinds, slots)],
-                     dim=-1)[..., ix["order"]] | ix["padding"]
+    return ~net.attendable(obs)
 
 
 def _js_bits(p: torch.Tensor, q: torch.Tensor) -> torch.Tensor:

@@ -61,6 +61,10 @@ class ActorAttentionNet(nn.Module):
         ``observation [*B, n_agents, obs_dim]`` -> ``(logits [*B, n_agents, n_actions],
         attention [*B, n_agents, n_agents])``; ``attention`` is ``None`` when ``head=False``.
 
+        Optional ``attention [*B, n_agents, n_agents]`` replaces the head's weights by the given
+        ones (its ``j != i`` entries; the values and policy net stay the model's), e.g. to search for
+        other weights with the same action (:func:`~torchrl_actor_attn.explain.sanity.adversarial_attention`).
+
         Optional ``others [*B, n_agents(i), n_agents(j), obs_dim]`` overrides what each agent's
         attention head sees of the other agents: agent ``i`` encodes ``others[..., i, j, :]``
         instead of ``s_j`` (keys and values of ``j`` in ``i``'s head). The diagonal is ignored:
@@ -119,17 +123,24 @@ class ActorAttentionNet(nn.Module):
         self.policy = AgentMLP(n_agents, [hidden + attend_dim, hidden, n_actions])
 
     def forward(
-        self, observation: torch.Tensor, others: torch.Tensor | None = None
+        self, observation: torch.Tensor, others: torch.Tensor | None = None, *, attention: torch.Tensor | None = None
     ) -> tuple[torch.Tensor, torch.Tensor | None]:
         check_agent_features(observation, "observation", self.n_agents, self.obs_dim)
+        if (others is not None or attention is not None) and not self.head:
+            raise ValueError("others= and attention= need the attention head (head=True)")
         if others is not None:
-            if not self.head:
-                raise ValueError("others= needs the attention head (head=True)")
             others = self._check_others(others, observation)
-        return self._compute(observation, others)
+        if attention is not None:
+            n, lead = self.n_agents, tuple(observation.shape[:-2])
+            if not isinstance(attention, torch.Tensor) or tuple(attention.shape) != (*lead, n, n):
+                raise ValueError(f"attention must be a tensor of shape [*batch, n_agents, n_agents] = {[*lead, n, n]}, "
+                                 f"got {list(getattr(attention, 'shape', [type(attention).__name__]))}")
+        if attention is None:
+            return self._compute(observation, others)
+        return self._compute(observation, others, attention)
 
     def _compute(
-        self, observation: torch.Tensor, others: torch.Tensor | None
+        self, observation: torch.Tensor, others: torch.Tensor | None, weights: torch.Tensor | None = None
     ) -> tuple[torch.Tensor, torch.Tensor | None]:
         # The arithmetic of forward() on validated inputs: tensor ops only, no checks.
         if not self.head:
@@ -160,7 +171,11 @@ class ActorAttentionNet(nn.Module):
         k, v = key_value_agent_major(self.key, self.value, e_oth)  # [N, N-1, *B, d] each
         v = act(v)
         scores = (k * q.unsqueeze(1)).sum(-1) / math.sqrt(d)  # [N(i), N-1, *B]
-        att = attention_weights(scores, self.attention, dim=1)
+        if weights is None:
+            att = attention_weights(scores, self.attention, dim=1)
+        else:  # given weights [*B, N, N] (explain's adversarial search): their j != i entries, as att's layout
+            w = weights.movedim(-2, 0)  # [N, *B, N]
+            att = w.gather(-1, idx.view(n, *(1,) * (w.dim() - 2), n - 1).expand(*w.shape[:-1], n - 1)).movedim(-1, 1)
         x = (att.unsqueeze(-1).to(v.dtype) * v).sum(1)  # [N, *B, d]
         h = act(self.mlp_actor.forward_agent_major(obs))
         logits = self.policy.forward_agent_major(torch.cat([h, x], dim=-1)).movedim(0, -2)

@@ -64,7 +64,8 @@ class LocalActorAttentionNet(nn.Module):
 
     Forward:
         ``observation [*B, N, obs_dim]`` -> ``(logits [*B, N, n_actions], entity_attention [*B, N, E])``
-        over the layout's ``E`` entity slots in observation order.
+        over the layout's ``E`` entity slots in observation order. Optional ``attention [*B, N, E]``
+        replaces the head's weights by the given ones (the values and policy net stay the model's).
 
     Example:
         >>> net = LocalActorAttentionNet(ObservationLayout(3), 5, hidden=16)
@@ -134,8 +135,13 @@ class LocalActorAttentionNet(nn.Module):
             self._on_device[device] = move(self._indices)
         return self._on_device[device]
 
-    def forward(self, observation: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+    def forward(self, observation: torch.Tensor, *, attention: torch.Tensor | None = None
+                ) -> tuple[torch.Tensor, torch.Tensor]:
         check_agent_features(observation, "observation", self.n_agents, self.obs_dim)
+        shape = (*observation.shape[:-2], self.n_agents, self.n_entities)
+        if attention is not None and (not isinstance(attention, torch.Tensor) or tuple(attention.shape) != shape):
+            raise ValueError(f"attention must be a tensor of shape [*batch, n_agents, n_entities] = {list(shape)}, "
+                             f"got {list(getattr(attention, 'shape', [type(attention).__name__]))}")
         act = nn.functional.leaky_relu
         ix = self._gather_indices(observation.device)
         # Agent-major and slot-major ([N, E, *B, ...], as ActorAttentionNet's [N, N-1, *B, ...]): every
@@ -152,7 +158,10 @@ class LocalActorAttentionNet(nn.Module):
         q = self.query.forward_agent_major(act(self.self_encoder.forward_agent_major(own)))  # [N, *B, d]
         k, v = key_value_agent_major(self.key, self.value, tokens)  # [N, E, *B, d] each, one product
         scores = (k * q.unsqueeze(1)).sum(-1) / math.sqrt(self.attend_dim)  # [N, E, *B]
-        att = attention_weights(scores, self.attention, dim=1, mask=padded)
+        if attention is None:
+            att = attention_weights(scores, self.attention, dim=1, mask=padded)
+        else:  # given weights (explain's adversarial search) in place of the head's: [N, E, *B]
+            att = attention.movedim(-2, 0).movedim(-1, 1)
         x = (att.unsqueeze(-1).to(v.dtype) * act(v)).sum(1)  # [N, *B, d]
         h = act(self.mlp_actor.forward_agent_major(own if self.self_only else obs))
         logits = self.policy.forward_agent_major(torch.cat([h, x], dim=-1)).movedim(0, -2)
