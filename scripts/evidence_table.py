@@ -43,6 +43,9 @@ def models() -> dict[str, list[str]]:
         rows[f"seeds10_ac-head__s{k}"] = [f"results/sweeps/seeds10/runs/ac-head__s{k}/policy.pt", "--no-critic"]
     for k in range(3):
         rows[f"local3_ac-local__s{k}"] = [f"results/sweeps/local3/runs/ac-local__s{k}/policy.pt", "--no-critic"]
+    for k in range(3):  # #40: sparsemax actor-attention at 20k episodes (results/learning/)
+        rows[f"sparsemax20k_ac-local__s{k}"] = [
+            f"results/learning/ac-local-sparsemax__e12_bf16_b256__s{k}__20k-episodes/policy.pt", "--no-critic"]
     rows["local6_ac-local__s0"] = ["results/scenarios/local6/runs/ac-local__s0/policy.pt", "--no-critic"]
     rows["spread6_ac-head__s0"] = ["results/scenarios/spread6/runs/ac-head__s0/policy.pt", "--no-critic"]
     for name in ("tag/ac-head__s0", "treasure/ac-head__s0", "rover/ac-head__s0", "rover/ac-head__s1",

@@ -177,7 +177,7 @@ def test_a_briefly_trained_sparse_model_keeps_the_guarantee_under_bfloat16(varia
 
 def _committed_sparse_policies() -> list[Path]:
     found = []
-    for config in sorted(ROOT.glob("results/**/runs/*/config.json")):
+    for config in sorted(ROOT.glob("results/**/config.json")):
         if json.loads(config.read_text()).get("actor_attention", "softmax") != "softmax":
             found += [p for p in (config.parent / "policy.pt",) if p.exists()]
     return found

@@ -60,8 +60,8 @@ from .draw import (
     plot_attention_over_time,
     save_attention_gif,
     scene_image,
-    write_explanation,
 )
+from .export import write_explanation
 from .faithfulness import (
     actor_net,
     deletion_curve,

@@ -14,19 +14,17 @@ step to step. Positions drawn here are the simulator's state exactly (checked by
 from __future__ import annotations
 
 import io
-import json
 import numbers
 import os
 from collections.abc import Iterable, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
 
 import numpy as np
 
 from .._validation import check_int, check_positive
-from ..checkpoint import atomic_write_bytes, atomic_write_text
-from .record import EPISODE_FORMAT, ExplanationEpisode, explain_episode
+from ..checkpoint import atomic_write_bytes
+from .record import ExplanationEpisode, explain_episode
 
 #: Agent colours by index: agent_0 red, agent_1 green, agent_2 blue (the paper's), then more.
 AGENT_COLORS = (
@@ -751,49 +749,3 @@ def scene_grid_image(episode: ExplanationEpisode, steps: Iterable[int] = range(1
     """
     shown = [s for s in steps if isinstance(s, numbers.Integral) and 1 <= s <= episode.n_steps]
     return draw_attention_grid(episode, shown or None, dpi=dpi).image
-
-
-def write_explanation(
-    episode: ExplanationEpisode,
-    out_dir: str | os.PathLike,
-    stem: str,
-    *,
-    steps: Iterable[int] | None = None,
-    title: str | None = None,
-    gif: bool = True,
-    meta: dict[str, Any] | None = None,
-    html: bool = False,
-) -> dict[str, str]:
-    """Write the Fig. 4 grid (PNG), the episode GIF, the over-time plot and the episode as JSON.
-
-    Files: ``<stem>.png``, ``<stem>.gif``, ``<stem>_over_time.png``, ``<stem>.json`` (and, with
-    critic attention, ``<stem>_critic.png``: the same grid with the critic's attention; with
-    ``html``, ``<stem>.html``: the browser viewer, :func:`~torchrl_actor_attn.explain.viewer.write_viewer`,
-    made from the JSON file just written). ``meta`` (e.g. the command that made them) is stored in
-    the JSON beside the episode and ``"format":`` :data:`~torchrl_actor_attn.explain.record.EPISODE_FORMAT`.
-
-    Returns:
-        kind -> path of every file written.
-    """
-    out_dir = Path(out_dir)
-    files = {"grid": out_dir / f"{stem}.png", "over_time": out_dir / f"{stem}_over_time.png",
-             "episode": out_dir / f"{stem}.json"}
-    draw_attention_grid(episode, steps, path=files["grid"], title=title)
-    if episode.critic_attention is not None:
-        files["critic_grid"] = out_dir / f"{stem}_critic.png"
-        draw_attention_grid(episode, steps, source="critic", path=files["critic_grid"],
-                            title=None if title is None else f"{title} (critic attention, mean over heads)")
-    plot_attention_over_time(episode, files["over_time"])
-    if gif:
-        files["gif"] = out_dir / f"{stem}.gif"
-        save_attention_gif(episode, files["gif"])
-    if html:
-        files["html"] = out_dir / f"{stem}.html"
-    atomic_write_text(files["episode"], json.dumps({"format": EPISODE_FORMAT, **{k: v for k, v in (meta or {}).items() if k != "format"},
-                                                    "files": {k: str(v) for k, v in files.items()},
-                                                    "episode": episode.to_dict()}))
-    if html:  # one source: the page is made from the file just written
-        from .viewer import write_viewer
-
-        write_viewer(files["episode"], files["html"], title=title)
-    return {k: str(v) for k, v in files.items()}

@@ -14,68 +14,20 @@ from .._validation import check_int
 from ..evaluation.episodes import play_episode
 from ..evaluation.statistics import bootstrap_ratio_ci
 from ..modules.actor import ActorAttentionNet
-from ..modules.local_actor import LocalActorAttention, LocalActorAttentionNet
-from .importance import METHODS, KeyInputs, _action_mask, check_baseline, eval_mode, key_importance
+from ..modules.local_actor import LocalActorAttentionNet
+from .importance import (
+    METHODS,
+    KeyInputs,
+    _action_mask,
+    _attention_order,
+    check_baseline,
+    eval_mode,
+    key_importance,
+)
+from .nets import _cross_groups, _local_actors, actor_net, reinitialized_actor
 from .record import explain_episode
 
 # ---------------------------------------------------------------------------------------- faithfulness
-
-
-def actor_net(policy) -> ActorAttentionNet | LocalActorAttentionNet:
-    """The attention actor net inside a policy (or the net itself): an
-    :class:`~torchrl_actor_attn.ActorAttentionNet` (attention over the other agents) or ac-local's
-    :class:`~torchrl_actor_attn.modules.local_actor.LocalActorAttentionNet` (over the entity slots of
-    each agent's own observation).
-
-    Example:
-        >>> from torchrl_actor_attn import make_policy, make_simple_spread_env
-        >>> type(actor_net(make_policy(make_simple_spread_env(), hidden=8))).__name__
-        'ActorAttentionNet'
-        >>> type(actor_net(make_policy(make_simple_spread_env(), "ac-local", hidden=8))).__name__
-        'LocalActorAttentionNet'
-    """
-    # A policy across groups holds one ActorAttentionNet over the block of all agents' observations
-    # (CrossGroupActorAttentionNet): the suite works on that net and on block observations.
-    kinds = (ActorAttentionNet, LocalActorAttentionNet)
-    if isinstance(policy, kinds):
-        net = policy
-    elif isinstance(policy, torch.nn.Module):
-        nets = [m for m in policy.modules() if isinstance(m, kinds)]
-        if len(nets) != 1:
-            raise TypeError(f"expected one ActorAttentionNet (or LocalActorAttentionNet) inside the policy, found "
-                            f"{len(nets)} (the suite takes a policy of one agent group)")
-        net = nets[0]
-    else:
-        raise TypeError(f"expected a policy module or an ActorAttentionNet, got {type(policy).__name__}")
-    if isinstance(net, ActorAttentionNet) and not net.head:
-        raise ValueError("the actor has no attention head (variant without actor-attention)")
-    return net
-
-
-def reinitialized_actor(policy, seed: int = 0) -> ActorAttentionNet | LocalActorAttentionNet:
-    """A freshly initialised copy of the policy's actor net (same architecture, new weights).
-
-    The sanity check of :func:`faithfulness`: an untrained actor's attention carries no learned
-    meaning, so masking its most-attended agent should not matter systematically more.
-
-    Example:
-        >>> net = ActorAttentionNet(3, 18, 5, hidden=8)
-        >>> fresh = reinitialized_actor(net, seed=1)
-        >>> bool(torch.equal(fresh.encoder.weight, net.encoder.weight)), fresh.hidden
-        (False, 8)
-    """
-    net = actor_net(policy)
-    seed = check_int(seed, "seed", 0)
-    with torch.random.fork_rng(devices=[]):
-        torch.manual_seed(seed)
-        if isinstance(net, LocalActorAttentionNet):
-            return LocalActorAttentionNet(net.layout, net.n_actions, hidden=net.hidden, attend_dim=net.attend_dim,
-                                          self_only=net.self_only)
-        fresh = ActorAttentionNet(net.n_agents, net.obs_dim, net.n_actions, hidden=net.hidden, head=True,
-                                  share_encoder=net.share_encoder, share_head=net.share_head, uniform=net.uniform)
-    if _cross_groups(policy) is not None:
-        fresh.groups = policy.groups  # the agents' groups and action counts, for the suite
-    return fresh
 
 
 def sample_states(policy, env, states: int = 500, seed: int = 0, *, deterministic: bool = True) -> torch.Tensor:
@@ -109,12 +61,6 @@ def _block_observations(policy, env, seed: int, groups, deterministic: bool) -> 
     play_episode(policy, env, seed, deterministic=deterministic, on_step=lambda td: steps.append(
         groups.block([td.get((g, "observation")) for g in groups.names]).numpy()))
     return steps
-
-
-def _cross_groups(policy):
-    """The :class:`~torchrl_actor_attn.modules.groups.AgentGroups` of a policy across groups, else ``None``."""
-    groups = getattr(policy, "groups", None)
-    return groups if groups is not None and len(groups) > 1 else None
 
 
 def _kl(logits_p: torch.Tensor, logits_q: torch.Tensor) -> torch.Tensor:
@@ -198,15 +144,6 @@ def _kendall_tau(att: torch.Tensor, importance: torch.Tensor, tie_tol: float,
 def _most(att: torch.Tensor, valid: torch.Tensor) -> torch.Tensor:
     """The most-attended valid key ``[*B, N]``."""
     return att.masked_fill(~valid, -math.inf).argmax(-1)
-
-
-def _attention_order(att: torch.Tensor, valid: torch.Tensor, g: torch.Generator) -> torch.Tensor:
-    """``[*B, N, K]``: the keys by decreasing attention, invalid keys last, keys of exactly equal
-    attention in a random order (from ``g``). Uniform attention ties every key: ranked by index,
-    its "most-attended" key would be key 0, a choice the attention never made."""
-    x = att.masked_fill(~valid, -math.inf)
-    perm = torch.rand(x.shape, generator=g).argsort(-1)
-    return perm.gather(-1, torch.argsort(x.gather(-1, perm), dim=-1, descending=True, stable=True))
 
 
 def _top1(att: torch.Tensor, importance: torch.Tensor, tie_tol: float, valid: torch.Tensor) -> torch.Tensor:
@@ -605,14 +542,6 @@ def _suite(policy, sampled: torch.Tensor, baseline, extra: dict, checks: dict) -
                             for name, model in (("trained", policy), ("random_actor", fresh))},
         }
     return trained, random, ranks, deletion, sanity
-
-
-def _local_actors(policy) -> dict[str, LocalActorAttentionNet] | None:
-    """``{group: net}`` of an ac-local policy across several groups, else ``None``."""
-    if not isinstance(policy, torch.nn.Module):
-        return None
-    actors = [m for m in policy.modules() if isinstance(m, LocalActorAttention)]
-    return {a.in_keys[0][0]: a.module for a in actors} if len(actors) > 1 else None
 
 
 def _group_states(policy, env, groups: list[str], states: int, seed: int) -> dict[str, torch.Tensor]:

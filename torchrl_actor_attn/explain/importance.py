@@ -35,6 +35,7 @@ action agent ``i`` took (:func:`key_importance` takes it as ``states``).
 from __future__ import annotations
 
 import contextlib
+import math
 
 import torch
 
@@ -229,7 +230,7 @@ class KeyInputs:
 
 
 def _as_net(policy):
-    from .faithfulness import actor_net
+    from .nets import actor_net
 
     return actor_net(policy)
 
@@ -441,3 +442,12 @@ class CriticKeyInputs(KeyInputs):
                  actions: torch.Tensor) -> torch.Tensor:
         """Captum's forward for a critic: ``Q_i(o, a)[a_i]`` ``[B]`` (the value, not a log-probability)."""
         return self._pair_logits(x, rows, agents).gather(-1, actions.unsqueeze(-1)).squeeze(-1)
+
+
+def _attention_order(att: torch.Tensor, valid: torch.Tensor, g: torch.Generator) -> torch.Tensor:
+    """``[*B, N, K]``: the keys by decreasing attention, invalid keys last, keys of exactly equal
+    attention in a random order (from ``g``). Uniform attention ties every key: ranked by index,
+    its "most-attended" key would be key 0, a choice the attention never made."""
+    x = att.masked_fill(~valid, -math.inf)
+    perm = torch.rand(x.shape, generator=g).argsort(-1)
+    return perm.gather(-1, torch.argsort(x.gather(-1, perm), dim=-1, descending=True, stable=True))

@@ -598,8 +598,8 @@ def _episode_importance(policy, groups: list[str], observations: list[dict], loc
                         n_samples: int):
     """Shapley importance of every step's keys: ``[T, N, N]`` (attention over agents), or for ac-local a
     list over steps of per-agent slot rows (groups in order; their slot counts differ)."""
-    from .faithfulness import _local_actors, actor_net
     from .importance import key_importance
+    from .nets import _local_actors, actor_net
 
     stacked = {g: torch.stack([o[g] for o in observations]).to(torch.float32) for g in groups}  # [T, n_g, D_g]
     if local:

@@ -102,7 +102,7 @@ def cascading_randomization(policy, states: torch.Tensor, *, baseline: str | tor
         >>> r["layers"][0], r["attention"][0]  # the policy net's top layer: the attention is untouched
         ('policy.layers.1', 1.0)
     """
-    from .faithfulness import actor_net, reinitialized_actor
+    from .nets import actor_net, reinitialized_actor
 
     net = actor_net(policy)
     seed = check_int(random_seed, "random_seed", 0)
@@ -164,7 +164,7 @@ def sufficiency_comprehensiveness(keys: KeyInputs, *, draws: int = 5, random_see
         >>> r["k"], len(r["sufficiency"]["attention"])
         ([1, 2], 2)
     """
-    from .faithfulness import _attention_order
+    from .importance import _attention_order
 
     draws = check_int(draws, "draws", 1)
     g = torch.Generator().manual_seed(check_int(random_seed, "random_seed", 0))
@@ -305,7 +305,7 @@ def adversarial_attention(policy, states: torch.Tensor, *, kl_bound: float = 0.0
         >>> r["pairs"], r["max_kl"] <= 0.01
         (12, True)
     """
-    from .faithfulness import actor_net
+    from .nets import actor_net
 
     net = actor_net(policy)
     if not isinstance(states, torch.Tensor) or states.dim() != 3:
