@@ -41,6 +41,8 @@ def models() -> dict[str, list[str]]:
     rows: dict[str, list[str]] = {"pretrained_ac-head": ["--pretrained", "ac-head"]}
     for k in range(10):
         rows[f"seeds10_ac-head__s{k}"] = [f"results/sweeps/seeds10/runs/ac-head__s{k}/policy.pt", "--no-critic"]
+    # c-head's critic attention: seeds10's c-head__s0 is this run (same command); its best.pt holds the critic.
+    rows["seeds10_c-head__s0_critic"] = ["results/learning/c-head__e12_bf16_b256_t2__s0__100k-episodes/best.pt"]
     for k in range(3):
         rows[f"local3_ac-local__s{k}"] = [f"results/sweeps/local3/runs/ac-local__s{k}/policy.pt", "--no-critic"]
     for k in range(3):  # #40: sparsemax actor-attention at 20k episodes (results/learning/)
@@ -75,8 +77,19 @@ def _suite(d: dict) -> dict:
     return d.get("suite", d)
 
 
+def critic_row(name: str, d: dict) -> str:
+    """One Markdown row of a critic's rank agreement (``d["critic"]``; the actor's checks do not apply)."""
+    t, r = d["critic"]["trained"], d["critic"]["random_critic"]
+    return (f"| {name} (critic attention, mean over heads; importance to Q) | {t['n_agents']} / {t['keys']} | "
+            f"{t['baseline']} | {t['states']} | {_ci(t['top1'])} | {_m(r['top1'])} | "
+            f"{_m(t.get('uniform_attention', {}).get('top1'))} | {t['chance_top1']:.3f} | "
+            f"{_m(t['ablation']['top1'])} / {_m(r['ablation']['top1'])} | – | – | – | – | `{d['command']}` |")
+
+
 def row(name: str, d: dict) -> str:
     """One Markdown row of a faithfulness JSON (its suite; for a scenario report, ``d["suite"]``)."""
+    if "critic" in d and "rank_agreement" not in d:
+        return critic_row(name, d)
     s = _suite(d)
     ranks, sanity = s["rank_agreement"], s.get("sanity") or {}
     t, r = ranks["trained"], ranks["random_actor"]
@@ -108,7 +121,7 @@ def evidence_table() -> str:
         path = EVIDENCE / f"{name}.json"
         if path.is_file():
             d = json.loads(path.read_text())
-            if "rank_agreement" in _suite(d):
+            if "rank_agreement" in _suite(d) or "critic" in d:
                 lines.append(row(name, d))
                 continue
         missing.append(name)
@@ -124,7 +137,9 @@ def evidence_table() -> str:
                  "from the model's attention that keeps the action distribution within KL 0.01; a model whose "
                  "output ignores its attention is the control that moves freely. Randomisation: Spearman ρ with "
                  "the trained model's attention after every layer is re-initialised, and of the Shapley importance "
-                 "after the top layer alone. Baselines: docs/explain.md.")
+                 "after the top layer alone. A critic row ranks the critic's keys (every other agent's observation and action) "
+                 "by their Shapley importance to Q_i of the taken action, against a re-initialised critic; the actor's "
+                 "sufficiency, adversarial and randomisation checks are not run on it. Baselines: docs/explain.md.")
     return "\n".join(lines) + "\n"
 
 

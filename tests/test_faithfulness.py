@@ -357,3 +357,48 @@ def test_the_suite_runs_across_groups_on_the_block_observations():
     r = E.rank_agreement(policy, states=states, draws=2)
     assert (r["keys"], r["n_agents"]) == (5, 6)
     assert getattr(E.reinitialized_actor(policy), "groups", None) is groups
+
+
+# ------------------------------------------------------------------------------------ the critic's attention
+
+
+def test_critic_rank_agreement_ranks_the_critics_keys_and_a_uniform_critic_scores_chance():
+    from torchrl_actor_attn import make_critic, make_policy, make_simple_spread_env
+    from torchrl_actor_attn.explain import critic_net, critic_rank_agreement, sample_state_actions
+
+    env = make_simple_spread_env(max_cycles=4)
+    policy = make_policy(env, "c-head", hidden=8)
+    obs, actions = sample_state_actions(policy, env, states=8)
+    assert obs.shape == (8, 3, 18) and actions.shape == (8, 3) and actions.dtype == torch.long
+    critic = make_critic(env, "c-head", hidden=8, n_heads=2)
+    r = critic_rank_agreement(critic, policy, env, states=8, draws=2, n_samples=4)
+    assert set(r) == {"target", "trained", "random_critic"}
+    assert r["trained"]["keys"] == 2 and r["trained"]["chance_top1"] == 0.5 and r["trained"]["pairs"] == 24
+    assert "Q-value" in r["trained"]["importance_method"]
+    # A uniform critic ties every key: its most-attended key is chance, whatever the importance.
+    uniform = make_critic(env, "ac-uniform", hidden=8, n_heads=2)
+    assert critic_net(uniform).uniform
+    u = critic_rank_agreement(uniform, policy, env, states=8, draws=2, n_samples=4)["trained"]
+    assert u["top1"]["mean"] == pytest.approx(0.5, abs=1e-12)
+    with pytest.raises(TypeError, match="AttentionCriticNet"):
+        critic_net(policy)
+
+
+def test_faithfulness_cli_ranks_c_heads_critic_and_says_when_it_cannot(tmp_path, capsys):
+    import json
+
+    from torchrl_actor_attn.cli import main
+
+    run = tmp_path / "run"
+    assert main(["train", "--variant", "c-head", "--episodes", "4", "--num-envs", "1", "--batch-size", "32",
+                 "--hidden", "8", "--n-heads", "2", "--eval-every", "0", "--progress", "false",
+                 "--run-dir", str(run)]) == 0
+    out = tmp_path / "f.json"
+    assert main(["faithfulness", str(run / "last.pt"), "--states", "8", "--draws", "2", "--n-samples", "2",
+                 "--out", str(out)]) == 0
+    report = json.loads(out.read_text())
+    assert report["variant"] == "c-head" and report["critic"]["trained"]["keys"] == 2
+    assert "top-1 agreement of the critic's attention" in capsys.readouterr().out
+    assert main(["faithfulness", str(run / "last.pt"), "--no-critic", "--out", str(tmp_path / "g.json")]) == 2
+    assert "no actor-attention; its critic's attention is ranked instead" in capsys.readouterr().err
+    assert not (tmp_path / "g.json").exists()

@@ -276,10 +276,26 @@ def run_faithfulness(args: argparse.Namespace) -> int:
                                  f"{args.checkpoint!r} trained on {config.scenario!r}")
             return _group_faithfulness(args, policy, env, config, source, out, plot)
         return _ground_truth_faithfulness(args, policy, env, config, source, out, plot)
+    from ..variants import get_variant
+
+    critic = _critic_of(args, env, config)
+    if not get_variant(config.variant).actor_head:  # c-head: the critic's attention is the one to check
+        if critic is None:
+            raise ValueError(f"{config.variant!r} has no actor-attention; its critic's attention is ranked instead, "
+                             f"which needs a checkpoint holding the critic (last.pt or best.pt of a run), "
+                             f"without --no-critic")
+        report = {**source, "variant": config.variant, "command": command_line(args),
+                  "critic": _critic_ranks(args, critic, policy, env)}
+        atomic_write_text(out, json.dumps(report, indent=2))
+        _print_critic(report["critic"])
+        print(f"written: {out}")
+        return 0
     suite = faithfulness_report(policy, env, states=args.states, seed=args.seed, baseline=args.baseline,
                                 random_seed=args.random_seed, draws=args.draws,
                                 label=f"trained ({config.variant})", plot=plot, **_suite_args(args))
     report = {**source, "variant": config.variant, "command": command_line(args), **suite}
+    if critic is not None:
+        report["critic"] = _critic_ranks(args, critic, policy, env)
     trained, random = report["trained"], report["random_actor"]
     ranks, deletion = report["rank_agreement"], report["deletion"]
     atomic_write_text(out, json.dumps(report, indent=2))
@@ -300,6 +316,8 @@ def run_faithfulness(args: argparse.Namespace) -> int:
         print(f"{name}: erasing the most-attended key flips the action in {flips['most_attended']['mean']:.3f} of "
               f"the pairs (a random key: {flips['random_key']['mean']:.3f})")
     _print_sanity(report.get("sanity") or {})
+    if "critic" in report:
+        _print_critic(report["critic"])
     print(f"written: {out}, {plot}")
     return 0
 
@@ -326,6 +344,38 @@ def _print_sanity(sanity: dict) -> None:
         print(f"{label}: adversarial attention within KL {adv['kl_bound']}: median JS {adv['divergence']['median']:.3f} "
               f"bits (a model ignoring its attention {adv['ignoring_model']['divergence']['median']:.3f}; uniform "
               f"{adv['uniform']['divergence']['median']:.3f}, within the bound in {adv['uniform']['within_bound']:.2f})")
+
+
+def _critic_of(args, env, config):
+    """The checkpoint's trained attention critic for ``faithfulness``; ``None`` with ``--no-critic``,
+    ``--pretrained``, a variant without a critic head, or a policy-only file (a note says so)."""
+    from ..checkpoint import CheckpointError
+    from ..variants import get_variant
+
+    if not get_variant(config.variant).critic_head:
+        return None
+    try:
+        return load_critic_from_args(args, env)
+    except CheckpointError:
+        print(f"note: {args.checkpoint!r} holds no critic; the critic's attention is not ranked")
+        return None
+
+
+def _critic_ranks(args, critic, policy, env) -> dict:
+    from ..explain import critic_rank_agreement
+
+    return critic_rank_agreement(critic, policy, env, states=args.states, seed=args.seed, baseline=args.baseline,
+                                 draws=args.draws, random_seed=args.random_seed, n_samples=args.n_samples)
+
+
+def _print_critic(ranks: dict) -> None:
+    for name in ("trained", "random_critic"):
+        r = ranks[name]
+        lo, hi = r["top1"]["ci95"]
+        print(f"{name.replace('_', ' ')}: top-1 agreement of the critic's attention with the Shapley importance to Q "
+              f"(baseline {r['baseline']}) {r['top1']['mean']:.3f} [{lo:.3f}, {hi:.3f}] (chance {r['chance_top1']:.3f}; "
+              f"random attention {r['random_attention']['top1']['mean']:.3f}), with ablation "
+              f"{r['ablation']['top1']['mean']:.3f}")
 
 
 def _group_faithfulness(args, policy, env, config, source, out, plot) -> int:

@@ -26,7 +26,9 @@ What this module gives:
   least-attended one; :func:`rank_agreement` ranks every key by its Captum importance to the
   action and compares that ranking with the attention (top-1 agreement, Kendall's tau), and
   :func:`deletion_curve` masks the others one by one, most-attended first vs at random
-  (:func:`plot_deletion_curves` draws both curves).
+  (:func:`plot_deletion_curves` draws both curves); :func:`critic_rank_agreement` does the same
+  ranking for MAAC's critic attention, against the importance of each other agent's observation
+  and action to ``Q_i``.
 * :func:`key_importance` scores every key the attention ranks with Captum (Shapley value sampling,
   feature ablation, integrated gradients) against a stated baseline (``resample``, ``mean``,
   ``zeros``); :func:`cascading_randomization`, :func:`sufficiency_comprehensiveness` and
@@ -64,12 +66,16 @@ from .draw import (
 from .export import write_explanation
 from .faithfulness import (
     actor_net,
+    critic_net,
+    critic_rank_agreement,
     deletion_curve,
     faithfulness,
     faithfulness_report,
     plot_deletion_curves,
     rank_agreement,
     reinitialized_actor,
+    reinitialized_critic,
+    sample_state_actions,
     sample_states,
 )
 from .ground_truth import ground_truth_report, partner_attention
@@ -96,6 +102,8 @@ __all__ = [
     "KeyInputs",
     "Panel",
     "actor_net",
+    "critic_net",
+    "critic_rank_agreement",
     "adversarial_attention",
     "cascading_randomization",
     "cooperative_scenes",
@@ -117,6 +125,8 @@ __all__ = [
     "plot_deletion_curves",
     "rank_agreement",
     "reinitialized_actor",
+    "reinitialized_critic",
+    "sample_state_actions",
     "sample_states",
     "save_attention_gif",
     "scene_image",

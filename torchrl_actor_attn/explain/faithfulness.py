@@ -17,6 +17,7 @@ from ..modules.actor import ActorAttentionNet
 from ..modules.local_actor import LocalActorAttentionNet
 from .importance import (
     METHODS,
+    CriticKeyInputs,
     KeyInputs,
     _action_mask,
     _attention_order,
@@ -325,6 +326,10 @@ def rank_agreement(
     :class:`~torchrl_actor_attn.modules.local_actor.LocalActorAttentionNet` the entity slots of
     the agent's own observation; ``chance_top1`` is one over the number of keys.
 
+    **Critics.** Pass a :class:`~torchrl_actor_attn.explain.importance.CriticKeyInputs` as
+    ``states`` (``policy`` is then ignored) to rank a MAAC critic's keys by their importance to
+    ``Q_i`` of the taken action (:func:`critic_rank_agreement`).
+
     Example:
         >>> net = ActorAttentionNet(4, 10, 5, hidden=8)
         >>> r = rank_agreement(net, states=torch.randn(16, 4, 10), draws=4, n_samples=2)
@@ -334,7 +339,8 @@ def rank_agreement(
     draws = check_int(draws, "draws", 1)
     block = check_int(block, "block", 1)
     g = _random_seed(random_seed)
-    keys = _prepare(policy, env, states, seed, baseline, "rank agreement ranks the other agents", random_seed)
+    keys = states if isinstance(states, KeyInputs) else _prepare(policy, env, states, seed, baseline,
+                                                                 "rank agreement ranks the other agents", random_seed)
     valid, n_keys, obs, att = keys.valid, keys.n_keys, keys.obs, keys.attention
     imp = {m: key_importance(None, keys, method=m, n_samples=n_samples, seed=random_seed).abs() for m in METHODS}
     shapley = imp["shapley"]
@@ -368,7 +374,8 @@ def rank_agreement(
         "keys": n_keys,
         "baseline": keys.baseline_name,
         "importance_method": f"captum ShapleyValueSampling (n_samples={n_samples}) of the taken action's "
-                             f"log-probability, keys grouped by feature_mask, |value| ranked",
+                             f"{'Q-value' if isinstance(keys, CriticKeyInputs) else 'log-probability'}, keys grouped "
+                             f"by feature_mask, |value| ranked",
         "n_samples": n_samples,
         "draws": draws,
         "block": block,
@@ -385,6 +392,97 @@ def rank_agreement(
         "integrated_gradients": versus("integrated_gradients"),
         "decision_flip": {"most_attended": _mean_ci(flips[0].mean(-1), block),
                           "random_key": _mean_ci(flips[1:].mean(0).mean(-1), block)},
+    }
+
+
+def critic_net(critic):
+    """The one :class:`~torchrl_actor_attn.modules.critic.AttentionCriticNet` inside a critic module (or the net)."""
+    from ..modules.critic import AttentionCriticNet
+
+    if isinstance(critic, AttentionCriticNet):
+        return critic
+    nets = [m for m in critic.modules() if isinstance(m, AttentionCriticNet)] if isinstance(critic, torch.nn.Module) else []
+    if len(nets) != 1:
+        raise TypeError(f"expected one AttentionCriticNet (MAAC's critic of one agent group) inside the critic, found "
+                        f"{len(nets)}")
+    return nets[0]
+
+
+def reinitialized_critic(critic, seed: int = 0):
+    """A freshly initialised copy of the critic's :class:`~torchrl_actor_attn.modules.critic.AttentionCriticNet`."""
+    from ..modules.critic import AttentionCriticNet
+
+    net = critic_net(critic)
+    with torch.random.fork_rng(devices=[]):
+        torch.manual_seed(check_int(seed, "seed", 0))
+        return AttentionCriticNet(net.n_agents, net.obs_dim, net.n_actions, hidden=net.hidden, n_heads=net.n_heads,
+                                  attend_dim=net.attend_dim, uniform=net.uniform)
+
+
+def sample_state_actions(policy, env, states: int = 500, seed: int = 0) -> tuple[torch.Tensor, torch.Tensor]:
+    """Observations ``[states, N, obs_dim]`` and the actions ``[states, N]`` that ``policy`` took in
+    them, from its deterministic episodes of seeds ``seed, seed + 1, ...`` (one agent group).
+
+    Example:
+        >>> from torchrl_actor_attn import make_policy, make_simple_spread_env
+        >>> env = make_simple_spread_env(max_cycles=4)
+        >>> obs, actions = sample_state_actions(make_policy(env, "c-head", hidden=8), env, states=6)
+        >>> obs.shape, actions.shape
+        (torch.Size([6, 3, 18]), torch.Size([6, 3]))
+    """
+    states, seed = check_int(states, "states", 1), check_int(seed, "seed", 0)
+    if len(env.group_map) != 1:
+        raise ValueError(f"sample_state_actions takes an env of one agent group, got groups {list(env.group_map)}")
+    group = next(iter(env.group_map))
+    obs, actions, k = [], [], 0
+    while len(obs) < states:
+        play_episode(policy, env, seed + k, deterministic=True, on_step=lambda td: (
+            obs.append(td.get((group, "observation")).to(torch.float32)), actions.append(td.get((group, "action")))))
+        k += 1
+    actions = torch.stack(actions[:states])
+    if actions.dim() == 3:  # one-hot actions
+        actions = actions.argmax(-1)
+    return torch.stack(obs[:states]), actions.long()
+
+
+@torch.no_grad()
+def critic_rank_agreement(critic, policy, env, states: int = 500, seed: int = 0, *, baseline: str = "resample",
+                          draws: int = 20, random_seed: int = 0, n_samples: int = 25) -> dict[str, Any]:
+    """Does MAAC's critic attention rank the other agents as ``Q_i`` depends on them?
+
+    :func:`rank_agreement` on the critic's keys (:class:`~torchrl_actor_attn.explain.importance.CriticKeyInputs`:
+    agent ``j``'s observation and action for agent ``i``, the target ``Q_i`` of the action ``i``
+    took, the attention the mean over heads), on the states and actions of ``policy``'s
+    deterministic episodes (:func:`sample_state_actions`), for the trained critic and for
+    :func:`reinitialized_critic` (seed ``random_seed``). The CI resamples whole episodes.
+
+    Args:
+        critic: the attention critic (e.g. :func:`~torchrl_actor_attn.load_critic`) or its net.
+        policy, env: the policy whose episodes give the states and actions, and its env.
+        states, seed, baseline, draws, random_seed, n_samples: as :func:`rank_agreement`.
+
+    Returns:
+        ``{"trained", "random_critic"}``: :func:`rank_agreement`'s dict of each; ``target``: what is attributed.
+
+    Example:
+        >>> from torchrl_actor_attn import make_critic, make_policy, make_simple_spread_env
+        >>> env = make_simple_spread_env(max_cycles=4)
+        >>> r = critic_rank_agreement(make_critic(env, "c-head", hidden=8, n_heads=2), make_policy(env, "c-head", hidden=8),
+        ...                           env, states=8, draws=2, n_samples=2)
+        >>> r["trained"]["keys"], r["trained"]["chance_top1"], r["random_critic"]["pairs"]
+        (2, 0.5, 24)
+    """
+    from ..envs.utils import env_max_cycles
+
+    check_baseline(baseline)
+    net = critic_net(critic)
+    obs, actions = sample_state_actions(policy, env, states, seed)
+    extra = {"draws": draws, "random_seed": random_seed, "block": env_max_cycles(env) or 1, "n_samples": n_samples}
+    return {
+        "target": "Q_i(o, a)[a_i]: the critic's value of the action agent i took; keys: (o_j, a_j) of every other agent j",
+        "trained": rank_agreement(None, states=CriticKeyInputs(net, obs, actions, baseline, seed=random_seed), **extra),
+        "random_critic": rank_agreement(None, states=CriticKeyInputs(reinitialized_critic(net, random_seed), obs, actions,
+                                                                     baseline, seed=random_seed), **extra),
     }
 
 
