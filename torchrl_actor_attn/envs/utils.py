@@ -120,20 +120,25 @@ def group_dims(env, group: str) -> tuple[int, int, int]:
         (1, 14, 5)
     """
     group_map = _group_map(env)
+    return _read_group(group_map, env.observation_spec, env.full_action_spec, group)[:3]
+
+
+def _read_group(group_map: dict, observation_spec, full_action_spec, group: str) -> tuple[int, int, int, object]:
+    """``(n_agents, obs_dim, n_actions, action spec)`` of one group from an env's group map and specs."""
     if group not in group_map:
         raise ValueError(f"unknown group {group!r}; the env has {list(group_map)}")
     n_agents = len(group_map[group])
-    obs_spec = env.observation_spec.get((group, "observation"), None)
+    obs_spec = observation_spec.get((group, "observation"), None)
     # Batched envs add leading dims ([num_envs, n_agents, obs_dim]); the last two are per joint step.
     if obs_spec is None or len(obs_spec.shape) < 2 or obs_spec.shape[-2] != n_agents:
         raise ValueError(f"the env needs a flat per-agent observation at {(group, 'observation')!r}")
-    action_spec = env.full_action_spec.get((group, "action"), None)
+    action_spec = full_action_spec.get((group, "action"), None)
     n_actions = getattr(getattr(action_spec, "space", None), "n", None)
     if n_actions is None:
         kind = "no action spec" if action_spec is None else type(action_spec).__name__
         raise ValueError(f"actions of group {group!r} at {(group, 'action')!r} must be discrete (categorical), "
                          f"got {kind}: the actor-attention policy and MAAC's critic are for discrete actions")
-    return n_agents, int(obs_spec.shape[-1]), int(n_actions)
+    return n_agents, int(obs_spec.shape[-1]), int(n_actions), action_spec
 
 
 def _group_map(env) -> dict:

@@ -18,11 +18,11 @@ from .._validation import (
     check_n_agents,
     check_positive_int,
 )
-from ..envs.utils import env_dims, group_dims
+from ..envs.specs import EntityLayoutError
 from ..variants import Variant, get_variant
 from .agent_layers import AgentLinear, AgentMLP, key_value_agent_major, others_index
 from .attention_maps import attention_weights, check_attention_map
-from .groups import AgentGroups, AgentGroupSpec, CrossGroupModule, group_specs
+from .groups import AgentGroups, AgentGroupSpec, CrossGroupModule, GroupSpecs, group_specs
 
 
 class ActorAttentionNet(nn.Module):
@@ -273,7 +273,7 @@ class CrossGroupActorAttentionNet(nn.Module):
         of every group, then (with a head) the actor-attention ``[*B, n_g, N]`` of every group.
 
     Args:
-        group_map: group name -> :class:`AgentGroupSpec`.
+        group_map: group name -> :class:`~torchrl_actor_attn.envs.specs.AgentGroupSpec`.
         **net_kwargs: ``hidden``, ``attend_dim``, ``head``, ``share_encoder``, ``share_head``,
             ``uniform``, ``attention`` of :class:`~torchrl_actor_attn.modules.ActorAttentionNet`.
 
@@ -354,9 +354,11 @@ def make_policy(env, variant: str | Variant = "ac-head", *, hidden: int = 128, g
                 actor_attention: str = "softmax") -> ProbabilisticActor:
     """Build the actor of a paper variant for a TorchRL multi-agent env with discrete actions.
 
-    Sizes and keys come from the env's specs: the group from ``env.group_map`` (the only group,
-    or ``group``), the observation width from ``(group, "observation")``, the number of actions
-    from ``(group, "action")``. The result is a :class:`~torchrl.modules.ProbabilisticActor`
+    Sizes and keys come from the env's specs, read once
+    (:func:`~torchrl_actor_attn.envs.specs.group_specs`, whose
+    :class:`~torchrl_actor_attn.envs.specs.GroupSpecs` the builders below take): the group from
+    ``env.group_map`` (the only group, or ``group``), the observation width from
+    ``(group, "observation")``, the number of actions from ``(group, "action")``. The result is a :class:`~torchrl.modules.ProbabilisticActor`
     (categorical over the logits; ``action`` sampled in ``RANDOM`` exploration, arg-max in
     ``DETERMINISTIC``) that writes ``(group, "action")``, ``(group, "action_log_prob")``,
     ``(group, "logits")`` and, with an actor head, ``(group, "actor_attention")``.
@@ -393,16 +395,21 @@ def make_policy(env, variant: str | Variant = "ac-head", *, hidden: int = 128, g
                          f"{'uniform attention' if v.uniform_actor else 'none'}")
     net_kwargs = dict(hidden=hidden, head=v.actor_head, share_encoder=v.share_encoder, share_head=v.share_head,
                       uniform=v.uniform_actor, attention=actor_attention)
+    try:  # the one read of the env: everything below takes `specs`
+        specs = group_specs(env, group, layouts=v.local_actor)
+    except EntityLayoutError as err:
+        raise ValueError(f"variant {v.name!r} needs the entity layout of the observation: {err}") from None
     if v.local_actor:
-        return _make_local_policy(env, v, hidden, group, actor_attention)
-    if group is None and len(getattr(env, "group_map", None) or {}) > 1:
-        return make_cross_group_policy(CrossGroupActorAttention(group_specs(env), **net_kwargs))
-    group, n_agents, obs_dim, n_actions = env_dims(env, group)
-    module = ActorAttention(n_agents, obs_dim, n_actions, group=group, **net_kwargs)
-    return _categorical_actor(module, env, group)
+        return _make_local_policy(specs, hidden, actor_attention)
+    if len(specs) > 1:
+        return make_cross_group_policy(CrossGroupActorAttention(specs, **net_kwargs))
+    (group, spec), = specs.items()
+    check_n_agents(spec.n_agents)
+    module = ActorAttention(spec.n_agents, spec.obs_dim, spec.n_actions, group=group, **net_kwargs)
+    return _categorical_actor(module, specs, group)
 
 
-def _categorical_actor(module, env, group: str) -> ProbabilisticActor:
+def _categorical_actor(module, specs: GroupSpecs, group: str) -> ProbabilisticActor:
     """A categorical over ``(group, "logits")`` writing ``(group, "action")`` and its log-probability."""
     return ProbabilisticActor(
         module,
@@ -411,35 +418,25 @@ def _categorical_actor(module, env, group: str) -> ProbabilisticActor:
         distribution_class=torch.distributions.Categorical,
         return_log_prob=True,
         log_prob_key=(group, "action_log_prob"),
-        spec=env.full_action_spec[group, "action"],
+        spec=specs.action_specs[group],
     )
 
 
-def _make_local_policy(env, variant: Variant, hidden: int, group: str | None, attention: str):
+def _make_local_policy(specs: GroupSpecs, hidden: int, attention: str):
     """The ac-local policy: one :class:`~torchrl_actor_attn.modules.local_actor.LocalActorAttention`
-    per group on its declared entity layout (:func:`~torchrl_actor_attn.envs.entities.entity_layouts`);
-    several groups are sampled together as :func:`make_cross_group_policy` does."""
+    per group of ``specs`` on its declared entity layout (``specs.layouts``); several groups are
+    sampled together as :func:`make_cross_group_policy` does."""
     from tensordict.nn import TensorDictSequential
 
-    from ..envs.entities import entity_layouts
     from .local_actor import LocalActorAttention
 
-    try:
-        layouts = entity_layouts(env)
-    except (TypeError, ValueError) as err:
-        raise ValueError(f"variant {variant.name!r} needs the entity layout of the observation: {err}") from None
-    names = [group] if group is not None else list(layouts)
-    actors = {}
-    for g in names:
-        n_agents, obs_dim, n_actions = group_dims(env, g)  # names an unknown group
-        if (layouts[g].n_agents, layouts[g].obs_dim) != (n_agents, obs_dim):
-            raise ValueError(f"group {g!r}: the env's observation is {n_agents} x {obs_dim}, its declared entity "
-                             f"layout {layouts[g].n_agents} x {layouts[g].obs_dim} (a transform changed it?)")
-        actors[g] = LocalActorAttention(layouts[g], n_actions, group=g, hidden=hidden, attention=attention)
+    actors = {g: LocalActorAttention(specs.layouts[g], spec.n_actions, group=g, hidden=hidden, attention=attention)
+              for g, spec in specs.items()}
     if len(actors) == 1:
-        return _categorical_actor(actors[names[0]], env, names[0])
+        (g,) = actors
+        return _categorical_actor(actors[g], specs, g)
     module = TensorDictSequential(*actors.values())
-    module.groups = AgentGroups(group_specs(env))
+    module.groups = AgentGroups(specs)
     for g, actor in actors.items():  # per-agent clipping: where this group's agents sit among all
         offset = module.groups.names.index(g)
         for p in actor.parameters():

@@ -16,7 +16,6 @@ from .._validation import (
     check_n_agents,
     check_positive_int,
 )
-from ..envs.utils import env_dims
 from ..variants import Variant, get_variant
 from .agent_layers import (
     AgentLinear,
@@ -292,7 +291,7 @@ class CrossGroupCriticNet(nn.Module):
         returns every group's attention ``[*B, n_g, n_heads, N]`` and then its attention logits.
 
     Args:
-        group_map: group name -> :class:`AgentGroupSpec`.
+        group_map: group name -> :class:`~torchrl_actor_attn.envs.specs.AgentGroupSpec`.
         attention: MAAC's attention critic (:class:`~torchrl_actor_attn.modules.AttentionCriticNet`)
             or, with ``False``, the centralised MLP critic (:class:`~torchrl_actor_attn.modules.CentralisedMLPCriticNet`).
         **net_kwargs: keywords of that network (``hidden``; ``n_heads``, ``uniform``, ... of the attention critic).
@@ -377,6 +376,8 @@ def make_critic(
 ) -> AttentionCritic | MLPCritic | CheckedModule:
     """Build the critic of a paper variant for a multi-agent env, sized from its specs.
 
+    Sizes and keys come from one read of the env's specs
+    (:func:`~torchrl_actor_attn.envs.specs.group_specs`), as in :func:`~torchrl_actor_attn.make_policy`.
     Variants with a critic head get :class:`AttentionCritic`; the others :class:`MLPCritic`. An env
     with several agent groups and no ``group`` gets the critic over all of them
     (:class:`~torchrl_actor_attn.modules.critic.CrossGroupAttentionCritic` or
@@ -389,12 +390,14 @@ def make_critic(
         ('AttentionCritic', 'MLPCritic')
     """
     v = get_variant(variant)
-    if group is None and len(getattr(env, "group_map", None) or {}) > 1:
+    specs = group_specs(env, group)  # the one read of the env
+    if len(specs) > 1:
         if v.critic_head:
-            return CrossGroupAttentionCritic(group_specs(env), hidden=hidden, n_heads=n_heads, uniform=v.uniform_critic)
-        return CrossGroupMLPCritic(group_specs(env), hidden=hidden)
-    group, n_agents, obs_dim, n_actions = env_dims(env, group)
+            return CrossGroupAttentionCritic(specs, hidden=hidden, n_heads=n_heads, uniform=v.uniform_critic)
+        return CrossGroupMLPCritic(specs, hidden=hidden)
+    (group, spec), = specs.items()
+    check_n_agents(spec.n_agents)
     if v.critic_head:
-        return AttentionCritic(n_agents, obs_dim, n_actions, group=group, hidden=hidden, n_heads=n_heads,
-                               uniform=v.uniform_critic)
-    return MLPCritic(n_agents, obs_dim, n_actions, group=group, hidden=hidden)
+        return AttentionCritic(spec.n_agents, spec.obs_dim, spec.n_actions, group=group, hidden=hidden,
+                               n_heads=n_heads, uniform=v.uniform_critic)
+    return MLPCritic(spec.n_agents, spec.obs_dim, spec.n_actions, group=group, hidden=hidden)

@@ -6,10 +6,13 @@ deposits). The modules across groups (:class:`~torchrl_actor_attn.modules.actor.
 :class:`~torchrl_actor_attn.modules.critic.CrossGroupAttentionCritic`,
 :class:`~torchrl_actor_attn.modules.critic.CrossGroupMLPCritic`; :func:`~torchrl_actor_attn.make_policy`
 and :func:`~torchrl_actor_attn.make_critic` build them for an env with several groups) take a
-``group_map`` of :class:`AgentGroupSpec`, as TorchRL's own
+``group_map`` of :class:`~torchrl_actor_attn.envs.specs.AgentGroupSpec`, as TorchRL's own
 :class:`~torchrl.modules.models.cross_group_critic.CrossGroupCritic` takes its
 ``CrossCriticGroupSpec`` s, read every group's observations (and actions) and write one output
-per group, so every agent attends over every agent of every group.
+per group, so every agent attends over every agent of every group. The builders read that
+``group_map`` from the env once (:func:`~torchrl_actor_attn.envs.specs.group_specs`, re-exported
+here, gives a :class:`~torchrl_actor_attn.envs.specs.GroupSpecs`) and hand it down; nothing in
+this module reads an env.
 
 **Agent order.** The key axis of every attention (its last dim) runs over all agents: groups in
 ``group_map`` order, agents of a group in their group order. :meth:`AgentGroups.agents` names
@@ -33,46 +36,15 @@ MAAC's per-agent encoders), so the single-group networks run on all ``N`` agents
 from __future__ import annotations
 
 from collections.abc import Mapping, Sequence
-from dataclasses import dataclass
 
 import torch
 from tensordict.utils import NestedKey
 from torch import nn
 
 from .._validation import CheckedModule, check_agent_actions, check_agent_features, check_int
-from ..envs.utils import group_dims
+from ..envs.specs import AgentGroupSpec, GroupSpecs, group_specs
 
-__all__ = ["AgentGroupSpec", "AgentGroups", "CrossGroupModule", "group_specs"]
-
-
-@dataclass(frozen=True)
-class AgentGroupSpec:
-    """One agent group, as the cross-group modules see it (TorchRL's ``CrossCriticGroupSpec`` convention).
-
-    Args:
-        n_agents: agents in the group (>= 1; all groups together need >= 2).
-        obs_dim: width of one agent's observation.
-        n_actions: number of discrete actions of one agent.
-        obs_key: the group's observation key; ``None``: ``(group, "observation")``.
-        action_key: the group's action key; ``None``: ``(group, "action")``.
-    """
-
-    n_agents: int
-    obs_dim: int
-    n_actions: int
-    obs_key: NestedKey | None = None
-    action_key: NestedKey | None = None
-
-
-def group_specs(env) -> dict[str, AgentGroupSpec]:
-    """The :class:`AgentGroupSpec` of every group of a TorchRL multi-agent env, in ``group_map`` order.
-
-    Example:
-        >>> from torchrl_actor_attn.envs import make_env
-        >>> group_specs(make_env("simple_tag"))["adversary"]
-        AgentGroupSpec(n_agents=3, obs_dim=16, n_actions=5, obs_key=None, action_key=None)
-    """
-    return {group: AgentGroupSpec(*group_dims(env, group)) for group in env.group_map}
+__all__ = ["AgentGroupSpec", "AgentGroups", "CrossGroupModule", "GroupSpecs", "group_specs"]
 
 
 class AgentGroups:
