@@ -1,9 +1,15 @@
 """torchrl_actor_attn: explainable attention-based multi-agent RL (Itaya et al.) as TorchRL components.
 
+The paper's actor-attention policy and its variants (:data:`VARIANTS`: Tables I-II, MAAC's
+uniform-attention controls, the decentralised ``ac-local``) with MAAC's attention critic or a
+centralised MLP critic, trained, evaluated and explained on every mpe2 scenario with all its agent
+groups (simple_spread, the paper's task, by default; simple_tag, collect_treasure, ...) and on
+MAAC's Rover-Tower.
+
 The library mirrors TorchRL's layout, in layers that only import downwards (``tests/test_layering.py``):
-:mod:`.envs` (the env factories), :mod:`.modules` (the actor-attention policy, the critics, the
-scripted controllers), :mod:`.objectives` (:class:`MAACLoss`), :mod:`.evaluation` (episodes,
-:func:`evaluate`, the cooperation protocol, statistics), :mod:`.explain`, :mod:`.training` and
+:mod:`.envs` (every scenario as a TorchRL env), :mod:`.modules` (the actor-attention policy, the
+critics, the scripted controllers), :mod:`.objectives` (:class:`MAACLoss`), :mod:`.evaluation`
+(episodes, :func:`evaluate`, every group's return, the cooperation protocol, statistics), :mod:`.explain`, :mod:`.training` and
 :mod:`.pretrained`. The paper's experiments (:mod:`.experiments`: sweep, report) and the
 ``actor-attn`` command (:mod:`.cli`) are applications on top of it.
 

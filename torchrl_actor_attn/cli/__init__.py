@@ -1,4 +1,12 @@
-"""The ``actor-attn`` command: train, evaluate and explain the actor-attention policy on simple_spread.
+"""The ``actor-attn`` command: train, evaluate and explain the actor-attention policy on any mpe2 scenario.
+
+train, eval, explain, view, sweep and report work on every scenario (train --scenario:
+simple_spread, the paper's task, by default; simple_tag, rover_tower, collect_treasure, ... with
+all their agent groups) and every variant (--variant: the paper's, the uniform controls, ac-local).
+On simple_spread eval and report give the paper's metric and tables, on other scenarios every
+group's return. faithfulness works on simple_spread, on Rover-Tower (scored against each rover's
+true tower) and on scenarios with several groups; scenes and cooperate are simple_spread's (the
+paper's Table III/IV protocol).
 
 subcommands:
   train         train a variant (--variant) with MAAC's schedule; one --flag per setting;

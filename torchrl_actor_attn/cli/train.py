@@ -13,7 +13,7 @@ from ._common import add_config_arguments, command_line, config_from_args
 
 
 def add_parser(sub) -> None:
-    train = sub.add_parser("train", help="train a variant on simple_spread (TensorBoard logs in the run folder)")
+    train = sub.add_parser("train", help="train a variant on a scenario (simple_spread by default; TensorBoard logs in the run folder)")
     add_config_arguments(train)
     train.add_argument("--resume", metavar="RUN_DIR", default=None,
                        help="continue the run in RUN_DIR from last.pt (exactly; from the start if killed before it), "

@@ -1,5 +1,6 @@
-"""Measuring a policy: the episode player, :func:`evaluate`, the Tables III-IV cooperation protocol
-and the statistics every report uses.
+"""Measuring a policy: the episode player, :func:`evaluate` (simple_spread: the paper's reward,
+collisions, coverage), :func:`evaluate_returns` (any scenario: every agent group's return), the
+Tables III-IV cooperation protocol (simple_spread) and the statistics every report uses.
 
 Names are imported on first use (as in the top-level package).
 """

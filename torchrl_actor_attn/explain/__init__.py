@@ -1,5 +1,12 @@
 """Visual explanation of the actor-attention policy (Itaya et al., Fig. 4 and Section IV-D).
 
+It explains a policy on any scenario of :func:`~torchrl_actor_attn.envs.make_env`: simple_spread
+(the paper's figures, its cooperative scenes), scenarios with several agent groups (agents
+coloured by group; :func:`group_attention`: attention mass per source and target group,
+``simple_tag``: do the predators look at the prey?), Rover-Tower, whose attention has a right
+answer (:func:`partner_attention`, :func:`ground_truth_report`: attention on each rover's true
+tower), and ``ac-local``'s attention over the entity slots of each agent's own observation.
+
 What this module gives:
 
 * :func:`explain_episode` plays one seeded episode and records, per step, the world state from the

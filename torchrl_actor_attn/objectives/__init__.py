@@ -1,4 +1,7 @@
-"""Losses: :class:`MAACLoss`, MAAC's soft actor-critic objective on TorchRL's ``DiscreteSACLoss``.
+"""Losses: :class:`MAACLoss`, MAAC's soft actor-critic objective on TorchRL's ``DiscreteSACLoss``,
+for one agent group or across several (an actor and critic from
+:func:`~torchrl_actor_attn.make_policy` and :func:`~torchrl_actor_attn.make_critic` on any scenario),
+with the entropy recipes (:mod:`.recipe`).
 
 Imported on first use, so that :mod:`.recipe` (read by the torch-free ``TrainConfig``) does not
 pull in torch.

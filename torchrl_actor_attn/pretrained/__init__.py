@@ -1,5 +1,8 @@
 """Trained policies shipped with the package: ``load_pretrained("ac-head")`` needs no training run.
 
+The shipped models (``ac-head``, ``c-head``) are simple_spread policies (3 agents, the paper's task);
+a run on another scenario is loaded from its own checkpoint (:func:`~torchrl_actor_attn.load_policy`).
+
 Each model is two files in this folder, made by
 ``python scripts/export_pretrained.py CHECKPOINT NAME`` from a committed run:
 

@@ -1,5 +1,8 @@
-"""Training on simple_spread with MAAC's recipe: config, components, trainer, TensorBoard monitoring,
-and the trained networks rebuilt from a run's checkpoint (:func:`load_policy`, :func:`load_critic`).
+"""Training with MAAC's recipe on any scenario of :func:`~torchrl_actor_attn.envs.make_env` (every
+mpe2 scenario and Rover-Tower, with all their agent groups; simple_spread, the paper's task, by
+default and through its lean, batched env) and any variant: config, components, trainer,
+TensorBoard monitoring, preemption-safe checkpoints and resume, and the trained networks rebuilt
+from a run's checkpoint (:func:`load_policy`, :func:`load_critic`).
 
 Names are imported on first use (as in the top-level package), so that the CLI can read
 :class:`TrainConfig` for ``actor-attn --help`` without importing torch and TorchRL.
