@@ -529,7 +529,8 @@ def tables_block() -> str:
     parts = []
     for path in reports:
         report = json.loads(path.read_text())
-        parts.append(f"From `{path.as_posix()}` (`{report.get('command')}`):\n\n{markdown_tables(report)}")
+        parts.append(f"### Sweep `{path.parent.name}`\n\nFrom `{path.as_posix()}` (`{report.get('command')}`; how it "
+                     f"was trained: `{path.parent.as_posix()}/README.md`):\n\n{markdown_tables(report)}")
     return "\n".join(parts)
 
 
@@ -569,6 +570,123 @@ def headline_block() -> str:
                      "original MPE: rewards are not comparable one to one."]
         parts.append("\n".join(rows) + "\n")
     return "\n".join(parts)
+
+
+#: The paper's claims about its Tables I-IV, each as a paired difference a - b (of best.pt's reward, or of a
+#: Tables III-IV total): (the paper's figure, the claim in words, a, b, the Tables III-IV metric or None).
+CLAIMS = (
+    ("Table I", "MAAC (c-head) scores above ac-head; the paper calls the gap no real difference",
+     "ac-head", "c-head", None),
+    ("Table I", "the critic head helps: ac-head scores above no-head", "ac-head", "no-head", None),
+    ("Table I", "the critic head helps: c-head scores above no-head", "c-head", "no-head", None),
+    ("Table I", "the critic head helps beside the actor head: ac-head scores above a-head", "ac-head", "a-head", None),
+    ("Table I", "the actor head alone: a-head scores below no-head; the paper calls the gap no real difference",
+     "a-head", "no-head", None),
+    ("Table II", "sharing the actor's encoder costs reward", "mlp-share", "ac-head", None),
+    ("Table II", "sharing the actor's attention head costs reward", "head-share", "ac-head", None),
+    ("Table II", "sharing both costs reward", "mlp-head-share", "ac-head", None),
+    ("Table III", "ac-head makes more cooperative actions than MAAC", "ac-head", "c-head", "cooperative_actions"),
+    ("Table IV", "ac-head has fewer episodes with a collision than MAAC", "ac-head", "c-head", "collision_episodes"),
+)
+
+
+def claim_verdict(difference: dict, paper: float) -> str:
+    """The verdict of one claim from the 95% interval of its paired difference: ``holds`` (it excludes 0
+    on the paper's side), ``reversed`` (it excludes 0 on the other side), ``does not hold`` (it holds 0
+    but not the paper's difference: an effect of the paper's size is ruled out), ``not resolved`` (it
+    holds both), ``one seed`` (no interval).
+
+    >>> [claim_verdict({"ci95": ci}, -0.9) for ci in ([-1, -0.5], [0.1, 0.2], [-0.1, 0.1], [-1, 0.1], None)]
+    ['holds', 'reversed', 'does not hold', 'not resolved', 'one seed']
+    """
+    if difference.get("ci95") is None:
+        return "one seed"
+    lo, hi = difference["ci95"]
+    if lo > 0 or hi < 0:
+        return "holds" if (lo > 0) == (paper > 0) else "reversed"
+    return "not resolved" if lo <= paper <= hi else "does not hold"
+
+
+def _claim_difference(report: dict, a: str, b: str, metric: str | None) -> dict | None:
+    """The paired difference ``a - b`` in one sweep report: of Tables III-IV's ``metric`` (ac-head - c-head
+    only), of best.pt's reward where the report holds it, else made from the two variants' per-seed values."""
+    if metric is not None:
+        coop = report.get("cooperation", {}).get("difference", {})
+        return coop.get(metric) if (a, b) == ("ac-head", "c-head") else None
+    for d in report.get("differences", []):
+        if (d["a"], d["b"]) == (a, b):
+            return d
+    variants = report.get("variants", {})
+    if a not in variants or b not in variants:
+        return None
+    from torchrl_actor_attn.evaluation.statistics import paired_difference
+
+    per_seed = [{int(s): x for s, x in variants[v]["best"]["paper_mean_reward"]["per_seed"].items()} for v in (a, b)]
+    return paired_difference(*per_seed)
+
+
+def claims_block() -> str:
+    """The paper's claims, each judged on the committed sweep report with the most seeds for it."""
+    reports = [(path, json.loads(path.read_text())) for path in paper_reports()]
+    if not reports:
+        return "_Not yet run._ The claims table appears here once `results/sweeps/<NAME>/report.json` is committed.\n"
+    tables, coop = _paper()["tables_i_ii"], _paper()["tables_iii_iv"]
+    values = {**tables["table_i"], **tables["table_ii"]}  # ac-head is in both, with one value
+    rows = ["| the paper's claim | figure | paper | ours, a - b: mean [95% CI] | seeds | verdict | evidence |",
+            "| --- | --- | --- | --- | --- | --- | --- |"]
+    for figure, claim, a, b, metric in CLAIMS:
+        if metric is None:
+            paper = values[a] - values[b]
+        else:
+            paper = sum(coop[metric]["ac-head (ours)"]) - sum(coop[metric]["c-head (MAAC)"])
+        found = [(d["n"], path, d) for path, report in reports
+                 if (d := _claim_difference(report, a, b, metric)) is not None and d.get("n")]
+        if not found:
+            continue
+        n, path, d = max(found, key=lambda x: x[0])  # the most seeds; the first such report on a tie
+        digits = 3 if metric is None else 1
+        what = f"{a} - {b}" + ("" if metric is None else f", {metric.replace('_', ' ')}")
+        rows.append(f"| {claim} | {figure} | {paper:+.{digits}f} | {what}: **{_ci(d, digits)}** | {n} | "
+                    f"**{claim_verdict(d, paper)}** | [sweep `{path.parent.name}`]"
+                    f"(docs/reference/results_tables.md#sweep-{path.parent.name}) |")
+    rows += ["", "a - b per training seed (paired), mean with a 95% t-interval; the reward is `paper_mean_reward` of "
+                 "each run's `best.pt` on 100 seeded episodes, Tables III-IV count the total over the three target "
+                 "agents. Each claim is judged on the committed sweep with the most seeds for it. Verdict: *holds* "
+                 "(the interval excludes 0 on the paper's side), *reversed* (it excludes 0 on the other side), "
+                 "*does not hold* (it holds 0 but not the paper's difference), *not resolved* (it holds both). "
+                 "The paper's values are on the original MPE, ours on mpe2: rewards are not comparable one to one, "
+                 "so *does not hold* says only that an effect of the paper's size is not seen here."]
+    return "\n".join(rows) + "\n"
+
+
+def cooperation_seeds_block() -> str:
+    """Tables III-IV over training seeds: the section of the sweep report with the most seeds that has them."""
+    from torchrl_actor_attn.experiments.report import markdown_tables
+
+    found = []
+    for path in paper_reports():
+        report = json.loads(path.read_text())
+        coop = report.get("cooperation") or {}
+        if coop.get("variants"):
+            n = max(m["cooperative_actions"]["n"] for m in coop["variants"].values())
+            found.append((n, path, report))
+    if not found:
+        return "_(no sweep report with Tables III-IV over seeds yet)_\n"
+    n, path, report = max(found, key=lambda x: x[0])
+    section = markdown_tables(report).split("**Tables III-IV over seeds**", 1)[1]
+    section = section.split("\n\n**", 1)[0].rstrip()
+    return f"From `{path.as_posix()}`:\n\n**Tables III-IV over seeds**{section}\n"
+
+
+def evidence_headline() -> str:
+    """The measured rows of the evidence table (:func:`evidence_table`), without the command column: the
+    guide's short form; the full table, with a command for every row, is on a reference page."""
+    table = [line for line in evidence_table().splitlines() if line.startswith("|")]
+    if len(table) < 2:
+        return "_(no evidence table yet)_\n"
+    rows = [line for line in table[2:] if "not run yet" not in line]
+    cut = [line.rstrip().rstrip("|").rsplit(" | ", 1)[0] + " |" for line in table[:2] + rows]
+    return "\n".join(cut) + f"\n\n{len(rows)} of {len(table) - 2} rows measured.\n"
 
 
 def _group_attention_rows(d: dict) -> list[str]:
@@ -644,7 +762,7 @@ def scenarios_block() -> str:
     return "\n".join(parts)
 
 
-BLOCKS = {"tags": tags_table, "results:scenarios": scenarios_block, "pretrained": pretrained_table, "results:headline": headline_block, "results:tables": tables_block, "results:cooperation": cooperation_table, "results:faithfulness": faithfulness_table, "results:evidence": evidence_table, "results:reference": reference_table, "results:learning": learning_table,
+BLOCKS = {"tags": tags_table, "results:claims": claims_block, "results:cooperation-seeds": cooperation_seeds_block, "results:scenarios": scenarios_block, "pretrained": pretrained_table, "results:headline": headline_block, "results:tables": tables_block, "results:cooperation": cooperation_table, "results:faithfulness": faithfulness_table, "results:evidence": evidence_table, "results:evidence-headline": evidence_headline, "results:reference": reference_table, "results:learning": learning_table,
           "bench": bench_block, "quickstart": quickstart_block}
 
 # A Markdown link or image target: ](target) or ](target "title").
