@@ -492,8 +492,23 @@ def bench_block() -> str:
         machine = d.get("machine", {})
         command = d.get("command") or machine.get("command", "?")
         note = f"\n{d['note']}\n" if d.get("note") else ""  # how it was measured (a quiet machine or not)
-        parts.append(f"**{name}** — `{command}` ({_machine(machine)}; `{path.as_posix()}`)\n\n{make(d)}{note}")
+        parts.append(f"### {name}\n\n`{command}` ({_machine(machine)}; `{path.as_posix()}`)\n\n{make(d)}{note}")
     return "\n".join(parts) if parts else "_(no results/bench_*.json yet)_\n"
+
+
+def bench_headline() -> str:
+    """The guide's index of the benchmarks: each committed ``results/bench_*.json`` of :data:`BENCHES`, its
+    command and machine, linked to its full table on the reference page."""
+    rows = ["| benchmark | command | machine |", "| --- | --- | --- |"]
+    for name in BENCHES:
+        path = RESULTS / f"{name}.json"
+        if path.is_file():
+            d = json.loads(path.read_text())
+            machine = d.get("machine", {})
+            command = d.get("command") or machine.get("command", "?")
+            rows.append(f"| [{name}](docs/reference/benchmarks_tables.md#{name}) | `{command}` | "
+                        f"{_machine(machine)} |")
+    return "\n".join(rows) + "\n" if len(rows) > 2 else "_(no results/bench_*.json yet)_\n"
 
 
 PAPER_SWEEP = ("actor-attn sweep --name paper --variants ac-head a-head no-head mlp-share head-share "
@@ -763,7 +778,7 @@ def scenarios_block() -> str:
 
 
 BLOCKS = {"tags": tags_table, "results:claims": claims_block, "results:cooperation-seeds": cooperation_seeds_block, "results:scenarios": scenarios_block, "pretrained": pretrained_table, "results:headline": headline_block, "results:tables": tables_block, "results:cooperation": cooperation_table, "results:faithfulness": faithfulness_table, "results:evidence": evidence_table, "results:evidence-headline": evidence_headline, "results:reference": reference_table, "results:learning": learning_table,
-          "bench": bench_block, "quickstart": quickstart_block}
+          "bench": bench_block, "bench:headline": bench_headline, "quickstart": quickstart_block}
 
 # A Markdown link or image target: ](target) or ](target "title").
 _LINK = re.compile(r"\]\(([^)\s]+)")
