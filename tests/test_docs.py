@@ -169,3 +169,106 @@ def test_collect_run_writes_no_machine_paths(tmp_path, monkeypatch):
     assert json.loads(texts["eval_best.json"])["checkpoint"] == "runs/myrun/best.pt"
     assert json.loads(texts["config.json"])["run_dir"] == "runs/myrun"
     assert "outside the repository" in texts["command.txt"]
+
+
+# ---------------------------------------------------------------------------------- pages a person reads
+GUIDE_PAGE_BYTES = 15_000  # a guide page; full generated tables go to docs/reference/
+PARAGRAPH_LINES = 8
+_FENCE = re.compile(r"^(```|~~~|:::)")
+_BLOCK_START, _BLOCK_END = re.compile(r"^<!-- [\w:-]+:start -->"), re.compile(r"^<!-- [\w:-]+:end -->")
+_NOT_PROSE = re.compile(r"^(#|\||>|!\[|[-*+]\s|\d+[.)]\s)")
+
+
+def prose_paragraphs(page: str) -> list[tuple[int, list[str]]]:
+    """``(first line number, lines)`` of every prose paragraph of a Markdown page: runs of consecutive
+    non-blank lines outside code fences, generated blocks and HTML comments that are not headings,
+    tables, quotes, images, list items or their indented continuations."""
+    paragraphs, current, start = [], [], 0
+    fenced = generated = comment = False
+    for number, line in enumerate(page.splitlines(), 1):
+        text = line.strip()
+        if fenced:
+            fenced = not _FENCE.match(text)
+        elif generated:
+            generated = not _BLOCK_END.match(text)
+        elif comment:
+            comment = "-->" not in text
+        elif _FENCE.match(text):
+            fenced = True
+        elif _BLOCK_START.match(text):
+            generated = True
+        elif text.startswith("<!--"):
+            comment = "-->" not in text
+        elif text and not _NOT_PROSE.match(text) and not line.startswith(("  ", "\t")):
+            start = start if current else number
+            current.append(line)
+            continue
+        if current:  # anything but a prose line ends the paragraph
+            paragraphs.append((start, current))
+            current = []
+    if current:
+        paragraphs.append((start, current))
+    return paragraphs
+
+
+def test_prose_paragraph_finder():
+    page = ("# T\n\none\ntwo\n\n- item\n  more\n\n| a |\n| - |\n\n```bash\nx\ny\n```\n"
+            "<!-- b:start -->\ng\ng\n<!-- b:end -->\n<!-- note\nhidden\n-->\nthree\n")
+    assert prose_paragraphs(page) == [(3, ["one", "two"]), (23, ["three"])]
+
+
+def guide_pages() -> list[Path]:
+    """The pages a person reads: docs/*.md (the reference pages and docs/api/ are not guide pages)."""
+    return sorted((ROOT / "docs").glob("*.md"))
+
+
+def test_guide_pages_are_short_and_their_paragraphs_too():
+    pages = guide_pages()
+    assert len(pages) > 10 and not any(p.parent.name == "reference" for p in pages)
+    big = {p.name: p.stat().st_size for p in pages if p.stat().st_size > GUIDE_PAGE_BYTES}
+    assert not big, f"guide pages over {GUIDE_PAGE_BYTES} bytes (move full tables to docs/reference/): {big}"
+    long = {f"{p.name}:{start}": len(lines) for p in pages for start, lines in prose_paragraphs(p.read_text())
+            if len(lines) > PARAGRAPH_LINES}
+    assert not long, f"prose paragraphs over {PARAGRAPH_LINES} lines (split them, or make a list): {long}"
+
+
+def test_results_page_opens_with_the_claims_table():
+    """Before the generated claims table come only the title, a short intro and the section heading."""
+    page = (ROOT / "docs" / "results.md").read_text()
+    head, found, _ = page.partition("<!-- results:claims:start -->")
+    assert found, "docs/results.md has no results:claims block"
+    lines = [line for line in head.splitlines() if line.strip()]
+    assert lines[0].startswith("# "), lines[0]
+    assert not any(_NOT_PROSE.match(line) and not line.startswith("#") or _FENCE.match(line) or "<!--" in line
+                   for line in lines), f"something before the claims table: {lines}"
+    assert len([line for line in lines if line.startswith("#")]) <= 2 and len(lines) <= 10, lines
+
+
+def test_claims_table_verdicts_agree_with_the_sweep_reports():
+    """The claims block's verdict on the paper's sign is the one each sweep report gives its own
+    difference (the two compute it from the same interval)."""
+    import importlib.util
+
+    spec = importlib.util.spec_from_file_location("readme_tables", ROOT / "scripts" / "readme_tables.py")
+    tables = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(tables)
+    assert [tables.claim_verdict({"ci95": ci}, -0.9) for ci in ([-1, -0.5], [0.1, 0.2], [-0.1, 0.1], [-1, 0.1], None)] == [
+        "holds", "reversed", "does not hold", "not resolved", "one seed"]
+    reports = {p.parent.name: json.loads(p.read_text()) for p in sorted((ROOT / "results" / "sweeps").glob("*/report.json"))}
+    block = (ROOT / "docs" / "results.md").read_text().split("<!-- results:claims:start -->", 1)[1]
+    rows = [r for r in block.split("<!-- results:claims:end -->", 1)[0].splitlines() if r.startswith("| ") and "**" in r]
+    assert len(rows) >= 8, rows
+    for row in rows:
+        sweep = re.search(r"#sweep-([\w-]+)\)", row).group(1)
+        verdict = re.findall(r"\*\*([a-z ]+)\*\*", row)[-1]
+        pair = re.search(r"\| ([\w-]+) - ([\w-]+)(, ([a-z ]+))?: \*\*", row)
+        a, b, metric = pair.group(1), pair.group(2), pair.group(4)
+        report = reports[sweep]
+        if metric:
+            d = report["cooperation"]["difference"][metric.replace(" ", "_")]
+        else:
+            d = next((d for d in report["differences"] if (d["a"], d["b"]) == (a, b)), None)
+            if d is None:
+                continue  # a difference the report does not hold (made by the script from the per-seed values)
+        expected = d["verdict"] if d["verdict"] != "not resolved" else verdict
+        assert verdict == expected or (d["verdict"] == "not resolved" and verdict in ("not resolved", "does not hold")), row
