@@ -7,9 +7,13 @@ Usage (from the repository root)::
     python scripts/readme_tables.py --write README.md docs/results.md   # only these files
 
 Blocks are delimited by ``<!-- NAME:start -->`` / ``<!-- NAME:end -->`` lines; NAME is one of
-``tags``, ``results:headline``, ``results:reference``, ``results:learning``, ``results:tables``,
-``results:faithfulness``, ``results:evidence`` (``scripts/evidence_table.py``), ``results:cooperation``, ``bench``, ``pretrained`` (from the provenance
-files ``torchrl_actor_attn/pretrained/*.json``). Nothing in them is typed by hand. The generators
+``tags``, ``results:claims`` (the paper's claims, judged), ``results:headline``, ``results:reference``,
+``results:learning``, ``results:tables``, ``results:cooperation-seeds``, ``results:faithfulness``,
+``results:evidence`` (``scripts/evidence_table.py``) and ``results:evidence-headline`` (its measured
+rows), ``results:cooperation``, ``results:scenarios``, ``bench`` and ``bench:headline`` (an index of
+the benchmarks), ``quickstart``, ``pretrained`` (from the provenance files
+``torchrl_actor_attn/pretrained/*.json``). Nothing in them is typed by hand. A guide page (docs/*.md)
+shows a headline block and links to the full one on a reference page (docs/reference/). The generators
 write links relative to the repository root; in a file below it (``docs/results.md``) they are
 rebased to be relative to that file.
 """
