@@ -32,6 +32,7 @@ from evidence_table import evidence_table  # noqa: E402
 from tags_table import tags_table  # noqa: E402
 
 RESULTS = Path("results")
+EVIDENCE_DIR = RESULTS / "evidence"
 PRETRAINED = Path("torchrl_actor_attn") / "pretrained"
 
 
@@ -781,8 +782,53 @@ def scenarios_block() -> str:
     return "\n".join(parts)
 
 
+def _sparse_runs() -> list[tuple[str, Path, Path]]:
+    """(name, eval JSON, evidence JSON) of ac-local at N=3: the sparse runs and the softmax ones they compare with."""
+    learning = RESULTS / "learning"
+    runs = []
+    for mapping, pattern in (("sparsemax", "ac-local-sparsemax__e12_bf16_b256__s*__*k-episodes"),
+                             ("softmax", "ac-local__e12_bf16_b256__s*__20k-episodes")):
+        for d in sorted(learning.glob(pattern)):
+            seed, budget = d.name.split("__s")[1].split("__")[0], d.name.split("__")[-1].split("-")[0]
+            runs.append((d.name, d / "eval_best.json", EVIDENCE_DIR / f"{mapping}{budget}_ac-local__s{seed}.json"))
+    for d in sorted((RESULTS / "sweeps" / "local3" / "runs").glob("ac-local__s*")):
+        runs.append((f"local3/{d.name}", d / "best.eval.json", EVIDENCE_DIR / f"local3_{d.name}.json"))
+    return [r for r in runs if r[1].is_file()]
+
+
+def sparse_table() -> str:
+    """#40's sparse actor-attention runs beside softmax ones: reward of best.pt over 100 episodes, how sparse
+    (exact zeros, keys kept) and, where measured, the evidence row's top-1 agreement with Shapley importance."""
+    runs = _sparse_runs()
+    if not runs:
+        return "_(no sparse runs under results/learning/ yet)_\n"
+    rows = ["| run | actor-attention | episodes | best.pt: paper_mean_reward [95% CI] (100 episodes) | weights exactly 0 "
+            "| keys kept per row (of 5) | top-1 with Shapley, resample: trained / re-initialised (chance 0.2) |",
+            "| --- | --- | --- | --- | --- | --- | --- |"]
+    for name, ev_path, evidence in runs:
+        ev = json.loads(ev_path.read_text())
+        summary = json.loads((ev_path.parent / "summary.json").read_text())
+        sparsity = ev.get("sparsity")
+        agreement = "–"
+        if evidence.is_file():
+            ranks = json.loads(evidence.read_text())["rank_agreement"]
+            agreement = f"{_fmt(ranks['trained']['top1']['mean'])} / {_fmt(ranks['random_actor']['top1']['mean'])}"
+        lo, hi = ev["paper_mean_reward_ci95"]
+        rows.append(f"| `{name}` | {ev.get('actor_attention', 'softmax')} | {summary['episodes']} | "
+                    f"{_fmt(ev['paper_mean_reward'])} [{_fmt(lo)}, {_fmt(hi)}] | "
+                    f"{'–' if not sparsity else _fmt(sparsity['exact_zero_share'], 4)} | "
+                    f"{'–' if not sparsity else _fmt(sparsity['mean_keys_kept'], 2)} | {agreement} |")
+    rows.append("")
+    rows.append("ac-local at N=3 with the `local3` sweep's settings (each run's `command.txt`); the reward and the "
+                "sparsity are `actor-attn eval` of best.pt on 100 seeded episodes (`eval_best.json`, `best.eval.json`), "
+                "the agreement is the run's row of the evidence table (`results/evidence/`). Softmax has no exact "
+                "zeros by construction.")
+    return "\n".join(rows) + "\n"
+
+
 BLOCKS = {"tags": tags_table, "results:claims": claims_block, "results:cooperation-seeds": cooperation_seeds_block, "results:scenarios": scenarios_block, "pretrained": pretrained_table, "results:headline": headline_block, "results:tables": tables_block, "results:cooperation": cooperation_table, "results:faithfulness": faithfulness_table, "results:evidence": evidence_table, "results:evidence-headline": evidence_headline, "results:reference": reference_table, "results:learning": learning_table,
-          "bench": bench_block, "bench:headline": bench_headline, "quickstart": quickstart_block}
+          "bench": bench_block, "bench:headline": bench_headline, "quickstart": quickstart_block,
+          "results:sparse": sparse_table}
 
 # A Markdown link or image target: ](target) or ](target "title").
 _LINK = re.compile(r"\]\(([^)\s]+)")
