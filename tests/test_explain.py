@@ -413,7 +413,7 @@ def test_cli_explain_scenes_and_faithfulness(checkpoint, tmp_path, capsys):
     assert report["episodes"] == 3 and len(report["scenes"]) <= 2
 
     out = tmp_path / "f.json"
-    assert main(["faithfulness", str(path), "--states", "12", "--out", str(out)]) == 0
+    assert main(["faithfulness", str(path), "--states", "12", "--n-samples", "4", "--adversarial-states", "4", "--adversarial-steps", "10", "--out", str(out)]) == 0
     report = json.loads(out.read_text())
     assert report["trained"]["states"] == 12 and "fraction_most_greater" in report["random_actor"]
     assert "random actor:" in capsys.readouterr().out

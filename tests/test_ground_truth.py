@@ -75,7 +75,7 @@ def _tiny_run_faithfulness(scenario: str, run, out, variant: str = "ac-head") ->
                  "--batch-size", "16", "--hidden", "16", "--n-heads", "2", "--eval-every", "0", "--progress", "false",
                  "--run-dir", str(run)]) == 0
     assert main(["faithfulness", str(run / "last.pt"), "--episodes", "2", "--states", "12", "--draws", "2",
-                 "--out", str(out)]) == 0
+                 "--n-samples", "4", "--adversarial-states", "4", "--adversarial-steps", "10", "--out", str(out)]) == 0
     return json.loads(out.read_text())
 
 
@@ -119,7 +119,7 @@ def test_faithfulness_of_a_policy_only_file_needs_no_critic(tmp_path, capsys):
     export_policy(run / "last.pt", tmp_path / "policy.pt", "ac-head__s0")
     capsys.readouterr()
     args = ["faithfulness", str(tmp_path / "policy.pt"), "--episodes", "2", "--states", "12", "--draws", "2",
-            "--out", str(tmp_path / "policy.json")]
+            "--n-samples", "4", "--adversarial-states", "4", "--adversarial-steps", "10", "--out", str(tmp_path / "policy.json")]
     assert main(args) == 2 and "pass --no-critic to leave the critic's attention out" in capsys.readouterr().err
     assert main([*args, "--no-critic"]) == 0
     report = json.loads((tmp_path / "policy.json").read_text())

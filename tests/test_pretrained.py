@@ -280,7 +280,7 @@ def test_cli_eval_and_faithfulness_with_pretrained_write_into_the_working_direct
     assert report["pretrained"] == "ac-head" and report["checkpoint"] is None
     assert report["command"] == "actor-attn eval --pretrained ac-head --episodes 3"
     assert report["episode_paper_mean_reward"] == pretrained_info("ac-head")["evaluation"]["episode_paper_mean_reward"][:3]
-    assert main(["faithfulness", "--pretrained", "ac-head", "--states", "5"]) == 0
+    assert main(["faithfulness", "--pretrained", "ac-head", "--states", "5", "--n-samples", "4", "--adversarial-states", "4", "--adversarial-steps", "10"]) == 0
     report = json.loads((tmp_path / "ac-head.faithfulness.json").read_text())
     assert report["pretrained"] == "ac-head" and report["trained"]["states"] == 5
     assert _snapshot(DATA) == before  # nothing written into the package
