@@ -189,7 +189,9 @@ def test_committed_sparse_models_keep_the_guarantee(path):
     net = next(m for m in policy.modules() if isinstance(m, (ActorAttentionNet, LocalActorAttentionNet)))
     td = env.rollout(10, policy)
     group = next(iter(env.group_map))
-    obs = td[group, "observation"]
+    # The rollout's states and scaled copies of them: a model trained to 20k episodes keeps almost every
+    # key at its own states (docs/variants.md), and the guarantee must hold wherever a weight is 0.
+    obs = torch.cat([td[group, "observation"] * scale for scale in (1.0, 3.0, 10.0)])
     if isinstance(net, LocalActorAttentionNet):
         zeros = _check_ac_local_zero_weight_slots_have_no_influence(net, obs)
     else:
