@@ -705,8 +705,12 @@ def evidence_headline() -> str:
     if len(table) < 2:
         return "_(no evidence table yet)_\n"
     rows = [line for line in table[2:] if "not run yet" not in line]
-    cut = [line.rstrip().rstrip("|").rsplit(" | ", 1)[0] + " |" for line in table[:2] + rows]
-    return "\n".join(cut) + f"\n\n{len(rows)} of {len(table) - 2} rows measured.\n"
+    # model, agents / keys, top-1 with Shapley (trained, re-initialised), chance, top-1 with ablation,
+    # sufficiency at k = 1: the columns a reader checks first; every column is on the reference page.
+    keep = (0, 1, 4, 5, 7, 8, 9)
+    cut = ["| " + " | ".join(line.strip().strip("|").split(" | ")[k].strip() for k in keep) + " |"
+           for line in table[:2] + rows]
+    return "\n".join(cut) + f"\n\n{len(rows)} of {len(table) - 2} rows measured, all with the resample baseline.\n"
 
 
 def _group_attention_rows(d: dict) -> list[str]:
