@@ -49,6 +49,18 @@ def test_the_mappings_match_the_entmax_package_values_and_gradients(name):
     assert (p == 0).any()  # the check above saw zeros
 
 
+@pytest.mark.parametrize("name", ["sparsemax", "entmax15"])
+def test_a_score_exactly_at_the_threshold_gets_weight_zero_and_no_gradient(name):
+    # sparsemax([1, 0, -3]): the support is {0} and tau = 0, so the second score sits exactly on the
+    # threshold (bfloat16-rounded scores land there often). Its weight is 0, and so must be its gradient.
+    z = torch.tensor([1.0, 0.0, -3.0]) if name == "sparsemax" else torch.tensor([2.0, 0.0, -3.0])
+    mapping = {"sparsemax": sparsemax, "entmax15": entmax15}[name]
+    p = mapping(z)
+    assert p.tolist() == [1.0, 0.0, 0.0]
+    jacobian = torch.autograd.functional.jacobian(mapping, z)
+    assert torch.equal(jacobian, torch.zeros(3, 3))
+
+
 @pytest.mark.parametrize("name", SPARSE)
 def test_the_mappings_run_under_vmap_and_func_grad(name):
     fn = {"sparsemax": sparsemax, "entmax15": entmax15}[name]

@@ -63,11 +63,14 @@ def sparsemax(scores: torch.Tensor, dim: int = -1) -> torch.Tensor:
     z = scores.float().movedim(dim, -1)
     z = z - z.detach().amax(-1, keepdim=True)
     z_sorted, ranks = _sorted_cumulative(z.detach())
-    support = (1 + ranks * z_sorted > z_sorted.cumsum(-1)).sum(-1, keepdim=True)  # >= 1
-    # tau from the support's scores only: sum of the k largest, gathered with their gradient.
-    top = torch.sort(z, dim=-1, descending=True).values
-    tau = (top.cumsum(-1).gather(-1, support - 1) - 1) / support.to(z.dtype)
-    return torch.clamp(z - tau, min=0).movedim(-1, dim)
+    k = (1 + ranks * z_sorted > z_sorted.cumsum(-1)).sum(-1, keepdim=True)  # >= 1
+    threshold = (z_sorted.cumsum(-1).gather(-1, k - 1) - 1) / k.to(z.dtype)
+    # The support is the scores strictly above the threshold, and tau is taken over it alone, with its
+    # gradient. A score exactly at the threshold (frequent when bfloat16 rounds the scores) then gets
+    # weight 0 *and* no gradient: clamp(z - tau, min=0) would pass its gradient at the boundary.
+    support = z.detach() > threshold
+    tau = ((z * support).sum(-1, keepdim=True) - 1) / support.sum(-1, keepdim=True).to(z.dtype)
+    return torch.where(support, (z - tau).clamp(min=0), torch.zeros_like(z)).movedim(-1, dim)
 
 
 def entmax15(scores: torch.Tensor, dim: int = -1) -> torch.Tensor:
