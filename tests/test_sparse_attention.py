@@ -178,7 +178,9 @@ def test_a_briefly_trained_sparse_model_keeps_the_guarantee_under_bfloat16(varia
     net = next(m for m in policy.modules() if isinstance(m, (ActorAttentionNet, LocalActorAttentionNet)))
     assert net.attention == "sparsemax"
     _sharpen(net)  # 24 episodes leave the scores small; the guarantee must hold at any weights
-    obs = env.rollout(8)["agent", "observation"]
+    env.set_seed(0)
+    # A random rollout's states and scaled copies of them, so that some weights are exactly 0 whatever the run.
+    obs = torch.cat([env.rollout(8)["agent", "observation"] * scale for scale in (1.0, 3.0, 10.0)])
     with torch.autocast("cpu", dtype=torch.bfloat16):
         if variant == "ac-head":
             zeros = _check_ac_head_zero_weight_keys_have_no_influence(net, obs)
