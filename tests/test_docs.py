@@ -177,12 +177,15 @@ PARAGRAPH_LINES = 8
 _FENCE = re.compile(r"^(```|~~~|:::)")
 _BLOCK_START, _BLOCK_END = re.compile(r"^<!-- [\w:-]+:start -->"), re.compile(r"^<!-- [\w:-]+:end -->")
 _NOT_PROSE = re.compile(r"^(#|\||>|!\[|[-*+]\s|\d+[.)]\s)")
+_NOT_TEXT = re.compile(r"^(#|\||>|!\[)")
 
 
-def prose_paragraphs(page: str) -> list[tuple[int, list[str]]]:
+def prose_paragraphs(page: str, *, lists: bool = False) -> list[tuple[int, list[str]]]:
     """``(first line number, lines)`` of every prose paragraph of a Markdown page: runs of consecutive
     non-blank lines outside code fences, generated blocks and HTML comments that are not headings,
-    tables, quotes, images, list items or their indented continuations."""
+    tables, quotes, images, list items or their indented continuations. With ``lists``, list items
+    and their continuations count as text too: a run of items with no blank line between them reads
+    as one block."""
     paragraphs, current, start = [], [], 0
     fenced = generated = comment = False
     for number, line in enumerate(page.splitlines(), 1):
@@ -199,7 +202,8 @@ def prose_paragraphs(page: str) -> list[tuple[int, list[str]]]:
             generated = True
         elif text.startswith("<!--"):
             comment = "-->" not in text
-        elif text and not _NOT_PROSE.match(text) and not line.startswith(("  ", "\t")):
+        elif text and ((lists and not _NOT_TEXT.match(text))
+                       or (not _NOT_PROSE.match(text) and not line.startswith(("  ", "\t")))):
             start = start if current else number
             current.append(line)
             continue
@@ -215,6 +219,7 @@ def test_prose_paragraph_finder():
     page = ("# T\n\none\ntwo\n\n- item\n  more\n\n| a |\n| - |\n\n```bash\nx\ny\n```\n"
             "<!-- b:start -->\ng\ng\n<!-- b:end -->\n<!-- note\nhidden\n-->\nthree\n")
     assert prose_paragraphs(page) == [(3, ["one", "two"]), (23, ["three"])]
+    assert prose_paragraphs(page, lists=True) == [(3, ["one", "two"]), (6, ["- item", "  more"]), (23, ["three"])]
 
 
 def guide_pages() -> list[Path]:
@@ -227,8 +232,8 @@ def test_guide_pages_are_short_and_their_paragraphs_too():
     assert len(pages) > 10 and not any(p.parent.name == "reference" for p in pages)
     big = {p.name: p.stat().st_size for p in pages if p.stat().st_size > GUIDE_PAGE_BYTES}
     assert not big, f"guide pages over {GUIDE_PAGE_BYTES} bytes (move full tables to docs/reference/): {big}"
-    long = {f"{p.name}:{start}": len(lines) for p in pages for start, lines in prose_paragraphs(p.read_text())
-            if len(lines) > PARAGRAPH_LINES}
+    long = {f"{p.name}:{start}": len(lines) for p in pages
+            for start, lines in prose_paragraphs(p.read_text(), lists=True) if len(lines) > PARAGRAPH_LINES}
     assert not long, f"prose paragraphs over {PARAGRAPH_LINES} lines (split them, or make a list): {long}"
 
 
