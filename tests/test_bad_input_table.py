@@ -60,6 +60,7 @@ from torchrl_actor_attn.modules.scripted import (
     RankedLandmarkPolicy,
     TargetAgentPolicy,
 )
+from torchrl_actor_attn.objectives import continuous_sac_loss
 from torchrl_actor_attn.pretrained import load_export, load_pretrained
 from torchrl_actor_attn.training import TrainConfig, resolve_device
 from torchrl_actor_attn.training.restore import load_policy
@@ -334,10 +335,7 @@ def ctx(root):
 
 
 def _continuous_tag():
-    from mpe2 import simple_tag_v3
-    from torchrl.envs import PettingZooWrapper
-
-    return PettingZooWrapper(simple_tag_v3.parallel_env(continuous_actions=True), use_mask=False)
+    return make_env("simple_tag", continuous_actions=True)
 
 
 def _nan_at(agent: int, shape=(4, 3, 18)) -> torch.Tensor:
@@ -382,12 +380,15 @@ LIB_CASES = {
     "make_policy no env": Lib(lambda c: make_policy(object()), TypeError, r"group_map"),
     "make_policy unknown group": Lib(lambda c: make_policy(c["env"], group="robots"), ValueError,
                                      r"unknown group 'robots'"),
-    "make_policy continuous actions": Lib(lambda c: make_policy(_continuous_tag()), ValueError,
-                                          r"actions of group 'adversary' .* must be discrete"),
+    "MAACLoss continuous critic": Lib(lambda c: MAACLoss(make_policy(_continuous_tag(), hidden=8),
+                                                         make_critic(_continuous_tag(), hidden=8, n_heads=2)),
+                                      ValueError, r"critic is for continuous actions.*continuous_sac_loss"),
+    "continuous_sac_loss discrete env": Lib(lambda c: continuous_sac_loss(c["env"], c["policy"], c["critic"]), ValueError,
+                                            r"needs one group of continuous actions"),
     "make_env unknown argument": Lib(lambda c: make_env("simple_tag", num_preys=2), ValueError,
                                      r"takes no argument 'num_preys'"),
-    "make_env continuous": Lib(lambda c: make_env("simple_tag", continuous_actions=True), ValueError,
-                               r"continuous_actions=True is not supported"),
+    "make_env continuous not bool": Lib(lambda c: make_env("simple_tag", continuous_actions=1), TypeError,
+                                        r"continuous_actions must be a bool"),
     "cross-group spec": Lib(lambda c: AgentGroups({"a": AgentGroupSpec(1, 4, 5)}), ValueError,
                             r"hold 1 agent: attention needs other agents"),
     "loss mixed groups": Lib(lambda c: MAACLoss(make_policy(c["tag"], group="adversary", hidden=8),

@@ -134,15 +134,6 @@ def test_bad_inputs_are_named():
         critic(*_obs(), _actions()[0], torch.full((7, 2), 4))
 
 
-def test_continuous_actions_are_refused_naming_the_group():
-    from mpe2 import simple_tag_v3
-    from torchrl.envs import PettingZooWrapper
-
-    env = PettingZooWrapper(simple_tag_v3.parallel_env(continuous_actions=True), use_mask=False)
-    with pytest.raises(ValueError, match="group 'adversary'.*discrete"):
-        make_policy(env)
-
-
 def test_loss_refuses_mismatched_modules():
     env = make_env("simple_tag", seed=0)
     critic = make_critic(env, hidden=16)

@@ -54,7 +54,7 @@ def test_scenario_arguments_pass_through():
                                                     r"collect_treasure, .*simple_world_comm"),
     (lambda: make_env("simple_tag", num_adversary=2), ValueError, r"'simple_tag' takes no argument 'num_adversary'; "
                                                                   r"it takes: .*num_adversaries"),
-    (lambda: make_env("simple_tag", continuous_actions=True), ValueError, r"continuous_actions=True is not supported"),
+    (lambda: make_env("simple_tag", continuous_actions="yes"), TypeError, r"continuous_actions must be a bool"),
     (lambda: make_env("simple_tag", render_mode="human"), ValueError, r"render_mode is set by make_env"),
     (lambda: make_env(3), TypeError, r"scenario must be a str, got int"),
     (lambda: make_env("simple_tag", max_cycles=0), ValueError, r"max_cycles"),

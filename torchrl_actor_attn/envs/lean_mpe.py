@@ -62,9 +62,14 @@ class LeanMPEWrapper(_SpawnRNG, PettingZooWrapper):
         self._groups = [(g, list(names), torch.Size([len(names)])) for g, names in self.group_map.items()]
         # The AEC order of the sub-steps: the world's agent order.
         self._aec_order = sorted((order[name], g, i) for g, names, _ in self._groups for i, name in enumerate(names))
+        # Continuous groups (mpe2's continuous_actions=True): float boxes, clipped as mpe2's own
+        # ClipOutOfBoundsWrapper clips them.
+        self._boxes = {g: (spec.space.low.numpy(), spec.space.high.numpy())
+                       for g in self.group_map
+                       for spec in [self.full_action_spec[g, "action"]] if spec.domain == "continuous"}
         self._lean = (
             self.parallel
-            and self.categorical_actions
+            and (self.categorical_actions or len(self._boxes) == len(self.group_map))
             and not self.use_mask
             and not self.return_state
             and self.done_on_any
@@ -73,7 +78,8 @@ class LeanMPEWrapper(_SpawnRNG, PettingZooWrapper):
             and list(raw.agents) == list(raw.possible_agents)
             and _aec_chain_is_plain(self._env)
         )
-        self._n_actions = {g: int(self.full_action_spec[g, "action"].space.n) for g in self.group_map}
+        self._n_actions = {g: int(self.full_action_spec[g, "action"].space.n) for g in self.group_map
+                           if g not in self._boxes}
 
     def _reset(self, tensordict: TensorDictBase | None = None, **kwargs) -> TensorDictBase:
         self._note_spawn_state(kwargs)
@@ -115,10 +121,13 @@ class LeanMPEWrapper(_SpawnRNG, PettingZooWrapper):
             root[key] = torch.tensor([value], device=device)
         return TensorDict._new_unsafe(root, batch_size=torch.Size([]), device=device)
 
-    def _checked(self, tensordict: TensorDictBase, group: str) -> list[int]:
-        """The validated categorical actions of one group as a list (one int per agent)."""
+    def _checked(self, tensordict: TensorDictBase, group: str) -> list:
+        """The validated actions of one group as a list, one per agent: an int (categorical) or a
+        float32 array clipped to the box (continuous)."""
         action = tensordict.get((group, "action"), None)
         n_agents = len(self.group_map[group])
+        if group in self._boxes:
+            return self._checked_box(action, group, n_agents)
         if not isinstance(action, torch.Tensor) or action.shape != (n_agents,):
             got = tuple(action.shape) if isinstance(action, torch.Tensor) else type(action).__name__
             raise ValueError(f"expected categorical actions of shape ({n_agents},) at {(group, 'action')!r}, got {got}")
@@ -128,6 +137,20 @@ class LeanMPEWrapper(_SpawnRNG, PettingZooWrapper):
         if min(flat) < 0 or max(flat) >= self._n_actions[group]:
             raise ValueError(f"actions at {(group, 'action')!r} must be in [0, {self._n_actions[group]}), got {flat}")
         return flat
+
+    def _checked_box(self, action, group: str, n_agents: int) -> list[np.ndarray]:
+        low, high = self._boxes[group]
+        if not isinstance(action, torch.Tensor) or tuple(action.shape) != low.shape:
+            got = tuple(action.shape) if isinstance(action, torch.Tensor) else type(action).__name__
+            raise ValueError(f"expected continuous actions of shape {low.shape} at {(group, 'action')!r}, got {got}")
+        if not action.is_floating_point():
+            raise TypeError(f"actions at {(group, 'action')!r} must be floating point, got dtype {action.dtype}")
+        rows = action.detach().cpu().to(torch.float32).numpy()
+        if not np.isfinite(rows).all():
+            raise ValueError(f"actions at {(group, 'action')!r} are not finite: {rows.tolist()}")
+        # What the stock chain does: ClipOutOfBoundsWrapper clips an action outside its box.
+        return [row if ((row >= lo).all() and (row <= hi).all()) else np.clip(row, lo, hi)
+                for row, lo, hi in zip(rows, low, high)]
 
     def _step_proc_data(self, next_tensordict_out):
         # The lean _step already returns complete, correctly shaped entries.

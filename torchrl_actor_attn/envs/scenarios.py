@@ -2,7 +2,7 @@
 
 ``simple_spread`` goes through :func:`~torchrl_actor_attn.envs.make_simple_spread_env` (the lean
 and batched fast paths the training uses); every other scenario is mpe2's own ``parallel_env``
-with discrete actions, wrapped by TorchRL's
+with discrete actions (or, with ``continuous_actions=True``, mpe2's continuous boxes), wrapped by TorchRL's
 :class:`~torchrl.envs.PettingZooWrapper` (``categorical_actions=True``; by default its lean
 subclass :class:`~torchrl_actor_attn.envs.lean_mpe.LeanMPEWrapper`, same outputs), whose ``group_map``
 puts agents of one kind into one group (``simple_tag``: ``adversary`` and ``agent``;
@@ -39,7 +39,7 @@ SCENARIOS = {
     # MAAC's Rover-Tower, written on mpe2's core in this package (envs/rover_tower.py).
     "rover_tower": "torchrl_actor_attn.envs.rover_tower",
 }
-#: Set by :func:`make_env` itself: the method's actions are discrete, and rendering is make_env's.
+#: :func:`make_env`'s own keywords rather than the scenario's (rendering is make_env's).
 _RESERVED = ("continuous_actions", "render_mode")
 
 
@@ -91,8 +91,9 @@ def scenario_arguments(scenario: str) -> dict[str, Any]:
 
 
 def make_env(scenario: str = "simple_spread", *, seed: int | None = None, max_cycles: int = 25,
-             device: str | None = "cpu", render: bool = False, lean: bool = True, **scenario_kwargs):
-    """An mpe2 scenario as a TorchRL env, with discrete (categorical) actions.
+             device: str | None = "cpu", render: bool = False, lean: bool = True, continuous_actions: bool = False,
+             **scenario_kwargs):
+    """An mpe2 scenario as a TorchRL env, with discrete (categorical) or continuous actions.
 
     Args:
         scenario: a name of :func:`list_scenarios` (or mpe2's versioned module name, e.g.
@@ -104,12 +105,15 @@ def make_env(scenario: str = "simple_spread", *, seed: int | None = None, max_cy
         lean: the lean step (:class:`~torchrl_actor_attn.envs.lean_mpe.LeanMPEWrapper`, or
             simple_spread's own env; the same outputs as the stock wrapper, bit for bit); ``False``:
             TorchRL's stock :class:`~torchrl.envs.PettingZooWrapper`.
+        continuous_actions: mpe2's continuous actions, a box per agent (simple_spread: ``[0, 1]^5``)
+            that the policy's ``TanhNormal`` stays inside; simple_spread then goes through
+            :class:`~torchrl_actor_attn.envs.lean_mpe.LeanMPEWrapper` too (its own lean env is discrete).
         **scenario_kwargs: the scenario's own arguments (:func:`scenario_arguments`), e.g. ``N``
             for ``simple_spread``, ``num_adversaries`` for ``simple_tag``.
 
     Raises:
         ValueError: an unknown scenario, an argument the scenario does not take (the message
-            lists those it takes), or ``continuous_actions`` (the method is for discrete actions).
+            lists those it takes).
 
     Examples:
         >>> env = make_env("simple_tag", seed=0)
@@ -117,18 +121,16 @@ def make_env(scenario: str = "simple_spread", *, seed: int | None = None, max_cy
         {'adversary': 3, 'agent': 1}
         >>> make_env("simple_spread", N=4).n_agents
         4
+        >>> make_env("simple_spread", continuous_actions=True).full_action_spec["agent", "action"].shape
+        torch.Size([3, 5])
     """
     name, module = _module(scenario)
     max_cycles = check_int(max_cycles, "max_cycles", 1)
     if seed is not None:
         seed = check_seed(seed)
-    for flag, value in (("render", render), ("lean", lean)):
+    for flag, value in (("render", render), ("lean", lean), ("continuous_actions", continuous_actions)):
         if not isinstance(value, bool):
             raise TypeError(f"{flag} must be a bool, got {type(value).__name__}")
-    if scenario_kwargs.get("continuous_actions"):
-        raise ValueError("continuous_actions=True is not supported: the actor-attention policy and MAAC's "
-                         "critic are for discrete actions")
-    scenario_kwargs.pop("continuous_actions", None)
     if "render_mode" in scenario_kwargs:
         raise ValueError("render_mode is set by make_env (render=True for rgb_array)")
     accepted = scenario_arguments(name)
@@ -136,7 +138,8 @@ def make_env(scenario: str = "simple_spread", *, seed: int | None = None, max_cy
     if unknown:
         raise ValueError(f"scenario {name!r} takes no argument {', '.join(map(repr, unknown))}; it takes: "
                          f"{', '.join(sorted(accepted))}")
-    if name == "simple_spread" and not {"num_agent_neighbors", "num_landmark_neighbors"} & set(scenario_kwargs):
+    if (name == "simple_spread" and not continuous_actions
+            and not {"num_agent_neighbors", "num_landmark_neighbors"} & set(scenario_kwargs)):
         # Full observability: the lean env. Partial observability goes through the stock wrapper below.
         from .factory import make_simple_spread_env
 
@@ -149,7 +152,7 @@ def make_env(scenario: str = "simple_spread", *, seed: int | None = None, max_cy
 
     from .lean_mpe import LeanMPEWrapper
 
-    pz_env = module.parallel_env(max_cycles=max_cycles, continuous_actions=False,
+    pz_env = module.parallel_env(max_cycles=max_cycles, continuous_actions=continuous_actions,
                                  render_mode="rgb_array" if render else None, **scenario_kwargs)
     group_map = None
     if name == "collect_treasure":

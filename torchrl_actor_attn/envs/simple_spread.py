@@ -45,16 +45,21 @@ def _aec_chain_is_plain(parallel_env) -> bool:
 
     The lean step drives the raw mpe2 env directly, which is only equivalent when nothing but
     PettingZoo's checking wrappers sits in between (``simple_spread_v3.parallel_env()`` builds
-    exactly ``aec_to_parallel_wrapper(OrderEnforcing(AssertOutOfBounds(raw_env)))``).
+    exactly ``aec_to_parallel_wrapper(OrderEnforcing(AssertOutOfBounds(raw_env)))``; with
+    ``continuous_actions=True``, ``ClipOutOfBounds`` instead, whose clipping the lean step repeats).
     """
     from mpe2._mpe_utils.simple_env import SimpleEnv
     from pettingzoo.utils.conversions import aec_to_parallel_wrapper
-    from pettingzoo.utils.wrappers import AssertOutOfBoundsWrapper, OrderEnforcingWrapper
+    from pettingzoo.utils.wrappers import (
+        AssertOutOfBoundsWrapper,
+        ClipOutOfBoundsWrapper,
+        OrderEnforcingWrapper,
+    )
 
     if type(parallel_env) is not aec_to_parallel_wrapper:
         return False
     env = parallel_env.aec_env
-    while type(env) in (OrderEnforcingWrapper, AssertOutOfBoundsWrapper):
+    while type(env) in (OrderEnforcingWrapper, AssertOutOfBoundsWrapper, ClipOutOfBoundsWrapper):
         env = env.env
     return isinstance(env, SimpleEnv)
 

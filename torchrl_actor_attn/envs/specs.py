@@ -31,9 +31,12 @@ class AgentGroupSpec:
     Args:
         n_agents: agents in the group (>= 1; all groups together need >= 2).
         obs_dim: width of one agent's observation.
-        n_actions: number of discrete actions of one agent.
+        n_actions: number of discrete actions of one agent or, with ``continuous``, the width of
+            its action vector.
         obs_key: the group's observation key; ``None``: ``(group, "observation")``.
         action_key: the group's action key; ``None``: ``(group, "action")``.
+        continuous: the actions are real vectors in a box (mpe2's ``continuous_actions=True``),
+            not categorical indices.
     """
 
     n_agents: int
@@ -41,6 +44,7 @@ class AgentGroupSpec:
     n_actions: int
     obs_key: NestedKey | None = None
     action_key: NestedKey | None = None
+    continuous: bool = False
 
 
 class EntityLayoutError(ValueError):
@@ -93,8 +97,14 @@ class GroupSpecs(Mapping):
         return len(self.groups)
 
     def __repr__(self) -> str:
-        inner = ", ".join(f"{n}: {s.n_agents} x {s.obs_dim} ({s.n_actions})" for n, s in self.groups.items())
+        inner = ", ".join(f"{n}: {s.n_agents} x {s.obs_dim} ({'box ' if s.continuous else ''}{s.n_actions})"
+                          for n, s in self.groups.items())
         return f"GroupSpecs({inner})"
+
+    @property
+    def continuous(self) -> bool:
+        """Whether the groups' actions are continuous boxes (:func:`group_specs` refuses a mix of kinds)."""
+        return any(s.continuous for s in self.groups.values())
 
 
 def group_specs(env, group: str | None = None, *, layouts: bool = False) -> GroupSpecs:
@@ -102,7 +112,7 @@ def group_specs(env, group: str | None = None, *, layouts: bool = False) -> Grou
 
     Args:
         env: a TorchRL env with a ``group_map``, a flat per-agent observation at
-            ``(group, "observation")`` and discrete actions at ``(group, "action")`` for the groups read.
+            ``(group, "observation")`` and discrete or bounded continuous actions at ``(group, "action")`` for the groups read.
         group: read this group only; ``None`` (default): every group, in ``group_map`` order.
         layouts: also read each group's entity layout
             (:func:`~torchrl_actor_attn.envs.entities.entity_layouts`), checked against its observation.
@@ -120,7 +130,7 @@ def group_specs(env, group: str | None = None, *, layouts: bool = False) -> Grou
         >>> specs
         GroupSpecs(adversary: 3 x 16 (5), agent: 1 x 14 (5))
         >>> specs["adversary"]
-        AgentGroupSpec(n_agents=3, obs_dim=16, n_actions=5, obs_key=None, action_key=None)
+        AgentGroupSpec(n_agents=3, obs_dim=16, n_actions=5, obs_key=None, action_key=None, continuous=False)
         >>> specs = group_specs(make_env("simple_tag"), "agent", layouts=True)
         >>> list(specs), specs.action_specs["agent"].space.n, len(specs.layouts["agent"].entities)
         (['agent'], 5, 5)
@@ -129,7 +139,11 @@ def group_specs(env, group: str | None = None, *, layouts: bool = False) -> Grou
     names = list(group_map) if group is None else [group]
     observation_spec, full_action_spec = env.observation_spec, env.full_action_spec  # each built once
     read = {g: _read_group(group_map, observation_spec, full_action_spec, g) for g in names}  # dims, action spec
-    groups = {g: AgentGroupSpec(*dims[:3]) for g, dims in read.items()}
+    groups = {g: AgentGroupSpec(*dims[:3], continuous=dims[4]) for g, dims in read.items()}
+    kinds = {g: spec.continuous for g, spec in groups.items()}
+    if len(set(kinds.values())) > 1:
+        raise ValueError(f"the groups mix discrete and continuous actions ({', '.join(g for g, c in kinds.items() if c)} "
+                         "continuous): one policy needs one kind")
     found = None
     if layouts:
         try:

@@ -123,8 +123,9 @@ def group_dims(env, group: str) -> tuple[int, int, int]:
     return _read_group(group_map, env.observation_spec, env.full_action_spec, group)[:3]
 
 
-def _read_group(group_map: dict, observation_spec, full_action_spec, group: str) -> tuple[int, int, int, object]:
-    """``(n_agents, obs_dim, n_actions, action spec)`` of one group from an env's group map and specs."""
+def _read_group(group_map: dict, observation_spec, full_action_spec, group: str) -> tuple[int, int, int, object, bool]:
+    """``(n_agents, obs_dim, n_actions, action spec, continuous)`` of one group from an env's group map
+    and specs; for continuous actions ``n_actions`` is the width of one agent's action vector."""
     if group not in group_map:
         raise ValueError(f"unknown group {group!r}; the env has {list(group_map)}")
     n_agents = len(group_map[group])
@@ -134,11 +135,15 @@ def _read_group(group_map: dict, observation_spec, full_action_spec, group: str)
         raise ValueError(f"the env needs a flat per-agent observation at {(group, 'observation')!r}")
     action_spec = full_action_spec.get((group, "action"), None)
     n_actions = getattr(getattr(action_spec, "space", None), "n", None)
-    if n_actions is None:
-        kind = "no action spec" if action_spec is None else type(action_spec).__name__
-        raise ValueError(f"actions of group {group!r} at {(group, 'action')!r} must be discrete (categorical), "
-                         f"got {kind}: the actor-attention policy and MAAC's critic are for discrete actions")
-    return n_agents, int(obs_spec.shape[-1]), int(n_actions), action_spec
+    if n_actions is not None:
+        return n_agents, int(obs_spec.shape[-1]), int(n_actions), action_spec, False
+    # Continuous: a bounded box [*, n_agents, action_dim] (mpe2's continuous_actions=True: [0, 1]^5).
+    if (getattr(action_spec, "domain", None) == "continuous" and hasattr(action_spec.space, "low")
+            and len(action_spec.shape) >= 2 and action_spec.shape[-2] == n_agents):
+        return n_agents, int(obs_spec.shape[-1]), int(action_spec.shape[-1]), action_spec, True
+    kind = "no action spec" if action_spec is None else type(action_spec).__name__
+    raise ValueError(f"actions of group {group!r} at {(group, 'action')!r} must be categorical or a bounded "
+                     f"continuous box [n_agents, action_dim], got {kind}")
 
 
 def _group_map(env) -> dict:

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from collections.abc import Mapping
 
@@ -307,7 +308,7 @@ class CrossGroupActorAttentionNet(nn.Module):
 
 class CrossGroupActorAttention(CrossGroupModule):
     """TensorDict wrapper of :class:`CrossGroupActorAttentionNet`: every group's observation in,
-    every group's ``(group, "logits")`` and ``(group, "actor_attention")`` out.
+    every group's ``(group, "logits")`` (``(group, output)``) and ``(group, "actor_attention")`` out.
 
     Example:
         >>> from tensordict import TensorDict
@@ -319,22 +320,31 @@ class CrossGroupActorAttention(CrossGroupModule):
         (torch.Size([2, 1, 4]), ('agent', 0))
     """
 
-    def __init__(self, group_map: Mapping[str, AgentGroupSpec], **net_kwargs) -> None:
+    def __init__(self, group_map: Mapping[str, AgentGroupSpec], *, output: str = "logits", **net_kwargs) -> None:
         net = CrossGroupActorAttentionNet(group_map, **net_kwargs)
         names = net.groups.names
-        out_keys = [(g, "logits") for g in names]
+        out_keys = [(g, output) for g in names]
         if net.head:
             out_keys += [(g, "actor_attention") for g in names]
         super().__init__(net, in_keys=[net.groups.obs_key(g) for g in names], out_keys=out_keys)
 
 
-def make_cross_group_policy(module: CrossGroupActorAttention) -> ProbabilisticTensorDictSequential:
+def make_cross_group_policy(module: CrossGroupActorAttention, specs: GroupSpecs | None = None
+                            ) -> ProbabilisticTensorDictSequential:
     """The probabilistic policy of a :class:`CrossGroupActorAttention`: a categorical over each group's
-    logits, writing ``(group, "action")`` and ``(group, "action_log_prob")`` for every group.
+    logits (continuous ``specs``: a ``TanhNormal`` over its ``loc`` and ``scale``, :func:`continuous_head`),
+    writing ``(group, "action")`` and ``(group, "action_log_prob")`` for every group.
 
-    Its ``get_dist`` is a :class:`~tensordict.nn.CompositeDistribution` with one ``Categorical`` per
+    Its ``get_dist`` is a :class:`~tensordict.nn.CompositeDistribution` with one distribution per
     ``(group, "action")`` (``return_composite=True``); ``module.groups`` is the agent order.
     """
+    names = module.groups.names
+    if specs is not None and specs.continuous:
+        extractors = [continuous_head(g) for g in names]
+        samplers = [ProbabilisticTensorDictModule(**_tanh_normal_kwargs(specs, g)) for g in names]
+        policy = ProbabilisticTensorDictSequential(module, *extractors, *samplers, return_composite=True)
+        policy.groups = module.groups
+        return policy
     samplers = [
         ProbabilisticTensorDictModule(
             in_keys={"logits": (g, "logits")},
@@ -343,7 +353,7 @@ def make_cross_group_policy(module: CrossGroupActorAttention) -> ProbabilisticTe
             return_log_prob=True,
             log_prob_key=(g, "action_log_prob"),
         )
-        for g in module.groups.names
+        for g in names
     ]
     policy = ProbabilisticTensorDictSequential(module, *samplers, return_composite=True)
     policy.groups = module.groups
@@ -362,6 +372,13 @@ def make_policy(env, variant: str | Variant = "ac-head", *, hidden: int = 128, g
     (categorical over the logits; ``action`` sampled in ``RANDOM`` exploration, arg-max in
     ``DETERMINISTIC``) that writes ``(group, "action")``, ``(group, "action_log_prob")``,
     ``(group, "logits")`` and, with an actor head, ``(group, "actor_attention")``.
+
+    **Continuous actions** (a bounded box, e.g. ``make_env(..., continuous_actions=True)``): the
+    same networks output ``2 * action_dim`` numbers per agent at ``(group, "params")``, split by
+    :func:`continuous_head` into ``(group, "loc")`` and ``(group, "scale")``, and a ``TanhNormal``
+    bounded by the action spec samples ``(group, "action")`` (its deterministic mode: the
+    squashed mean), as TorchRL's multi-agent SAC does. Every variant applies: the heads attend over
+    observations, which do not depend on the kind of action.
 
     An env with several groups and no ``group`` gets one actor across them all
     (:class:`CrossGroupActorAttention` in :func:`make_cross_group_policy`): it writes those keys
@@ -401,12 +418,61 @@ def make_policy(env, variant: str | Variant = "ac-head", *, hidden: int = 128, g
         raise ValueError(f"variant {v.name!r} needs the entity layout of the observation: {err}") from None
     if v.local_actor:
         return _make_local_policy(specs, hidden, actor_attention)
+    out = "params" if specs.continuous else "logits"
     if len(specs) > 1:
-        return make_cross_group_policy(CrossGroupActorAttention(specs, **net_kwargs))
+        return make_cross_group_policy(CrossGroupActorAttention(_output_specs(specs), output=out, **net_kwargs), specs)
     (group, spec), = specs.items()
     check_n_agents(spec.n_agents)
-    module = ActorAttention(spec.n_agents, spec.obs_dim, spec.n_actions, group=group, **net_kwargs)
-    return _categorical_actor(module, specs, group)
+    width = 2 * spec.n_actions if spec.continuous else spec.n_actions
+    module = ActorAttention(spec.n_agents, spec.obs_dim, width, group=group, logits_key=(group, out), **net_kwargs)
+    return _actor(module, specs, group)
+
+
+def _output_specs(specs: GroupSpecs) -> GroupSpecs:
+    """``specs`` with each group's output width: ``2 * action_dim`` (loc and scale) when continuous."""
+    if not specs.continuous:
+        return specs
+    return GroupSpecs({g: dataclasses.replace(s, n_actions=2 * s.n_actions) for g, s in specs.items()},
+                      specs.action_specs, specs.layouts)
+
+
+def continuous_head(group: str):
+    """``(group, "params")`` ``[*B, n, 2 * action_dim]`` -> ``(group, "loc")`` and ``(group, "scale")``
+    (TorchRL's ``NormalParamExtractor``: the scale through a biased softplus, so it starts near 1).
+
+    Example:
+        >>> from tensordict import TensorDict
+        >>> td = continuous_head("agent")(TensorDict({("agent", "params"): torch.zeros(2, 3, 10)}, [2]))
+        >>> td["agent", "loc"].shape, round(float(td["agent", "scale"][0, 0, 0]), 3)
+        (torch.Size([2, 3, 5]), 1.0)
+    """
+    from tensordict.nn import NormalParamExtractor, TensorDictModule
+
+    return TensorDictModule(NormalParamExtractor(), in_keys=[(group, "params")],
+                            out_keys=[(group, "loc"), (group, "scale")])
+
+
+def _tanh_normal_kwargs(specs: GroupSpecs, group: str) -> dict:
+    """The sampler of one continuous group: a ``TanhNormal`` inside the box of its action spec."""
+    from torchrl.modules import TanhNormal
+
+    spec = specs.action_specs[group]
+    n, d = specs[group].n_agents, specs[group].n_actions
+    # The per-agent bounds [n, d] of one joint step (a batched env's spec has leading env dims).
+    low, high = (bound.reshape(-1, n, d)[0].clone() for bound in (spec.space.low, spec.space.high))
+    return dict(in_keys=[(group, "loc"), (group, "scale")], out_keys=[specs[group].action_key or (group, "action")],
+                distribution_class=TanhNormal, distribution_kwargs={"low": low, "high": high},
+                return_log_prob=True, log_prob_key=(group, "action_log_prob"))
+
+
+def _actor(module, specs: GroupSpecs, group: str) -> ProbabilisticActor:
+    """The policy of one group: a categorical over its logits or, continuous, a ``TanhNormal``."""
+    if not specs.continuous:
+        return _categorical_actor(module, specs, group)
+    from tensordict.nn import TensorDictSequential
+
+    return ProbabilisticActor(TensorDictSequential(module, continuous_head(group)), spec=specs.action_specs[group],
+                              **_tanh_normal_kwargs(specs, group))
 
 
 def _categorical_actor(module, specs: GroupSpecs, group: str) -> ProbabilisticActor:
@@ -430,15 +496,18 @@ def _make_local_policy(specs: GroupSpecs, hidden: int, attention: str):
 
     from .local_actor import LocalActorAttention
 
-    actors = {g: LocalActorAttention(specs.layouts[g], spec.n_actions, group=g, hidden=hidden, attention=attention)
+    continuous = specs.continuous
+    actors = {g: LocalActorAttention(specs.layouts[g], 2 * spec.n_actions if continuous else spec.n_actions, group=g,
+                                     logits_key=(g, "params" if continuous else "logits"), hidden=hidden,
+                                     attention=attention)
               for g, spec in specs.items()}
     if len(actors) == 1:
         (g,) = actors
-        return _categorical_actor(actors[g], specs, g)
+        return _actor(actors[g], specs, g)
     module = TensorDictSequential(*actors.values())
     module.groups = AgentGroups(specs)
     for g, actor in actors.items():  # per-agent clipping: where this group's agents sit among all
         offset = module.groups.names.index(g)
         for p in actor.parameters():
             p.agent_offset = sum(module.groups.sizes[:offset])
-    return make_cross_group_policy(module)
+    return make_cross_group_policy(module, specs)

@@ -42,6 +42,11 @@ class AttentionCriticNet(nn.Module):
     scaled by ``1/sqrt(attend_dim)``. A per-agent Q head maps ``[f_i(o_i), heads_i]`` to a Q-value
     for every action of agent ``i``: ``Q_i`` depends on the other agents' actions, not on ``a_i``.
 
+    With ``continuous=True`` it is the critic for continuous actions, ``Q_i(o, a)``: both of agent
+    ``i``'s encoders read its observation and its action vector (``n_actions`` is then the action
+    width), so ``g_i(o_i, a_i)`` makes the keys and values that the other agents attend to and
+    ``f_i(o_i, a_i)`` the query, and the Q head returns one value per agent.
+
     As in MAAC, the gradients of the parts that receive every agent's loss (the shared heads and
     the state-action encoders, which feed the other agents' keys and values) are scaled by
     ``1/n_agents`` (``scale_shared_grads``). With ``uniform=True`` every attention weight is
@@ -49,7 +54,8 @@ class AttentionCriticNet(nn.Module):
     zero and the parameters and code path stay those of the attention critic.
 
     Forward:
-        ``(observation [*B, N, obs_dim], action [*B, N] int)`` -> ``(action_value [*B, N, n_actions],
+        ``(observation [*B, N, obs_dim], action [*B, N] int)`` (continuous: ``action [*B, N, n_actions]``
+        float) -> ``(action_value [*B, N, n_actions]`` (continuous: ``[*B, N, 1]``),
         attention [*B, N, n_heads, N], attention_logits [*B, N, n_heads, N])``; attention has a
         zero diagonal and rows summing to one; the logits' diagonal is zero (not used).
 
@@ -58,6 +64,9 @@ class AttentionCriticNet(nn.Module):
         >>> q, att, logits = net(torch.randn(4, 3, 18), torch.randint(5, (4, 3)))
         >>> q.shape, att.shape
         (torch.Size([4, 3, 5]), torch.Size([4, 3, 2, 3]))
+        >>> net = AttentionCriticNet(3, 18, 5, hidden=16, n_heads=2, continuous=True)
+        >>> net(torch.randn(4, 3, 18), torch.rand(4, 3, 5))[0].shape
+        torch.Size([4, 3, 1])
     """
 
     def __init__(
@@ -71,6 +80,7 @@ class AttentionCriticNet(nn.Module):
         attend_dim: int | None = None,
         scale_shared_grads: bool = True,
         uniform: bool = False,
+        continuous: bool = False,
     ) -> None:
         super().__init__()
         check_n_agents(n_agents)
@@ -84,25 +94,20 @@ class AttentionCriticNet(nn.Module):
         self.n_agents, self.obs_dim, self.n_actions = n_agents, obs_dim, n_actions
         self.hidden, self.n_heads, self.attend_dim = hidden, n_heads, attend_dim
         self.grad_scale = 1.0 / n_agents if scale_shared_grads else 1.0
-        self.uniform = bool(uniform)
+        self.uniform, self.continuous = bool(uniform), bool(continuous)
         self.state_action_encoder = AgentLinear(n_agents, obs_dim + n_actions, hidden, grad_scale=self.grad_scale)
-        self.state_encoder = AgentLinear(n_agents, obs_dim, hidden)
+        self.state_encoder = AgentLinear(n_agents, obs_dim + (n_actions if continuous else 0), hidden)
         # Shared heads, stacked [n_heads, hidden, attend_dim] and applied with one einsum each.
         bound = 1.0 / math.sqrt(hidden)
         self.head_query = nn.Parameter(torch.empty(n_heads, hidden, attend_dim).uniform_(-bound, bound))
         self.head_key = nn.Parameter(torch.empty(n_heads, hidden, attend_dim).uniform_(-bound, bound))
         self.head_value = nn.Parameter(torch.empty(n_heads, hidden, attend_dim).uniform_(-bound, bound))
         self.head_value_bias = nn.Parameter(torch.empty(n_heads, attend_dim).uniform_(-bound, bound))
-        self.q_head = AgentMLP(n_agents, [hidden + n_heads * attend_dim, hidden, n_actions])
+        self.q_head = AgentMLP(n_agents, [hidden + n_heads * attend_dim, hidden, 1 if continuous else n_actions])
 
     def forward(self, observation: torch.Tensor, action: torch.Tensor):
         check_agent_features(observation, "observation", self.n_agents, self.obs_dim)
-        action = check_agent_actions(action, "action", self.n_agents, self.n_actions)
-        if action.shape[:-1] != observation.shape[:-2]:
-            raise ValueError(
-                f"observation batch {tuple(observation.shape[:-2])} and action batch "
-                f"{tuple(action.shape[:-1])} differ"
-            )
+        action = _checked_actions(action, observation, self.n_agents, self.n_actions, self.continuous)
         return self._compute(observation, action)
 
     def _compute(self, observation: torch.Tensor, action: torch.Tensor):
@@ -112,9 +117,14 @@ class AttentionCriticNet(nn.Module):
         # Everything runs agent-major ([N, *B, ...]): per-agent layers are one baddbmm each on
         # contiguous memory, and the shared heads one GEMM over all N * B rows.
         obs = observation.movedim(-2, 0)  # [N, *B, obs]
-        one_hot_actions = one_hot(action, self.n_actions, observation.dtype).movedim(-2, 0)
-        sa_enc = act(self.state_action_encoder.forward_agent_major(torch.cat([obs, one_hot_actions], dim=-1)))
-        s_enc = act(self.state_encoder.forward_agent_major(obs))  # [N, *B, hidden]
+        if self.continuous:
+            state_action = torch.cat([obs, action.movedim(-2, 0).to(obs.dtype)], dim=-1)
+            sa_enc = act(self.state_action_encoder.forward_agent_major(state_action))
+            s_enc = act(self.state_encoder.forward_agent_major(state_action))  # f_i(o_i, a_i): Q_i reads a_i
+        else:
+            one_hot_actions = one_hot(action, self.n_actions, observation.dtype).movedim(-2, 0)
+            sa_enc = act(self.state_action_encoder.forward_agent_major(torch.cat([obs, one_hot_actions], dim=-1)))
+            s_enc = act(self.state_encoder.forward_agent_major(obs))  # [N, *B, hidden]
         # Shared heads as one [hidden, heads * d] matrix each; keys and values in one GEMM
         # ([k | v], the key part with a zero bias).
         wq = scale_grad(self.head_query, s).movedim(0, 1).flatten(1)
@@ -144,6 +154,19 @@ class AttentionCriticNet(nn.Module):
         return q_values.movedim(0, -2), attention, logits
 
 
+def _checked_actions(action, observation: torch.Tensor, n_agents: int, n_actions: int, continuous: bool):
+    """Actions checked against the observation's batch: indices ``[*B, N]`` or, continuous, ``[*B, N, d]``."""
+    if continuous:
+        check_agent_features(action, "action", n_agents, n_actions)
+        batch = tuple(action.shape[:-2])
+    else:
+        action = check_agent_actions(action, "action", n_agents, n_actions)
+        batch = tuple(action.shape[:-1])
+    if batch != tuple(observation.shape[:-2]):
+        raise ValueError(f"observation batch {tuple(observation.shape[:-2])} and action batch {batch} differ")
+    return action
+
+
 def _attend_by_broadcast(q: torch.Tensor, k: torch.Tensor, v: torch.Tensor, scale: float):
     """Attention of agent-major ``q, k, v [N, *B, H, d]`` -> ``(heads [N(i), *B, H, d], attention,
     logits [N(i), N(j), *B, H])``; the logits' diagonal is zeroed."""
@@ -166,7 +189,9 @@ class CentralisedMLPCriticNet(nn.Module):
 
     Agent ``i``'s Q head reads every agent's observation and the *other* agents' actions (one-hot)
     and returns a Q-value for each of its own actions: two LeakyReLU hidden layers, per-agent
-    parameters (a shared MLP would give all agents the same Q-vector, DESIGN §2).
+    parameters (a shared MLP would give all agents the same Q-vector, DESIGN §2). With
+    ``continuous=True`` it reads every agent's action vector, its own included, and returns
+    ``Q_i(o, a)`` ``[*B, N, 1]`` (TorchRL's centralised ``MultiAgentMLP`` critic of multi-agent SAC).
 
     Example:
         >>> net = CentralisedMLPCriticNet(3, 18, 5, hidden=16)
@@ -174,23 +199,28 @@ class CentralisedMLPCriticNet(nn.Module):
         torch.Size([4, 3, 5])
     """
 
-    def __init__(self, n_agents: int, obs_dim: int, n_actions: int, *, hidden: int = 128) -> None:
+    def __init__(self, n_agents: int, obs_dim: int, n_actions: int, *, hidden: int = 128,
+                 continuous: bool = False) -> None:
         super().__init__()
         check_n_agents(n_agents)
         for value, name in ((obs_dim, "obs_dim"), (n_actions, "n_actions"), (hidden, "hidden")):
             check_positive_int(value, name)
         self.n_agents, self.obs_dim, self.n_actions = n_agents, obs_dim, n_actions
+        self.continuous = bool(continuous)
         others = torch.tensor([[j for j in range(n_agents) if j != i] for i in range(n_agents)])
         self.register_buffer("others", others, persistent=False)  # [N, N-1]
-        width = n_agents * obs_dim + (n_agents - 1) * n_actions
-        self.mlp = AgentMLP(n_agents, [width, hidden, hidden, n_actions])
+        width = n_agents * obs_dim + (n_agents if continuous else n_agents - 1) * n_actions
+        self.mlp = AgentMLP(n_agents, [width, hidden, hidden, 1 if continuous else n_actions])
 
     def forward(self, observation: torch.Tensor, action: torch.Tensor) -> torch.Tensor:
         check_agent_features(observation, "observation", self.n_agents, self.obs_dim)
-        action = check_agent_actions(action, "action", self.n_agents, self.n_actions)
+        action = _checked_actions(action, observation, self.n_agents, self.n_actions, self.continuous)
         n = self.n_agents
         batch = observation.shape[:-2]
         obs_all = observation.flatten(-2).unsqueeze(-2).expand(*batch, n, n * self.obs_dim)
+        if self.continuous:
+            actions = action.to(observation.dtype).flatten(-2).unsqueeze(-2).expand(*batch, n, n * self.n_actions)
+            return self.mlp(torch.cat([obs_all, actions], dim=-1))
         other_actions = one_hot(action[..., self.others], self.n_actions, observation.dtype)  # [*B, N, N-1, A]
         x = torch.cat([obs_all, other_actions.flatten(-2)], dim=-1)
         return self.mlp(x)
@@ -209,7 +239,8 @@ class AttentionCritic(_CriticModule):
     """TensorDict wrapper of :class:`AttentionCriticNet` (MAAC's critic).
 
     Reads ``(group, "observation")`` and ``(group, "action")`` of all agents; writes
-    ``(group, "action_value")`` ``[*B, N, n_actions]``, ``(group, "critic_attention")``
+    ``(group, "action_value")`` ``[*B, N, n_actions]`` (``continuous=True``:
+    ``(group, "state_action_value")`` ``[*B, N, 1]``, the key of TorchRL's ``SACLoss``), ``(group, "critic_attention")``
     ``[*B, N, n_heads, N]`` and ``(group, "critic_attention_logits")`` (used by the loss's
     attention regulariser). Every key can be overridden.
 
@@ -241,7 +272,7 @@ class AttentionCritic(_CriticModule):
             net,
             in_keys=[observation_key or (group, "observation"), action_key or (group, "action")],
             out_keys=[
-                action_value_key or (group, "action_value"),
+                action_value_key or (group, _value_name(net.continuous)),
                 attention_key or (group, "critic_attention"),
                 attention_logits_key or (group, "critic_attention_logits"),
             ],
@@ -273,13 +304,19 @@ class MLPCritic(_CriticModule):
         action_key: NestedKey | None = None,
         action_value_key: NestedKey | None = None,
         hidden: int = 128,
+        continuous: bool = False,
     ) -> None:
-        net = CentralisedMLPCriticNet(n_agents, obs_dim, n_actions, hidden=hidden)
+        net = CentralisedMLPCriticNet(n_agents, obs_dim, n_actions, hidden=hidden, continuous=continuous)
         super().__init__(
             net,
             in_keys=[observation_key or (group, "observation"), action_key or (group, "action")],
-            out_keys=[action_value_key or (group, "action_value")],
+            out_keys=[action_value_key or (group, _value_name(continuous))],
         )
+
+
+def _value_name(continuous: bool) -> str:
+    """A critic's output: Q of every discrete action, or Q(o, a) under TorchRL's ``SACLoss`` key."""
+    return "state_action_value" if continuous else "action_value"
 
 
 class CrossGroupCriticNet(nn.Module):
@@ -309,7 +346,8 @@ class CrossGroupCriticNet(nn.Module):
         self.groups = AgentGroups(group_map)
         g = self.groups
         network = AttentionCriticNet if attention else CentralisedMLPCriticNet
-        self.net = network(g.n_agents, g.max_obs_dim, g.max_actions, **net_kwargs)
+        self.continuous = any(spec.continuous for spec in g.specs.values())
+        self.net = network(g.n_agents, g.max_obs_dim, g.max_actions, continuous=self.continuous, **net_kwargs)
         self.attention = attention
         self.n_actions = g.max_actions  # MAACLoss reads it (e.g. for target_entropy="auto")
 
@@ -320,7 +358,7 @@ class CrossGroupCriticNet(nn.Module):
                              f"({2 * k} tensors), got {len(inputs)}")
         observations = inputs[:k]
         self.groups.check_observations(observations)
-        action = self.groups.check_actions(inputs[k:], tuple(observations[0].shape[:-2]))
+        action = self.groups.check_actions(inputs[k:], tuple(observations[0].shape[:-2]), continuous=self.continuous)
         observation = self.groups.pad(observations)
         if not self.attention:
             return self._per_group(self.net(observation, action))
@@ -350,7 +388,8 @@ class CrossGroupAttentionCritic(CrossGroupModule):
     def __init__(self, group_map: Mapping[str, AgentGroupSpec], **net_kwargs) -> None:
         net = CrossGroupCriticNet(group_map, attention=self._ATTENTION, **net_kwargs)
         names = net.groups.names
-        outs = ("action_value", "critic_attention", "critic_attention_logits") if self._ATTENTION else ("action_value",)
+        value = _value_name(net.continuous)
+        outs = (value, "critic_attention", "critic_attention_logits") if self._ATTENTION else (value,)
         super().__init__(
             net,
             in_keys=[net.groups.obs_key(g) for g in names] + [net.groups.action_key(g) for g in names],
@@ -378,6 +417,8 @@ def make_critic(
 
     Sizes and keys come from one read of the env's specs
     (:func:`~torchrl_actor_attn.envs.specs.group_specs`), as in :func:`~torchrl_actor_attn.make_policy`.
+    An env with continuous actions gets the critic's ``continuous=True`` form, ``Q_i(o, a)`` at
+    ``(group, "state_action_value")``, which TorchRL's ``SACLoss`` reads (docs/torchrl.md).
     Variants with a critic head get :class:`AttentionCritic`; the others :class:`MLPCritic`. An env
     with several agent groups and no ``group`` gets the critic over all of them
     (:class:`~torchrl_actor_attn.modules.critic.CrossGroupAttentionCritic` or
@@ -399,5 +440,6 @@ def make_critic(
     check_n_agents(spec.n_agents)
     if v.critic_head:
         return AttentionCritic(spec.n_agents, spec.obs_dim, spec.n_actions, group=group, hidden=hidden,
-                               n_heads=n_heads, uniform=v.uniform_critic)
-    return MLPCritic(spec.n_agents, spec.obs_dim, spec.n_actions, group=group, hidden=hidden)
+                               n_heads=n_heads, uniform=v.uniform_critic, continuous=spec.continuous)
+    return MLPCritic(spec.n_agents, spec.obs_dim, spec.n_actions, group=group, hidden=hidden,
+                     continuous=spec.continuous)

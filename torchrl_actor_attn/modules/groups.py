@@ -129,17 +129,25 @@ class AgentGroups:
         if len(batches) > 1:
             raise ValueError(f"the groups' observations have different batch shapes {sorted(batches)}")
 
-    def check_actions(self, actions: Sequence[torch.Tensor], batch: tuple[int, ...]) -> torch.Tensor:
-        """The groups' actions checked (count, dtype, range, batch) and joined ``[*B, N]``."""
+    def check_actions(self, actions: Sequence[torch.Tensor], batch: tuple[int, ...], *,
+                      continuous: bool = False) -> torch.Tensor:
+        """The groups' actions checked (count, dtype, range, batch) and joined ``[*B, N]``; continuous
+        action vectors ``[*B, n_g, d_g]`` are zero-padded to the widest and joined ``[*B, N, max d]``."""
         if len(actions) != len(self):
             raise ValueError(f"expected one action per group {self.names}, got {len(actions)}")
         joined = []
         for a, name, spec in zip(actions, self.names, self.specs.values()):
-            a = check_agent_actions(a, f"action of group {name!r}", spec.n_agents, spec.n_actions)
-            if tuple(a.shape[:-1]) != batch:
-                raise ValueError(f"action of group {name!r} has batch {tuple(a.shape[:-1])}, the observations {batch}")
+            what = f"action of group {name!r}"
+            if continuous:
+                check_agent_features(a, what, spec.n_agents, spec.n_actions)
+                a_batch, a = tuple(a.shape[:-2]), nn.functional.pad(a, (0, self.max_actions - a.shape[-1]))
+            else:
+                a = check_agent_actions(a, what, spec.n_agents, spec.n_actions)
+                a_batch = tuple(a.shape[:-1])
+            if a_batch != batch:
+                raise ValueError(f"{what} has batch {a_batch}, the observations {batch}")
             joined.append(a)
-        return torch.cat(joined, dim=-1)
+        return torch.cat(joined, dim=-1 if not continuous else -2)
 
 
 class CrossGroupModule(CheckedModule):

@@ -164,6 +164,9 @@ class MAACLoss(DiscreteSACLoss):
         for value, name in ((attention_reg, "attention_reg"), (logits_reg, "logits_reg")):
             if value < 0:
                 raise ValueError(f"{name} must be >= 0, got {value!r}")
+        if getattr(getattr(qvalue_network, "net", None), "continuous", False):
+            raise ValueError("the critic is for continuous actions (Q(o, a)); MAACLoss is discrete SAC: train it with "
+                             "TorchRL's SACLoss (torchrl_actor_attn.objectives.continuous_sac_loss)")
         if num_actions is None:
             num_actions = getattr(getattr(qvalue_network, "net", None), "n_actions", None)
         if num_actions is None:

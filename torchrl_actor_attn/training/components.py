@@ -17,7 +17,7 @@ from .._validation import ArgumentTypeError, check_int, check_positive
 from ..envs import make_env, make_simple_spread_env
 from ..modules.actor import make_policy
 from ..modules.critic import make_critic
-from ..objectives import MAACLoss
+from ..objectives import MAACLoss, continuous_sac_loss
 from .bfloat16 import (
     bfloat16_gemms_in_float32,
     computes_bfloat16_in_float32,
@@ -154,9 +154,9 @@ def make_training_env(config: TrainConfig, *, seed: int | None = None, num_envs:
         {'adversary': 2, 'agent': 1}
     """
     kwargs = config.scenario_kwargs
-    if config.scenario == TASK and not config.paper_task:  # partial observability: the generic env
+    if config.scenario == TASK and (config.continuous or not config.paper_task):  # the generic env
         kwargs = {"N": config.n_agents, "local_ratio": config.local_ratio, **kwargs}
-    if config.paper_task:
+    if config.paper_task and not config.continuous:  # the lean env is simple_spread's discrete one
         return make_simple_spread_env(n_agents=config.n_agents, max_cycles=config.max_cycles,
                                       local_ratio=config.local_ratio, seed=seed, num_envs=num_envs,
                                       **config.scenario_kwargs)
@@ -175,12 +175,14 @@ def env_agents(env) -> int:
     return sum(len(agents) for agents in env.group_map.values())
 
 
-def build_components(config: TrainConfig, env=None, device: str | torch.device | None = None):
+def build_components(config: TrainConfig, env=None, device: str | torch.device | None = None, *, modules=None):
     """``(env, policy, critic, loss, target_updater)`` for a config; the pieces a user could build by hand.
 
     The env steps where the factory puts it (the CPU); policy, critic and loss (with its target
     networks and ``log_alpha``) are on ``device`` (default: :func:`resolve_device` of
-    ``config.device``).
+    ``config.device``). ``modules``, a function ``env -> (policy, critic)``, replaces the config
+    variant's modules by others with the same keys (``benchmarks/stock_masac.py`` trains TorchRL's
+    own multi-agent SAC modules this way); the config's ``variant`` then only names the run.
 
     Example:
         >>> cfg = TrainConfig(hidden=16, n_heads=2, device="cpu")
@@ -192,17 +194,25 @@ def build_components(config: TrainConfig, env=None, device: str | torch.device |
     env = env or make_training_env(config, seed=config.seed)
     # Moved before the loss is built, so that the loss's functional parameters are these very
     # tensors (the collector's policy and the loss's actor share weights, no copy to sync).
-    policy = make_policy(env, config.variant, hidden=config.hidden, actor_attention=config.actor_attention).to(device)
-    critic = make_critic(env, config.variant, hidden=config.hidden, n_heads=config.n_heads).to(device)
-    loss = MAACLoss(
-        policy,
-        critic,
-        num_qvalue_nets=config.num_qvalue_nets,
-        alpha_init=config.alpha,
-        fixed_alpha=not config.learn_alpha,
-        target_entropy=config.target_entropy,
+    if modules is None:
+        policy = make_policy(env, config.variant, hidden=config.hidden, actor_attention=config.actor_attention)
+        critic = make_critic(env, config.variant, hidden=config.hidden, n_heads=config.n_heads)
+    else:
+        policy, critic = modules(env)
+    policy, critic = policy.to(device), critic.to(device)
+    if config.continuous:
+        loss = continuous_sac_loss(env, policy, critic, num_qvalue_nets=config.num_qvalue_nets, alpha_init=config.alpha,
+                                   fixed_alpha=not config.learn_alpha)
+    else:
+        loss = MAACLoss(
+            policy,
+            critic,
+            num_qvalue_nets=config.num_qvalue_nets,
+            alpha_init=config.alpha,
+            fixed_alpha=not config.learn_alpha,
+            target_entropy=config.target_entropy,
         actor_loss_form=config.actor_loss_form,
-    )
+        )
     loss.to(device)  # the tensors the loss makes itself (alpha, target entropy) follow
     loss.make_value_estimator(ValueEstimators.TD0, gamma=config.gamma)
     updater = FusedSoftUpdate(loss, tau=config.tau)

@@ -117,10 +117,12 @@ class TrainConfig:
     gamma: float = _f(0.99, "discount")
     alpha: float = _f(ALPHA_INIT, "entropy coefficient; the initial value when learned (MAAC: fixed 1 / reward_scale = 0.01)")
     learn_alpha: bool = _f(not FIXED_ALPHA, "learn alpha towards target_entropy (MAAC: false, fixed alpha)")
-    target_entropy: float = _f(TARGET_ENTROPY, "target policy entropy (nats) when alpha is learned (log 5 = 1.61 is uniform)")
+    target_entropy: float = _f(TARGET_ENTROPY, "target policy entropy (nats) when alpha is learned (log 5 = 1.61 is uniform); "
+                                               "continuous actions take SAC's -action_dim per agent instead")
     lr_alpha: float = _f(1e-3, "Adam learning rate of log(alpha) when learned")
     num_qvalue_nets: int = _f(1, "1 (MAAC) or 2 (clipped double Q)")
-    actor_loss_form: str = _f(ACTOR_LOSS_FORM, "'expectation' (exact discrete-SAC expectation) or 'sample' (MAAC)")
+    actor_loss_form: str = _f(ACTOR_LOSS_FORM, "'expectation' (exact discrete-SAC expectation) or 'sample' (MAAC); "
+                                               "continuous actions always sample (TorchRL's SACLoss)")
     critic_grad_clip: float | None = _f(None, "critic grad-norm clip (None: MAAC's 10 * n_agents)")
     actor_grad_clip: float = _f(0.5, "actor grad-norm clip, per agent (MAAC)")
     normalize_rewards: bool = _f(True, "standardise rewards by the running mean/std of all stored rewards (MAAC)")
@@ -262,14 +264,23 @@ class TrainConfig:
         # mpe2 (and torch) are imported only to check given arguments: a bad flag answers without them.
         from ..envs.scenarios import scenario_arguments
 
-        unknown = sorted(set(kwargs) - set(scenario_arguments(self.scenario)) - set(own))
+        takes = set(scenario_arguments(self.scenario)) | {"continuous_actions"}
+        unknown = sorted(set(kwargs) - takes - set(own))
         if unknown:
             problems.append(f"scenario {self.scenario!r} takes no argument {', '.join(map(repr, unknown))}; it takes: "
-                            f"{', '.join(sorted(set(scenario_arguments(self.scenario)) - set(own)))}")
+                            f"{', '.join(sorted(takes - set(own)))}")
+        if not isinstance(kwargs.get("continuous_actions", False), bool):
+            problems.append(f"scenario_kwargs 'continuous_actions' must be true or false, got {kwargs['continuous_actions']!r}")
         return problems
 
     def to_dict(self) -> dict[str, Any]:
         return dataclasses.asdict(self)
+
+    @property
+    def continuous(self) -> bool:
+        """Continuous actions (``scenario_kwargs={"continuous_actions": True}``): the policy is a
+        ``TanhNormal`` and the loss TorchRL's own ``SACLoss`` (:func:`~torchrl_actor_attn.training.build_components`)."""
+        return self.scenario_kwargs.get("continuous_actions") is True
 
     @property
     def paper_task(self) -> bool:

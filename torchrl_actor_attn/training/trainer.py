@@ -70,6 +70,8 @@ class Trainer:
             ``last.pt`` (killed before its first checkpoint) starts again from the beginning.
         overwrite: replace the run already in ``config.run_dir`` (its own files are deleted when
             :meth:`run` starts). Without it, a folder holding a run is refused.
+        modules: ``env -> (policy, critic)`` in place of the variant's
+            (:func:`~torchrl_actor_attn.training.build_components`); pass the same one to resume.
 
     Devices (``config.device``, resolved by :func:`~torchrl_actor_attn.training.components.resolve_device`,
     ``"auto"``: CUDA when present): the envs step on the CPU (mpe2 is numpy); the policy, the
@@ -90,7 +92,7 @@ class Trainer:
         (12, True)
     """
 
-    def __init__(self, config: TrainConfig, *, resume: bool = False, overwrite: bool = False) -> None:
+    def __init__(self, config: TrainConfig, *, resume: bool = False, overwrite: bool = False, modules=None) -> None:
         self.config = config.validate()
         for name, value in (("resume", resume), ("overwrite", overwrite)):
             if not isinstance(value, bool):
@@ -113,7 +115,8 @@ class Trainer:
                 )
         self.resume, self.overwrite = resume, overwrite
         self._seed_everything(config.seed)
-        self.env, self.policy, self.critic, self.loss, self.updater = build_components(config, device=self.device)
+        self.env, self.policy, self.critic, self.loss, self.updater = build_components(config, device=self.device,
+                                                                                       modules=modules)
         self.groups = list(self.env.group_map)  # simple_spread: ["agent"]
         if config.best_group is not None and config.best_group not in self.groups:
             raise ValueError(f"best_group {config.best_group!r} is not a group of {config.scenario!r}; its groups: "
