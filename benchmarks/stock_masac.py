@@ -11,12 +11,15 @@ Usage (the flags of ``actor-attn train``; ``--variant`` only names the run, ``no
     python benchmarks/stock_masac.py --scenario-kwargs '{"continuous_actions": true}' --episodes 20000 \\
         --num-qvalue-nets 2 --seed 0 --run-dir runs/continuous/stock-masac__s0
     python benchmarks/stock_masac.py --resume runs/continuous/stock-masac__s0
+    python benchmarks/stock_masac.py --eval runs/continuous/stock-masac__s0/best.pt --episodes 100
+        (what ``actor-attn eval`` writes, beside the checkpoint: it cannot rebuild these modules)
 """
 
 from __future__ import annotations
 
 import argparse
 import json
+import shlex
 import sys
 
 
@@ -53,14 +56,52 @@ def stock_modules(env, hidden: int):
     return policy, critic
 
 
+def evaluate_checkpoint(checkpoint: str, episodes: int, seed: int, command: str) -> dict:
+    """``actor-attn eval``'s report for a checkpoint of this script: the policy rebuilt from the stock
+    modules, evaluated on the same seeded simple_spread episodes."""
+    from torchrl_actor_attn.checkpoint import load_checkpoint, load_state_dict_checked
+    from torchrl_actor_attn.evaluation.evaluator import evaluate
+    from torchrl_actor_attn.training import TrainConfig
+    from torchrl_actor_attn.training.components import make_training_env
+
+    state = load_checkpoint(checkpoint)
+    config = TrainConfig.from_dict(state["config"], strict=False)
+    env = make_training_env(config)
+    policy, _ = stock_modules(env, config.hidden)
+    load_state_dict_checked(policy, state.get("policy"), checkpoint, "stock multi-agent SAC policy")
+    result = evaluate(policy, env=env, episodes=episodes, seed=seed)
+    return {"checkpoint": checkpoint, "variant": "stock-masac", "command": command, **result.to_dict()}
+
+
 def main(argv: list[str] | None = None) -> int:
-    from torchrl_actor_attn.cli._common import add_config_arguments, command_line, config_from_args
+    from torchrl_actor_attn.cli._common import (
+        add_config_arguments,
+        command_line,
+        config_from_args,
+        portable_arg,
+    )
     from torchrl_actor_attn.training.config import TrainConfig, resumed_config
 
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     add_config_arguments(parser)
     parser.add_argument("--resume", metavar="RUN_DIR", default=None, help="continue the run in RUN_DIR")
+    parser.add_argument("--eval", metavar="CHECKPOINT", default=None,
+                        help="evaluate a checkpoint of this script instead (writes CHECKPOINT's .eval.json)")
+    parser.add_argument("--seed-eval", type=int, default=0, help="first episode seed of --eval")
     args = parser.parse_args(argv)
+    if args.eval is not None:
+        from pathlib import Path
+
+        from torchrl_actor_attn.checkpoint import atomic_write_text
+
+        episodes = 100 if args.episodes is None else args.episodes
+        command = shlex.join(["python", "benchmarks/stock_masac.py",
+                              *map(portable_arg, sys.argv[1:] if argv is None else argv)])
+        report = evaluate_checkpoint(args.eval, episodes, args.seed_eval, command)
+        out = Path(args.eval).with_suffix(".eval.json")
+        atomic_write_text(out, json.dumps(report, indent=2))
+        print(f"stock-masac: paper_mean_reward {report['paper_mean_reward']:.3f} over {episodes} episodes; written: {out}")
+        return 0
     settings = config_from_args(args)
     settings.setdefault("variant", "no-head")
     config = resumed_config(args.resume, settings) if args.resume else TrainConfig.from_dict(settings).validate()

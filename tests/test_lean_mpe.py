@@ -30,6 +30,18 @@ def test_the_lean_step_equals_the_stock_one(scenario):
     check_env_specs(lean_env)
 
 
+@pytest.mark.parametrize("scenario", [*SCENARIOS, "simple_spread"])
+def test_the_lean_continuous_step_equals_the_stock_one(scenario):
+    """mpe2's continuous actions: the lean step clips as mpe2's ClipOutOfBoundsWrapper does (a random
+    action of the spec is inside the box; tests/test_continuous.py sends one outside it)."""
+    lean_env, lean = _rollout(scenario, True, continuous_actions=True)
+    stock = _rollout(scenario, False, continuous_actions=True)[1]
+    assert lean_env.lean
+    for key in stock.keys(True, True):
+        assert torch.equal(lean.get(key), stock.get(key)), key
+    check_env_specs(lean_env)
+
+
 def test_partial_observability_simple_spread_goes_lean_too():
     env, lean = _rollout("simple_spread", True, num_agent_neighbors=1)
     assert isinstance(env, LeanMPEWrapper) and env.lean

@@ -447,6 +447,15 @@ def test_another_scenario_resumes_bit_exact_too(tmp_path):
     _signal_then_resume(run, reference, tmp_path, signal.SIGTERM, episodes=16)
 
 
+def test_a_continuous_run_resumes_bit_exact_too(tmp_path):
+    """Continuous actions (TorchRL's SACLoss, the TanhNormal policy's draws) resume as exactly."""
+    run = [*KILL_RUN[:1], "16", *KILL_RUN[2:], "--scenario-kwargs", '{"continuous_actions": true}',
+           "--num-qvalue-nets", "2"]
+    reference = tmp_path / "reference"
+    _run_cli("train", *run, "--run-dir", str(reference))
+    _signal_then_resume(run, reference, tmp_path, signal.SIGTERM, episodes=16)
+
+
 def _signal_then_resume(run_args, reference, tmp_path, sig, episodes: int = 40) -> None:
     delay = random.Random(time.time_ns()).uniform(0.0, 1.0)
     run_dir = tmp_path / "run"

@@ -44,8 +44,12 @@ def continuous_sac_loss(env, policy, critic, **sac_kwargs) -> SACLoss:
         (('agent', 'state_action_value'), -5.0)
     """
     specs = group_specs(env)
-    if len(specs) != 1 or not specs.continuous:
+    if not specs.continuous:
         raise ValueError(f"continuous_sac_loss needs one group of continuous actions, got {specs!r}")
+    if len(specs) != 1:
+        raise ValueError(f"continuous_sac_loss needs one group of continuous actions, got {specs!r}: one SACLoss "
+                         "reads one group's keys (across groups, build a SACLoss per group with set_keys, "
+                         "docs/continuous.md)")
     (group, spec), = specs.items()
     sac_kwargs.setdefault("target_entropy", -float(spec.n_actions))
     loss = SACLoss(policy, critic, **sac_kwargs)
