@@ -226,6 +226,34 @@ def test_the_cli_trains_evaluates_and_explains_a_continuous_run(tmp_path):
 
     policy, env, _ = load_policy(run / "best.pt")
     assert policy(env.reset())["agent", "action"].shape == (3, 5)
+    out = tmp_path / "explain"
+    assert main(["explain", str(run / "best.pt"), "--steps", "1-2", "--no-gif", "--n-samples", "2", "--html",
+                 "--out", str(out)]) == 0
+    episode = json.loads((out / "seed0.json").read_text())["episode"]
+    assert len(episode["actions"][0][0]) == 5 and len(episode["actor_attention"][0]) == 3  # action vectors
+    assert (out / "seed0.png").is_file() and "action" in (out / "seed0.html").read_text()
+    faith = tmp_path / "faith.json"
+    assert main(["faithfulness", str(run / "best.pt"), "--states", "16", "--n-samples", "2", "--draws", "2",
+                 "--adversarial-states", "4", "--adversarial-steps", "2", "--episodes", "1", "--out", str(faith)]) == 0
+    report = json.loads(faith.read_text())
+    assert "log-density" in json.dumps(report) and report["critic"]["trained"]["keys"] == 2
+
+
+def test_key_importance_of_a_continuous_policy_is_the_log_density_of_its_mean_action():
+    from torchrl_actor_attn.explain.importance import KeyInputs, key_importance
+    from torchrl_actor_attn.modules.actor import ActorAttentionNet
+
+    torch.manual_seed(0)
+    net = ActorAttentionNet(3, 6, 10, hidden=8)  # 2 * action_dim outputs: loc and scale of 5 actions
+    keys = KeyInputs(net, torch.randn(8, 3, 6), "zeros", continuous=True)
+    assert keys.actions.shape == (24, 5)  # the mean before the squash, not an arg-max
+    f = lambda x: keys.log_prob(x, *keys.forward_args)  # noqa: E731
+    total = key_importance(None, keys, n_samples=4).sum(-1).flatten()
+    torch.testing.assert_close(total, f(keys.x) - f(keys.baseline), atol=1e-4, rtol=1e-4)  # Shapley efficiency
+    assert float(keys.divergence(keys.logits, keys.logits).abs().max()) == 0.0
+    moved = keys.logits.clone()
+    moved[..., 0] += 1.0  # one coordinate's mean moves: KL = 1 / (2 scale^2) > 0, and the action moves
+    assert bool((keys.divergence(keys.logits, moved) > 0).all()) and bool(keys.changed(moved, keys.logits).all())
 
 
 def test_the_updater_steps_a_continuous_loss():

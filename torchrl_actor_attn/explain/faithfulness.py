@@ -23,6 +23,7 @@ from .importance import (
     _attention_order,
     check_baseline,
     eval_mode,
+    is_continuous,
     key_importance,
 )
 from .nets import _cross_groups, _local_actors, actor_net, reinitialized_actor
@@ -64,11 +65,6 @@ def _block_observations(policy, env, seed: int, groups, deterministic: bool) -> 
     return steps
 
 
-def _kl(logits_p: torch.Tensor, logits_q: torch.Tensor) -> torch.Tensor:
-    logp, logq = logits_p.log_softmax(-1), logits_q.log_softmax(-1)
-    return (logp.exp() * (logp - logq)).sum(-1).clamp_min(0.0)
-
-
 def _prepare(policy, env, states, seed, baseline, what: str, random_seed: int = 0) -> KeyInputs:
     """The actor's keys on the observations (:class:`~torchrl_actor_attn.explain.importance.KeyInputs`:
     the states ``[S, N, obs_dim]``, every key's entries and their baseline)."""
@@ -87,11 +83,12 @@ def _prepare(policy, env, states, seed, baseline, what: str, random_seed: int = 
         obs = sample_states(policy, env, int(states), seed)
     else:
         raise TypeError(f"states must be an int or a tensor [S, N, obs_dim], got {type(states).__name__}")
-    keys = KeyInputs(net, obs[:1], "zeros", action_mask=_action_mask(policy))  # checks the keys before the work
+    continuous = is_continuous(policy)
+    keys = KeyInputs(net, obs[:1], "zeros", action_mask=_action_mask(policy), continuous=continuous)  # checks the keys first
     if keys.n_keys < 2:
         need = f"entity slots to rank, got {keys.n_keys}" if keys.local else f"agents, got {n}"
         raise ValueError(f"{what}: needs >= {2 if keys.local else 3} {need}")
-    return KeyInputs(net, obs, baseline, action_mask=_action_mask(policy), seed=random_seed)
+    return KeyInputs(net, obs, baseline, action_mask=_action_mask(policy), seed=random_seed, continuous=continuous)
 
 
 _eval_mode = eval_mode
@@ -99,7 +96,7 @@ _eval_mode = eval_mode
 
 def _masked_kl(keys: KeyInputs, mask: torch.Tensor) -> torch.Tensor:
     """``KL(pi_i(.|s) || pi_i(.|masked))`` ``[M, S, N]`` for masks ``[M, S, N(i), K]``, one batched pass."""
-    return _kl(keys.logits, keys.masked_logits(mask))
+    return keys.divergence(keys.logits, keys.masked_logits(mask))
 
 
 def _mean_ci(values: torch.Tensor, block: int, *, resamples: int = 2000, seed: int = 0) -> dict[str, Any]:
@@ -359,7 +356,7 @@ def rank_agreement(
     k = att.shape[-1]
     erase = torch.cat([order[..., 0].unsqueeze(0), random_keys])
     erased = keys.masked_logits(torch.nn.functional.one_hot(erase, k).bool())  # [1 + draws, S, N, A]
-    flips = (erased.argmax(-1) != keys.logits.argmax(-1)).double()
+    flips = keys.changed(erased, keys.logits)
 
     def versus(method: str) -> dict[str, Any]:
         return {"top1": _mean_ci(_top1(att, imp[method], tie_tol, valid).mean(-1), block),
@@ -374,8 +371,7 @@ def rank_agreement(
         "keys": n_keys,
         "baseline": keys.baseline_name,
         "importance_method": f"captum ShapleyValueSampling (n_samples={n_samples}) of the taken action's "
-                             f"{'Q-value' if isinstance(keys, CriticKeyInputs) else 'log-probability'}, keys grouped "
-                             f"by feature_mask, |value| ranked",
+                             f"{_target_name(keys)}, keys grouped by feature_mask, |value| ranked",
         "n_samples": n_samples,
         "draws": draws,
         "block": block,
@@ -393,6 +389,12 @@ def rank_agreement(
         "decision_flip": {"most_attended": _mean_ci(flips[0].mean(-1), block),
                           "random_key": _mean_ci(flips[1:].mean(0).mean(-1), block)},
     }
+
+
+def _target_name(keys: KeyInputs) -> str:
+    if isinstance(keys, CriticKeyInputs):
+        return "Q-value"
+    return "log-density (before the TanhNormal's squash)" if keys.continuous else "log-probability"
 
 
 def critic_net(critic):
@@ -416,12 +418,13 @@ def reinitialized_critic(critic, seed: int = 0):
     with torch.random.fork_rng(devices=[]):
         torch.manual_seed(check_int(seed, "seed", 0))
         return AttentionCriticNet(net.n_agents, net.obs_dim, net.n_actions, hidden=net.hidden, n_heads=net.n_heads,
-                                  attend_dim=net.attend_dim, uniform=net.uniform)
+                                  attend_dim=net.attend_dim, uniform=net.uniform, continuous=net.continuous)
 
 
 def sample_state_actions(policy, env, states: int = 500, seed: int = 0) -> tuple[torch.Tensor, torch.Tensor]:
-    """Observations ``[states, N, obs_dim]`` and the actions ``[states, N]`` that ``policy`` took in
-    them, from its deterministic episodes of seeds ``seed, seed + 1, ...`` (one agent group).
+    """Observations ``[states, N, obs_dim]`` and the actions ``[states, N]`` (continuous:
+    ``[states, N, action_dim]``) that ``policy`` took in them, from its deterministic episodes of
+    seeds ``seed, seed + 1, ...`` (one agent group).
 
     Example:
         >>> from torchrl_actor_attn import make_policy, make_simple_spread_env
@@ -440,9 +443,9 @@ def sample_state_actions(policy, env, states: int = 500, seed: int = 0) -> tuple
             obs.append(td.get((group, "observation")).to(torch.float32)), actions.append(td.get((group, "action")))))
         k += 1
     actions = torch.stack(actions[:states])
-    if actions.dim() == 3:  # one-hot actions
+    if actions.is_floating_point() and not is_continuous(policy):  # one-hot actions
         actions = actions.argmax(-1)
-    return torch.stack(obs[:states]), actions.long()
+    return torch.stack(obs[:states]), (actions.float() if actions.is_floating_point() else actions.long())
 
 
 @torch.no_grad()

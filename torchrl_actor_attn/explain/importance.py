@@ -79,6 +79,11 @@ class KeyInputs:
         action_mask: ``[N, A]``, True for the actions an agent has (across groups the net pads
             every agent's logits to the widest group's action count); ``None``: all.
         seed: seed of the resampled baseline's draws.
+        continuous: the net's outputs are a ``TanhNormal`` policy's ``2 * action_dim`` parameters
+            (:func:`~torchrl_actor_attn.modules.actor.continuous_head`), not logits. The target is
+            then the log-density of the policy's deterministic action (its mean before the squash)
+            under the Gaussian before the squash: the squash's Jacobian depends on the action only,
+            so every difference that Shapley and ablation take is the ``TanhNormal``'s own.
 
     Example:
         >>> net = ActorAttentionNet(3, 6, 5, hidden=8)
@@ -88,7 +93,7 @@ class KeyInputs:
     """
 
     def __init__(self, net, obs: torch.Tensor, baseline: str | torch.Tensor = "resample", *,
-                 action_mask: torch.Tensor | None = None, seed: int = 0) -> None:
+                 action_mask: torch.Tensor | None = None, seed: int = 0, continuous: bool = False) -> None:
         if not isinstance(net, (ActorAttentionNet, LocalActorAttentionNet)):
             raise TypeError(f"net must be an ActorAttentionNet or LocalActorAttentionNet, got {type(net).__name__}")
         if isinstance(net, ActorAttentionNet) and not net.head:
@@ -98,7 +103,9 @@ class KeyInputs:
         n, d = net.n_agents, net.obs_dim
         if obs.dim() != 3 or tuple(obs.shape[1:]) != (n, d) or obs.shape[0] < 1:
             raise ValueError(f"states must be [S >= 1, n_agents={n}, obs_dim={d}], got {list(obs.shape)}")
-        self.net, self.action_mask = net, action_mask
+        self.net, self.action_mask, self.continuous = net, action_mask, bool(continuous)
+        if self.continuous and action_mask is not None:
+            raise ValueError("a continuous policy across groups of different action widths is not supported here")
         self.obs = obs.detach().to(torch.float32).contiguous()
         self.local = isinstance(net, LocalActorAttentionNet)
         s = self.obs.shape[0]
@@ -126,8 +133,8 @@ class KeyInputs:
         with torch.no_grad(), eval_mode(net):
             logits = self._pair_logits(self.x, self.rows, self.agents)
             self.attention = net(self.obs)[1]  # [S, N, K_att]: the model's attention
-        self.logits = logits.view(s, n, -1)  # [S, N, A]: the unmasked policy
-        self.actions = logits.argmax(-1)  # [S * N]: the action the (deterministic) policy takes
+        self.logits = logits.view(s, n, -1)  # [S, N, A]: the unmasked policy (continuous: its parameters)
+        self.actions = self.decision(logits)  # [S * N]: the action the deterministic policy takes
         self.baseline_name = baseline if isinstance(baseline, str) else "tensor"
         self.baseline = self._baseline(baseline, seed).contiguous()
 
@@ -201,8 +208,40 @@ class KeyInputs:
     def log_prob(self, x: torch.Tensor, rows: torch.Tensor, agents: torch.Tensor,
                  actions: torch.Tensor) -> torch.Tensor:
         """Captum's forward: ``log pi_i(a | keys x)`` ``[B]`` of the pairs' taken actions."""
-        logp = self._pair_logits(x, rows, agents).log_softmax(-1)
-        return logp.gather(-1, actions.unsqueeze(-1)).squeeze(-1)
+        return self.log_density(self._pair_logits(x, rows, agents), actions)
+
+    # -- the policy's distribution: categorical logits, or a TanhNormal's parameters ----------------
+
+    def _normal(self, out: torch.Tensor) -> torch.distributions.Normal:
+        from tensordict.nn import NormalParamExtractor
+
+        loc, scale = NormalParamExtractor()(out)
+        return torch.distributions.Normal(loc, scale)
+
+    def log_density(self, out: torch.Tensor, actions: torch.Tensor) -> torch.Tensor:
+        """``log pi(actions)`` ``[*B]`` of net outputs ``[*B, A]`` (continuous: before the squash, see the class)."""
+        if self.continuous:
+            return self._normal(out).log_prob(actions).sum(-1)
+        return out.log_softmax(-1).gather(-1, actions.unsqueeze(-1)).squeeze(-1)
+
+    def decision(self, out: torch.Tensor) -> torch.Tensor:
+        """The deterministic action of net outputs ``[*B, A]``: the arg-max, or the mean before the squash."""
+        return out[..., : out.shape[-1] // 2] if self.continuous else out.argmax(-1)
+
+    def divergence(self, p: torch.Tensor, q: torch.Tensor) -> torch.Tensor:
+        """``KL(pi_p || pi_q)`` ``[*B]`` of two policies' net outputs; for ``TanhNormal`` s the KL of the
+        Gaussians before the squash, which the same squash of both leaves unchanged."""
+        if self.continuous:
+            return torch.distributions.kl_divergence(self._normal(p), self._normal(q)).sum(-1).clamp_min(0.0)
+        logp, logq = p.log_softmax(-1), q.log_softmax(-1)
+        return (logp.exp() * (logp - logq)).sum(-1).clamp_min(0.0)
+
+    def changed(self, p: torch.Tensor, q: torch.Tensor) -> torch.Tensor:
+        """``[*B]``: the decision moved, as 0/1: another arg-max, or (continuous) a squashed mean action
+        more than 0.1 of the box's half-width away in some coordinate."""
+        if self.continuous:
+            return ((torch.tanh(self.decision(p)) - torch.tanh(self.decision(q))).abs().amax(-1) > 0.1).double()
+        return (p.argmax(-1) != q.argmax(-1)).double()
 
     @property
     def forward_args(self) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
@@ -287,7 +326,8 @@ def key_importance(
     if keys is None:
         if not isinstance(states, torch.Tensor):
             raise TypeError(f"states must be a tensor [S, N, obs_dim] or KeyInputs, got {type(states).__name__}")
-        keys = KeyInputs(_as_net(policy), states, baseline, action_mask=_action_mask(policy), seed=seed)
+        keys = KeyInputs(_as_net(policy), states, baseline, action_mask=_action_mask(policy), seed=seed,
+                         continuous=is_continuous(policy))
     common = {"baselines": keys.baseline, "additional_forward_args": keys.forward_args}
     per_eval = max(1, min(16, 4096 // max(1, keys.x.shape[0])))  # perturbations per batched forward
     with eval_mode(keys.net), torch.random.fork_rng(devices=[]):
@@ -309,10 +349,21 @@ def key_importance(
     return keys.to_attention_shape(per_key)
 
 
+def is_continuous(policy) -> bool:
+    """Whether ``policy`` is a continuous one (:func:`~torchrl_actor_attn.make_policy` on a
+    continuous-action env writes ``(group, "loc")``); a bare net counts as discrete."""
+    return any(isinstance(k, tuple) and k[-1] == "loc" for k in getattr(policy, "out_keys", ()))
+
+
 def _action_mask(policy) -> torch.Tensor | None:
-    """``[N, A]`` True for the actions each agent's group has (a policy across groups), else ``None``."""
+    """``[N, A]`` True for the actions each agent's group has (a discrete policy across groups), else ``None``."""
     groups = getattr(policy, "groups", None)
     if groups is None or len(groups) < 2:
+        return None
+    if is_continuous(policy):
+        if len(set(groups.n_actions)) > 1:
+            raise ValueError(f"a continuous policy across groups of action widths {groups.n_actions} is not "
+                             "supported by the explanations (its padded parameters split differently per group)")
         return None
     sizes, counts = torch.tensor(groups.sizes), torch.tensor(groups.n_actions)
     return torch.arange(groups.max_actions) < counts.repeat_interleave(sizes).unsqueeze(-1)
@@ -368,7 +419,8 @@ class CriticKeyInputs(KeyInputs):
     """The keys of a MAAC critic's attention: for agent ``i``, every other agent ``j``'s observation and
     action (``[o_j, a_j]`` as the critic's state-action encoder reads them), one Captum feature each.
 
-    The target is ``Q_i(o, a)[a_i]``, the value of the action agent ``i`` took. ``o_j`` and ``a_j``
+    The target is ``Q_i(o, a)[a_i]``, the value of the action agent ``i`` took (a continuous
+    critic's ``Q_i(o, a)``, its one value, with ``a_j`` the action vector). ``o_j`` and ``a_j``
     reach ``Q_i`` only through ``i``'s attention over ``j`` (the state encoding of ``o_j`` feeds
     agent ``j``'s own query and Q), so replacing them everywhere removes key ``j`` from ``i``'s
     attention alone. :attr:`attention` is the critic's attention, mean over heads. Baselines as
@@ -377,7 +429,7 @@ class CriticKeyInputs(KeyInputs):
     Args:
         net: an :class:`~torchrl_actor_attn.modules.critic.AttentionCriticNet`.
         obs: observations ``[S, N, obs_dim]``.
-        actions: the actions taken ``[S, N]`` (int).
+        actions: the actions taken ``[S, N]`` (int; a continuous critic's ``[S, N, action_dim]``).
         baseline, seed: as :class:`KeyInputs`.
 
     Example:
@@ -397,12 +449,15 @@ class CriticKeyInputs(KeyInputs):
         n, d, a = net.n_agents, net.obs_dim, net.n_actions
         if not isinstance(obs, torch.Tensor) or obs.dim() != 3 or tuple(obs.shape[1:]) != (n, d) or obs.shape[0] < 1:
             raise ValueError(f"obs must be a tensor [S >= 1, n_agents={n}, obs_dim={d}]")
-        if not isinstance(actions, torch.Tensor) or tuple(actions.shape) != tuple(obs.shape[:2]):
-            raise ValueError(f"actions must be a tensor [S, n_agents] = {list(obs.shape[:2])}")
+        shape = (*obs.shape[:2], a) if net.continuous else tuple(obs.shape[:2])
+        if not isinstance(actions, torch.Tensor) or tuple(actions.shape) != shape:
+            raise ValueError(f"actions must be a tensor {'[S, n_agents, action_dim]' if net.continuous else '[S, n_agents]'}"
+                             f" = {list(shape)}")
         s = obs.shape[0]
-        self.net, self.action_mask, self.local = net, None, False
+        self.net, self.action_mask, self.local, self.continuous = net, None, False, False
         self.obs_dim = d
-        self.obs = torch.cat([obs.detach().to(torch.float32), one_hot(actions.long(), a, torch.float32)], -1)
+        vectors = actions.to(torch.float32) if net.continuous else one_hot(actions.long(), a, torch.float32)
+        self.obs = torch.cat([obs.detach().to(torch.float32), vectors], -1)
         self.valid = ~torch.eye(n, dtype=torch.bool)
         self.key_index = torch.arange(n).expand(n, n)[self.valid].view(n, n - 1)
         self.x = self.obs[:, self.key_index].reshape(s * n, -1).contiguous()
@@ -412,9 +467,10 @@ class CriticKeyInputs(KeyInputs):
         self.first_column = torch.searchsorted(mask, torch.arange(self.n_keys))
         self.rows = self.obs.repeat_interleave(n, dim=0)
         self.agents = torch.arange(n).repeat(s)
-        self.actions = actions.long().reshape(-1)
+        # The Q-value to attribute: of the action taken, or a continuous critic's one value.
+        self.actions = torch.zeros(s * n, dtype=torch.long) if net.continuous else actions.long().reshape(-1)
         with torch.no_grad(), eval_mode(net):
-            q, attention, _ = net(obs.to(torch.float32), actions.long())
+            q, attention, _ = net(obs.to(torch.float32), vectors if net.continuous else actions.long())
         self.logits = q  # [S, N, A]: Q-values, in the place of the actor's logits
         self.attention = attention.mean(-2)  # [S, N, N]: mean over heads
         self.baseline_name = baseline if isinstance(baseline, str) else "tensor"
@@ -435,7 +491,10 @@ class CriticKeyInputs(KeyInputs):
         pick = torch.arange(b)
         joint = rows.clone()
         joint[pick.unsqueeze(-1), self.key_index[agents]] = x.view(b, self.n_keys, -1)
-        q = q_given_one_hot(self.net, joint[..., : self.obs_dim], joint[..., self.obs_dim:])
+        if self.net.continuous:
+            q = self.net._compute(joint[..., : self.obs_dim], joint[..., self.obs_dim:])[0]
+        else:
+            q = q_given_one_hot(self.net, joint[..., : self.obs_dim], joint[..., self.obs_dim:])
         return q[pick, agents]
 
     def log_prob(self, x: torch.Tensor, rows: torch.Tensor, agents: torch.Tensor,

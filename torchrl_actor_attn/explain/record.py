@@ -52,7 +52,8 @@ class ExplanationEpisode:
         critic_attention: ``[T, N, H, N]`` attention of the critic's ``H`` heads (agent ``i``'s
             query over the other agents' state-action encodings, evaluated at the actions taken),
             or ``None``.
-        actions: ``[T, N]`` actions taken (``None`` for hand-built episodes).
+        actions: ``[T, N]`` actions taken (continuous actions: ``[T, N, action_dim]``; ``None`` for
+            hand-built episodes).
         logits: ``[T, N, n_actions]`` action logits, or ``None``.
         rewards: ``[T, N]`` mpe2 rewards, or ``None``.
         observations: ``[T, N, obs_dim]`` the observations the actions were chosen from, or ``None``.
@@ -129,8 +130,10 @@ class ExplanationEpisode:
             value = getattr(self, name)
             if value is not None:
                 value = np.asarray(value)
-                if value.shape != (t1 - 1, n):
-                    raise ValueError(f"{name} must be [T, N] = {[t1 - 1, n]}, got {list(value.shape)}")
+                vector = name == "actions" and value.ndim == 3  # continuous: one action vector per agent
+                if value.shape[:2] != (t1 - 1, n) or value.ndim != 2 + vector:
+                    shape = "[T, N] (or [T, N, action_dim])" if name == "actions" else "[T, N]"
+                    raise ValueError(f"{name} must be {shape} with T={t1 - 1}, N={n}, got {list(value.shape)}")
                 setattr(self, name, value)
         for name in ("logits", "observations"):
             value = getattr(self, name)
@@ -270,7 +273,7 @@ class ExplanationEpisode:
                      "actions", "rewards", "agent_size", "landmark_size", "importance", "landmark_importance"):
             value = getattr(self, name)
             out[name] = None if value is None else np.round(np.asarray(value, dtype=float), 5).tolist()
-        if self.actions is not None:
+        if self.actions is not None and np.asarray(self.actions).ndim == 2:  # categorical: indices
             out["actions"] = np.asarray(self.actions).astype(int).tolist()
         for name, mask in self.ignored().items():
             out[name] = mask.tolist()

@@ -107,7 +107,8 @@ def cascading_randomization(policy, states: torch.Tensor, *, baseline: str | tor
     net = actor_net(policy)
     seed = check_int(random_seed, "random_seed", 0)
     mask = _mask_of(policy)
-    trained = KeyInputs(net, states, baseline, action_mask=mask, seed=seed)
+    continuous = _continuous(policy)
+    trained = KeyInputs(net, states, baseline, action_mask=mask, seed=seed, continuous=continuous)
     imp0 = key_importance(None, trained, n_samples=n_samples, seed=seed).abs()
     fresh = reinitialized_actor(policy, seed + 1)
     model = copy.deepcopy(net)
@@ -118,7 +119,7 @@ def cascading_randomization(policy, states: torch.Tensor, *, baseline: str | tor
         layer, new = dict(model.named_modules())[name], fresh_modules[name]
         for pname, p in layer.named_parameters(recurse=False):
             p.copy_(getattr(new, pname))
-        keys = KeyInputs(model, states, baseline, action_mask=mask, seed=seed)
+        keys = KeyInputs(model, states, baseline, action_mask=mask, seed=seed, continuous=continuous)
         imp = key_importance(None, keys, n_samples=n_samples, seed=seed).abs()
         for what, a, b in (("attention", trained.attention, keys.attention), ("importance", imp0, imp)):
             rho, defined = spearman_rows(a, b, trained.valid)
@@ -132,6 +133,12 @@ def _mask_of(policy):
     from .importance import _action_mask
 
     return _action_mask(policy)
+
+
+def _continuous(policy) -> bool:
+    from .importance import is_continuous
+
+    return is_continuous(policy)
 
 
 @torch.no_grad()
@@ -170,17 +177,19 @@ def sufficiency_comprehensiveness(keys: KeyInputs, *, draws: int = 5, random_see
     g = torch.Generator().manual_seed(check_int(random_seed, "random_seed", 0))
     valid, n_keys = keys.valid, keys.n_keys
     s, n = keys.obs.shape[:2]
-    taken = keys.actions.view(s, n, 1)
-    p0 = keys.logits.softmax(-1).gather(-1, taken).squeeze(-1)  # [S, N]
+    taken = keys.actions.view(s, n, *keys.actions.shape[1:])  # [S, N] (continuous: [S, N, d])
+    # The taken action's probability; a continuous policy's log-density (a density is no probability).
+    score = ((lambda out, a: keys.log_density(out, a)) if keys.continuous
+             else (lambda out, a: keys.log_density(out, a).exp()))
+    p0 = score(keys.logits, taken)  # [S, N]
     ks = torch.arange(1, n_keys).view(-1, 1, 1, 1)  # [K - 1, 1, 1, 1]
 
     def probs(order: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
-        """(kept, removed) probabilities ``[K - 1, S, N]`` of the taken action for keys ranked by ``order``."""
+        """(kept, removed) scores ``[K - 1, S, N]`` of the taken action for keys ranked by ``order``."""
         position = order.argsort(-1).unsqueeze(0)  # [1, S, N, K_att]: place of each key in the order
         top = (position < ks) & valid  # the first k keys
         rest = (~top) & valid
-        p = keys.masked_logits(torch.cat([rest, top])).softmax(-1).gather(
-            -1, taken.expand(2 * (n_keys - 1), s, n, 1)).squeeze(-1)
+        p = score(keys.masked_logits(torch.cat([rest, top])), taken.expand(2 * (n_keys - 1), *taken.shape))
         return p[: n_keys - 1], p[n_keys - 1:]
 
     kept, removed = probs(_attention_order(keys.attention, valid, g))
@@ -192,6 +201,7 @@ def sufficiency_comprehensiveness(keys: KeyInputs, *, draws: int = 5, random_see
     mean = lambda x: [float(v) for v in x.mean((1, 2))]  # noqa: E731
     return {
         "baseline": keys.baseline_name,
+        "score": "log_density" if keys.continuous else "probability",
         "k": list(range(1, n_keys)),
         "draws": draws,
         "original": float(p0.mean()),
@@ -229,18 +239,13 @@ def _js_bits(p: torch.Tensor, q: torch.Tensor) -> torch.Tensor:
     return ((kl(p) + kl(q)) / 2 / math.log(2)).clamp_min(0.0)
 
 
-def _kl(p_logits: torch.Tensor, q_logits: torch.Tensor) -> torch.Tensor:
-    lp, lq = p_logits.log_softmax(-1), q_logits.log_softmax(-1)
-    return (lp.exp() * (lp - lq)).sum(-1).clamp_min(0.0)
-
-
 def _quantiles(x: torch.Tensor) -> dict[str, float]:
     x = x.double().flatten()
     qs = torch.quantile(x, torch.tensor([0.1, 0.25, 0.5, 0.75, 0.9], dtype=torch.float64)).tolist()
     return {"mean": float(x.mean()), "q10": qs[0], "q25": qs[1], "median": qs[2], "q75": qs[3], "q90": qs[4]}
 
 
-def _search(net, obs, att, valid, mask, *, kl_bound, steps, lr, g) -> tuple[torch.Tensor, torch.Tensor]:
+def _search(net, obs, att, valid, mask, *, kl_bound, steps, lr, g, kl) -> tuple[torch.Tensor, torch.Tensor]:
     """Per pair, the largest JS (bits) from ``att`` reached with the policy within ``kl_bound``; and its KL."""
     with torch.no_grad():
         ref = logits_given_attention(net, obs, att)
@@ -257,13 +262,13 @@ def _search(net, obs, att, valid, mask, *, kl_bound, steps, lr, g) -> tuple[torc
         logits = logits_given_attention(net, obs, w)
         if mask is not None:
             logits = logits.masked_fill(~mask, -1e4)
-        js, kl = _js_bits(w, att), _kl(ref, logits)
+        js, div = _js_bits(w, att), kl(ref, logits)
         with torch.no_grad():
-            ok = kl <= kl_bound
+            ok = div <= kl_bound
             better = ok & (js > best)
             best = torch.where(better, js, best)
-            best_kl = torch.where(better, kl, best_kl)
-        loss = -(js - penalty * (kl - kl_bound * 0.9).clamp_min(0.0)).sum()
+            best_kl = torch.where(better, div, best_kl)
+        loss = -(js - penalty * (div - kl_bound * 0.9).clamp_min(0.0)).sum()
         opt.zero_grad()
         loss.backward()
         z.grad = z.grad.nan_to_num(0.0)
@@ -315,7 +320,7 @@ def adversarial_attention(policy, states: torch.Tensor, *, kl_bound: float = 0.0
     steps = check_int(steps, "steps", 1)
     g = torch.Generator().manual_seed(check_int(random_seed, "random_seed", 0))
     mask = _mask_of(policy)
-    keys = KeyInputs(net, states, "zeros", action_mask=mask)
+    keys = KeyInputs(net, states, "zeros", action_mask=mask, continuous=_continuous(policy))
     obs, att, valid = keys.obs, keys.attention, keys.valid
     if mask is not None:
         mask = mask.expand(*obs.shape[:2], -1)
@@ -328,15 +333,17 @@ def adversarial_attention(policy, states: torch.Tensor, *, kl_bound: float = 0.0
         if ignoring.value.bias is not None:
             ignoring.value.bias.zero_()
     with eval_mode(net), eval_mode(ignoring), torch.enable_grad():
-        best, best_kl = _search(net, obs, att, valid, mask, kl_bound=kl_bound, steps=steps, lr=lr, g=g)
-        free, _ = _search(ignoring, obs, att, valid, mask, kl_bound=kl_bound, steps=steps, lr=lr, g=g)
+        best, best_kl = _search(net, obs, att, valid, mask, kl_bound=kl_bound, steps=steps, lr=lr, g=g,
+                                kl=keys.divergence)
+        free, _ = _search(ignoring, obs, att, valid, mask, kl_bound=kl_bound, steps=steps, lr=lr, g=g,
+                          kl=keys.divergence)
     with torch.no_grad():
         ref = logits_given_attention(net, obs, att)
         uniform = valid.to(att.dtype).expand_as(att) / valid.sum(-1, keepdim=True)
         uni_logits = logits_given_attention(net, obs, uniform)
         if mask is not None:
             ref, uni_logits = ref.masked_fill(~mask, -1e4), uni_logits.masked_fill(~mask, -1e4)
-        uni_kl, uni_js = _kl(ref, uni_logits), _js_bits(uniform, att)
+        uni_kl, uni_js = keys.divergence(ref, uni_logits), _js_bits(uniform, att)
         least = att.masked_fill(~valid, math.inf).argmin(-1)
         corner = torch.nn.functional.one_hot(least, att.shape[-1]).to(att.dtype)
     return {

@@ -29,6 +29,9 @@
     (children || []).forEach(function (c) { e.appendChild(typeof c === "string" ? document.createTextNode(c) : c); });
     return e;
   }
+  function actionText(a) {  // an index, or a continuous action vector
+    return Array.isArray(a) ? "[" + a.map(fmt).join(", ") + "]" : String(a);
+  }
   function fmt(v) { return v === null || v === undefined ? "–" : (Math.abs(v) >= 100 ? v.toFixed(1) : v.toFixed(3)); }
   function swatch(color) { var s = el("span", { className: "swatch" }); s.style.background = color; return s; }
   function agentName(i) { return D.agents[i].label; }
@@ -492,7 +495,7 @@
     keysDiv.appendChild(el("table", { id: "keys-table" }, rows));
     var extra = [];
     if (D.mismatch && D.mismatch[s - 1][i]) extra.push(el("div", { className: "warn", id: "mismatch-note", text: "the most-attended key is not the most important one at this step" }));
-    if (D.rewards) extra.push(el("div", { className: "note", text: "reward at this step: " + fmt(D.rewards[s - 1][i]) + (D.actions ? "; action " + D.actions[s - 1][i] : "") }));
+    if (D.rewards) extra.push(el("div", { className: "note", text: "reward at this step: " + fmt(D.rewards[s - 1][i]) + (D.actions ? "; action " + actionText(D.actions[s - 1][i]) : "") }));
     var here = D.contacts[s - 1].map(function (p) { return agentName(p[0]) + "–" + agentName(p[1]); });
     if (here.length) extra.push(el("div", { className: "note", text: "in contact: " + here.join(", ") }));
     extra.forEach(function (e) { keysDiv.appendChild(e); });

@@ -210,7 +210,8 @@ def page_data(document: dict[str, Any], *, title: str | None = None) -> dict[str
         "view": list(_limits(ep)),
         "sources": sources,
         "mismatch": mismatch,
-        "actions": None if ep.actions is None else np.asarray(ep.actions).astype(int).tolist(),
+        "actions": None if ep.actions is None else (np.asarray(ep.actions).astype(int).tolist() if ep.actions.ndim == 2
+                                                    else np.round(np.asarray(ep.actions, dtype=float), 3).tolist()),
         "rewards": _round(rewards),
         "returns": None if rewards is None else _round(rewards.sum(axis=0)),
         "contacts": contacts,
