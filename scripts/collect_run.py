@@ -119,6 +119,9 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--episodes", type=int, default=100)
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--out", type=Path, default=Path("results/learning"))
+    parser.add_argument("--stock-masac", action="store_true",
+                        help="a run of benchmarks/stock_masac.py: its modules evaluate best.pt (actor-attn eval cannot "
+                             "rebuild them)")
     args = parser.parse_args(argv)
     from torchrl_actor_attn.cli import main as cli
 
@@ -127,11 +130,18 @@ def main(argv: list[str] | None = None) -> int:
     shown, note = shown_run_dir(args.run_dir)
     for name in ("config.json", "summary.json"):  # they record run_dir
         atomic_write_text(out / name, portable_text((args.run_dir / name).read_text(), args.run_dir, shown))
-    eval_argv = ["eval", str(args.run_dir / "best.pt"), "--episodes", str(args.episodes),
-                 "--seed", str(args.seed), "--out", str(out / "eval_best.json")]
-    if cli(eval_argv) != 0:
-        return 1
     eval_file = out / "eval_best.json"
+    if args.stock_masac:
+        sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "benchmarks"))
+        from stock_masac import evaluate_checkpoint
+
+        command = shlex.join(["python", "benchmarks/stock_masac.py", "--eval", str(args.run_dir / "best.pt"),
+                              "--episodes", str(args.episodes), "--seed-eval", str(args.seed)])
+        report = evaluate_checkpoint(str(args.run_dir / "best.pt"), args.episodes, args.seed, command)
+        atomic_write_text(eval_file, json.dumps(report, indent=2))
+    elif cli(["eval", str(args.run_dir / "best.pt"), "--episodes", str(args.episodes),
+              "--seed", str(args.seed), "--out", str(eval_file)]) != 0:
+        return 1
     atomic_write_text(eval_file, portable_text(eval_file.read_text(), args.run_dir, shown))
     tags = ["train/paper_mean_reward", "eval/paper_mean_reward"]
     curves = read_scalars(args.run_dir, tags)

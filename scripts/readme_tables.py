@@ -830,9 +830,59 @@ def sparse_table() -> str:
     return "\n".join(rows) + "\n"
 
 
+CONTINUOUS_BUDGET = 20_000
+
+
+def _best_eval_until(curve: Path, budget: int) -> tuple[float | None, float | None]:
+    """(best, last) of a run's 20-episode evaluations during training up to ``budget`` episodes (curve.csv)."""
+    import csv
+
+    rows = list(csv.reader(curve.read_text().splitlines()))
+    head, body = rows[0], rows[1:]
+    if head[:2] == ["episodes", "eval_paper_mean_reward"]:  # a sweep run's curve
+        points = [(int(r[0]), float(r[1])) for r in body]
+    else:  # collect_run's curve: tag,episode,value
+        points = [(int(r[1]), float(r[2])) for r in body if r[0] == "eval/paper_mean_reward"]
+    points = [(e, v) for e, v in points if e <= budget + 12]  # the last evaluation of a 20k run is at 20004
+    if not points:
+        return None, None
+    return max(v for _, v in points), points[-1][1]
+
+
+def continuous_table() -> str:
+    """#44's continuous simple_spread runs (results/continuous/) beside the discrete sweep's at the same budget."""
+    runs = sorted((RESULTS / "continuous").glob("*__s*__20k-episodes"))
+    runs = [d for d in runs if (d / "eval_best.json").is_file()]
+    if not runs:
+        return "_(no continuous runs under results/continuous/ yet)_\n"
+    rows = ["| actions | model | seed | best.pt: paper_mean_reward [95% CI] (100 episodes) | best evaluation up to 20k "
+            "(20 episodes) | wall-clock (min) | updates/s |", "| --- | --- | --- | --- | --- | --- | --- |"]
+    for d in runs:
+        ev, summary = (json.loads((d / f).read_text()) for f in ("eval_best.json", "summary.json"))
+        model, seed = d.name.split("__s")[0], d.name.split("__s")[1].split("__")[0]
+        best, _ = _best_eval_until(d / "curve.csv", CONTINUOUS_BUDGET)
+        lo, hi = ev["paper_mean_reward_ci95"]
+        rows.append(f"| continuous | {model} | {seed} | {_fmt(ev['paper_mean_reward'])} [{_fmt(lo)}, {_fmt(hi)}] | "
+                    f"{_fmt(best)} | {_fmt(summary['total_wall_clock_s'] / 60, 1)} | {_fmt(summary['updates_per_s'], 1)} |")
+    for variant in ("ac-head", "c-head", "no-head"):
+        for d in sorted((RESULTS / "sweeps" / "paper" / "runs").glob(f"{variant}__s*")):
+            best, _ = _best_eval_until(d / "curve.csv", CONTINUOUS_BUDGET)
+            summary = json.loads((d / "summary.json").read_text())
+            rows.append(f"| discrete | {variant} | {d.name.split('__s')[1]} | – | {_fmt(best)} | "
+                        f"≈ {_fmt(summary['total_wall_clock_s'] / 60 * CONTINUOUS_BUDGET / summary['episodes'], 1)} | "
+                        f"{_fmt(summary['updates_per_s'], 1)} |")
+    rows.append("")
+    rows.append("Continuous: `results/continuous/<run>/` (each `command.txt`; `stock-masac` is TorchRL's multi-agent SAC "
+                "modules in `benchmarks/stock_masac.py`), all with the same flags: 12 envs, batch 256, float32, 2 Q-nets, "
+                "20k episodes, evaluations every 2k. Discrete: the paper sweep's runs (`results/sweeps/paper/`, "
+                "100k episodes, bfloat16, 1 Q-net) read at their evaluations up to 20k; their wall-clock is a fifth "
+                "of the whole run's, so only indicative. Runs of one table ran two at a time on this 2-core machine.")
+    return "\n".join(rows) + "\n"
+
+
 BLOCKS = {"tags": tags_table, "results:claims": claims_block, "results:cooperation-seeds": cooperation_seeds_block, "results:scenarios": scenarios_block, "pretrained": pretrained_table, "results:headline": headline_block, "results:tables": tables_block, "results:cooperation": cooperation_table, "results:faithfulness": faithfulness_table, "results:evidence": evidence_table, "results:evidence-headline": evidence_headline, "results:reference": reference_table, "results:learning": learning_table,
           "bench": bench_block, "bench:headline": bench_headline, "quickstart": quickstart_block,
-          "results:sparse": sparse_table}
+          "results:sparse": sparse_table, "results:continuous": continuous_table}
 
 # A Markdown link or image target: ](target) or ](target "title").
 _LINK = re.compile(r"\]\(([^)\s]+)")

@@ -261,3 +261,23 @@ def test_the_updater_steps_a_continuous_loss():
     env, policy, critic, loss, target = build_components(cfg)
     out = make_maac_updater(cfg, loss, target, n_agents=3).step(_rollout(env, policy, 8).reshape(-1))
     assert float(out["critic_grad_norm"]) > 0 and float(out["actor_grad_norm"]) > 0
+
+
+def test_the_continuous_snippet_of_the_manual_runs():
+    import re
+    from pathlib import Path
+
+    page = (Path(__file__).resolve().parents[1] / "docs" / "torchrl.md").read_text()
+    blocks = re.findall(r"```python\n(.*?)```", page, re.S)
+    snippet = next(b for b in blocks if "continuous_actions=True" in b)
+    ns: dict = {}
+    exec(compile(snippet, "docs/torchrl.md", "exec"), ns)
+    assert float(ns["out"]["loss_qvalue"]) > 0 and ns["batch"]["agent", "action"].shape == (25, 3, 5)
+
+
+def test_training_across_groups_with_continuous_actions_is_refused_before_writing(tmp_path, capsys):
+    run = tmp_path / "run"
+    code = main(["train", "--scenario", "simple_tag", "--scenario-kwargs", '{"continuous_actions": true}',
+                 "--episodes", "40", "--run-dir", str(run)])
+    assert code == 2 and not run.exists()
+    assert "one SACLoss reads one group's keys" in capsys.readouterr().err
