@@ -281,3 +281,29 @@ def test_training_across_groups_with_continuous_actions_is_refused_before_writin
                  "--episodes", "40", "--run-dir", str(run)])
     assert code == 2 and not run.exists()
     assert "one SACLoss reads one group's keys" in capsys.readouterr().err
+
+
+@pytest.mark.parametrize("scenario", [s for s in __import__("torchrl_actor_attn.envs", fromlist=["x"]).list_scenarios()
+                                      if s != "simple"])
+def test_every_scenario_builds_continuous_modules_across_its_groups(scenario):
+    env = _env(scenario)
+    policy, critic = make_policy(env, hidden=16), make_critic(env, hidden=16, n_heads=2)
+    td = critic(_rollout(env, policy, 3))
+    n = sum(len(a) for a in env.group_map.values())
+    for g, agents in env.group_map.items():
+        box = env.full_action_spec[g, "action"]
+        action = td[g, "action"]
+        assert action.shape == (3, *box.shape) and bool((action >= box.space.low).all() & (action <= box.space.high).all())
+        assert td[g, "state_action_value"].shape == (3, len(agents), 1)
+        assert td[g, "actor_attention"].shape == (3, len(agents), n)
+
+
+@pytest.mark.parametrize("scenario", ["simple_reference", "simple_line"])
+def test_other_single_group_scenarios_train_and_evaluate_continuous(tmp_path, scenario):
+    run = tmp_path / "run"
+    assert main(["train", "--scenario", scenario, "--scenario-kwargs", '{"continuous_actions": true}',
+                 "--episodes", "4", "--num-envs", "2", "--max-cycles", "8", "--batch-size", "16", "--hidden", "16",
+                 "--n-heads", "2", "--eval-every", "4", "--eval-episodes", "1", "--progress", "false",
+                 "--run-dir", str(run)]) == 0
+    assert json.loads((run / "summary.json").read_text())["best_eval_mean_return"] is not None
+    assert main(["eval", str(run / "best.pt"), "--episodes", "1", "--out", str(tmp_path / "e.json")]) == 0
