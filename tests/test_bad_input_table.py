@@ -384,7 +384,7 @@ LIB_CASES = {
                                                          make_critic(_continuous_tag(), hidden=8, n_heads=2)),
                                       ValueError, r"critic is for continuous actions.*continuous_sac_loss"),
     "continuous_sac_loss discrete env": Lib(lambda c: continuous_sac_loss(c["env"], c["policy"], c["critic"]), ValueError,
-                                            r"needs one group of continuous actions"),
+                                            r"needs continuous actions"),
     "make_env unknown argument": Lib(lambda c: make_env("simple_tag", num_preys=2), ValueError,
                                      r"takes no argument 'num_preys'"),
     "make_env continuous not bool": Lib(lambda c: make_env("simple_tag", continuous_actions=1), TypeError,

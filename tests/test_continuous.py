@@ -275,12 +275,38 @@ def test_the_continuous_snippet_of_the_manual_runs():
     assert float(ns["out"]["loss_qvalue"]) > 0 and ns["batch"]["agent", "action"].shape == (25, 3, 5)
 
 
-def test_training_across_groups_with_continuous_actions_is_refused_before_writing(tmp_path, capsys):
+def test_a_run_across_groups_trains_evaluates_explains_and_ranks(tmp_path):
     run = tmp_path / "run"
-    code = main(["train", "--scenario", "simple_tag", "--scenario-kwargs", '{"continuous_actions": true}',
-                 "--episodes", "40", "--run-dir", str(run)])
-    assert code == 2 and not run.exists()
-    assert "one SACLoss reads one group's keys" in capsys.readouterr().err
+    assert main(["train", "--scenario", "simple_tag", "--scenario-kwargs", '{"continuous_actions": true}',
+                 "--episodes", "8", "--num-envs", "2", "--max-cycles", "10", "--batch-size", "16", "--hidden", "16",
+                 "--n-heads", "2", "--eval-every", "4", "--eval-episodes", "1", "--progress", "false",
+                 "--num-qvalue-nets", "2", "--run-dir", str(run)]) == 0
+    summary = json.loads((run / "summary.json").read_text())
+    assert summary["updates"] > 0 and summary["best_eval_mean_return"] is not None
+    assert main(["eval", str(run / "best.pt"), "--episodes", "1", "--out", str(tmp_path / "e.json")]) == 0
+    assert set(json.loads((tmp_path / "e.json").read_text())["group_return"]) == {"adversary", "agent"}
+    assert main(["explain", str(run / "best.pt"), "--steps", "1-2", "--no-gif", "--n-samples", "2",
+                 "--out", str(tmp_path / "explain")]) == 0
+    episode = json.loads((tmp_path / "explain" / "seed0.json").read_text())["episode"]
+    assert len(episode["actions"][0]) == 4 and len(episode["actions"][0][0]) == 5
+
+
+def test_the_loss_across_groups_fits_the_critic_and_refuses_modules_of_one_group():
+    from torchrl_actor_attn.objectives import CrossGroupSACLoss
+
+    torch.manual_seed(0)
+    env = _env("simple_tag")
+    policy, critic = make_policy(env, hidden=16), make_critic(env, hidden=16, n_heads=2)
+    loss = continuous_sac_loss(env, policy, critic, num_qvalue_nets=2)
+    assert type(loss) is CrossGroupSACLoss and loss.agent_target_entropy.tolist() == [-5.0] * 4
+    assert [k.reward for k in loss.group_keys] == [("adversary", "reward"), ("agent", "reward")]
+    batch = _rollout(env, policy, 16)
+    before = [p.detach().clone() for p in policy.parameters()]
+    first, last = _train(loss, batch, steps=80)  # simple_tag's rewards of 10 on contact: slower than spread's
+    assert last < 0.5 * first
+    assert any(not torch.equal(a, b) for a, b in zip(before, policy.parameters()))
+    with pytest.raises(ValueError, match="the critic must span them"):
+        continuous_sac_loss(env, policy, make_critic(env, hidden=16, n_heads=2, group="adversary"))
 
 
 @pytest.mark.parametrize("scenario", [s for s in __import__("torchrl_actor_attn.envs", fromlist=["x"]).list_scenarios()

@@ -447,10 +447,12 @@ def test_another_scenario_resumes_bit_exact_too(tmp_path):
     _signal_then_resume(run, reference, tmp_path, signal.SIGTERM, episodes=16)
 
 
-def test_a_continuous_run_resumes_bit_exact_too(tmp_path):
-    """Continuous actions (TorchRL's SACLoss, the TanhNormal policy's draws) resume as exactly."""
-    run = [*KILL_RUN[:1], "16", *KILL_RUN[2:], "--scenario-kwargs", '{"continuous_actions": true}',
-           "--num-qvalue-nets", "2"]
+@pytest.mark.parametrize("scenario", ["simple_spread", "simple_tag"])
+def test_a_continuous_run_resumes_bit_exact_too(tmp_path, scenario):
+    """Continuous actions (TorchRL's SACLoss, or CrossGroupSACLoss across groups, and the TanhNormal
+    policy's draws) resume as exactly."""
+    run = [*KILL_RUN[:1], "16", *KILL_RUN[2:], "--scenario", scenario, "--scenario-kwargs",
+           '{"continuous_actions": true}', "--num-qvalue-nets", "2"]
     reference = tmp_path / "reference"
     _run_cli("train", *run, "--run-dir", str(reference))
     _signal_then_resume(run, reference, tmp_path, signal.SIGTERM, episodes=16)

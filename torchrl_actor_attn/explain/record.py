@@ -543,7 +543,13 @@ def explain_episode(
             if logits is not None:
                 records["logits"].append(logits)
         records["att"].append(att)
-        records["act"].append(joined(td, "action", dim=-1))
+        actions = [td.get((g, "action")) for g in groups]
+        if actions[0].is_floating_point():  # continuous: action vectors, zero-padded to the widest group's
+            width = max(a.shape[-1] for a in actions)
+            records["act"].append(torch.cat([torch.nn.functional.pad(a, (0, width - a.shape[-1])) for a in actions],
+                                            dim=-2).numpy().copy())
+        else:
+            records["act"].append(joined(td, "action", dim=-1))
         if critic is not None:
             keys = [k for g in groups for k in ((g, "observation"), (g, "action"))]
             ctd = critic(td.select(*keys).clone())
