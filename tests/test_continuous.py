@@ -333,3 +333,29 @@ def test_other_single_group_scenarios_train_and_evaluate_continuous(tmp_path, sc
                  "--run-dir", str(run)]) == 0
     assert json.loads((run / "summary.json").read_text())["best_eval_mean_return"] is not None
     assert main(["eval", str(run / "best.pt"), "--episodes", "1", "--out", str(tmp_path / "e.json")]) == 0
+
+
+def test_a_checkpoint_round_trips_the_continuous_policy_and_critic(tmp_path):
+    from torchrl_actor_attn.training import Trainer
+    from torchrl_actor_attn.training.restore import load_critic, load_policy
+
+    cfg = TrainConfig(episodes=4, num_envs=2, max_cycles=8, batch_size=16, hidden=16, n_heads=2, eval_every=0,
+                      progress=False, num_qvalue_nets=2, scenario_kwargs={"continuous_actions": True},
+                      run_dir=str(tmp_path / "run"))
+    trainer = Trainer(cfg)
+    trainer.run()
+    policy, env, config = load_policy(tmp_path / "run" / "last.pt")
+    assert config.continuous
+    td = env.reset()
+    with torch.no_grad(), set_exploration_type(ExplorationType.DETERMINISTIC):
+        mine, theirs = trainer.policy(td.clone()), policy(td.clone())
+    for key in (("agent", "loc"), ("agent", "scale"), ("agent", "action"), ("agent", "actor_attention")):
+        assert torch.equal(mine[key], theirs[key]), key
+    critic = load_critic(tmp_path / "run" / "last.pt", env)
+    batch = mine.select(("agent", "observation"), ("agent", "action"))
+    with torch.no_grad(), trainer.loss.qvalue_network_params[0].to_module(trainer.critic):  # the trained Q-net 0
+        q_trained = trainer.critic(batch.clone())["agent", "state_action_value"]
+    with torch.no_grad():
+        q = critic(batch.clone())["agent", "state_action_value"]
+    assert q.shape == (3, 1)
+    torch.testing.assert_close(q, q_trained)
