@@ -127,7 +127,7 @@ class LeanMPEWrapper(_SpawnRNG, PettingZooWrapper):
         action = tensordict.get((group, "action"), None)
         n_agents = len(self.group_map[group])
         if group in self._boxes:
-            return self._checked_box(action, group, n_agents)
+            return self._checked_box(action, group)
         if not isinstance(action, torch.Tensor) or action.shape != (n_agents,):
             got = tuple(action.shape) if isinstance(action, torch.Tensor) else type(action).__name__
             raise ValueError(f"expected categorical actions of shape ({n_agents},) at {(group, 'action')!r}, got {got}")
@@ -138,7 +138,7 @@ class LeanMPEWrapper(_SpawnRNG, PettingZooWrapper):
             raise ValueError(f"actions at {(group, 'action')!r} must be in [0, {self._n_actions[group]}), got {flat}")
         return flat
 
-    def _checked_box(self, action, group: str, n_agents: int) -> list[np.ndarray]:
+    def _checked_box(self, action, group: str) -> list[np.ndarray]:
         low, high = self._boxes[group]
         if not isinstance(action, torch.Tensor) or tuple(action.shape) != low.shape:
             got = tuple(action.shape) if isinstance(action, torch.Tensor) else type(action).__name__
