@@ -52,6 +52,8 @@ def models() -> dict[str, list[str]]:
         "results/learning/ac-local-sparsemax__e12_bf16_b256__s0__100k-episodes/policy.pt", "--no-critic"]
     rows["softmax20k_ac-local__s0"] = ["results/learning/ac-local__e12_bf16_b256__s0__20k-episodes/policy.pt",
                                        "--no-critic"]  # #40: the softmax run at the sparse runs' budget
+    for k in range(2):  # #44: continuous actions (results/continuous/), the log-density of the mean action
+        rows[f"continuous_ac-head__s{k}"] = [f"results/continuous/ac-head__s{k}__20k-episodes/policy.pt", "--no-critic"]
     rows["local6_ac-local__s0"] = ["results/scenarios/local6/runs/ac-local__s0/policy.pt", "--no-critic"]
     rows["spread6_ac-head__s0"] = ["results/scenarios/spread6/runs/ac-head__s0/policy.pt", "--no-critic"]
     for name in ("tag/ac-head__s0", "treasure/ac-head__s0", "rover/ac-head__s0", "rover/ac-head__s1",
@@ -100,8 +102,9 @@ def row(name: str, d: dict) -> str:
     suf = (sanity.get("sufficiency") or {}).get("trained")
     adv = (sanity.get("adversarial") or {}).get("trained")
     rnd = sanity.get("randomization")
+    unit = " log-density" if suf and suf.get("score") == "log_density" else ""  # a continuous policy's
     sufficiency = "–" if not suf else (f"{suf['sufficiency']['attention'][0]:.3f} / {suf['sufficiency']['random'][0]:.3f} "
-                                       f"(of {suf['original']:.3f})")
+                                       f"(of {suf['original']:.3f}){unit}")
     comprehensive = "–" if not suf else (f"{suf['comprehensiveness']['attention'][0]:.3f} / "
                                          f"{suf['comprehensiveness']['random'][0]:.3f}")
     adversarial = "–" if not adv else (f"{adv['divergence']['median']:.3f} / "
@@ -136,7 +139,9 @@ def evidence_table() -> str:
                  "Top-1: the most-attended key is the one with the largest |Shapley value| of the taken action's "
                  "log-probability (ties 1/k); uniform attention ties every key, so it scores chance exactly. "
                  "Sufficiency: probability of the original action with only the most-attended key kept (the rest at "
-                 "the baseline), beside a random key; comprehensiveness: its drop with that key removed. "
+                 "the baseline), beside a random key; comprehensiveness: its drop with that key removed. The "
+                 "continuous rows attribute and report the log-density of the mean action instead "
+                 "(docs/continuous.md), and their adversarial KL is that of the Gaussians. "
                  "Adversarial JS: the median over (state, agent) of the largest Jensen-Shannon divergence (bits) "
                  "from the model's attention that keeps the action distribution within KL 0.01; a model whose "
                  "output ignores its attention is the control that moves freely. Randomisation: Spearman ρ with "

@@ -158,9 +158,9 @@ def test_trainer_puts_policy_and_buffer_on_its_device_and_envs_on_the_cpu(no_cud
         seen.update(kwargs)
         raise Stop
 
-    def fake_build(config, env=None, device=None):
+    def fake_build(config, env=None, device=None, modules=None):
         seen["build_device"] = device
-        return build_components(config, env, device="cpu")
+        return build_components(config, env, device="cpu", modules=modules)
 
     monkeypatch.setattr(trainer_module, "resolve_device", lambda spec: META if spec == "cuda" else resolve_device(spec))
     monkeypatch.setattr(trainer_module, "build_components", fake_build)
