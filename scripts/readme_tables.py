@@ -868,8 +868,9 @@ def continuous_table() -> str:
         for d in sorted((RESULTS / "sweeps" / "paper" / "runs").glob(f"{variant}__s*")):
             best, _ = _best_eval_until(d / "curve.csv", CONTINUOUS_BUDGET)
             summary = json.loads((d / "summary.json").read_text())
+            wall = summary.get("total_wall_clock_s") or summary["wall_clock_s"]
             rows.append(f"| discrete | {variant} | {d.name.split('__s')[1]} | – | {_fmt(best)} | "
-                        f"≈ {_fmt(summary['total_wall_clock_s'] / 60 * CONTINUOUS_BUDGET / summary['episodes'], 1)} | "
+                        f"≈ {_fmt(wall / 60 * CONTINUOUS_BUDGET / summary['episodes'], 1)} | "
                         f"{_fmt(summary['updates_per_s'], 1)} |")
     rows.append("")
     rows.append("Continuous: `results/continuous/<run>/` (each `command.txt`; `stock-masac` is TorchRL's multi-agent SAC "
