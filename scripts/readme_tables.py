@@ -857,6 +857,7 @@ def continuous_table() -> str:
         return "_(no continuous runs under results/continuous/ yet)_\n"
     rows = ["| actions | model | seed | best.pt: paper_mean_reward [95% CI] (100 episodes) | best evaluation up to 20k "
             "(20 episodes) | wall-clock (min) | updates/s |", "| --- | --- | --- | --- | --- | --- | --- |"]
+    means: dict[tuple[str, str], list[tuple[float | None, float | None]]] = {}
     for d in runs:
         ev, summary = (json.loads((d / f).read_text()) for f in ("eval_best.json", "summary.json"))
         model, seed = d.name.split("__s")[0], d.name.split("__s")[1].split("__")[0]
@@ -864,6 +865,7 @@ def continuous_table() -> str:
         lo, hi = ev["paper_mean_reward_ci95"]
         rows.append(f"| continuous | {model} | {seed} | {_fmt(ev['paper_mean_reward'])} [{_fmt(lo)}, {_fmt(hi)}] | "
                     f"{_fmt(best)} | {_fmt(summary['total_wall_clock_s'] / 60, 1)} | {_fmt(summary['updates_per_s'], 1)} |")
+        means.setdefault(("continuous", model), []).append((ev["paper_mean_reward"], best))
     for variant in ("ac-head", "c-head", "no-head"):
         for d in sorted((RESULTS / "sweeps" / "paper" / "runs").glob(f"{variant}__s*")):
             best, _ = _best_eval_until(d / "curve.csv", CONTINUOUS_BUDGET)
@@ -872,12 +874,19 @@ def continuous_table() -> str:
             rows.append(f"| discrete | {variant} | {d.name.split('__s')[1]} | – | {_fmt(best)} | "
                         f"≈ {_fmt(wall / 60 * CONTINUOUS_BUDGET / summary['episodes'], 1)} | "
                         f"{_fmt(summary['updates_per_s'], 1)} |")
+            means.setdefault(("discrete", variant), []).append((None, best))
+    mean = lambda xs: None if any(x is None for x in xs) else sum(xs) / len(xs)  # noqa: E731
+    rows += ["", "Means over the seeds above:", "", "| actions | model | seeds | best.pt (100 episodes) | best evaluation "
+             "up to 20k |", "| --- | --- | --- | --- | --- |"]
+    for (actions, model), values in means.items():
+        rows.append(f"| {actions} | {model} | {len(values)} | {_fmt(mean([v[0] for v in values]))} | "
+                    f"{_fmt(mean([v[1] for v in values]))} |")
     rows.append("")
     rows.append("Continuous: `results/continuous/<run>/` (each `command.txt`; `stock-masac` is TorchRL's multi-agent SAC "
                 "modules in `benchmarks/stock_masac.py`), all with the same flags: 12 envs, batch 256, float32, 2 Q-nets, "
                 "20k episodes, evaluations every 2k. Discrete: the paper sweep's runs (`results/sweeps/paper/`, "
                 "100k episodes, bfloat16, 1 Q-net) read at their evaluations up to 20k; their wall-clock is a fifth "
-                "of the whole run's, so only indicative. Runs of one table ran two at a time on this 2-core machine.")
+                "of the whole run's. The continuous runs ran two or three at a time on this 2-core machine, beside tests: their wall-clock and updates/s are only indicative.")
     return "\n".join(rows) + "\n"
 
 
