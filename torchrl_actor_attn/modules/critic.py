@@ -54,10 +54,10 @@ class AttentionCriticNet(nn.Module):
     zero and the parameters and code path stay those of the attention critic.
 
     Forward:
-        ``(observation [*B, N, obs_dim], action [*B, N] int)`` (continuous: ``action [*B, N, n_actions]``
-        float) -> ``(action_value [*B, N, n_actions]`` (continuous: ``[*B, N, 1]``),
+        ``(observation [*B, N, obs_dim], action [*B, N] int)`` -> ``(action_value [*B, N, n_actions],
         attention [*B, N, n_heads, N], attention_logits [*B, N, n_heads, N])``; attention has a
-        zero diagonal and rows summing to one; the logits' diagonal is zero (not used).
+        zero diagonal and rows summing to one; the logits' diagonal is zero (not used). Continuous:
+        ``action [*B, N, n_actions]`` float and ``action_value [*B, N, 1]``.
 
     Example:
         >>> net = AttentionCriticNet(3, 18, 5, hidden=16, n_heads=2)
