@@ -76,7 +76,6 @@ def evaluate_checkpoint(checkpoint: str, episodes: int, seed: int, command: str)
 def main(argv: list[str] | None = None) -> int:
     from torchrl_actor_attn.cli._common import (
         add_config_arguments,
-        command_line,
         config_from_args,
         portable_arg,
     )
@@ -89,14 +88,13 @@ def main(argv: list[str] | None = None) -> int:
                         help="evaluate a checkpoint of this script instead (writes CHECKPOINT's .eval.json)")
     parser.add_argument("--seed-eval", type=int, default=0, help="first episode seed of --eval")
     args = parser.parse_args(argv)
+    command = shlex.join(["python", "benchmarks/stock_masac.py", *map(portable_arg, sys.argv[1:] if argv is None else argv)])
     if args.eval is not None:
         from pathlib import Path
 
         from torchrl_actor_attn.checkpoint import atomic_write_text
 
         episodes = 100 if args.episodes is None else args.episodes
-        command = shlex.join(["python", "benchmarks/stock_masac.py",
-                              *map(portable_arg, sys.argv[1:] if argv is None else argv)])
         report = evaluate_checkpoint(args.eval, episodes, args.seed_eval, command)
         out = Path(args.eval).with_suffix(".eval.json")
         atomic_write_text(out, json.dumps(report, indent=2))
@@ -112,7 +110,7 @@ def main(argv: list[str] | None = None) -> int:
 
     trainer = Trainer(config, resume=args.resume is not None, modules=lambda env: stock_modules(env, config.hidden))
     print(f"run folder: {trainer.run_dir}")
-    summary = trainer.run(command="python benchmarks/stock_masac.py " + command_line(args).removeprefix("actor-attn "))
+    summary = trainer.run(command=command)
     print(json.dumps({k: v for k, v in summary.items() if not isinstance(v, dict)}, indent=2))
     return 0
 

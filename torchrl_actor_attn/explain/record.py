@@ -29,6 +29,7 @@ import torch
 from .._validation import check_seed
 from ..envs.utils import env_group, env_world
 from ..evaluation.episodes import play_episode
+from ..modules.groups import join_padded
 
 #: The ``"format"`` of the episode JSON that :func:`~torchrl_actor_attn.explain.write_explanation`
 #: writes; :func:`load_episode` reads this one and the files written before it (no ``"format"``).
@@ -545,9 +546,7 @@ def explain_episode(
         records["att"].append(att)
         actions = [td.get((g, "action")) for g in groups]
         if actions[0].is_floating_point():  # continuous: action vectors, zero-padded to the widest group's
-            width = max(a.shape[-1] for a in actions)
-            records["act"].append(torch.cat([torch.nn.functional.pad(a, (0, width - a.shape[-1])) for a in actions],
-                                            dim=-2).numpy().copy())
+            records["act"].append(join_padded(actions).numpy().copy())
         else:
             records["act"].append(joined(td, "action", dim=-1))
         if critic is not None:

@@ -44,7 +44,19 @@ from torch import nn
 from .._validation import CheckedModule, check_agent_actions, check_agent_features, check_int
 from ..envs.specs import AgentGroupSpec, GroupSpecs, group_specs
 
-__all__ = ["AgentGroupSpec", "AgentGroups", "CrossGroupModule", "GroupSpecs", "group_specs"]
+__all__ = ["AgentGroupSpec", "AgentGroups", "CrossGroupModule", "GroupSpecs", "group_specs", "join_padded"]
+
+
+def join_padded(parts: Sequence[torch.Tensor], width: int | None = None) -> torch.Tensor:
+    """Per-group ``[*B, n_g, d_g]`` tensors zero-padded to ``width`` (default: the widest) and joined
+    on the agent dim: ``[*B, N, width]``. Observations for the critics, continuous action vectors.
+
+    Example:
+        >>> join_padded([torch.ones(2, 3), torch.ones(1, 2)]).tolist()
+        [[1.0, 1.0, 1.0], [1.0, 1.0, 1.0], [1.0, 1.0, 0.0]]
+    """
+    width = max(p.shape[-1] for p in parts) if width is None else width
+    return torch.cat([nn.functional.pad(p, (0, width - p.shape[-1])) for p in parts], dim=-2)
 
 
 class AgentGroups:
@@ -112,8 +124,7 @@ class AgentGroups:
 
     def pad(self, observations: Sequence[torch.Tensor]) -> torch.Tensor:
         """``[*B, N, max obs_dim]``: observations zero-padded to the widest group."""
-        width = self.max_obs_dim
-        return torch.cat([nn.functional.pad(obs, (0, width - obs.shape[-1])) for obs in observations], dim=-2)
+        return join_padded(observations, self.max_obs_dim)
 
     def split(self, x: torch.Tensor, dim: int) -> list[torch.Tensor]:
         """``x`` cut along its agent dim ``dim`` into the groups' parts."""
@@ -140,14 +151,14 @@ class AgentGroups:
             what = f"action of group {name!r}"
             if continuous:
                 check_agent_features(a, what, spec.n_agents, spec.n_actions)
-                a_batch, a = tuple(a.shape[:-2]), nn.functional.pad(a, (0, self.max_actions - a.shape[-1]))
+                a_batch = tuple(a.shape[:-2])
             else:
                 a = check_agent_actions(a, what, spec.n_agents, spec.n_actions)
                 a_batch = tuple(a.shape[:-1])
             if a_batch != batch:
                 raise ValueError(f"{what} has batch {a_batch}, the observations {batch}")
             joined.append(a)
-        return torch.cat(joined, dim=-1 if not continuous else -2)
+        return join_padded(joined, self.max_actions) if continuous else torch.cat(joined, dim=-1)
 
 
 class CrossGroupModule(CheckedModule):

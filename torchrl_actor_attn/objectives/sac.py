@@ -114,7 +114,7 @@ class CrossGroupSACLoss(SACLoss):
         kwargs.pop("target_entropy", None)  # per agent here: -action_dim of its group
         super().__init__(actor_network, qvalue_network, target_entropy=0.0, **kwargs)
         self.groups, self.gamma = list(groups), float(gamma)
-        sizes = [s for s in qvalue_network.groups.sizes]
+        sizes = qvalue_network.groups.sizes
         per_agent = torch.cat([torch.full((n,), -float(d)) for n, d in zip(sizes, action_dims)])
         self.register_buffer("agent_target_entropy", per_agent)
 
