@@ -830,6 +830,51 @@ def sparse_table() -> str:
     return "\n".join(rows) + "\n"
 
 
+#: #40's Rover-Tower sweeps at one budget: softmax ac-head and c-head, and sparsemax ac-head.
+ROVER_SWEEPS = ("rover50k", "rover50k-sparsemax")
+
+
+def rover_sparse_table() -> str:
+    """#40's Rover-Tower runs at one budget (results/scenarios/rover50k*/): best.pt's return beside the
+    oracles, and each rover's actor and critic attention on its own tower (the world's pairing)."""
+    rows = ["| sweep / run | actor-attention | episodes | best.pt: mean return [95% CI] (100 episodes) | rover actor: "
+            "on own tower [95% CI] | top-1 | weights exactly 0 / keys kept (of 7) | rover critic: on own tower, mean "
+            "over heads | top-1 |", "| --- | --- | --- | --- | --- | --- | --- | --- | --- |"]
+    references = None
+    for sweep in ROVER_SWEEPS:
+        folder = RESULTS / "scenarios" / sweep
+        if not (folder / "report.json").is_file():
+            continue
+        references = json.loads((folder / "report.json").read_text())["references"]
+        for run in sorted((folder / "runs").glob("*__s*")):
+            ev = json.loads((run / "best.eval.json").read_text())
+            config = json.loads((run / "config.json").read_text())
+            config = config.get("config", config)
+            summary = json.loads((run / "summary.json").read_text())
+            sparse = json.loads((run / "eval_best.json").read_text()).get("sparsity") \
+                if (run / "eval_best.json").is_file() else None
+            faith = folder / f"faithfulness_{run.name}.json"
+            trained = json.loads(faith.read_text())["trained"] if faith.is_file() else {}
+            actor = (trained.get("actor") or {}).get("rover") or {}
+            critic = (trained.get("critic") or {}).get("rover") or {}
+            lo, hi = ev["mean_return_ci95"] if "mean_return_ci95" in ev else ev["group_return_ci95"]["rover"]
+            zeros = "–" if not sparse else f"{_fmt(sparse['exact_zero_share'], 4)} / {_fmt(sparse['mean_keys_kept'], 2)}"
+            rows.append(f"| {sweep} / {run.name} | {config.get('actor_attention', 'softmax')} | {summary['episodes']} | "
+                        f"{_fmt(ev['mean_return'])} [{_fmt(lo)}, {_fmt(hi)}] | {_ci(actor.get('mean_attention'))} | "
+                        f"{_ci(actor.get('top1'))} | {zeros} | {_ci(critic.get('mean_attention'))} | "
+                        f"{_ci(critic.get('top1'))} |")
+    if references is None:
+        return "_(no results/scenarios/rover50k*/report.json yet)_\n"
+    rows += ["", f"References on the same 100 episodes: the oracle {_fmt(references['oracle']['mean_return'])}, the "
+             f"oracle following the wrong tower {_fmt(references['oracle, wrong tower']['mean_return'])}, random play "
+             f"{_fmt(references['random']['mean_return'])}; uniform attention puts 0.143 (1/7) on every other agent. "
+             "Each sweep's `report.json` (`actor-attn report`), each run's `command.txt`, `best.eval.json` and, for a "
+             "sparse run, `eval_best.json` (`actor-attn eval best.pt --episodes 100`); the attention is "
+             "`faithfulness_<run>.json` (`actor-attn faithfulness best.pt --episodes 100`, the command in it). The "
+             "goal for the sparse runs: on own tower ≥ 0.9 and top-1 ≥ 0.95 on every seed."]
+    return "\n".join(rows) + "\n"
+
+
 CONTINUOUS_BUDGET = 20_000
 
 
@@ -892,7 +937,8 @@ def continuous_table() -> str:
 
 BLOCKS = {"tags": tags_table, "results:claims": claims_block, "results:cooperation-seeds": cooperation_seeds_block, "results:scenarios": scenarios_block, "pretrained": pretrained_table, "results:headline": headline_block, "results:tables": tables_block, "results:cooperation": cooperation_table, "results:faithfulness": faithfulness_table, "results:evidence": evidence_table, "results:evidence-headline": evidence_headline, "results:reference": reference_table, "results:learning": learning_table,
           "bench": bench_block, "bench:headline": bench_headline, "quickstart": quickstart_block,
-          "results:sparse": sparse_table, "results:continuous": continuous_table}
+          "results:sparse": sparse_table, "results:continuous": continuous_table,
+          "results:rover-sparse": rover_sparse_table}
 
 # A Markdown link or image target: ](target) or ](target "title").
 _LINK = re.compile(r"\]\(([^)\s]+)")

@@ -101,6 +101,25 @@ def test_faithfulness_and_explain_report_the_true_partner_on_rover_tower(tmp_pat
     assert "--agent 'rover_9' is not an agent of the env: rover_0" in capsys.readouterr().err
 
 
+def test_no_suite_scores_the_true_partner_alone_and_is_refused_on_simple_spread(tmp_path, capsys):
+    """``--no-suite``: the partner scores of the full report, without the (long) masking and Shapley suite."""
+    run, full = tmp_path / "run", tmp_path / "full.json"
+    report = _tiny_run_faithfulness("rover_tower", run, full)
+    quick = tmp_path / "quick.json"
+    assert main(["faithfulness", str(run / "last.pt"), "--episodes", "2", "--no-suite", "--out", str(quick)]) == 0
+    partner = json.loads(quick.read_text())
+    assert "suite" not in partner and not quick.with_suffix(".png").exists()
+    assert partner["trained"] == report["trained"] and partner["reinitialized"] == report["reinitialized"]
+    assert "--no-suite" in partner["command"] and "on their true partner" in capsys.readouterr().out
+    spread = tmp_path / "spread"
+    assert main(["train", "--variant", "ac-head", "--episodes", "2", "--num-envs", "1", "--max-cycles", "4",
+                 "--batch-size", "8", "--hidden", "8", "--eval-every", "0", "--progress", "false",
+                 "--run-dir", str(spread)]) == 0
+    capsys.readouterr()
+    assert main(["faithfulness", str(spread / "last.pt"), "--no-suite", "--out", str(tmp_path / "s.json")]) == 2
+    assert "--no-suite leaves out the masking and Shapley suite" in capsys.readouterr().err
+
+
 def test_faithfulness_of_an_mlp_actor_scores_the_critic_alone(tmp_path, capsys):
     """c-head (MAAC: an MLP actor) has no actor-attention: its report scores the critic's attention only."""
     report = _tiny_run_faithfulness("rover_tower", tmp_path / "run", tmp_path / "c.json", variant="c-head")

@@ -91,6 +91,9 @@ def add_parsers(sub) -> None:
     fa.add_argument("--episodes", type=int, default=100,
                     help="episodes scored on a scenario whose attention has a ground truth (rover_tower) or with "
                          "several agent groups (attention per group)")
+    fa.add_argument("--no-suite", action="store_true",
+                    help="on a scenario with a ground truth (rover_tower) or several groups, score the attention "
+                         "per --episodes only, without the masking and Shapley suite (minutes, not most of an hour)")
     _add_no_critic(fa)
     fa.add_argument("--out", default=None,
                     help="JSON output path (default: beside the checkpoint, or NAME.faithfulness.json); "
@@ -268,6 +271,9 @@ def run_faithfulness(args: argparse.Namespace) -> int:
     from ..explain import faithfulness_report
 
     policy, env, config, source = load_policy_from_args(args)
+    if args.no_suite and config.scenario == "simple_spread":
+        raise ValueError("--no-suite leaves out the masking and Shapley suite, which is all that faithfulness measures "
+                         "on simple_spread; it is for scenarios with a ground truth (rover_tower) or several groups")
     if config.scenario != "simple_spread":
         if attention_ground_truth(config.scenario) is None:
             if len(env.group_map) < 2:
@@ -381,7 +387,7 @@ def _print_critic(ranks: dict) -> None:
 def _group_faithfulness(args, policy, env, config, source, out, plot) -> int:
     """``faithfulness`` on a scenario with several groups and no ground truth (simple_tag: do the
     predators look at the prey?): attention per (group, target group) of the trained and a
-    re-initialised model over ``--episodes`` episodes, and the masking suite."""
+    re-initialised model over ``--episodes`` episodes, and the masking suite (unless ``--no-suite``)."""
     import torch
 
     from ..checkpoint import atomic_write_text
@@ -401,28 +407,30 @@ def _group_faithfulness(args, policy, env, config, source, out, plot) -> int:
     report = {**source, "variant": config.variant, "scenario": config.scenario, "command": command_line(args),
               "trained": group_attention(policy, env, episodes=episodes, seed=args.seed, critic=critic),
               "reinitialized": group_attention(fresh_policy, env, episodes=episodes, seed=args.seed)}
-    report["suite"] = faithfulness_report(policy, env, states=args.states, seed=args.seed, baseline=args.baseline,
-                                          random_seed=args.random_seed, draws=args.draws,
-                                          label=f"trained ({config.variant})", plot=plot, **_suite_args(args))
+    if not args.no_suite:
+        report["suite"] = faithfulness_report(policy, env, states=args.states, seed=args.seed, baseline=args.baseline,
+                                              random_seed=args.random_seed, draws=args.draws,
+                                              label=f"trained ({config.variant})", plot=plot, **_suite_args(args))
     atomic_write_text(out, json.dumps(report, indent=2))
     for model in ("trained", "reinitialized"):
         for group, targets in report[model]["actor"].items():
             parts = [f"{h} {r['mass']['mean']:.3f} (uniform {r['uniform_mass']:.3f})" for h, r in targets.items()]
             print(f"{model} actor-attention of the {group} agents on: " + ", ".join(parts) + f" ({episodes} episodes)")
     for name, key in (("trained", "trained"), ("random actor", "random_actor")):
-        r = report["suite"]["rank_agreement"].get(key) or {}
+        r = report.get("suite", {}).get("rank_agreement", {}).get(key) or {}
         if "top1" in r:
             print(f"{name}: top-1 agreement with Shapley importance (baseline {r['baseline']}) {r['top1']['mean']:.3f} "
                   f"(chance {r['chance_top1']:.3f}), Kendall tau {r['kendall_tau']['mean']:.3f}")
-    _print_sanity(report["suite"].get("sanity") or {})
-    print(f"written: {out}, {plot}")
+    _print_sanity(report.get("suite", {}).get("sanity") or {})
+    print(f"written: {out}" + (f", {plot}" if "suite" in report else ""))
     return 0
 
 
 def _ground_truth_faithfulness(args, policy, env, config, source, out, plot) -> int:
     """``faithfulness`` on a scenario with a right answer: attention on the true partner (trained,
     re-initialised, uniform), over ``--episodes`` seeded episodes; and, for an actor with attention
-    over the other agents, the masking suite of simple_spread (on the block of all agents' observations)."""
+    over the other agents, the masking suite of simple_spread (on the block of all agents' observations)
+    unless ``--no-suite``."""
     import torch
 
     from ..checkpoint import atomic_write_text
@@ -441,7 +449,7 @@ def _ground_truth_faithfulness(args, policy, env, config, source, out, plot) -> 
     report = ground_truth_report(policy, env, config.scenario, fresh_policy=fresh_policy, episodes=episodes,
                                  seed=args.seed, critic=critic, fresh_critic=fresh_critic)
     report = {**source, "variant": config.variant, "scenario": config.scenario, "command": command_line(args), **report}
-    if get_variant(config.variant).actor_head and not get_variant(config.variant).local_actor:
+    if get_variant(config.variant).actor_head and not get_variant(config.variant).local_actor and not args.no_suite:
         from ..explain import faithfulness_report
 
         report["suite"] = faithfulness_report(policy, env, states=args.states, seed=args.seed, baseline=args.baseline,
