@@ -837,9 +837,10 @@ ROVER_SWEEPS = ("rover50k", "rover50k-sparsemax")
 def rover_sparse_table() -> str:
     """#40's Rover-Tower runs at one budget (results/scenarios/rover50k*/): best.pt's return beside the
     oracles, and each rover's actor and critic attention on its own tower (the world's pairing)."""
-    rows = ["| sweep / run | actor-attention | episodes | best.pt: mean return [95% CI] (100 episodes) | rover actor: "
-            "on own tower [95% CI] | top-1 | weights exactly 0 / keys kept (of 7) | rover critic: on own tower, mean "
-            "over heads | top-1 |", "| --- | --- | --- | --- | --- | --- | --- | --- | --- |"]
+    rows = ["| sweep / run | actor-attention | best.pt: mean return [95% CI] (100 episodes) | rover actor: on own "
+            "tower [95% CI] | top-1 | per rover | on other rovers / other towers | rover rows: weights exactly 0 / "
+            "keys kept (of 7) | rover critic: on own tower, mean over heads | top-1 |",
+            "| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |"]
     references = None
     for sweep in ROVER_SWEEPS:
         folder = RESULTS / "scenarios" / sweep
@@ -849,29 +850,31 @@ def rover_sparse_table() -> str:
         for run in sorted((folder / "runs").glob("*__s*")):
             ev = json.loads((run / "best.eval.json").read_text())
             config = json.loads((run / "config.json").read_text())
-            config = config.get("config", config)
-            summary = json.loads((run / "summary.json").read_text())
             sparse = json.loads((run / "eval_best.json").read_text()).get("sparsity") \
                 if (run / "eval_best.json").is_file() else None
+            sparse = (sparse or {}).get("groups", {}).get("rover")
             faith = folder / f"faithfulness_{run.name}.json"
             trained = json.loads(faith.read_text())["trained"] if faith.is_file() else {}
             actor = (trained.get("actor") or {}).get("rover") or {}
             critic = (trained.get("critic") or {}).get("rover") or {}
-            lo, hi = ev["mean_return_ci95"] if "mean_return_ci95" in ev else ev["group_return_ci95"]["rover"]
-            zeros = "–" if not sparse else f"{_fmt(sparse['exact_zero_share'], 4)} / {_fmt(sparse['mean_keys_kept'], 2)}"
-            rows.append(f"| {sweep} / {run.name} | {config.get('actor_attention', 'softmax')} | {summary['episodes']} | "
-                        f"{_fmt(ev['mean_return'])} [{_fmt(lo)}, {_fmt(hi)}] | {_ci(actor.get('mean_attention'))} | "
-                        f"{_ci(actor.get('top1'))} | {zeros} | {_ci(critic.get('mean_attention'))} | "
-                        f"{_ci(critic.get('top1'))} |")
+            lo, hi = ev["group_return_ci95"]["rover"]
+            rest = actor.get("elsewhere")
+            rows.append(" | ".join([
+                f"| {sweep} / {run.name}", config.get("actor_attention", "softmax"),
+                f"{_fmt(ev['mean_return'])} [{_fmt(lo)}, {_fmt(hi)}]", _ci(actor.get("mean_attention")),
+                _ci(actor.get("top1")), " / ".join(_fmt(x) for x in actor.get("per_agent", [])) or "–",
+                "–" if not rest else f"{_fmt(rest['rover']['mean'])} / {_fmt(rest['tower']['mean'])}",
+                "–" if not sparse else f"{_fmt(sparse['exact_zero_share'], 3)} / {_fmt(sparse['mean_keys_kept'], 2)}",
+                _ci(critic.get("mean_attention")), _ci(critic.get("top1")) + " |"]))
     if references is None:
         return "_(no results/scenarios/rover50k*/report.json yet)_\n"
     rows += ["", f"References on the same 100 episodes: the oracle {_fmt(references['oracle']['mean_return'])}, the "
              f"oracle following the wrong tower {_fmt(references['oracle, wrong tower']['mean_return'])}, random play "
              f"{_fmt(references['random']['mean_return'])}; uniform attention puts 0.143 (1/7) on every other agent. "
-             "Each sweep's `report.json` (`actor-attn report`), each run's `command.txt`, `best.eval.json` and, for a "
-             "sparse run, `eval_best.json` (`actor-attn eval best.pt --episodes 100`); the attention is "
-             "`faithfulness_<run>.json` (`actor-attn faithfulness best.pt --episodes 100`, the command in it). The "
-             "goal for the sparse runs: on own tower ≥ 0.9 and top-1 ≥ 0.95 on every seed."]
+             "From each sweep's `report.json` (`actor-attn report`) and each run's `command.txt` and `best.eval.json`; "
+             "the sparsity of a sparse run's rover rows from `eval_best.json` (`actor-attn eval best.pt --episodes "
+             "100`); the attention from `faithfulness_<run>.json` (`actor-attn faithfulness best.pt --episodes 100 "
+             "--no-suite`). Goals for the sparse runs: on own tower ≥ 0.9 and top-1 ≥ 0.95 on every seed."]
     return "\n".join(rows) + "\n"
 
 

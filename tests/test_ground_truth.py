@@ -47,6 +47,9 @@ def test_a_known_attention_scores_exactly(wrong, expected):
     for group in ("rover", "tower"):
         assert r["actor"][group]["mean_attention"]["mean"] == pytest.approx(expected)
         assert r["actor"][group]["top1"]["mean"] == pytest.approx(expected)
+        elsewhere = sum(v["mean"] for v in r["actor"][group]["elsewhere"].values())
+        assert elsewhere == pytest.approx(1 - expected)  # what the partner does not get goes to someone else
+        assert r["actor"][group]["per_agent"] == pytest.approx([expected] * 4)
     assert r["critic"] is None and r["uniform"] == pytest.approx(1 / 7)
 
 
@@ -58,6 +61,9 @@ def test_a_uniform_attention_splits_its_ties():
     for group in ("rover", "tower"):
         assert r["actor"][group]["top1"]["mean"] == pytest.approx(1 / 7)
         assert r["actor"][group]["mean_attention"]["mean"] == pytest.approx(1 / 7)
+        # the other 6: 3 of each group (4 rovers and 4 towers, the agent itself and its partner left out)
+        assert {h: v["mean"] for h, v in r["actor"][group]["elsewhere"].items()} == pytest.approx(
+            {"rover": 3 / 7, "tower": 3 / 7})
 
 
 def test_an_untrained_attention_sits_near_uniform_and_other_scenarios_are_refused():

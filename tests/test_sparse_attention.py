@@ -274,5 +274,8 @@ def test_sparsity_of_a_policy_across_groups_skips_each_agents_own_column():
     env = make_env("simple_tag", max_cycles=3)
     s = attention_sparsity(make_policy(env, hidden=8), env, episodes=1)
     assert s["rows"] == 4 * 3 and s["mean_attendable_keys"] == 3 and s["exact_zero_share"] == 0.0
+    # each group's rows: 3 adversaries and 1 agent, 3 steps each
+    assert {g: v["rows"] for g, v in s["groups"].items()} == {"adversary": 9, "agent": 3}
+    assert sum(v["keys"] for v in s["groups"].values()) == s["keys"]
     with pytest.raises(ValueError, match="no actor attention head"):
         attention_sparsity(make_policy(env, "c-head", hidden=8), env, episodes=1)

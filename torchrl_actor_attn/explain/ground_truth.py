@@ -55,9 +55,11 @@ def partner_attention(policy, env, scenario: str, *, episodes: int = 100, seed: 
 
     Returns:
         ``{"episodes", "seed", "n_agents", "uniform", "actor": {group: scores} or None, "critic": ... or None}``,
-        where ``scores`` are ``{"mean_attention": {mean, ci95, ...}, "top1": {...}}`` for the group's
-        agents that have a partner, and the critic's also ``"heads"``: the mean attention on the
-        partner of each head.
+        where ``scores`` are ``{"mean_attention": {mean, ci95, ...}, "top1": {...}, "elsewhere": {target
+        group: {...}}}`` for the group's agents that have a partner: ``elsewhere`` is the weight a row
+        puts on each group's agents other than the partner, so with ``mean_attention`` it sums to 1;
+        ``per_agent`` is each agent's mean attention on its partner (the heads are not shared).
+        The critic's also has ``"heads"``: the mean attention on the partner of each head.
 
     Example:
         >>> from torchrl_actor_attn import make_policy
@@ -112,10 +114,15 @@ def partner_attention(policy, env, scenario: str, *, episodes: int = 100, seed: 
             is_partner[rows_agents, partner[agents]] = 1.0
             valid[rows_agents, agents] = False  # an agent's own column
             hit = _top1(torch.from_numpy(att[:, agents]), is_partner, 0.0, valid).numpy()  # [T, agents]
+            # where the rest of the row goes: the weight on each group's agents, the partner left out
+            rest = att[:, agents] * (1 - is_partner.numpy())
+            elsewhere = {h: rest[..., [i for i, gi in enumerate(group_of) if gi == h]].sum(-1) for h in groups}
             for g in groups:
                 mine = [a for a, i in enumerate(agents) if group_of[i] == g]
                 if mine:
-                    scores[source][g].append((on_partner[:, mine].mean(), hit[:, mine].mean()))
+                    scores[source][g].append({"on_partner": on_partner[:, mine].mean(), "top1": hit[:, mine].mean(),
+                                              "per_agent": on_partner[:, mine].mean(0),
+                                              **{h: w[:, mine].mean() for h, w in elsewhere.items()}})
                     if source == "critic":
                         heads[g].append(heads_k[:, mine].mean(axis=(0, 1)))
 
@@ -125,8 +132,10 @@ def partner_attention(policy, env, scenario: str, *, episodes: int = 100, seed: 
         out = {}
         for g, values in scores[source].items():
             if values:
-                on_partner, hits = np.array(values).T
-                out[g] = {"mean_attention": mean_ci(on_partner), "top1": mean_ci(hits)}
+                column = lambda key: np.array([v[key] for v in values])  # noqa: E731 (one value per episode)
+                out[g] = {"mean_attention": mean_ci(column("on_partner")), "top1": mean_ci(column("top1")),
+                          "elsewhere": {h: mean_ci(column(h)) for h in groups},
+                          "per_agent": [float(x) for x in column("per_agent").mean(0)]}
                 if source == "critic":
                     out[g]["heads"] = [float(h) for h in np.mean(heads[g], axis=0)]
         return out

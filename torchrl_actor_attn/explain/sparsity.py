@@ -44,6 +44,7 @@ def attention_sparsity(policy, env, *, episodes: int = 20, seed: int = 0) -> dic
         "mean_attendable_keys", "kept_histogram"}``: ``rows`` (agent, step) attention rows with at
         least one attendable key, ``keys`` attendable keys over all rows, ``exact_zero_share`` the
         share of those with weight exactly 0, ``kept_histogram[k]`` the rows that keep ``k`` keys.
+        With several agent groups, ``"groups"`` holds the same figures for each group's rows.
 
     Example:
         >>> from torchrl_actor_attn import make_policy, make_simple_spread_env
@@ -55,8 +56,9 @@ def attention_sparsity(policy, env, *, episodes: int = 20, seed: int = 0) -> dic
     episodes = check_int(episodes, "episodes", 1)
     seed = check_seed(seed)
     heads = _heads(policy)
-    kept: list[np.ndarray] = []
-    attendable_counts: list[np.ndarray] = []
+    # per attention key (one per agent group): the keys kept and the attendable keys of every row
+    kept: dict = {key: [] for key, *_ in heads}
+    attendable_counts: dict = {key: [] for key, *_ in heads}
 
     def on_step(td) -> None:
         for att_key, obs_key, attendable, offset in heads:
@@ -70,19 +72,20 @@ def attention_sparsity(policy, env, *, episodes: int = 20, seed: int = 0) -> dic
             mask = mask.reshape(-1, att.shape[-1])
             nonzero = (att.reshape(-1, att.shape[-1]) != 0) & mask
             rows = mask.any(-1)
-            kept.append(nonzero.sum(-1)[rows].numpy())
-            attendable_counts.append(mask.sum(-1)[rows].numpy())
+            kept[att_key].append(nonzero.sum(-1)[rows].numpy())
+            attendable_counts[att_key].append(mask.sum(-1)[rows].numpy())
+
+    def summary(kept_all: np.ndarray, total: np.ndarray) -> dict:
+        return {"rows": int(kept_all.size), "keys": int(total.sum()),
+                "exact_zero_share": float(1 - kept_all.sum() / total.sum()), "mean_keys_kept": float(kept_all.mean()),
+                "mean_attendable_keys": float(total.mean()),
+                "kept_histogram": np.bincount(kept_all, minlength=int(total.max()) + 1).tolist()}
 
     for k in range(episodes):
         play_episode(policy, env, seed + k, on_step=on_step)
-    kept_all, total = np.concatenate(kept), np.concatenate(attendable_counts)
-    return {
-        "episodes": episodes,
-        "seed": seed,
-        "rows": int(kept_all.size),
-        "keys": int(total.sum()),
-        "exact_zero_share": float(1 - kept_all.sum() / total.sum()),
-        "mean_keys_kept": float(kept_all.mean()),
-        "mean_attendable_keys": float(total.mean()),
-        "kept_histogram": np.bincount(kept_all, minlength=int(total.max()) + 1).tolist(),
-    }
+    out = {"episodes": episodes, "seed": seed,
+           **summary(*(np.concatenate([x for v in d.values() for x in v]) for d in (kept, attendable_counts)))}
+    if len(heads) > 1:  # several agent groups: each group's rows too
+        out["groups"] = {key[0]: summary(np.concatenate(kept[key]), np.concatenate(attendable_counts[key]))
+                         for key, *_ in heads}
+    return out
