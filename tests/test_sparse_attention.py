@@ -10,7 +10,7 @@ import torch
 
 from torchrl_actor_attn import make_policy, make_simple_spread_env
 from torchrl_actor_attn.envs.layout import ObservationLayout
-from torchrl_actor_attn.modules.actor import ActorAttentionNet
+from torchrl_actor_attn.modules.actor import ActorAttentionNet, CrossGroupActorAttentionNet
 from torchrl_actor_attn.modules.attention_maps import (
     ATTENTION_MAPS,
     attention_weights,
@@ -202,10 +202,13 @@ def test_committed_sparse_models_keep_the_guarantee(path):
     policy, env, config = load_policy(path)
     net = next(m for m in policy.modules() if isinstance(m, (ActorAttentionNet, LocalActorAttentionNet)))
     td = env.rollout(10, policy)
-    group = next(iter(env.group_map))
+    cross = next((m for m in policy.modules() if isinstance(m, CrossGroupActorAttentionNet)), None)
+    # Across groups (Rover-Tower) the head reads every group's observations padded into one block.
+    states = cross.groups.block([td[g, "observation"] for g in cross.groups.names]) if cross is not None \
+        else td[next(iter(env.group_map)), "observation"]
     # The rollout's states and scaled copies of them: a model trained to 20k episodes keeps almost every
     # key at its own states (docs/variants.md), and the guarantee must hold wherever a weight is 0.
-    obs = torch.cat([td[group, "observation"] * scale for scale in (1.0, 3.0, 10.0)])
+    obs = torch.cat([states * scale for scale in (1.0, 3.0, 10.0)])
     if isinstance(net, LocalActorAttentionNet):
         zeros = _check_ac_local_zero_weight_slots_have_no_influence(net, obs)
     else:
