@@ -78,6 +78,7 @@ def partner_attention(policy, env, scenario: str, *, episodes: int = 100, seed: 
     names = [name for g in groups for name in env.group_map[g]]
     index = {name: k for k, name in enumerate(names)}
     group_of = [g for g in groups for _ in env.group_map[g]]
+    members = {g: [i for i, h in enumerate(group_of) if h == g] for g in groups}  # each group's agent indices
     world = env_world(env)
     # per episode, per group: the attention on the partner and the hit of every (step, agent)
     scores: dict[str, dict[str, list]] = {s: {g: [] for g in groups} for s in ("actor", "critic")}
@@ -116,7 +117,7 @@ def partner_attention(policy, env, scenario: str, *, episodes: int = 100, seed: 
             hit = _top1(torch.from_numpy(att[:, agents]), is_partner, 0.0, valid).numpy()  # [T, agents]
             # where the rest of the row goes: the weight on each group's agents, the partner left out
             rest = att[:, agents] * (1 - is_partner.numpy())
-            elsewhere = {h: rest[..., [i for i, gi in enumerate(group_of) if gi == h]].sum(-1) for h in groups}
+            elsewhere = {h: rest[..., members[h]].sum(-1) for h in groups}
             for g in groups:
                 mine = [a for a, i in enumerate(agents) if group_of[i] == g]
                 if mine:
@@ -132,10 +133,10 @@ def partner_attention(policy, env, scenario: str, *, episodes: int = 100, seed: 
         out = {}
         for g, values in scores[source].items():
             if values:
-                column = lambda key: np.array([v[key] for v in values])  # noqa: E731 (one value per episode)
-                out[g] = {"mean_attention": mean_ci(column("on_partner")), "top1": mean_ci(column("top1")),
-                          "elsewhere": {h: mean_ci(column(h)) for h in groups},
-                          "per_agent": [float(x) for x in column("per_agent").mean(0)]}
+                column = {key: np.array([v[key] for v in values]) for key in values[0]}  # one entry per episode
+                out[g] = {"mean_attention": mean_ci(column["on_partner"]), "top1": mean_ci(column["top1"]),
+                          "elsewhere": {h: mean_ci(column[h]) for h in groups},
+                          "per_agent": [float(x) for x in column["per_agent"].mean(0)]}
                 if source == "critic":
                     out[g]["heads"] = [float(h) for h in np.mean(heads[g], axis=0)]
         return out

@@ -83,9 +83,8 @@ def attention_sparsity(policy, env, *, episodes: int = 20, seed: int = 0) -> dic
 
     for k in range(episodes):
         play_episode(policy, env, seed + k, on_step=on_step)
-    out = {"episodes": episodes, "seed": seed,
-           **summary(*(np.concatenate([x for v in d.values() for x in v]) for d in (kept, attendable_counts)))}
-    if len(heads) > 1:  # several agent groups: each group's rows too
-        out["groups"] = {key[0]: summary(np.concatenate(kept[key]), np.concatenate(attendable_counts[key]))
-                         for key, *_ in heads}
+    per_key = {key: (np.concatenate(kept[key]), np.concatenate(attendable_counts[key])) for key in kept}
+    out = {"episodes": episodes, "seed": seed, **summary(*(np.concatenate(p) for p in zip(*per_key.values())))}
+    if len(per_key) > 1:  # several agent groups: each group's rows too
+        out["groups"] = {key[0]: summary(*counts) for key, counts in per_key.items()}
     return out
