@@ -241,8 +241,8 @@ CLI_CASES = {
     "sweep adopt other settings": Cli(["sweep", "--name", "s", "--variants", "ac-head", "--seeds", "0", "--episodes",
                                        "4", "--num-envs", "1", "--batch-size", "32", "--adopt", "run"], 2,
                                       r"--adopt 'run' was trained with other settings: .*hidden=8 \(sweep: 128\)"),
-    "sweep max-runs 0": Cli(["sweep", "--name", "s", "--variants", "ac-head", "--seeds", "0", "--max-runs", "0"], 2,
-                            r"--max-runs must be an int >= 1, got 0"),
+    "sweep max-runs -1": Cli(["sweep", "--name", "s", "--variants", "ac-head", "--seeds", "0", "--max-runs", "-1"], 2,
+                             r"--max-runs must be an int >= 0, got -1"),
     "sweep restore not evidence": Cli(["sweep", "--name", "s", "--variants", "ac-head", "--seeds", "0", "--restore",
                                        "run"], 2, r"--restore 'run' is not a sweep's evidence \(the --out folder"),
     # report

@@ -161,9 +161,11 @@ def test_max_runs_trains_the_first_runs_in_training_order_and_leaves_the_rest(tm
     out = capsys.readouterr().out
     assert "1 already finished, 0 resumed, 2 started, 1 left for a later launch" in out and "1 runs left" in out
     assert json.loads((root / "a" / MANIFEST).read_text())["launches"][-1]["max_runs"] == 2
+    assert main([*argv, "--max-runs", "0"]) == 0 and todo_seen[-1] == []  # adopt/restore only
+    assert "0 started, 3 left for a later launch" in capsys.readouterr().out
     assert main(argv) == 0 and len(todo_seen[-1]) == 3 and "all runs finished" in capsys.readouterr().out
     with pytest.raises(ValueError, match=r"--max-runs must be an int"):
-        launch(Sweep("a", ["ac-head", "c-head"], [0, 1], dict(TINY), root=root), max_runs=0)
+        launch(Sweep("a", ["ac-head", "c-head"], [0, 1], dict(TINY), root=root), max_runs=-1)
 
 
 def test_a_second_launch_skips_the_runs_another_process_is_training(tmp_path, monkeypatch, capsys):

@@ -34,7 +34,7 @@ def add_parsers(sub) -> None:
                          "where their folders are gone")
     sw.add_argument("--max-runs", type=int, default=None, metavar="N",
                     help="train at most N unfinished runs in this launch (the first N in training order), e.g. "
-                         "what fits in a time-limited job; rerun for the rest")
+                         "what fits in a time-limited job; rerun for the rest. 0: only adopt/restore, train nothing")
     sw.add_argument("--progress-bar", type=parse_bool, default=True, help="show the sweep's tqdm bar (runs done / total)")
     sw.add_argument("--dry-run", action="store_true",
                     help="check the command against the sweep folder and print every run's status and progress "

@@ -481,6 +481,8 @@ def launch(
             :func:`check_restorable`), and a new sweep folder takes over its manifest's history.
         max_runs: train at most this many of the unfinished runs (the first in training order),
             e.g. what fits in a time-limited job or sitting; a later launch goes on with the rest.
+            ``0`` trains nothing: the launch only adopts and restores, e.g. a grid whose last
+            slots are left empty on purpose.
         command: the command line, recorded in the manifest.
 
     Every check (grid, settings, folder, manifest, Ray connection) runs before any run starts.
@@ -490,7 +492,7 @@ def launch(
     if jobs is not None:
         check_int(jobs, "--jobs", 1)
     if max_runs is not None:
-        check_int(max_runs, "--max-runs", 1)
+        check_int(max_runs, "--max-runs", 0)
     if launcher not in LAUNCHERS:
         raise ValueError(f"launcher must be one of {', '.join(LAUNCHERS)}, got {launcher!r}")
     if ray_address is not None and launcher != "ray":
