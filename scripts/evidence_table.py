@@ -48,7 +48,7 @@ def models() -> dict[str, list[str]]:
     for k in range(3):  # #40: sparsemax actor-attention at 20k episodes (results/learning/)
         rows[f"sparsemax20k_ac-local__s{k}"] = [
             f"results/learning/ac-local-sparsemax__e12_bf16_b256__s{k}__20k-episodes/policy.pt", "--no-critic"]
-    for k in range(2):  # seeds 0 and 1 continued to the local3 budget
+    for k in range(3):  # continued to the local3 budget
         rows[f"sparsemax100k_ac-local__s{k}"] = [
             f"results/learning/ac-local-sparsemax__e12_bf16_b256__s{k}__100k-episodes/policy.pt", "--no-critic"]
     rows["softmax20k_ac-local__s0"] = ["results/learning/ac-local__e12_bf16_b256__s0__20k-episodes/policy.pt",
