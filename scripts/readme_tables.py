@@ -837,6 +837,8 @@ ROVER_SWEEPS = ("rover50k", "rover50k-sparsemax")
 def rover_sparse_table() -> str:
     """#40's Rover-Tower runs at one budget (results/scenarios/rover50k*/): best.pt's return beside the
     oracles, and each rover's actor and critic attention on its own tower (the world's pairing)."""
+    from torchrl_actor_attn.variants import get_variant
+
     rows = ["| sweep / run | actor-attention | best.pt: rover return [95% CI] (100 episodes) | rover actor: on own "
             "tower [95% CI] | top-1 | per rover | on other rovers / other towers | rover rows: weights exactly 0 / "
             "keys kept (of 7) | rover critic: on own tower, mean over heads | top-1 |",
@@ -860,7 +862,8 @@ def rover_sparse_table() -> str:
             rover, (lo, hi) = ev["group_return"]["rover"], ev["group_return_ci95"]["rover"]
             rest = actor.get("elsewhere")
             rows.append(" | ".join([
-                f"| {sweep} / {run.name}", config.get("actor_attention", "softmax"),
+                f"| {sweep} / {run.name}",
+                config.get("actor_attention", "softmax") if get_variant(config["variant"]).actor_head else "– (no head)",
                 f"{_fmt(rover)} [{_fmt(lo)}, {_fmt(hi)}]", _ci(actor.get("mean_attention")),
                 _ci(actor.get("top1")), " / ".join(_fmt(x) for x in actor.get("per_agent", [])) or "–",
                 "–" if not rest else f"{_fmt(rest['rover']['mean'])} / {_fmt(rest['tower']['mean'])}",
