@@ -123,7 +123,7 @@ def partner_attention(policy, env, scenario: str, *, episodes: int = 100, seed: 
                 if mine:
                     scores[source][g].append({"on_partner": on_partner[:, mine].mean(), "top1": hit[:, mine].mean(),
                                               "per_agent": on_partner[:, mine].mean(0),
-                                              **{h: w[:, mine].mean() for h, w in elsewhere.items()}})
+                                              **{("elsewhere", h): w[:, mine].mean() for h, w in elsewhere.items()}})
                     if source == "critic":
                         heads[g].append(heads_k[:, mine].mean(axis=(0, 1)))
 
@@ -135,7 +135,7 @@ def partner_attention(policy, env, scenario: str, *, episodes: int = 100, seed: 
             if values:
                 column = {key: np.array([v[key] for v in values]) for key in values[0]}  # one entry per episode
                 out[g] = {"mean_attention": mean_ci(column["on_partner"]), "top1": mean_ci(column["top1"]),
-                          "elsewhere": {h: mean_ci(column[h]) for h in groups},
+                          "elsewhere": {h: mean_ci(column["elsewhere", h]) for h in groups},
                           "per_agent": [float(x) for x in column["per_agent"].mean(0)]}
                 if source == "critic":
                     out[g]["heads"] = [float(h) for h in np.mean(heads[g], axis=0)]
